@@ -1,0 +1,34 @@
+//! voxray-core: the rendering engine of voxray, in pure Rust.
+//!
+//! A [`Volume`] is a borrowed grid of voxels ([`Grid`]) placed in world space by a
+//! [`Geometry`]; a [`Camera`] says how it is seen; [`render`] casts one ray per pixel and
+//! returns an [`Image`] of float values. Renders are pure functions of their inputs: the same
+//! inputs give bit-identical images whatever the thread count.
+//!
+//! ```
+//! use voxray_core::{render, AnyVolume, Camera, Geometry, Grid, Mode, RenderSettings, Volume};
+//!
+//! let data = vec![1.0f32; 8 * 8 * 8];
+//! let grid = Grid::new(&data, [8, 8, 8]).unwrap();
+//! let volume = AnyVolume::F32(Volume::new(grid, Geometry::default()));
+//! let settings = RenderSettings { mode: Mode::Xray, ..Default::default() };
+//! let image = render(&volume, &Camera::orbit(0.0, 0.0, 16, 16), &settings).unwrap();
+//! // Straight through a unit-density cube of side 8: the line integral is 8 everywhere.
+//! assert!((image.values[8 * 16 + 8] - 8.0).abs() < 1e-5);
+//! ```
+
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod error;
+pub mod minmax;
+pub mod ray;
+pub mod render;
+pub mod sampling;
+pub mod volume;
+
+pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
+pub use error::{Error, Result};
+pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
+pub use sampling::Interpolation;
+pub use volume::{AnyVolume, Geometry, Grid, Volume, Voxel};

@@ -1,0 +1,102 @@
+//! The min/max brick grid behind empty-space skipping.
+//!
+//! Brick `b` answers for every sample whose clamped cell corner lies in `[b B, (b + 1) B)` on
+//! each axis. Trilinear reads reach one voxel further, so its range covers voxels
+//! `[b B, min((b + 1) B, n - 1)]`: any sample taken inside the brick lies within its range,
+//! which is what makes skipping exact.
+
+use rayon::prelude::*;
+
+use crate::volume::{Grid, Voxel};
+
+/// Brick side in voxels (a power of two, so a cell maps to its brick by a shift).
+pub const BRICK_SHIFT: u32 = 3;
+/// Brick side in voxels.
+pub const BRICK: usize = 1 << BRICK_SHIFT;
+
+/// Per-brick value range of a grid.
+#[derive(Debug, Clone)]
+pub struct MinMaxGrid {
+    /// Bricks along x, y, z.
+    pub bricks: [usize; 3],
+    /// `(min, max)` per brick, x fastest.
+    pub ranges: Vec<(f32, f32)>,
+}
+
+impl MinMaxGrid {
+    /// Build the brick ranges of `grid` (parallel over brick slabs; order-independent result).
+    pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Self {
+        let d = grid.dims();
+        let nb = d.map(|n| n.div_ceil(BRICK));
+        let data = grid.data();
+        let slab = |bz: usize| {
+            let mut out = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1]];
+            let k1 = ((bz + 1) * BRICK).min(d[2] - 1);
+            for k in bz * BRICK..=k1 {
+                for j in 0..d[1] {
+                    let row = &data[(k * d[1] + j) * d[0]..][..d[0]];
+                    // A voxel on a brick face belongs to both bricks that share it.
+                    let by_lo = j.saturating_sub(1) / BRICK;
+                    let by_hi = (j / BRICK).min(nb[1] - 1);
+                    for by in by_lo..=by_hi {
+                        if j < by * BRICK || j > (by + 1) * BRICK {
+                            continue;
+                        }
+                        for bx in 0..nb[0] {
+                            let i0 = bx * BRICK;
+                            let i1 = ((bx + 1) * BRICK).min(d[0] - 1);
+                            let (mut lo, mut hi) = out[by * nb[0] + bx];
+                            for v in &row[i0..=i1] {
+                                let v = v.to_f32();
+                                lo = lo.min(v);
+                                hi = hi.max(v);
+                            }
+                            out[by * nb[0] + bx] = (lo, hi);
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let ranges = (0..nb[2]).into_par_iter().flat_map_iter(slab).collect();
+        MinMaxGrid { bricks: nb, ranges }
+    }
+
+    /// `(min, max)` of brick `(bx, by, bz)`.
+    #[inline(always)]
+    pub fn range(&self, b: [usize; 3]) -> (f32, f32) {
+        self.ranges[(b[2] * self.bricks[1] + b[1]) * self.bricks[0] + b[0]]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_cover_the_shared_face_voxels() {
+        let d = [17usize, 9, 10];
+        let data: Vec<f32> = (0..d[0] * d[1] * d[2])
+            .map(|n| ((n * 7919) % 1000) as f32)
+            .collect();
+        let g = Grid::new(&data, d).unwrap();
+        let mm = MinMaxGrid::build(&g);
+        assert_eq!(mm.bricks, [3, 2, 2]);
+        for bz in 0..2 {
+            for by in 0..2 {
+                for bx in 0..3 {
+                    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                    for k in bz * 8..=((bz + 1) * 8).min(d[2] - 1) {
+                        for j in by * 8..=((by + 1) * 8).min(d[1] - 1) {
+                            for i in bx * 8..=((bx + 1) * 8).min(d[0] - 1) {
+                                lo = lo.min(g.get(i, j, k));
+                                hi = hi.max(g.get(i, j, k));
+                            }
+                        }
+                    }
+                    assert_eq!(mm.range([bx, by, bz]), (lo, hi), "brick {bx} {by} {bz}");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,176 @@
+//! The tile loop: pixels in 16 x 16 tiles on a rayon pool, each ray set up in index space.
+//!
+//! Every pixel is a pure function of its inputs (its jitter comes from a hash of the seed and
+//! the pixel index), so the image is the same whatever the thread count or the order tiles run.
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::camera::ResolvedCamera;
+use crate::error::{Error, Result};
+use crate::minmax::MinMaxGrid;
+use crate::ray::intersect_box;
+use crate::render::brick::{Brick, GlobalGrid, Partial};
+use crate::render::projection::{self, Span};
+use crate::render::{Mode, RenderSettings};
+use crate::sampling::Sampler;
+use crate::volume::Voxel;
+
+const TILE: usize = 16;
+
+/// The per-pixel offset of samples within a step: 0.5, or a seeded hash in `[0, 1)`.
+#[inline]
+fn sample_offset(seed: Option<u64>, pixel: usize) -> f64 {
+    match seed {
+        None => 0.5,
+        Some(seed) => {
+            // splitmix64 of the seed and pixel index.
+            let mut z = seed ^ (pixel as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+}
+
+/// Fixed per render: the index-space transform and the boxes.
+struct Setup {
+    world_to_index: glam::DMat3,
+    origin: DVec3,
+    global_hi: [f64; 3],
+    brick_lo: [f64; 3],
+    brick_hi: [f64; 3],
+    step: f64,
+}
+
+impl Setup {
+    /// The span of samples this brick owns on the ray through `(row, col)` and its global
+    /// chord length, or `None` when the ray misses the volume.
+    fn span(&self, camera: &ResolvedCamera, row: usize, col: usize, s: f64) -> Option<(Span, f64)> {
+        let ray = camera.ray(row as f64, col as f64);
+        let o = self.world_to_index * (ray.origin - self.origin);
+        let d = self.world_to_index * ray.dir;
+        let (o, d) = (o.to_array(), d.to_array());
+        let (t_in, t_out) = intersect_box(o, d, [-0.5; 3], self.global_hi, 0.0, f64::INFINITY)?;
+        if t_out <= t_in {
+            return None;
+        }
+        let chord = t_out - t_in;
+        let step = self.step;
+        // Global samples t_k = (k + s) step in [t_in, t_out); none fit: one at the midpoint.
+        let kf = (t_in / step - s).ceil();
+        let k_end = (t_out / step - s).ceil();
+        let (t0, n) = if k_end > kf {
+            ((kf + s) * step, (k_end - kf) as i64)
+        } else {
+            (0.5 * (t_in + t_out), 1)
+        };
+        let (j0, j1) = match intersect_box(o, d, self.brick_lo, self.brick_hi, t_in, t_out) {
+            None => (0, 0),
+            Some((ta, tb)) => {
+                let first = |t: f64| (((t - t0) / step).ceil() as i64).clamp(0, n);
+                // The brick holding the box entry (exit) takes the first (last) sample whatever
+                // the rounding of t0; inner faces split by the same formula on both sides.
+                let j0 = if ta <= t_in { 0 } else { first(ta) };
+                let j1 = if tb >= t_out { n } else { first(tb) };
+                (j0, j1)
+            }
+        };
+        let at = |t: f64| {
+            let p = DVec3::from_array(o) + DVec3::from_array(d) * t;
+            p.as_vec3().to_array()
+        };
+        let delta = (DVec3::from_array(d) * step).as_vec3().to_array();
+        Some((
+            Span {
+                a: at(t0),
+                delta,
+                j0,
+                j1,
+                n,
+                t0,
+                step,
+                t_in,
+                t_out,
+            },
+            chord,
+        ))
+    }
+}
+
+/// Render `brick` into a partial image, tiles in parallel.
+pub(crate) fn render_tiles<T: Voxel>(
+    brick: &Brick<'_, T>,
+    global: &GlobalGrid,
+    camera: &ResolvedCamera,
+    settings: &RenderSettings,
+    step: f64,
+) -> Result<Partial> {
+    let g = &global.geometry;
+    let setup = Setup {
+        world_to_index: g.index_to_world_linear().inverse(),
+        origin: DVec3::from_array(g.origin),
+        global_hi: global.dims.map(|n| n as f64 - 0.5),
+        brick_lo: brick.lo.map(|n| n as f64 - 0.5),
+        brick_hi: brick.hi.map(|n| n as f64 - 0.5),
+        step,
+    };
+    let run = || {
+        let mm = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
+        let sampler = Sampler::with_offset(&brick.grid, brick.offset);
+        let ctx = projection::Context::new(&sampler, mm.as_ref(), settings);
+        let (w, h) = (camera.width, camera.height);
+        let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        let tiles: Vec<Vec<(f64, f32, f32)>> = (0..tx * ty)
+            .into_par_iter()
+            .map(|t| {
+                let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
+                let mut out = Vec::with_capacity(TILE * TILE);
+                for row in r0..(r0 + TILE).min(h) {
+                    for col in c0..(c0 + TILE).min(w) {
+                        let s = sample_offset(settings.jitter_seed, row * w + col);
+                        out.push(match setup.span(camera, row, col, s) {
+                            None => (Partial::empty_value(settings.mode), f32::NAN, 0.0),
+                            Some((span, chord)) => {
+                                let (v, depth) = ctx.integrate(&span);
+                                (v, depth, chord as f32)
+                            }
+                        });
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut value = vec![0.0; w * h];
+        let mut depth = vec![f32::NAN; w * h];
+        let mut chord = vec![0.0f32; w * h];
+        for (t, tile) in tiles.iter().enumerate() {
+            let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
+            let cols = (c0 + TILE).min(w) - c0;
+            for (n, &(v, d, c)) in tile.iter().enumerate() {
+                let p = (r0 + n / cols) * w + c0 + n % cols;
+                (value[p], depth[p], chord[p]) = (v, d, c);
+            }
+        }
+        let want_depth = settings.depth && matches!(settings.mode, Mode::Mip | Mode::Minip);
+        Partial {
+            mode: settings.mode,
+            camera: *camera,
+            step,
+            value,
+            depth: want_depth.then_some(depth),
+            chord,
+        }
+    };
+    match settings.threads {
+        None => Ok(run()),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map_err(|e| Error::Limit(format!("cannot start {n} threads: {e}")))?;
+            Ok(pool.install(run))
+        }
+    }
+}

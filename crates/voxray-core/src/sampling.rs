@@ -1,0 +1,186 @@
+//! Reading the field between voxel centres: nearest and trilinear, clamp to edge.
+
+use crate::volume::{Grid, Voxel};
+
+/// Nearest-centre or trilinear interpolation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Interpolation {
+    /// The value of the nearest voxel centre (ties round up).
+    Nearest,
+    /// Trilinear interpolation between the eight surrounding centres.
+    Trilinear,
+}
+
+/// Samples a grid at continuous index positions (`f32`, x fastest).
+///
+/// Positions outside `[0, n - 1]` are clamped onto it first, which is exactly clamp-to-edge
+/// sampling, and the lower cell corner is kept at most `n - 2`, so every read stays in bounds
+/// without a branch (an axis of one voxel reads the same voxel twice).
+#[derive(Debug, Clone, Copy)]
+pub struct Sampler<'a, T> {
+    data: &'a [T],
+    offset: [f32; 3],
+    hi: [f32; 3],
+    max_cell: [f32; 3],
+    stride: [usize; 3],
+    next: [usize; 3],
+}
+
+impl<'a, T: Voxel> Sampler<'a, T> {
+    /// A sampler over `grid`.
+    pub fn new(grid: &Grid<'a, T>) -> Self {
+        Self::with_offset(grid, [0; 3])
+    }
+
+    /// A sampler over `grid` whose voxel `(0, 0, 0)` sits at index `offset` of a larger grid;
+    /// positions are given in that grid's index space.
+    ///
+    /// The offset is subtracted from each position first, exactly (an integer taken from an
+    /// `f32` below 2^24 leaves a multiple of its ulp), so a brick reads the same value at the
+    /// same global position as the whole volume does, to the bit.
+    pub fn with_offset(grid: &Grid<'a, T>, offset: [usize; 3]) -> Self {
+        let d = grid.dims();
+        let stride = [1, d[0], d[0] * d[1]];
+        Sampler {
+            data: grid.data(),
+            offset: offset.map(|o| o as f32),
+            hi: d.map(|n| (n - 1) as f32),
+            max_cell: d.map(|n| n.saturating_sub(2) as f32),
+            stride,
+            next: [0, 1, 2].map(|a| if d[a] > 1 { stride[a] } else { 0 }),
+        }
+    }
+
+    #[inline(always)]
+    fn at(&self, idx: usize) -> f32 {
+        debug_assert!(idx < self.data.len());
+        // SAFETY: every caller builds `idx` from cell corners clamped to `[0, n - 2]` (or
+        // `[0, n - 1]` for nearest) plus `next`, which is zero on one-voxel axes, so
+        // `idx <= (nx-1) + (ny-1)*nx + (nz-1)*nx*ny = len - 1`. `Grid::new` checked `len`.
+        // Exercised by `sampling::tests::edges_and_outside_clamp` and every render test.
+        unsafe { self.data.get_unchecked(idx).to_f32() }
+    }
+
+    /// The clamped lower cell corner of `p`: the voxel block that [`Self::trilinear`] reads
+    /// starts here, and [`Self::nearest`] reads this corner or the next.
+    #[inline(always)]
+    pub fn cell(&self, p: [f32; 3]) -> [usize; 3] {
+        [0, 1, 2].map(|a| {
+            (p[a] - self.offset[a])
+                .max(0.0)
+                .min(self.hi[a])
+                .floor()
+                .min(self.max_cell[a]) as usize
+        })
+    }
+
+    /// Where the grid's voxel `(0, 0, 0)` sits in the index space of positions.
+    #[inline]
+    pub fn offset(&self) -> [f32; 3] {
+        self.offset
+    }
+
+    /// `[nx, ny, nz]` less one: the largest clamped cell corner plus one voxel.
+    #[inline]
+    pub fn max_cell(&self) -> [usize; 3] {
+        self.max_cell.map(|c| c as usize)
+    }
+
+    /// Trilinear value at `p`.
+    #[inline(always)]
+    pub fn trilinear(&self, p: [f32; 3]) -> f32 {
+        let mut base = 0usize;
+        let mut f = [0f32; 3];
+        for a in 0..3 {
+            let q = (p[a] - self.offset[a]).max(0.0).min(self.hi[a]);
+            let c = q.floor().min(self.max_cell[a]);
+            f[a] = q - c;
+            base += c as usize * self.stride[a];
+        }
+        let [nx, ny, nz] = self.next;
+        let v000 = self.at(base);
+        let v100 = self.at(base + nx);
+        let v010 = self.at(base + ny);
+        let v110 = self.at(base + nx + ny);
+        let v001 = self.at(base + nz);
+        let v101 = self.at(base + nx + nz);
+        let v011 = self.at(base + ny + nz);
+        let v111 = self.at(base + nx + ny + nz);
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let x00 = lerp(v000, v100, f[0]);
+        let x10 = lerp(v010, v110, f[0]);
+        let x01 = lerp(v001, v101, f[0]);
+        let x11 = lerp(v011, v111, f[0]);
+        lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+    }
+
+    /// Value of the nearest voxel centre to `p`.
+    #[inline(always)]
+    pub fn nearest(&self, p: [f32; 3]) -> f32 {
+        let mut idx = 0usize;
+        for a in 0..3 {
+            let q = (p[a] - self.offset[a] + 0.5)
+                .floor()
+                .max(0.0)
+                .min(self.hi[a]);
+            idx += q as usize * self.stride[a];
+        }
+        self.at(idx)
+    }
+
+    /// Value at `p` by `interpolation`.
+    #[inline(always)]
+    pub fn sample(&self, p: [f32; 3], interpolation: Interpolation) -> f32 {
+        match interpolation {
+            Interpolation::Nearest => self.nearest(p),
+            Interpolation::Trilinear => self.trilinear(p),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trilinear_reproduces_a_linear_field() {
+        let dims = [4, 3, 5];
+        let f = |i: f32, j: f32, k: f32| 1.0 + 2.0 * i - 3.0 * j + 0.5 * k;
+        let mut data = Vec::new();
+        for k in 0..5 {
+            for j in 0..3 {
+                for i in 0..4 {
+                    data.push(f(i as f32, j as f32, k as f32));
+                }
+            }
+        }
+        let g = Grid::new(&data, dims).unwrap();
+        let s = Sampler::new(&g);
+        for p in [
+            [0.25, 0.5, 0.75],
+            [2.9, 1.99, 3.5],
+            [3.0, 2.0, 4.0],
+            [0.0, 0.0, 0.0],
+        ] {
+            let want = f(p[0], p[1], p[2]);
+            assert!((s.trilinear(p) - want).abs() < 1e-5, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn edges_and_outside_clamp() {
+        let data = [1u8, 2, 3, 4, 5, 6, 7, 8];
+        let g = Grid::new(&data, [2, 2, 2]).unwrap();
+        let s = Sampler::new(&g);
+        assert_eq!(s.trilinear([-0.5, -0.5, -0.5]), 1.0);
+        assert_eq!(s.trilinear([1.5, 1.5, 1.5]), 8.0);
+        assert_eq!(s.trilinear([1.0, 1.0, 1.0]), 8.0);
+        assert_eq!(s.nearest([1.49, -3.0, 0.51]), 6.0);
+        // One-voxel axes.
+        let one = [7i16];
+        let g = Grid::new(&one, [1, 1, 1]).unwrap();
+        let s = Sampler::new(&g);
+        assert_eq!(s.trilinear([0.4, -0.5, 0.5]), 7.0);
+        assert_eq!(s.nearest([0.4, -0.5, 0.5]), 7.0);
+    }
+}
