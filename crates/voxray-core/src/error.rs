@@ -30,6 +30,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// Fail with [`Error::Parameter`] unless `cond` holds.
 macro_rules! ensure_param {
     ($cond:expr, $name:expr, $($fmt:tt)+) => {
+        // `!(x > 0.0)` on purpose: it also rejects NaN.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !$cond {
             return Err($crate::error::Error::Parameter { name: $name, message: format!($($fmt)+) });
         }

@@ -18,6 +18,8 @@
 //! ```
 
 #![warn(missing_docs)]
+// Per-axis loops over `0..3` index several arrays at once; iterators would read worse.
+#![allow(clippy::needless_range_loop)]
 
 pub mod camera;
 pub mod error;

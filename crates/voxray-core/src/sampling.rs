@@ -21,7 +21,7 @@ pub struct Sampler<'a, T> {
     data: &'a [T],
     offset: [f32; 3],
     hi: [f32; 3],
-    max_cell: [f32; 3],
+    max_cell_i: [u32; 3],
     stride: [usize; 3],
     next: [usize; 3],
 }
@@ -45,7 +45,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
             data: grid.data(),
             offset: offset.map(|o| o as f32),
             hi: d.map(|n| (n - 1) as f32),
-            max_cell: d.map(|n| n.saturating_sub(2) as f32),
+            max_cell_i: d.map(|n| n.saturating_sub(2) as u32),
             stride,
             next: [0, 1, 2].map(|a| if d[a] > 1 { stride[a] } else { 0 }),
         }
@@ -66,11 +66,8 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     #[inline(always)]
     pub fn cell(&self, p: [f32; 3]) -> [usize; 3] {
         [0, 1, 2].map(|a| {
-            (p[a] - self.offset[a])
-                .max(0.0)
-                .min(self.hi[a])
-                .floor()
-                .min(self.max_cell[a]) as usize
+            let q = (p[a] - self.offset[a]).max(0.0).min(self.hi[a]);
+            to_index(q).min(self.max_cell_i[a]) as usize
         })
     }
 
@@ -83,7 +80,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// `[nx, ny, nz]` less one: the largest clamped cell corner plus one voxel.
     #[inline]
     pub fn max_cell(&self) -> [usize; 3] {
-        self.max_cell.map(|c| c as usize)
+        self.max_cell_i.map(|c| c as usize)
     }
 
     /// Trilinear value at `p`.
@@ -93,8 +90,8 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         let mut f = [0f32; 3];
         for a in 0..3 {
             let q = (p[a] - self.offset[a]).max(0.0).min(self.hi[a]);
-            let c = q.floor().min(self.max_cell[a]);
-            f[a] = q - c;
+            let c = to_index(q).min(self.max_cell_i[a]);
+            f[a] = q - c as f32;
             base += c as usize * self.stride[a];
         }
         let [nx, ny, nz] = self.next;
@@ -119,11 +116,8 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     pub fn nearest(&self, p: [f32; 3]) -> f32 {
         let mut idx = 0usize;
         for a in 0..3 {
-            let q = (p[a] - self.offset[a] + 0.5)
-                .floor()
-                .max(0.0)
-                .min(self.hi[a]);
-            idx += q as usize * self.stride[a];
+            let q = (p[a] - self.offset[a] + 0.5).max(0.0).min(self.hi[a]);
+            idx += to_index(q) as usize * self.stride[a];
         }
         self.at(idx)
     }
@@ -136,6 +130,17 @@ impl<'a, T: Voxel> Sampler<'a, T> {
             Interpolation::Trilinear => self.trilinear(p),
         }
     }
+}
+
+/// `floor(q)` for a `q` already clamped into `[0, n - 1]`.
+#[inline(always)]
+fn to_index(q: f32) -> u32 {
+    debug_assert!((0.0..=crate::volume::MAX_AXIS_VOXELS as f32).contains(&q));
+    // SAFETY: callers clamp q with `max(0.0).min(hi)`; `f32::max` returns the other operand
+    // for NaN, so q is finite, non-negative and at most `hi <= MAX_AXIS_VOXELS < u32::MAX`:
+    // the conversion is in range, and truncation equals floor for non-negative values.
+    // Exercised by every sampling and render test.
+    unsafe { q.to_int_unchecked::<u32>() }
 }
 
 #[cfg(test)]

@@ -1,1 +1,152 @@
+//! The PyO3 layer of voxray: numpy arrays in and out, the GIL released around every core call,
+//! and core errors turned into Python exceptions (in [`errors`], nowhere else).
+//!
+//! Argument normalisation and documentation live in the Python package (`python/voxray`); this
+//! crate only converts.
 
+mod convert;
+mod errors;
+
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyReadonlyArray3, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use voxray_core::{AnyVolume, Geometry, Grid, Volume};
+
+use crate::convert::{CameraArgs, SettingsArgs};
+use crate::errors::{core_error, detach_catching};
+
+/// Borrowed voxels of one of the supported numpy dtypes.
+enum Voxels<'py> {
+    U8(PyReadonlyArray3<'py, u8>),
+    U16(PyReadonlyArray3<'py, u16>),
+    I16(PyReadonlyArray3<'py, i16>),
+    F32(PyReadonlyArray3<'py, f32>),
+}
+
+impl<'py> Voxels<'py> {
+    fn extract(data: &Bound<'py, PyAny>) -> PyResult<Self> {
+        if let Ok(a) = data.extract::<PyReadonlyArray3<u8>>() {
+            return Ok(Voxels::U8(a));
+        }
+        if let Ok(a) = data.extract::<PyReadonlyArray3<u16>>() {
+            return Ok(Voxels::U16(a));
+        }
+        if let Ok(a) = data.extract::<PyReadonlyArray3<i16>>() {
+            return Ok(Voxels::I16(a));
+        }
+        if let Ok(a) = data.extract::<PyReadonlyArray3<f32>>() {
+            return Ok(Voxels::F32(a));
+        }
+        Err(errors::parameter_error(
+            data.py(),
+            "volume",
+            "must be a 3D numpy array of uint8, uint16, int16 or float32",
+        ))
+    }
+}
+
+/// A typed slice and its `[nx, ny, nz]`, or an error when the array is not C-contiguous.
+fn slice_of<'a, T: numpy::Element>(
+    py: Python<'_>,
+    a: &'a PyReadonlyArray3<'_, T>,
+) -> PyResult<(&'a [T], [usize; 3])> {
+    let s = a.shape();
+    let dims = [s[2], s[1], s[0]];
+    let data = a
+        .as_slice()
+        .map_err(|_| errors::parameter_error(py, "volume", "must be C-contiguous"))?;
+    Ok((data, dims))
+}
+
+/// Render a projection. `spacing` and `origin` in world (x, y, z) order, `direction` as three
+/// columns; `camera` and `settings` are dicts (see `convert.rs`). Returns a dict.
+#[pyfunction]
+fn render<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    camera: CameraArgs,
+    settings: SettingsArgs,
+) -> PyResult<Bound<'py, PyDict>> {
+    let camera = camera.to_core().map_err(|e| core_error(py, e))?;
+    let settings = settings.to_core().map_err(|e| core_error(py, e))?;
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr, $variant:ident) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                let volume = AnyVolume::$variant(Volume::new(grid, geometry));
+                voxray_core::render(&volume, &camera, &settings)
+            })?
+        }};
+    }
+    let image = match &voxels {
+        Voxels::U8(a) => run!(a, U8),
+        Voxels::U16(a) => run!(a, U16),
+        Voxels::I16(a) => run!(a, I16),
+        Voxels::F32(a) => run!(a, F32),
+    };
+    let (h, w) = (image.height, image.width);
+    let shape_err = |_| errors::internal_error(py, "image buffer has the wrong size");
+    let out = PyDict::new(py);
+    out.set_item(
+        "values",
+        Array2::from_shape_vec((h, w), image.values)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    out.set_item(
+        "hit",
+        Array2::from_shape_vec((h, w), image.hit)
+            .map_err(shape_err)?
+            .into_pyarray(py),
+    )?;
+    match image.depth {
+        Some(d) => out.set_item(
+            "depth",
+            Array2::from_shape_vec((h, w), d)
+                .map_err(shape_err)?
+                .into_pyarray(py),
+        )?,
+        None => out.set_item("depth", py.None())?,
+    }
+    out.set_item("step", image.step)?;
+    let c = image.camera;
+    let cam = PyDict::new(py);
+    cam.set_item("perspective", c.perspective)?;
+    cam.set_item("right", c.right.to_array())?;
+    cam.set_item("up", c.up.to_array())?;
+    cam.set_item("forward", c.forward.to_array())?;
+    cam.set_item("eye", c.eye.to_array())?;
+    cam.set_item("pixel", c.pixel)?;
+    out.set_item("camera", cam)?;
+    Ok(out)
+}
+
+/// Check a geometry without rendering (raises the same errors `render` would).
+#[pyfunction]
+fn check_geometry(
+    py: Python<'_>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+) -> PyResult<()> {
+    Geometry::new(spacing, origin, direction)
+        .map(|_| ())
+        .map_err(|e| core_error(py, e))
+}
+
+/// The compiled core of voxray.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -11,7 +11,7 @@
 //! would.
 
 pub mod brick;
-pub mod projection;
+mod projection;
 pub mod tiles;
 
 use crate::camera::{Camera, ResolvedCamera};

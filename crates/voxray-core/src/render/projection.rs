@@ -24,6 +24,8 @@ pub(crate) struct Span {
     pub step: f64,
     pub t_in: f64,
     pub t_out: f64,
+    /// Bound on the rounding error of sample positions, index units.
+    pub margin: f32,
 }
 
 impl Span {
@@ -104,59 +106,76 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         }
     }
 
-    /// The brick holding sample position `p`, as `(linear id, brick coordinates)`.
-    #[inline(always)]
-    fn brick_of(&self, mm: &MinMaxGrid, p: [f32; 3]) -> (usize, [usize; 3]) {
-        let b = self.sampler.cell(p).map(|c| c >> BRICK_SHIFT);
-        ((b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0], b)
-    }
-
-    /// The next sample to look at after deciding to skip brick `b` at sample `j`.
+    /// The brick of sample `j` and the first sample after it that may lie outside that brick
+    /// (always past `j`, at most `j1`).
     ///
-    /// Steps to one sample before the computed exit, so rounding can never skip a sample that
-    /// lies in the next brick; that one sample is then checked as usual.
+    /// The exit is computed against the brick's faces pulled in by `span.margin`, a bound on
+    /// the rounding of sample positions, so a sample counted as this brick's really lies in it.
     #[inline]
-    fn skip_brick(&self, span: &Span, j: i64, b: [usize; 3]) -> i64 {
-        let mut exit = f32::INFINITY;
+    fn brick_segment(&self, mm: &MinMaxGrid, span: &Span, j: i64) -> (usize, i64) {
+        let c = self.sampler.cell(span.pos(j));
+        let b = c.map(|c| c >> BRICK_SHIFT);
+        let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
         let offset = self.sampler.offset();
+        let mut exit = f32::INFINITY;
         for a in 0..3 {
             let d = span.delta[a];
             let bound = if d > 0.0 && b[a] < self.last_brick[a] {
-                ((b[a] + 1) << BRICK_SHIFT) as f32
+                ((b[a] + 1) << BRICK_SHIFT) as f32 - span.margin
             } else if d < 0.0 && b[a] > 0 {
-                (b[a] << BRICK_SHIFT) as f32
+                (b[a] << BRICK_SHIFT) as f32 + span.margin
             } else {
                 continue;
             };
             exit = exit.min((bound + offset[a] - span.a[a]) / d);
         }
-        if exit.is_finite() {
-            (exit.ceil() as i64 - 1).max(j + 1)
+        if exit < span.j1 as f32 {
+            // ceil(exit), exit >= 0 here since sample j lies inside the brick.
+            let t = exit.max(0.0) as i64;
+            let next = if (t as f32) < exit { t + 1 } else { t };
+            (id, next.max(j + 1).min(span.j1))
         } else {
-            span.j1
+            (id, span.j1)
         }
+    }
+
+    /// Sum of samples `[j, end)`.
+    #[inline(always)]
+    fn sum_range(&self, span: &Span, j: i64, end: i64) -> f64 {
+        let mut sum = 0.0f64;
+        match self.interpolation {
+            Interpolation::Trilinear => {
+                for j in j..end {
+                    sum += self.sampler.trilinear(span.pos(j)) as f64;
+                }
+            }
+            Interpolation::Nearest => {
+                for j in j..end {
+                    sum += self.sampler.nearest(span.pos(j)) as f64;
+                }
+            }
+        }
+        sum
     }
 
     fn line_integral(&self, span: &Span) -> f64 {
         let s = self.sampler;
-        let mut sum = 0.0f64;
-        let mut j = span.j0;
-        let mut current = (usize::MAX, false);
-        while j < span.j1 {
-            let p = span.pos(j);
-            if let Some(mm) = self.minmax {
-                let (id, b) = self.brick_of(mm, p);
-                if id != current.0 {
-                    current = (id, mm.ranges[id] == (0.0, 0.0));
+        let sum = match self.minmax {
+            None => self.sum_range(span, span.j0, span.j1),
+            Some(mm) => {
+                let mut sum = 0.0;
+                let mut j = span.j0;
+                while j < span.j1 {
+                    let (id, next) = self.brick_segment(mm, span, j);
+                    // Adding the zeros of an all-zero brick changes no sum.
+                    if mm.ranges[id] != (0.0, 0.0) {
+                        sum += self.sum_range(span, j, next);
+                    }
+                    j = next;
                 }
-                if current.1 {
-                    j = self.skip_brick(span, j, b);
-                    continue;
-                }
+                sum
             }
-            sum += s.sample(p, self.interpolation) as f64;
-            j += 1;
-        }
+        };
         let mut value = sum * span.step;
         // The end samples stand for the pieces of ray up to the box faces.
         let ends: &[i64] = if span.n == 1 { &[0] } else { &[0, span.n - 1] };
@@ -169,44 +188,58 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         value
     }
 
+    /// Fold samples `[j, end)` into `(best, best_j)`; true once nothing can beat `best`.
+    #[inline(always)]
+    fn extreme_range<const MAX: bool>(&self, span: &Span, j: i64, end: i64, best: &mut (f32, i64)) {
+        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
+        match self.interpolation {
+            Interpolation::Trilinear => {
+                for j in j..end {
+                    let v = self.sampler.trilinear(span.pos(j));
+                    if better(v, best.0) {
+                        *best = (v, j);
+                    }
+                }
+            }
+            Interpolation::Nearest => {
+                for j in j..end {
+                    let v = self.sampler.nearest(span.pos(j));
+                    if better(v, best.0) {
+                        *best = (v, j);
+                    }
+                }
+            }
+        }
+    }
+
     /// MIP (`MAX`) or MinIP: the extreme over owned samples and where it first occurs.
     fn extreme<const MAX: bool>(&self, span: &Span) -> (f64, f32) {
-        let s = self.sampler;
-        let better = |v: f32, best: f32| if MAX { v > best } else { v < best };
-        let mut best = if MAX {
-            f32::NEG_INFINITY
-        } else {
-            f32::INFINITY
-        };
-        let mut best_j = -1i64;
-        let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
-        let mut current = (usize::MAX, 0.0f32);
-        let mut j = span.j0;
-        while j < span.j1 {
-            let p = span.pos(j);
-            if let Some(mm) = self.minmax {
-                let (id, b) = self.brick_of(mm, p);
-                if id != current.0 {
+        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
+        let mut best = (
+            if MAX {
+                f32::NEG_INFINITY
+            } else {
+                f32::INFINITY
+            },
+            -1i64,
+        );
+        match self.minmax {
+            None => self.extreme_range::<MAX>(span, span.j0, span.j1, &mut best),
+            Some(mm) => {
+                let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
+                let mut j = span.j0;
+                while j < span.j1 && better(stop_at, best.0) {
+                    let (id, next) = self.brick_segment(mm, span, j);
                     let r = mm.ranges[id];
-                    current = (id, if MAX { r.1 } else { r.0 });
-                }
-                // Nothing in this brick can be strictly better than what we hold.
-                if !better(current.1, best) {
-                    j = self.skip_brick(span, j, b);
-                    continue;
-                }
-            }
-            let v = s.sample(p, self.interpolation);
-            if better(v, best) {
-                best = v;
-                best_j = j;
-                if self.minmax.is_some() && !better(stop_at, best) {
-                    break;
+                    // Skip unless something in this brick could be strictly better.
+                    if better(if MAX { r.1 } else { r.0 }, best.0) {
+                        self.extreme_range::<MAX>(span, j, next, &mut best);
+                    }
+                    j = next;
                 }
             }
-            j += 1;
         }
-        if best_j < 0 {
+        if best.1 < 0 {
             (
                 if MAX {
                     f64::NEG_INFINITY
@@ -216,7 +249,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 f32::NAN,
             )
         } else {
-            (best as f64, span.t(best_j) as f32)
+            (best.0 as f64, span.t(best.1) as f32)
         }
     }
 }

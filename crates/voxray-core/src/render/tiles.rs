@@ -82,20 +82,25 @@ impl Setup {
             p.as_vec3().to_array()
         };
         let delta = (DVec3::from_array(d) * step).as_vec3().to_array();
-        Some((
-            Span {
-                a: at(t0),
-                delta,
-                j0,
-                j1,
-                n,
-                t0,
-                step,
-                t_in,
-                t_out,
-            },
-            chord,
-        ))
+        let a = at(t0);
+        // Positions a + j * delta are rounded in f32: a few ulps of the largest coordinate.
+        let reach = (0..3)
+            .map(|i| a[i].abs().max((a[i] + n as f32 * delta[i]).abs()))
+            .fold(1.0, f32::max);
+        let margin = 8.0 * f32::EPSILON * reach;
+        let span = Span {
+            a,
+            delta,
+            j0,
+            j1,
+            n,
+            t0,
+            step,
+            t_in,
+            t_out,
+            margin,
+        };
+        Some((span, chord))
     }
 }
 

@@ -1,0 +1,102 @@
+//! Python dicts and strings into core types: the one place where string options become enums.
+//! The Python package has already validated types and names; the core validates values.
+
+use pyo3::prelude::*;
+
+use voxray_core::{Camera, Error, Interpolation, Mode, Orientation, Projection, RenderSettings};
+
+/// The camera as the Python package passes it.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct CameraArgs {
+    projection: String,
+    fov: f64,
+    orientation: String,
+    angles: [f64; 3],
+    eye: [f64; 3],
+    target: Option<[f64; 3]>,
+    up: [f64; 3],
+    width: usize,
+    height: usize,
+    zoom: f64,
+    view_width: Option<f64>,
+}
+
+impl CameraArgs {
+    pub fn to_core(&self) -> voxray_core::Result<Camera> {
+        let projection = match self.projection.as_str() {
+            "orthographic" => Projection::Orthographic,
+            "perspective" => Projection::Perspective { fov_deg: self.fov },
+            other => return Err(choice("projection", "orthographic, perspective", other)),
+        };
+        let [a, b, c] = self.angles;
+        let orientation = match self.orientation.as_str() {
+            "orbit" => Orientation::Orbit {
+                azimuth: a,
+                elevation: b,
+                roll: c,
+            },
+            "rotations" => Orientation::Rotations { x: a, y: b, z: c },
+            "look_at" => Orientation::LookAt {
+                eye: self.eye,
+                target: self.target.unwrap_or([0.0; 3]),
+                up: self.up,
+            },
+            other => return Err(choice("orientation", "orbit, rotations, look_at", other)),
+        };
+        let camera = Camera {
+            projection,
+            orientation,
+            width: self.width,
+            height: self.height,
+            zoom: self.zoom,
+            view_width: self.view_width,
+            target: self.target,
+        };
+        camera.validate()?;
+        Ok(camera)
+    }
+}
+
+/// Render settings as the Python package passes them.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct SettingsArgs {
+    mode: String,
+    interpolation: String,
+    step: Option<f64>,
+    jitter: Option<u64>,
+    background: f32,
+    depth: bool,
+    skipping: bool,
+    threads: Option<usize>,
+}
+
+impl SettingsArgs {
+    pub fn to_core(&self) -> voxray_core::Result<RenderSettings> {
+        let interpolation = match self.interpolation.as_str() {
+            "nearest" => Interpolation::Nearest,
+            "trilinear" => Interpolation::Trilinear,
+            other => return Err(choice("interpolation", "nearest, trilinear", other)),
+        };
+        let settings = RenderSettings {
+            mode: Mode::parse(&self.mode)?,
+            interpolation,
+            step: self.step,
+            jitter_seed: self.jitter,
+            background: self.background,
+            depth: self.depth,
+            skipping: self.skipping,
+            threads: self.threads,
+        };
+        settings.validate()?;
+        Ok(settings)
+    }
+}
+
+fn choice(name: &'static str, allowed: &str, got: &str) -> Error {
+    Error::Parameter {
+        name,
+        message: format!("must be one of {allowed}, got {got:?}"),
+    }
+}

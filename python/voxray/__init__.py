@@ -1,0 +1,38 @@
+"""voxray: volume visualization on CPU cores.
+
+Quick start
+-----------
+>>> import voxray
+>>> vol = voxray.load("sample:shepp-logan")
+>>> img = voxray.render(vol, "mip", camera=voxray.Camera(azimuth=30, elevation=20), size=128)
+>>> img.values.shape
+(128, 128)
+
+Arrays are indexed ``[z, y, x]``; world coordinates are ``(x, y, z)``. See
+``docs/conventions.md`` for the camera and sampling conventions.
+"""
+
+from voxray import phantoms
+from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, VoxrayError
+from voxray.camera import Camera
+from voxray.image import Image
+from voxray.io import load
+from voxray.render import MODES, render
+from voxray.volume import Volume
+
+__all__ = [
+    "Camera",
+    "Image",
+    "LimitError",
+    "MODES",
+    "ParameterError",
+    "ReadError",
+    "Volume",
+    "VolumeError",
+    "VoxrayError",
+    "load",
+    "phantoms",
+    "render",
+]
+
+__version__ = "0.1.0"

@@ -1,0 +1,190 @@
+"""Cameras: how a volume is seen.
+
+Conventions
+-----------
+The image has rows top to bottom and columns left to right; pixel ``(row, col)`` is sampled at
+its centre. At azimuth, elevation and roll zero the camera looks along world ``+z`` with ``+x``
+to the right and ``+y`` downward, so an orthographic MIP of an isotropic ``[z, y, x]`` array
+looks like ``array.max(axis=0)``. Azimuth turns the camera about its up axis (positive moves
+the eye toward the right; 90 looks from ``+x``), elevation then tilts it (positive moves the
+eye up; -90 looks from ``+y``), roll last turns the picture counterclockwise. ``rotations``
+instead turn the volume about the world x, then y, then z axis. ``look_at`` gives the eye,
+target and up vector in world coordinates. The full pixel-to-ray mapping is in
+``docs/conventions.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+from voxray._errors import ParameterError
+
+__all__ = ["Camera", "PROJECTIONS"]
+
+#: Allowed values of ``Camera.projection``.
+PROJECTIONS = ("orthographic", "perspective")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A camera for :func:`voxray.render`.
+
+    Parameters
+    ----------
+    azimuth, elevation, roll : float
+        Orbit angles in degrees (used when ``rotations`` and ``eye`` are None).
+    rotations : (3,) sequence of float, optional
+        Turn the volume about world x, then y, then z, in degrees, instead of orbiting.
+    eye, target, up : (3,) sequence of float, optional
+        Look-at camera in world ``(x, y, z)``; ``eye`` switches it on. ``target`` alone moves
+        the point an orbit camera looks at (default: the centre of the volume's box).
+    projection : {"orthographic", "perspective"}
+        Parallel rays (as in classic X-ray and MIP renderers) or rays through one eye.
+    fov : float
+        Vertical field of view of a perspective camera, in degrees.
+    zoom : float
+        Magnification; 2 shows half as much.
+    view_width : float, optional
+        World units across the image (at the target for perspective). By default the
+        volume's box fills the view.
+
+    Examples
+    --------
+    >>> from voxray import Camera
+    >>> Camera(azimuth=30, elevation=20).azimuth
+    30.0
+    >>> Camera.look_at(eye=(0, 0, 500), target=(0, 0, 0), up=(0, 1, 0)).projection
+    'orthographic'
+    """
+
+    azimuth: float = 0.0
+    elevation: float = 0.0
+    roll: float = 0.0
+    rotations: tuple[float, float, float] | None = None
+    eye: tuple[float, float, float] | None = None
+    target: tuple[float, float, float] | None = None
+    up: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    projection: str = "orthographic"
+    fov: float = 30.0
+    zoom: float = 1.0
+    view_width: float | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        for name in ("azimuth", "elevation", "roll", "fov", "zoom"):
+            object.__setattr__(self, name, _finite(name, getattr(self, name)))
+        if self.projection not in PROJECTIONS:
+            raise ParameterError(
+                f"invalid parameter `projection`: must be one of {', '.join(PROJECTIONS)}, "
+                f"got {self.projection!r}"
+            )
+        if self.zoom <= 0:
+            raise ParameterError(f"invalid parameter `zoom`: must be positive, got {self.zoom}")
+        if not 0 < self.fov < 180:
+            raise ParameterError(f"invalid parameter `fov`: must be in (0, 180) degrees, got {self.fov}")
+        if self.view_width is not None:
+            vw = _finite("view_width", self.view_width)
+            if vw <= 0:
+                raise ParameterError(f"invalid parameter `view_width`: must be positive, got {vw}")
+            object.__setattr__(self, "view_width", vw)
+        for name in ("rotations", "eye", "target", "up"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _vec3(name, value))
+
+    @classmethod
+    def orbit(cls, azimuth: float = 0.0, elevation: float = 0.0, roll: float = 0.0, **kw) -> "Camera":
+        """An orbit camera; see :class:`Camera` for the angle conventions.
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> Camera.orbit(90).azimuth  # looks from +x
+        90.0
+        """
+        return cls(azimuth=azimuth, elevation=elevation, roll=roll, **kw)
+
+    @classmethod
+    def rotated(cls, x: float = 0.0, y: float = 0.0, z: float = 0.0, **kw) -> "Camera":
+        """The volume turned about world x, then y, then z (degrees), seen from orbit zero.
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> Camera.rotated(x=90).rotations
+        (90.0, 0.0, 0.0)
+        """
+        return cls(rotations=(x, y, z), **kw)
+
+    @classmethod
+    def look_at(
+        cls,
+        eye: Sequence[float],
+        target: Sequence[float],
+        up: Sequence[float] = (0.0, -1.0, 0.0),
+        **kw,
+    ) -> "Camera":
+        """A camera at ``eye`` looking at ``target`` with ``up`` showing upward (world x, y, z).
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> Camera.look_at((100, 0, 0), (0, 0, 0), (0, 0, 1)).eye
+        (100.0, 0.0, 0.0)
+        """
+        return cls(eye=tuple(eye), target=tuple(target), up=tuple(up), **kw)  # type: ignore[arg-type]
+
+    def replace(self, **changes) -> "Camera":
+        """A copy with some fields changed.
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> Camera().replace(zoom=2).zoom
+        2.0
+        """
+        return replace(self, **changes)
+
+    def _core_args(self, width: int, height: int) -> dict:
+        if self.eye is not None:
+            orientation, angles = "look_at", (0.0, 0.0, 0.0)
+            if self.target is None:
+                raise ParameterError("invalid parameter `target`: a look-at camera needs a target")
+        elif self.rotations is not None:
+            orientation, angles = "rotations", self.rotations
+        else:
+            orientation, angles = "orbit", (self.azimuth, self.elevation, self.roll)
+        return {
+            "projection": self.projection,
+            "fov": self.fov,
+            "orientation": orientation,
+            "angles": tuple(angles),
+            "eye": self.eye or (0.0, 0.0, 0.0),
+            "target": self.target,
+            "up": self.up,
+            "width": width,
+            "height": height,
+            "zoom": self.zoom,
+            "view_width": self.view_width,
+        }
+
+
+def _finite(name: str, value: object) -> float:
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `{name}`: must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise ParameterError(f"invalid parameter `{name}`: must be finite, got {v}")
+    return v
+
+
+def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `{name}`: must be three numbers, got {value!r}") from None
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise ParameterError(f"invalid parameter `{name}`: must be three finite numbers, got {value!r}")
+    return vals  # type: ignore[return-value]

@@ -1,0 +1,259 @@
+"""The ``voxray`` command: render, info, demo.
+
+Every failure prints one line ``voxray: error: ...`` and exits with status 2 (bad usage or
+input) or 1 (anything else); ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are the one-line ``voxray: error: ...``."""
+
+    def error(self, message: str):  # type: ignore[override]
+        sys.stderr.write(f"voxray: error: {message}\n")
+        raise SystemExit(2)
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise _UsageError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n:
+        raise _UsageError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    return vals
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        if "x" in text.lower():
+            w, h = text.lower().split("x")
+            return int(w), int(h)
+        return int(text), int(text)
+    except ValueError:
+        raise _UsageError(f"--size must be N or WxH, got {text!r}") from None
+
+
+def _add_camera_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera")
+    g.add_argument("--azimuth", type=float, default=0.0, help="degrees about the view's up axis; 90 looks from +x (default 0)")
+    g.add_argument("--elevation", type=float, default=0.0, help="degrees; positive moves the eye up, -90 looks from +y (default 0)")
+    g.add_argument("--roll", type=float, default=0.0, help="degrees; positive turns the picture counterclockwise (default 0)")
+    g.add_argument("--rotate", metavar="X,Y,Z", help="turn the volume about world x, then y, then z (degrees) instead of orbiting")
+    g.add_argument("--eye", metavar="X,Y,Z", help="look-at camera: eye position in world coordinates (needs --target)")
+    g.add_argument("--target", metavar="X,Y,Z", help="point looked at (default: the volume's centre)")
+    g.add_argument("--up", metavar="X,Y,Z", default="0,-1,0", help="look-at camera: world direction shown upward (default 0,-1,0)")
+    g.add_argument("--perspective", action="store_true", help="perspective projection (default orthographic)")
+    g.add_argument("--fov", type=float, default=30.0, help="perspective vertical field of view, degrees (default 30)")
+    g.add_argument("--zoom", type=float, default=1.0, help="magnification (default 1: the volume fills the view)")
+    g.add_argument("--view-width", type=float, help="world units across the image (fixes the pixel size)")
+
+
+def _camera(args):
+    from voxray import Camera
+
+    kw = dict(
+        projection="perspective" if args.perspective else "orthographic",
+        fov=args.fov,
+        zoom=args.zoom,
+        view_width=args.view_width,
+        target=_floats(args.target, 3, "--target") if args.target else None,
+    )
+    if args.eye:
+        if not args.target:
+            raise _UsageError("--eye needs --target")
+        return Camera(eye=_floats(args.eye, 3, "--eye"), up=_floats(args.up, 3, "--up"), **kw)
+    if args.rotate:
+        return Camera(rotations=_floats(args.rotate, 3, "--rotate"), **kw)
+    return Camera(azimuth=args.azimuth, elevation=args.elevation, roll=args.roll, **kw)
+
+
+def _cmd_render(args) -> int:
+    import voxray
+
+    out = Path(args.output)
+    cam = _camera(args)
+    vol = voxray.load(args.input, max_voxels=args.max_voxels)
+    if (args.window is None) != (args.level is None):
+        raise _UsageError("--window and --level go together")
+    t0 = time.perf_counter()
+    img = voxray.render(
+        vol,
+        args.mode,
+        camera=cam,
+        size=_size(args.size),
+        step=args.step,
+        interpolation=args.interpolation,
+        depth=args.depth is not None,
+        background=args.background,
+        jitter=args.jitter,
+        threads=args.threads,
+    )
+    dt = time.perf_counter() - t0
+    img.save(out, window=args.window, level=args.level)
+    if args.depth is not None:
+        from voxray.image import save_array
+
+        save_array(args.depth, img.depth)
+    h, w = img.shape
+    if not args.quiet:
+        print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
+        if args.depth is not None:
+            print(f"wrote {args.depth} (depth)")
+    return 0
+
+
+def _cmd_info(args) -> int:
+    import numpy as np
+
+    import voxray
+
+    vol = voxray.load(args.input, max_voxels=args.max_voxels)
+    lo, hi = vol.value_range()
+    kind = "built-in sample" if str(args.input).startswith("sample:") else _format_name(args.input)
+    print(f"input:       {args.input}")
+    print(f"format:      {kind}")
+    print(f"shape:       {vol.shape} (z, y, x); dims {vol.dims} (x, y, z)")
+    print(f"dtype:       {vol.dtype}")
+    print("spacing:     (" + ", ".join(f"{s:g}" for s in vol.spacing) + ") (z, y, x)")
+    print("origin:      (" + ", ".join(f"{s:g}" for s in vol.origin) + ") world (x, y, z)")
+    print("direction:   " + "; ".join("(" + ", ".join(f"{v:.4g}" for v in col) + ")" for col in vol.direction.T) + " (columns i, j, k)")
+    print(f"orientation: {vol.orientation_code()}")
+    print("extent:      (" + ", ".join(f"{s:g}" for s in vol.extent) + ") world units (z, y, x)")
+    print(f"values:      {lo:g} .. {hi:g}")
+    print(f"memory:      {vol.nbytes / 2**20:.1f} MiB")
+    if np.isfinite(lo) and np.isfinite(hi):
+        counts, edges = np.histogram(vol.data, bins=8, range=(lo, hi if hi > lo else lo + 1))
+        peak = counts.max() or 1
+        print("histogram:")
+        for c, a, b in zip(counts, edges[:-1], edges[1:]):
+            print(f"  {a:>10.4g} .. {b:<10.4g} {c:>12d} {'#' * int(round(30 * c / peak))}")
+    return 0
+
+
+def _format_name(path: str) -> str:
+    name = str(path).lower()
+    if name.endswith((".nii", ".nii.gz")):
+        return "NIfTI"
+    if name.endswith(".npy"):
+        return "numpy .npy"
+    return "unknown"
+
+
+def _cmd_demo(args) -> int:
+    import voxray
+    from voxray.phantoms import SAMPLES
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    size = _size(args.size)
+    views = {"front": voxray.Camera(), "oblique": voxray.Camera(azimuth=30, elevation=20)}
+    written = []
+    t0 = time.perf_counter()
+    for name in SAMPLES:
+        vol = voxray.load(f"sample:{name}")
+        for mode in voxray.MODES:
+            for view, cam in views.items():
+                img = voxray.render(vol, mode, camera=cam, size=size, threads=args.threads)
+                path = img.save(out / f"{name}-{mode}-{view}.png")
+                written.append(path)
+                if not args.quiet:
+                    print(f"wrote {path}")
+    if not args.quiet:
+        print(f"{len(written)} images of {len(SAMPLES)} samples in {len(voxray.MODES)} modes in "
+              f"{time.perf_counter() - t0:.1f} s, in {out}/")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    from voxray.io import DEFAULT_MAX_VOXELS
+    from voxray.render import INTERPOLATIONS, MODES
+
+    p = _Parser(
+        prog="voxray",
+        description="Volume visualization on CPU cores. Inputs: NIfTI (.nii, .nii.gz), .npy, or sample:NAME "
+        "(ball, ellipsoid, shepp-logan, marschner-lobb, orientation).",
+    )
+    p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    r = sub.add_parser("render", help="render a projection to an image file",
+                       description="Ray-cast a projection. PNG gets 8 bits (window/level or the image's range); "
+                       ".npy and .tif keep the raw float32 values.")
+    r.add_argument("input", help="volume file or sample:NAME")
+    r.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
+    r.add_argument("--mode", default="mip", choices=MODES, help="what each ray computes (default mip)")
+    r.add_argument("--size", default="512", help="image size N or WxH in pixels (default 512)")
+    r.add_argument("--step", type=float, help="sample distance in world units (default: half the smallest spacing)")
+    r.add_argument("--interpolation", default="trilinear", choices=INTERPOLATIONS, help="default trilinear")
+    r.add_argument("--window", type=float, help="PNG window width (with --level)")
+    r.add_argument("--level", type=float, help="PNG window centre (with --window)")
+    r.add_argument("--depth", metavar="FILE", help="also write the depth of the extreme (mip, minip) to FILE (.npy, .tif)")
+    r.add_argument("--background", type=float, default=0.0, help="value where rays miss (default 0)")
+    r.add_argument("--jitter", type=int, metavar="SEED", help="seeded per-pixel jitter of sample positions")
+    r.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    r.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
+    r.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_camera_args(r)
+    r.set_defaults(func=_cmd_render)
+
+    i = sub.add_parser("info", help="describe a volume", description="Print shape, type, geometry and values of a volume.")
+    i.add_argument("input", help="volume file or sample:NAME")
+    i.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
+    i.set_defaults(func=_cmd_info)
+
+    d = sub.add_parser("demo", help="render every built-in sample in every mode",
+                       description="Render the built-in phantoms in every mode from two views into a folder.")
+    d.add_argument("-o", "--output", default="voxray-demo", help="folder to write into (default ./voxray-demo)")
+    d.add_argument("--size", default="256", help="image size (default 256)")
+    d.add_argument("--threads", type=int, help="worker threads")
+    d.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    d.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``voxray`` command line; returns the exit status.
+
+    Examples
+    --------
+    >>> from voxray.cli import main
+    >>> main(["info", "sample:ball"])  # doctest: +ELLIPSIS
+    input:       sample:ball
+    ...
+    0
+    """
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        sys.stderr.write("voxray: error: interrupted\n")
+        return 130
+    except Exception as e:  # one line for the user; the traceback only with --debug
+        if args.debug:
+            raise
+        from voxray._errors import VoxrayError
+
+        code = 2 if isinstance(e, (VoxrayError, ValueError, _UsageError, OSError)) else 1
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        sys.stderr.write(f"voxray: error: {msg}\n")
+        return code
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

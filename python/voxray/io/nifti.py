@@ -1,0 +1,69 @@
+"""NIfTI-1 and NIfTI-2 through nibabel: scaling applied, the affine turned into geometry."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from voxray._errors import ReadError, VolumeError
+from voxray.io.load import check_voxel_count
+from voxray.volume import Volume
+
+__all__ = ["read_nifti", "geometry_from_affine"]
+
+
+def geometry_from_affine(affine: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, ...], np.ndarray]:
+    """Spacing ``(x, y, z)``, origin and direction (unit columns) of a 4x4 index-to-world affine.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from voxray.io.nifti import geometry_from_affine
+    >>> sp, org, d = geometry_from_affine(np.diag([2.0, 3.0, 4.0, 1.0]))
+    >>> sp
+    (2.0, 3.0, 4.0)
+    """
+    lin = np.asarray(affine, dtype=np.float64)[:3, :3]
+    spacing = np.linalg.norm(lin, axis=0)
+    direction = lin / np.where(spacing > 0, spacing, 1.0)
+    origin = tuple(float(v) for v in np.asarray(affine, dtype=np.float64)[:3, 3])
+    return tuple(float(s) for s in spacing), origin, direction  # type: ignore[return-value]
+
+
+def read_nifti(path: Path, *, max_voxels: int) -> Volume:
+    """Read a NIfTI file: values with scl_slope / scl_inter applied, world geometry (RAS+).
+
+    Stored integers come back unchanged when the file has no scaling; a scale factor gives
+    float32 physical values. The data is transposed to ``[z, y, x]`` without a copy.
+    """
+    import nibabel as nib
+
+    name = str(path)
+    try:
+        img = nib.load(name)
+    except Exception as e:  # nibabel raises many types for broken files
+        raise ReadError(f"cannot read {name!r}: not a readable NIfTI file ({e})") from None
+    if not isinstance(img, (nib.Nifti1Image, nib.Nifti2Image)):
+        raise ReadError(f"cannot read {name!r}: not a NIfTI image ({type(img).__name__})")
+    shape = tuple(int(n) for n in img.shape)
+    if len(shape) > 3 and all(n == 1 for n in shape[3:]):
+        shape = shape[:3]
+    if len(shape) != 3:
+        raise ReadError(f"cannot read {name!r}: need a 3D image, found shape {tuple(img.shape)}")
+    check_voxel_count(name, shape, max_voxels)
+    try:
+        slope, inter = img.dataobj.slope, img.dataobj.inter
+        raw = np.asanyarray(img.dataobj)
+    except Exception as e:
+        raise ReadError(f"cannot read {name!r}: the voxel data is damaged or truncated ({e})") from None
+    raw = raw.reshape(shape, order="A")
+    scaled = not (slope in (1, None) and inter in (0, None))
+    data = raw.astype(np.float32, copy=False) if scaled else raw
+    affine = img.affine if img.affine is not None else np.eye(4)
+    sp, origin, direction = geometry_from_affine(affine)
+    # nibabel indexes [i, j, k] (x fastest on disk): the transpose is [k, j, i] = [z, y, x].
+    try:
+        return Volume(data.T, spacing=sp[::-1], origin=origin, direction=direction, name=path.name)
+    except VolumeError as e:
+        raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None

@@ -1,0 +1,197 @@
+"""The Volume: a 3D scalar grid with its placement in world space."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from voxray._errors import VolumeError
+
+__all__ = ["Volume", "SUPPORTED_DTYPES"]
+
+#: dtypes the core reads directly, without a copy when the array is C-contiguous.
+SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.int16), np.dtype(np.float32))
+
+
+def _convert(data: np.ndarray) -> np.ndarray:
+    """Bring ``data`` to a supported dtype by the documented rule (see :class:`Volume`)."""
+    dt = data.dtype
+    if dt in SUPPORTED_DTYPES:
+        return data
+    if dt == np.bool_:
+        return data.astype(np.uint8)
+    if dt == np.int8:
+        return data.astype(np.int16)
+    if np.issubdtype(dt, np.integer):
+        if data.size:
+            lo, hi = int(data.min()), int(data.max())
+            if 0 <= lo and hi <= np.iinfo(np.uint16).max:
+                return data.astype(np.uint16)
+            if np.iinfo(np.int16).min <= lo and hi <= np.iinfo(np.int16).max:
+                return data.astype(np.int16)
+        return data.astype(np.float32)
+    if np.issubdtype(dt, np.floating):
+        return data.astype(np.float32)
+    raise VolumeError(f"volume dtype {dt} is not supported (use an integer or float array)")
+
+
+class Volume:
+    """A 3D scalar grid placed in world space.
+
+    Parameters
+    ----------
+    data : (Z, Y, X) array_like
+        Voxel values, indexed ``[z, y, x]`` (C order, x fastest) as in scikit-image and napari.
+        uint8, uint16, int16 and float32 arrays are used without a copy when C-contiguous.
+        Other types are converted: bool to uint8, int8 to int16, wider integers to uint16 or
+        int16 when their values fit and to float32 otherwise, float16 and float64 to float32.
+    spacing : (3,) sequence of float, optional
+        Distance between voxel centres along the array axes ``(z, y, x)``, in world units
+        (millimetres for medical data). Anisotropic spacing is rendered with true proportions.
+    origin : (3,) sequence of float, optional
+        World position ``(x, y, z)`` of the centre of voxel ``[0, 0, 0]``.
+    direction : (3, 3) array_like, optional
+        Columns are the world ``(x, y, z)`` directions of the index axes i, j, k, i.e. of the
+        array's x, y and z axes, as in ITK and the NIfTI affine. Identity by default.
+    name : str, optional
+        A label for messages and file names.
+
+    Notes
+    -----
+    Voxel values sit at voxel centres. The volume's box reaches half a voxel beyond the outer
+    centres; between the last centre and the box face a sample takes the value of the nearest
+    centre. The world position of array index ``[k, j, i]`` is
+    ``origin + direction @ ((i, j, k) * (sx, sy, sz))``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from voxray import Volume
+    >>> vol = Volume(np.zeros((20, 30, 40), np.uint8), spacing=(2.0, 1.0, 1.0))
+    >>> vol.dims, vol.extent
+    ((40, 30, 20), (40.0, 30.0, 40.0))
+    """
+
+    def __init__(
+        self,
+        data: np.ndarray,
+        spacing: Sequence[float] = (1.0, 1.0, 1.0),
+        origin: Sequence[float] = (0.0, 0.0, 0.0),
+        direction: np.ndarray | Sequence[Sequence[float]] | None = None,
+        *,
+        name: str | None = None,
+    ) -> None:
+        arr = np.asarray(data)
+        if arr.ndim != 3:
+            raise VolumeError(f"volume data must be 3D, got an array of shape {arr.shape}")
+        for axis, n in zip("zyx", arr.shape):
+            if n == 0:
+                raise VolumeError(f"dimension along {axis} is zero (shape {arr.shape})")
+        arr = np.ascontiguousarray(_convert(arr))
+        self.spacing = _triple("spacing", spacing)
+        self.origin = _triple("origin", origin)
+        if direction is None:
+            direction = np.eye(3)
+        dmat = np.array(direction, dtype=np.float64)
+        if dmat.shape != (3, 3):
+            raise VolumeError(f"direction must be a 3x3 matrix, got shape {dmat.shape}")
+        for axis, s in zip("zyx", self.spacing):
+            if not (np.isfinite(s) and s > 0):
+                raise VolumeError(f"spacing along {axis} must be finite and positive, got {s}")
+        if not np.all(np.isfinite(self.origin)):
+            raise VolumeError(f"origin must be finite, got {self.origin}")
+        if not np.all(np.isfinite(dmat)):
+            raise VolumeError("direction matrix must be finite")
+        norms = np.linalg.norm(dmat, axis=0)
+        if np.any(norms < 1e-12) or abs(np.linalg.det(dmat / np.where(norms > 0, norms, 1))) < 1e-6:
+            raise VolumeError("direction matrix is singular")
+        self.direction = dmat / norms
+        self.data = arr
+        self.name = name
+
+    # -- shape and geometry -------------------------------------------------------------------
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Array shape ``(Z, Y, X)``."""
+        return tuple(int(n) for n in self.data.shape)  # type: ignore[return-value]
+
+    @property
+    def dims(self) -> tuple[int, int, int]:
+        """Voxels along x, y and z: ``(X, Y, Z)``."""
+        z, y, x = self.shape
+        return (x, y, z)
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The voxel type."""
+        return self.data.dtype
+
+    @property
+    def spacing_xyz(self) -> tuple[float, float, float]:
+        """Spacing along the index axes i, j, k (x, y, z)."""
+        sz, sy, sx = self.spacing
+        return (sx, sy, sz)
+
+    @property
+    def extent(self) -> tuple[float, float, float]:
+        """Size of the box along the array axes ``(z, y, x)``: voxel count times spacing."""
+        return tuple(float(n * s) for n, s in zip(self.shape, self.spacing))  # type: ignore
+
+    @property
+    def affine(self) -> np.ndarray:
+        """4x4 matrix from index ``(i, j, k, 1)`` (x, y, z order) to world ``(x, y, z, 1)``."""
+        a = np.eye(4)
+        a[:3, :3] = self.direction * np.array(self.spacing_xyz)
+        a[:3, 3] = self.origin
+        return a
+
+    def index_to_world(self, ijk: Sequence[float]) -> np.ndarray:
+        """World ``(x, y, z)`` of continuous index ``(i, j, k)`` (x, y, z order)."""
+        return self.affine[:3, :3] @ np.asarray(ijk, dtype=np.float64) + np.asarray(self.origin)
+
+    @property
+    def center(self) -> np.ndarray:
+        """World position of the box centre."""
+        return self.index_to_world([(n - 1) / 2 for n in self.dims])
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the voxels."""
+        return int(self.data.nbytes)
+
+    def value_range(self) -> tuple[float, float]:
+        """Smallest and largest finite value."""
+        finite = self.data if self.data.dtype != np.float32 else self.data[np.isfinite(self.data)]
+        if finite.size == 0:
+            return (float("nan"), float("nan"))
+        return (float(finite.min()), float(finite.max()))
+
+    def orientation_code(self) -> str:
+        """Three letters naming where each index axis points in RAS+ world, e.g. ``"RAS"``.
+
+        Each of i, j, k (x, y, z index axes) gets the letter of the world axis it is closest to:
+        R/L for +x/-x, A/P for +y/-y, S/I for +z/-z (the NIfTI world convention).
+        """
+        letters = (("R", "L"), ("A", "P"), ("S", "I"))
+        code = ""
+        for col in self.direction.T:
+            axis = int(np.argmax(np.abs(col)))
+            code += letters[axis][0 if col[axis] > 0 else 1]
+        return code
+
+    def __repr__(self) -> str:
+        sp = ", ".join(f"{s:g}" for s in self.spacing)
+        name = f"{self.name!r}, " if self.name else ""
+        return f"Volume({name}shape={self.shape}, dtype={self.dtype}, spacing=({sp}))"
+
+
+def _triple(name: str, value: Sequence[float]) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise VolumeError(f"{name} must be three numbers, got {value!r}") from None
+    if len(vals) != 3:
+        raise VolumeError(f"{name} must be three numbers, got {len(vals)}")
+    return vals  # type: ignore[return-value]
