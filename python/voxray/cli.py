@@ -73,9 +73,10 @@ def _camera(args):
         target=_floats(args.target, 3, "--target") if args.target else None,
     )
     if args.eye:
+        eye = _floats(args.eye, 3, "--eye")
         if not args.target:
             raise _UsageError("--eye needs --target")
-        return Camera(eye=_floats(args.eye, 3, "--eye"), up=_floats(args.up, 3, "--up"), **kw)
+        return Camera(eye=eye, up=_floats(args.up, 3, "--up"), **kw)
     if args.rotate:
         return Camera(rotations=_floats(args.rotate, 3, "--rotate"), **kw)
     return Camera(azimuth=args.azimuth, elevation=args.elevation, roll=args.roll, **kw)
@@ -241,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except BrokenPipeError:  # `voxray info ... | head`
+        return 0
     except KeyboardInterrupt:
         sys.stderr.write("voxray: error: interrupted\n")
         return 130

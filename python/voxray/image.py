@@ -44,10 +44,10 @@ def to_uint8(
     --------
     >>> import numpy as np
     >>> from voxray.image import to_uint8
-    >>> to_uint8(np.array([[0.0, 50.0, 100.0]])).tolist()
-    [[0, 128, 255]]
-    >>> to_uint8(np.array([[0.0, 50.0, 100.0]]), window=50, level=50).tolist()
-    [[0, 128, 255]]
+    >>> to_uint8(np.array([[0.0, 20.0, 100.0]])).tolist()
+    [[0, 51, 255]]
+    >>> to_uint8(np.array([[0.0, 35.0, 100.0]]), window=50, level=50).tolist()
+    [[0, 51, 255]]
     """
     v = np.asarray(values, dtype=np.float64)
     if (window is None) != (level is None):
@@ -88,9 +88,15 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
     if not parent.is_dir():
         raise ParameterError(f"invalid parameter `output`: folder {str(parent)!r} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
+        # Opened by name, so writers that want the file's name (tifffile) get a real one.
+        with open(tmp, "wb") as f:
             write(f)
+        # mkstemp makes the file private; give it the mode a plain open() would have.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -157,11 +163,11 @@ class Image:
 
         Examples
         --------
-        >>> import voxray
+        >>> import numpy as np, voxray
         >>> img = voxray.render(voxray.phantoms.ball(16), "mip", size=8)
         >>> o, d = img.ray(3.5, 3.5)
-        >>> d.round(6).tolist()
-        [0.0, 0.0, 1.0]
+        >>> bool(np.allclose(d, [0, 0, 1]))  # the default camera looks along +z
+        True
         """
         c = self.camera
         h, w = self.values.shape

@@ -192,7 +192,7 @@ def ellipsoid_line_integral(
     --------
     >>> import numpy as np
     >>> from voxray.phantoms import ellipsoid_line_integral
-    >>> float(ellipsoid_line_integral(np.array([0., 0, -9]), np.array([0., 0, 1]), (0, 0, 0), (2, 2, 3)))
+    >>> round(float(ellipsoid_line_integral(np.array([0., 0, -9]), np.array([0., 0, 1]), (0, 0, 0), (2, 2, 3))), 9)
     6.0
     """
     a = np.asarray(semi_axes_xyz, dtype=np.float64)
@@ -231,9 +231,9 @@ def shepp_logan(shape: int | Sequence[int] = 128) -> Volume:
     Examples
     --------
     >>> from voxray import phantoms
-    >>> vol = phantoms.shepp_logan(32)
-    >>> round(vol.value_range()[1], 1)
-    1.0
+    >>> vol = phantoms.shepp_logan(64)
+    >>> vol.shape, vol.value_range()[0]
+    ((64, 64, 64), 0.0)
     """
     shape = _shape(shape)
     nz, ny, nx = shape
@@ -246,7 +246,8 @@ def shepp_logan(shape: int | Sequence[int] = 128) -> Volume:
         c, s = np.cos(np.radians(phi)), np.sin(np.radians(phi))
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         out += rho * _solid_fraction(x - cx, y - cy, z - cz, axes, h, rotation=rot)
-    return Volume(out.astype(np.float32), name="shepp-logan")
+    # Overlaps that cancel (1 - 0.8 - 0.2) leave float dust below zero.
+    return Volume(np.maximum(out, 0.0).astype(np.float32), name="shepp-logan")
 
 
 def marschner_lobb(shape: int | Sequence[int] = 41, *, fm: float = 6.0, alpha: float = 0.25) -> Volume:

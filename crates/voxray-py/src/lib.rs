@@ -142,11 +142,18 @@ fn check_geometry(
         .map_err(|e| core_error(py, e))
 }
 
+/// Panic inside the core on purpose, to show that a panic arrives as `VoxrayError`.
+#[pyfunction]
+fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
+    detach_catching(py, || -> voxray_core::Result<()> { panic!("deliberate test panic") })
+}
+
 /// The compiled core of voxray.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
+    m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,71 @@
+"""The command line: render, info, demo."""
+
+from __future__ import annotations
+
+import numpy as np
+import tifffile
+from PIL import Image as PILImage
+
+import voxray
+from voxray import Camera
+
+from test_errors import run_cli
+
+
+def test_render_writes_png_and_raw_values(tmp_path):
+    r = run_cli("render", "sample:shepp-logan", "--mode", "xray", "--azimuth", "30", "--elevation", "20",
+                "--size", "64x48", "-o", "sl.npy", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "wrote sl.npy (64x48, xray" in r.stdout
+    raw = np.load(tmp_path / "sl.npy")
+    want = voxray.render(voxray.load("sample:shepp-logan"), "xray", camera=Camera(azimuth=30, elevation=20), size=(64, 48))
+    assert raw.dtype == np.float32 and np.array_equal(raw, want.values)
+    r = run_cli("render", "sample:ball", "--size", "40", "-o", "b.tif", "--depth", "d.npy", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert tifffile.imread(tmp_path / "b.tif").dtype == np.float32
+    assert np.load(tmp_path / "d.npy").shape == (40, 40)
+    r = run_cli("render", "sample:ball", "--size", "40", "-o", "b.png", "--window", "1", "--level", "0.5", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    png = np.asarray(PILImage.open(tmp_path / "b.png"))
+    assert png.dtype == np.uint8 and png.shape == (40, 40) and png.max() == 255
+
+
+def test_render_camera_options_match_the_api(tmp_path):
+    vol = voxray.load("sample:orientation")
+    cases = [
+        (["--rotate", "10,20,30"], Camera.rotated(10, 20, 30)),
+        (["--eye", "100,30,40", "--target", "31.5,31.5,31.5", "--up", "0,0,1"],
+         Camera.look_at((100, 30, 40), (31.5, 31.5, 31.5), (0, 0, 1))),
+        (["--perspective", "--fov", "40", "--zoom", "1.5", "--azimuth", "45"],
+         Camera(azimuth=45, projection="perspective", fov=40, zoom=1.5)),
+        (["--view-width", "80", "--roll", "15"], Camera(view_width=80, roll=15)),
+    ]
+    for n, (args, cam) in enumerate(cases):
+        r = run_cli("render", "sample:orientation", "--size", "32", *args, "-o", f"{n}.npy", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert np.array_equal(np.load(tmp_path / f"{n}.npy"), voxray.render(vol, camera=cam, size=32).values)
+
+
+def test_info_describes_a_sample():
+    r = run_cli("info", "sample:ellipsoid")
+    assert r.returncode == 0, r.stderr
+    assert "shape:       (40, 96, 80) (z, y, x)" in r.stdout
+    assert "spacing:     (2, 0.8, 1) (z, y, x)" in r.stdout
+    assert "orientation: RAS" in r.stdout
+    assert "histogram:" in r.stdout
+
+
+def test_demo_renders_every_sample_in_every_mode(tmp_path):
+    r = run_cli("demo", "-o", str(tmp_path / "demo"), "--size", "48")
+    assert r.returncode == 0, r.stderr
+    files = sorted(p.name for p in (tmp_path / "demo").iterdir())
+    assert len(files) == len(voxray.phantoms.SAMPLES) * len(voxray.MODES) * 2
+    assert "shepp-logan-mip-oblique.png" in files
+    assert f"{len(files)} images" in r.stdout
+
+
+def test_help_is_complete():
+    r = run_cli("render", "--help")
+    for flag in ("--mode", "--azimuth", "--elevation", "--roll", "--rotate", "--eye", "--perspective",
+                 "--zoom", "--view-width", "--size", "--step", "--interpolation", "--window", "--depth", "--threads"):
+        assert flag in r.stdout

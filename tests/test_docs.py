@@ -1,0 +1,28 @@
+"""Every docstring example runs and shows what it says."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+MODULES = [
+    "voxray",
+    "voxray.volume",
+    "voxray.camera",
+    "voxray.render",
+    "voxray.image",
+    "voxray.phantoms",
+    "voxray.io.load",
+    "voxray.io.nifti",
+    "voxray.cli",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name):
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0, f"{name} has no examples"
+    assert result.failed == 0

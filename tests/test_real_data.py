@@ -1,0 +1,47 @@
+"""The engine CT from ../shared/data in every mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import voxray
+from voxray import Camera
+
+from conftest import data_file
+
+
+@pytest.fixture(scope="module")
+def engine(request):
+    shared = request.getfixturevalue("shared_data")
+    return voxray.load(data_file(shared, "engine.nii.gz"))
+
+
+def test_engine_geometry(engine):
+    assert engine.shape == (128, 256, 256) and engine.dtype == np.uint8
+
+
+@pytest.mark.parametrize("mode", voxray.MODES)
+def test_engine_renders_in_every_mode(engine, mode, tmp_path):
+    img = voxray.render(engine, mode, camera=Camera(azimuth=30, elevation=20), size=128)
+    v = img.values
+    assert np.all(np.isfinite(v))
+    inside = v[img.hit]
+    assert inside.size > 0.3 * v.size
+    if mode == "mip":
+        assert 200 < inside.max() <= 255
+    if mode == "minip":
+        assert inside.min() == 0  # every ray through the box meets air
+    if mode == "xray":
+        assert inside.max() > 1000
+    if mode == "average":
+        assert 0 < inside.mean() < 255
+    path = img.save(tmp_path / f"engine-{mode}.png")
+    from PIL import Image as PILImage
+
+    assert PILImage.open(path).size == (128, 128)
+
+
+def test_engine_default_mip_is_numpy_max(engine):
+    img = voxray.render(engine, "mip", size=256, interpolation="nearest")
+    assert np.array_equal(img.values, engine.data.max(axis=0).astype(np.float32))
