@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Build everything from a fresh clone and run every test suite: the Rust core's tests, then the
+# Python package (built by maturin into .venv) under pytest. Exits non-zero if any suite fails.
+set -u
+cd "$(dirname "$0")"
+
+status=0
+python=${PYTHON:-python3}
+
+echo "== Rust: cargo test (voxray-core)"
+log=$(mktemp)
+cargo test -p voxray-core --release >"$log" 2>&1
+rc=$?
+grep -E "^(test result|error|---- )" "$log"
+if [ $rc -ne 0 ]; then status=1; tail -60 "$log"; fi
+rm -f "$log"
+
+echo "== Python: build and install into .venv"
+if [ ! -x .venv/bin/python ]; then "$python" -m venv .venv || exit 1; fi
+.venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true
+if ! .venv/bin/python -m pip install -q ".[test]"; then
+  echo "voxray: building the Python package failed"; exit 1
+fi
+
+echo "== Python: pytest"
+.venv/bin/python -m pytest -q -p no:cacheprovider tests
+rc=$?
+if [ $rc -ne 0 ]; then status=1; fi
+
+exit $status
