@@ -21,9 +21,11 @@ fn main() {
     let mode = Mode::parse(&a[5]).unwrap();
     let threads = a[6].parse().ok();
     let camera = Camera::orbit(30.0, 20.0, 512, 512);
+    let skipping = std::env::var("SKIP").map_or(true, |v| v != "0");
     let settings = RenderSettings {
         mode,
         threads,
+        skipping,
         ..Default::default()
     };
     let mut times = Vec::new();

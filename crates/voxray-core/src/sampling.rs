@@ -61,14 +61,27 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         unsafe { self.data.get_unchecked(idx).to_f32() }
     }
 
+    /// Along axis `a`: the clamped lower cell corner of coordinate `x` and the fraction
+    /// beyond it. Written with plain comparisons so that it compiles to bare `minss`/`maxss`
+    /// (a NaN lands on 0).
+    #[inline(always)]
+    fn axis(&self, a: usize, x: f32) -> (usize, f32) {
+        let q = x - self.offset[a];
+        let q = if q > 0.0 { q } else { 0.0 };
+        let q = if q < self.hi[a] { q } else { self.hi[a] };
+        let c = to_index(q).min(self.max_cell_i[a]);
+        (c as usize, q - c as f32)
+    }
+
     /// The clamped lower cell corner of `p`: the voxel block that [`Self::trilinear`] reads
     /// starts here, and [`Self::nearest`] reads this corner or the next.
     #[inline(always)]
     pub fn cell(&self, p: [f32; 3]) -> [usize; 3] {
-        [0, 1, 2].map(|a| {
-            let q = (p[a] - self.offset[a]).max(0.0).min(self.hi[a]);
-            to_index(q).min(self.max_cell_i[a]) as usize
-        })
+        [
+            self.axis(0, p[0]).0,
+            self.axis(1, p[1]).0,
+            self.axis(2, p[2]).0,
+        ]
     }
 
     /// Where the grid's voxel `(0, 0, 0)` sits in the index space of positions.
@@ -77,7 +90,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         self.offset
     }
 
-    /// `[nx, ny, nz]` less one: the largest clamped cell corner plus one voxel.
+    /// `[nx, ny, nz]` less two (at least 0): the largest clamped cell corner.
     #[inline]
     pub fn max_cell(&self) -> [usize; 3] {
         self.max_cell_i.map(|c| c as usize)
@@ -86,14 +99,10 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// Trilinear value at `p`.
     #[inline(always)]
     pub fn trilinear(&self, p: [f32; 3]) -> f32 {
-        let mut base = 0usize;
-        let mut f = [0f32; 3];
-        for a in 0..3 {
-            let q = (p[a] - self.offset[a]).max(0.0).min(self.hi[a]);
-            let c = to_index(q).min(self.max_cell_i[a]);
-            f[a] = q - c as f32;
-            base += c as usize * self.stride[a];
-        }
+        let (cx, fx) = self.axis(0, p[0]);
+        let (cy, fy) = self.axis(1, p[1]);
+        let (cz, fz) = self.axis(2, p[2]);
+        let base = cx + cy * self.stride[1] + cz * self.stride[2];
         let [nx, ny, nz] = self.next;
         let v000 = self.at(base);
         let v100 = self.at(base + nx);
@@ -104,11 +113,62 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         let v011 = self.at(base + ny + nz);
         let v111 = self.at(base + nx + ny + nz);
         let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        let x00 = lerp(v000, v100, f[0]);
-        let x10 = lerp(v010, v110, f[0]);
-        let x01 = lerp(v001, v101, f[0]);
-        let x11 = lerp(v011, v111, f[0]);
-        lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+        let x00 = lerp(v000, v100, fx);
+        let x10 = lerp(v010, v110, fx);
+        let x01 = lerp(v001, v101, fx);
+        let x11 = lerp(v011, v111, fx);
+        lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
+    }
+
+    /// Trilinear value at `p` if it can exceed `best` (MIP, `MAX`) or fall below it (MinIP).
+    ///
+    /// A trilinear value lies between the smallest and largest of its eight corners (each lerp
+    /// with a weight in `[0, 1]` stays between its ends, also after rounding), so when no
+    /// corner beats `best` the interpolation is skipped: the answer cannot change.
+    #[inline(always)]
+    pub fn trilinear_beyond<const MAX: bool>(&self, p: [f32; 3], best: f32) -> Option<f32> {
+        let (cx, fx) = self.axis(0, p[0]);
+        let (cy, fy) = self.axis(1, p[1]);
+        let (cz, fz) = self.axis(2, p[2]);
+        let base = cx + cy * self.stride[1] + cz * self.stride[2];
+        let [nx, ny, nz] = self.next;
+        let v = [
+            self.at(base),
+            self.at(base + nx),
+            self.at(base + ny),
+            self.at(base + nx + ny),
+            self.at(base + nz),
+            self.at(base + nx + nz),
+            self.at(base + ny + nz),
+            self.at(base + nx + ny + nz),
+        ];
+        let pick = |a: f32, b: f32| {
+            if MAX {
+                if a > b {
+                    a
+                } else {
+                    b
+                }
+            } else if a < b {
+                a
+            } else {
+                b
+            }
+        };
+        let bound = pick(
+            pick(pick(v[0], v[1]), pick(v[2], v[3])),
+            pick(pick(v[4], v[5]), pick(v[6], v[7])),
+        );
+        let beyond = if MAX { bound > best } else { bound < best };
+        if !beyond {
+            return None;
+        }
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let x00 = lerp(v[0], v[1], fx);
+        let x10 = lerp(v[2], v[3], fx);
+        let x01 = lerp(v[4], v[5], fx);
+        let x11 = lerp(v[6], v[7], fx);
+        Some(lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz))
     }
 
     /// Value of the nearest voxel centre to `p`.
@@ -116,7 +176,9 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     pub fn nearest(&self, p: [f32; 3]) -> f32 {
         let mut idx = 0usize;
         for a in 0..3 {
-            let q = (p[a] - self.offset[a] + 0.5).max(0.0).min(self.hi[a]);
+            let q = p[a] - self.offset[a] + 0.5;
+            let q = if q > 0.0 { q } else { 0.0 };
+            let q = if q < self.hi[a] { q } else { self.hi[a] };
             idx += to_index(q) as usize * self.stride[a];
         }
         self.at(idx)
@@ -136,11 +198,12 @@ impl<'a, T: Voxel> Sampler<'a, T> {
 #[inline(always)]
 fn to_index(q: f32) -> u32 {
     debug_assert!((0.0..=crate::volume::MAX_AXIS_VOXELS as f32).contains(&q));
-    // SAFETY: callers clamp q with `max(0.0).min(hi)`; `f32::max` returns the other operand
-    // for NaN, so q is finite, non-negative and at most `hi <= MAX_AXIS_VOXELS < u32::MAX`:
-    // the conversion is in range, and truncation equals floor for non-negative values.
-    // Exercised by every sampling and render test.
-    unsafe { q.to_int_unchecked::<u32>() }
+    // SAFETY: callers clamp q with `if q > 0 { q } else { 0 }` (a NaN fails the test and
+    // becomes 0) and then to at most `hi <= MAX_AXIS_VOXELS < i32::MAX`, so q is finite and
+    // in range for i32; truncation equals floor for non-negative values. A signed conversion
+    // is one instruction on x86-64 (an unsigned one is several). Exercised by every sampling
+    // and render test.
+    unsafe { q.to_int_unchecked::<i32>() as u32 }
 }
 
 #[cfg(test)]

@@ -153,6 +153,55 @@ fn skipping_leaves_the_image_unchanged() {
 }
 
 #[test]
+fn skipping_keeps_the_first_of_tied_maxima() {
+    // Few distinct values with plateaus at the top: ties everywhere, as in 8-bit CT.
+    let d = [37usize, 29, 33];
+    let mut data = vec![0u8; d[0] * d[1] * d[2]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let r2 = (i as i32 - 18).pow(2) + (j as i32 - 14).pow(2) + (k as i32 - 16).pow(2);
+                let v = if r2 < 100 {
+                    255
+                } else {
+                    ((i / 5 + j / 7 + k / 3) % 4) as u8 * 60
+                };
+                data[(k * d[1] + j) * d[0] + i] = v;
+            }
+        }
+    }
+    let v = AnyVolume::U8(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    for (az, el) in [(0.0, 0.0), (33.0, 21.0), (-120.0, 64.0)] {
+        let cam = Camera::orbit(az, el, 48, 44);
+        for mode in [Mode::Mip, Mode::Minip] {
+            for interp in [Interpolation::Nearest, Interpolation::Trilinear] {
+                let on = RenderSettings {
+                    interpolation: interp,
+                    ..settings(mode)
+                };
+                let off = RenderSettings {
+                    skipping: false,
+                    ..on
+                };
+                let (a, b) = (
+                    render(&v, &cam, &on).unwrap(),
+                    render(&v, &cam, &off).unwrap(),
+                );
+                assert_eq!(a.values, b.values, "{mode:?} {interp:?} {az} {el}");
+                assert_eq!(
+                    depth_bits(&a),
+                    depth_bits(&b),
+                    "depth {mode:?} {interp:?} {az} {el}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn two_bricks_make_the_whole_image() {
     let d = [19usize, 15, 23];
     let data = blob(d);

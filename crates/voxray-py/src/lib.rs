@@ -145,7 +145,9 @@ fn check_geometry(
 /// Panic inside the core on purpose, to show that a panic arrives as `VoxrayError`.
 #[pyfunction]
 fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
-    detach_catching(py, || -> voxray_core::Result<()> { panic!("deliberate test panic") })
+    detach_catching(py, || -> voxray_core::Result<()> {
+        panic!("deliberate test panic")
+    })
 }
 
 /// The compiled core of voxray.

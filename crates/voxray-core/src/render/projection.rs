@@ -6,7 +6,7 @@
 //! it has met the brick's largest value. Ties keep the first sample, so the skipped and the
 //! plain picture are identical, depth included.
 
-use crate::minmax::{MinMaxGrid, BRICK_SHIFT};
+use crate::minmax::MinMaxGrid;
 use crate::render::{Mode, RenderSettings};
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::Voxel;
@@ -63,23 +63,53 @@ impl Span {
     }
 }
 
+/// Per ray, what the brick walk needs: where sample 0 sits relative to the brick grid, the
+/// reciprocal steps and the rounding margin (index units, doubled for the reciprocal).
+pub(crate) struct Walk {
+    start: [f32; 3],
+    inv_delta: [f32; 3],
+    forward: [bool; 3],
+    margin: f32,
+}
+
+impl Walk {
+    #[inline]
+    fn new(span: &Span, offset: [f32; 3]) -> Self {
+        let inv = |d: f32| if d != 0.0 { 1.0 / d } else { 0.0 };
+        Walk {
+            start: [
+                span.a[0] - offset[0],
+                span.a[1] - offset[1],
+                span.a[2] - offset[2],
+            ],
+            inv_delta: [inv(span.delta[0]), inv(span.delta[1]), inv(span.delta[2])],
+            forward: [
+                span.delta[0] > 0.0,
+                span.delta[1] > 0.0,
+                span.delta[2] > 0.0,
+            ],
+            margin: 2.0 * span.margin,
+        }
+    }
+}
+
 /// What stays fixed for every ray of a render.
 pub(crate) struct Context<'s, 'a, T> {
     sampler: &'s Sampler<'a, T>,
-    minmax: Option<&'s MinMaxGrid>,
+    /// Fine and coarse brick ranges, when skipping.
+    minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
     mode: Mode,
     interpolation: Interpolation,
-    last_brick: [usize; 3],
     extreme: (f32, f32),
 }
 
 impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     pub(crate) fn new(
         sampler: &'s Sampler<'a, T>,
-        minmax: Option<&'s MinMaxGrid>,
+        minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
         settings: &RenderSettings,
     ) -> Self {
-        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |mm| {
+        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |(mm, _)| {
             mm.ranges
                 .iter()
                 .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), r| {
@@ -91,18 +121,20 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             minmax,
             mode: settings.mode,
             interpolation: settings.interpolation,
-            last_brick: sampler.max_cell().map(|c| c >> BRICK_SHIFT),
             extreme,
         }
     }
 
     /// The ray's value (sum, or extreme) and the ray parameter of the extreme (NaN if none).
+    ///
+    /// `hint` is a ray parameter where the extreme may lie (the neighbouring pixel's); MIP and
+    /// MinIP look there first, which only makes skipping start earlier.
     #[inline]
-    pub(crate) fn integrate(&self, span: &Span) -> (f64, f32) {
+    pub(crate) fn integrate(&self, span: &Span, hint: f32) -> (f64, f32) {
         match self.mode {
             Mode::Xray | Mode::Average => (self.line_integral(span), f32::NAN),
-            Mode::Mip => self.extreme::<true>(span),
-            Mode::Minip => self.extreme::<false>(span),
+            Mode::Mip => self.extreme::<true>(span, hint),
+            Mode::Minip => self.extreme::<false>(span, hint),
         }
     }
 
@@ -111,31 +143,63 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     ///
     /// The exit is computed against the brick's faces pulled in by `span.margin`, a bound on
     /// the rounding of sample positions, so a sample counted as this brick's really lies in it.
-    #[inline]
-    fn brick_segment(&self, mm: &MinMaxGrid, span: &Span, j: i64) -> (usize, i64) {
+    #[inline(always)]
+    fn brick_segment(&self, mm: &MinMaxGrid, span: &Span, walk: &Walk, j: i64) -> (usize, i64) {
         let c = self.sampler.cell(span.pos(j));
-        let b = c.map(|c| c >> BRICK_SHIFT);
+        let sh = mm.shift;
+        let b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
         let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
-        let offset = self.sampler.offset();
-        let mut exit = f32::INFINITY;
+        let mut exit = span.j1 as f32;
         for a in 0..3 {
-            let d = span.delta[a];
-            let bound = if d > 0.0 && b[a] < self.last_brick[a] {
-                ((b[a] + 1) << BRICK_SHIFT) as f32 - span.margin
-            } else if d < 0.0 && b[a] > 0 {
-                (b[a] << BRICK_SHIFT) as f32 + span.margin
+            let bound = if walk.forward[a] {
+                if b[a] >= mm.last[a] {
+                    continue;
+                }
+                ((b[a] as i32 + 1) << sh) as f32 - walk.margin
             } else {
-                continue;
+                if b[a] == 0 || span.delta[a] == 0.0 {
+                    continue;
+                }
+                ((b[a] as i32) << sh) as f32 + walk.margin
             };
-            exit = exit.min((bound + offset[a] - span.a[a]) / d);
+            let e = (bound - walk.start[a]) * walk.inv_delta[a];
+            exit = if e < exit { e } else { exit };
         }
-        if exit < span.j1 as f32 {
-            // ceil(exit), exit >= 0 here since sample j lies inside the brick.
-            let t = exit.max(0.0) as i64;
-            let next = if (t as f32) < exit { t + 1 } else { t };
-            (id, next.max(j + 1).min(span.j1))
-        } else {
-            (id, span.j1)
+        // ceil(exit), clamped into (j, j1].
+        let exit = if exit > 0.0 { exit } else { 0.0 };
+        // SAFETY: 0 <= exit <= j1 <= MAX_SAMPLES_PER_RAY here, well inside i64.
+        let t = unsafe { exit.to_int_unchecked::<i64>() };
+        let next = if (t as f32) < exit { t + 1 } else { t };
+        (id, next.max(j + 1).min(span.j1))
+    }
+
+    /// Walk `[span.j0, span.j1)` brick by brick, coarse bricks first, calling `visit(j, end)`
+    /// on the runs of samples whose fine brick `keep(range, j)` accepts; `go_on()` false stops.
+    #[inline(always)]
+    fn walk_bricks(
+        &self,
+        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
+        span: &Span,
+        mut keep: impl FnMut((f32, f32), i64) -> bool,
+        mut visit: impl FnMut(i64, i64),
+        mut go_on: impl FnMut(i64) -> bool,
+    ) {
+        let walk = Walk::new(span, self.sampler.offset());
+        let mut j = span.j0;
+        while j < span.j1 && go_on(j) {
+            let (cid, cend) = self.brick_segment(coarse, span, &walk, j);
+            if !keep(coarse.ranges[cid], j) {
+                j = cend;
+                continue;
+            }
+            while j < cend && go_on(j) {
+                let (id, end) = self.brick_segment(fine, span, &walk, j);
+                let end = end.min(cend);
+                if keep(fine.ranges[id], j) {
+                    visit(j, end);
+                }
+                j = end;
+            }
         }
     }
 
@@ -162,17 +226,16 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         let s = self.sampler;
         let sum = match self.minmax {
             None => self.sum_range(span, span.j0, span.j1),
-            Some(mm) => {
+            Some(grids) => {
                 let mut sum = 0.0;
-                let mut j = span.j0;
-                while j < span.j1 {
-                    let (id, next) = self.brick_segment(mm, span, j);
-                    // Adding the zeros of an all-zero brick changes no sum.
-                    if mm.ranges[id] != (0.0, 0.0) {
-                        sum += self.sum_range(span, j, next);
-                    }
-                    j = next;
-                }
+                // Adding the zeros of an all-zero brick changes no sum.
+                self.walk_bricks(
+                    grids,
+                    span,
+                    |r, _| r != (0.0, 0.0),
+                    |j, end| sum += self.sum_range(span, j, end),
+                    |_| true,
+                );
                 sum
             }
         };
@@ -188,23 +251,32 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         value
     }
 
-    /// Fold samples `[j, end)` into `(best, best_j)`; true once nothing can beat `best`.
+    /// Fold samples `[j, end)` into `(best, best_j)`: a sample wins if it is strictly better,
+    /// or equal and earlier (the probe may have set `best` from a later sample).
     #[inline(always)]
     fn extreme_range<const MAX: bool>(&self, span: &Span, j: i64, end: i64, best: &mut (f32, i64)) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
         match self.interpolation {
             Interpolation::Trilinear => {
                 for j in j..end {
-                    let v = self.sampler.trilinear(span.pos(j));
-                    if better(v, best.0) {
-                        *best = (v, j);
+                    if j < best.1 {
+                        let v = self.sampler.trilinear(span.pos(j));
+                        if better(v, best.0) || v == best.0 {
+                            *best = (v, j);
+                        }
+                    } else if let Some(v) =
+                        self.sampler.trilinear_beyond::<MAX>(span.pos(j), best.0)
+                    {
+                        if better(v, best.0) {
+                            *best = (v, j);
+                        }
                     }
                 }
             }
             Interpolation::Nearest => {
                 for j in j..end {
                     let v = self.sampler.nearest(span.pos(j));
-                    if better(v, best.0) {
+                    if better(v, best.0) || (v == best.0 && j < best.1) {
                         *best = (v, j);
                     }
                 }
@@ -213,43 +285,60 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     }
 
     /// MIP (`MAX`) or MinIP: the extreme over owned samples and where it first occurs.
-    fn extreme<const MAX: bool>(&self, span: &Span) -> (f64, f32) {
+    fn extreme<const MAX: bool>(&self, span: &Span, hint: f32) -> (f64, f32) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
-        let mut best = (
-            if MAX {
-                f32::NEG_INFINITY
-            } else {
-                f32::INFINITY
-            },
-            -1i64,
-        );
+        let none = if MAX {
+            f32::NEG_INFINITY
+        } else {
+            f32::INFINITY
+        };
+        // best_j = j1 means "no sample yet": every sample is earlier than it.
+        let mut best = (none, span.j1);
         match self.minmax {
             None => self.extreme_range::<MAX>(span, span.j0, span.j1, &mut best),
-            Some(mm) => {
-                let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
-                let mut j = span.j0;
-                while j < span.j1 && better(stop_at, best.0) {
-                    let (id, next) = self.brick_segment(mm, span, j);
-                    let r = mm.ranges[id];
-                    // Skip unless something in this brick could be strictly better.
-                    if better(if MAX { r.1 } else { r.0 }, best.0) {
-                        self.extreme_range::<MAX>(span, j, next, &mut best);
-                    }
-                    j = next;
+            Some(grids) => {
+                // Probe the hinted sample first: a real sample of this ray, so a lower bound
+                // (upper for MinIP) on the answer that lets bricks be skipped from the start.
+                if hint.is_finite() && span.j1 > span.j0 {
+                    let j = (((hint as f64 - span.t0) / span.step).round() as i64)
+                        .clamp(span.j0, span.j1 - 1);
+                    best = (self.sampler.sample(span.pos(j), self.interpolation), j);
                 }
+                let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
+                let best = std::cell::Cell::new(best);
+                self.walk_bricks(
+                    grids,
+                    span,
+                    // Something here could be strictly better, or as good and earlier.
+                    |r, j| {
+                        let (b, bj) = best.get();
+                        let edge = if MAX { r.1 } else { r.0 };
+                        better(edge, b) || (edge == b && j < bj)
+                    },
+                    |j, end| {
+                        let mut b = best.get();
+                        self.extreme_range::<MAX>(span, j, end, &mut b);
+                        best.set(b);
+                    },
+                    // Stop once the grid's extreme is held and no later sample can tie earlier.
+                    |j| {
+                        let (b, bj) = best.get();
+                        better(stop_at, b) || j < bj
+                    },
+                );
+                return finish(best.get(), span, none);
             }
         }
-        if best.1 < 0 {
-            (
-                if MAX {
-                    f64::NEG_INFINITY
-                } else {
-                    f64::INFINITY
-                },
-                f32::NAN,
-            )
-        } else {
-            (best.0 as f64, span.t(best.1) as f32)
-        }
+        finish(best, span, none)
+    }
+}
+
+/// The extreme and its ray parameter, or the identity and NaN when no sample was taken.
+#[inline]
+fn finish((v, j): (f32, i64), span: &Span, none: f32) -> (f64, f32) {
+    if j >= span.j1 {
+        (none as f64, f32::NAN)
+    } else {
+        (v as f64, span.t(j) as f32)
     }
 }

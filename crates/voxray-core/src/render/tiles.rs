@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::error::{Error, Result};
-use crate::minmax::MinMaxGrid;
+use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
 use crate::render::projection::{self, Span};
@@ -122,9 +122,11 @@ pub(crate) fn render_tiles<T: Voxel>(
         step,
     };
     let run = || {
-        let mm = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
+        let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
+        let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
+        let mm = fine.as_ref().zip(coarse.as_ref());
         let sampler = Sampler::with_offset(&brick.grid, brick.offset);
-        let ctx = projection::Context::new(&sampler, mm.as_ref(), settings);
+        let ctx = projection::Context::new(&sampler, mm, settings);
         let (w, h) = (camera.width, camera.height);
         let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
         let tiles: Vec<Vec<(f64, f32, f32)>> = (0..tx * ty)
@@ -132,13 +134,17 @@ pub(crate) fn render_tiles<T: Voxel>(
             .map(|t| {
                 let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
                 let mut out = Vec::with_capacity(TILE * TILE);
+                // The previous pixel's depth, a hint where this one's extreme lies; fixed by
+                // the tile's own order, so it cannot make the image depend on threads.
+                let mut hint = f32::NAN;
                 for row in r0..(r0 + TILE).min(h) {
                     for col in c0..(c0 + TILE).min(w) {
                         let s = sample_offset(settings.jitter_seed, row * w + col);
                         out.push(match setup.span(camera, row, col, s) {
                             None => (Partial::empty_value(settings.mode), f32::NAN, 0.0),
                             Some((span, chord)) => {
-                                let (v, depth) = ctx.integrate(&span);
+                                let (v, depth) = ctx.integrate(&span, hint);
+                                hint = depth;
                                 (v, depth, chord as f32)
                             }
                         });
