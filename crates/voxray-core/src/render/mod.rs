@@ -11,7 +11,7 @@
 //! would.
 
 pub mod brick;
-mod projection;
+pub mod projection;
 pub mod tiles;
 
 use crate::camera::{Camera, ResolvedCamera};

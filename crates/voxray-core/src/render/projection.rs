@@ -63,41 +63,64 @@ impl Span {
     }
 }
 
-/// Per ray, what the brick walk needs: where sample 0 sits relative to the brick grid, the
-/// reciprocal steps and the rounding margin (index units, doubled for the reciprocal).
+/// Per ray, what the brick walk needs: where sample 0 sits in the brick's index space, the
+/// reciprocal steps, and `eps`, a bound (in samples) on how far a computed face crossing and a
+/// sample's rounded position can disagree.
 pub(crate) struct Walk {
     start: [f32; 3],
     inv_delta: [f32; 3],
     forward: [bool; 3],
-    margin: f32,
+    eps: f32,
 }
 
 impl Walk {
     #[inline]
     fn new(span: &Span, offset: [f32; 3]) -> Self {
         let inv = |d: f32| if d != 0.0 { 1.0 / d } else { 0.0 };
+        let inv_delta = [inv(span.delta[0]), inv(span.delta[1]), inv(span.delta[2])];
+        let steepest = inv_delta.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        // Position rounding (span.margin, index units) seen in samples, plus a few ulps of the
+        // largest parameter for the face computation itself; doubled for safety.
+        let ulps = 4.0 * f32::EPSILON * (span.j1 as f32 + 1.0);
+        let eps = 2.0 * (span.margin * steepest + ulps) + 1e-6;
         Walk {
             start: [
                 span.a[0] - offset[0],
                 span.a[1] - offset[1],
                 span.a[2] - offset[2],
             ],
-            inv_delta: [inv(span.delta[0]), inv(span.delta[1]), inv(span.delta[2])],
+            inv_delta,
             forward: [
                 span.delta[0] > 0.0,
                 span.delta[1] > 0.0,
                 span.delta[2] > 0.0,
             ],
-            margin: 2.0 * span.margin,
+            eps,
         }
+    }
+}
+
+/// `ceil(t)` as a sample index, clamped into `[0, j1]`.
+#[inline(always)]
+fn ceil_to(t: f32, j1: i64) -> i64 {
+    let t = if t > 0.0 { t } else { 0.0 };
+    let hi = j1 as f32;
+    let t = if t < hi { t } else { hi };
+    // SAFETY: t is finite (a NaN fails `t > 0` and becomes 0) and in [0, j1], with j1 below
+    // MAX_SAMPLES_PER_RAY, so the conversion is in range.
+    let i = unsafe { t.to_int_unchecked::<i64>() };
+    if (i as f32) < t {
+        i + 1
+    } else {
+        i
     }
 }
 
 /// What stays fixed for every ray of a render.
 pub(crate) struct Context<'s, 'a, T> {
     sampler: &'s Sampler<'a, T>,
-    /// Fine and coarse brick ranges, when skipping.
-    minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
+    /// Brick ranges, when skipping.
+    minmax: Option<&'s MinMaxGrid>,
     mode: Mode,
     interpolation: Interpolation,
     extreme: (f32, f32),
@@ -106,10 +129,10 @@ pub(crate) struct Context<'s, 'a, T> {
 impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     pub(crate) fn new(
         sampler: &'s Sampler<'a, T>,
-        minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
+        minmax: Option<&'s MinMaxGrid>,
         settings: &RenderSettings,
     ) -> Self {
-        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |(mm, _)| {
+        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |mm| {
             mm.ranges
                 .iter()
                 .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), r| {
@@ -138,68 +161,81 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         }
     }
 
-    /// The brick of sample `j` and the first sample after it that may lie outside that brick
-    /// (always past `j`, at most `j1`).
+    /// Walk the bricks of `mm` that the samples `[j0, j1)` pass through, in order (a 3D DDA),
+    /// calling `visit(j, end)` on the runs of samples in bricks that `keep(range, j)` accepts;
+    /// `go_on(j)` false stops.
     ///
-    /// The exit is computed against the brick's faces pulled in by `span.margin`, a bound on
-    /// the rounding of sample positions, so a sample counted as this brick's really lies in it.
-    #[inline(always)]
-    fn brick_segment(&self, mm: &MinMaxGrid, span: &Span, walk: &Walk, j: i64) -> (usize, i64) {
-        let c = self.sampler.cell(span.pos(j));
-        let sh = mm.shift;
-        let b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
-        let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
-        let mut exit = span.j1 as f32;
-        for a in 0..3 {
-            let bound = if walk.forward[a] {
-                if b[a] >= mm.last[a] {
-                    continue;
-                }
-                ((b[a] as i32 + 1) << sh) as f32 - walk.margin
-            } else {
-                if b[a] == 0 || span.delta[a] == 0.0 {
-                    continue;
-                }
-                ((b[a] as i32) << sh) as f32 + walk.margin
-            };
-            let e = (bound - walk.start[a]) * walk.inv_delta[a];
-            exit = if e < exit { e } else { exit };
-        }
-        // ceil(exit), clamped into (j, j1].
-        let exit = if exit > 0.0 { exit } else { 0.0 };
-        // SAFETY: 0 <= exit <= j1 <= MAX_SAMPLES_PER_RAY here, well inside i64.
-        let t = unsafe { exit.to_int_unchecked::<i64>() };
-        let next = if (t as f32) < exit { t + 1 } else { t };
-        (id, next.max(j + 1).min(span.j1))
-    }
-
-    /// Walk `[span.j0, span.j1)` brick by brick, coarse bricks first, calling `visit(j, end)`
-    /// on the runs of samples whose fine brick `keep(range, j)` accepts; `go_on()` false stops.
+    /// Brick faces are crossed at sample parameters computed afresh at each step (no drift),
+    /// within `walk.eps` samples. A sample that close to a face may belong to either brick, so
+    /// it is visited if either is kept: a kept brick's run reaches `eps` past its exit and a
+    /// skipped brick's run stops `eps` short of it. Skipping is therefore exact.
     #[inline(always)]
     fn walk_bricks(
         &self,
-        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
+        mm: &MinMaxGrid,
         span: &Span,
         mut keep: impl FnMut((f32, f32), i64) -> bool,
         mut visit: impl FnMut(i64, i64),
         mut go_on: impl FnMut(i64) -> bool,
     ) {
         let walk = Walk::new(span, self.sampler.offset());
-        let mut j = span.j0;
-        while j < span.j1 && go_on(j) {
-            let (cid, cend) = self.brick_segment(coarse, span, &walk, j);
-            if !keep(coarse.ranges[cid], j) {
-                j = cend;
-                continue;
+        let sh = mm.shift;
+        let c = self.sampler.cell(span.pos(span.j0));
+        let mut b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
+        // The parameter (in samples) where the ray leaves brick coordinate `bi` along axis a.
+        let face = |a: usize, bi: usize| -> f32 {
+            if walk.forward[a] {
+                if bi >= mm.last[a] {
+                    return f32::INFINITY;
+                }
+                ((((bi as i32) + 1) << sh) as f32 - walk.start[a]) * walk.inv_delta[a]
+            } else {
+                if bi == 0 || span.delta[a] == 0.0 {
+                    return f32::INFINITY;
+                }
+                ((((bi as i32) << sh) as f32) - walk.start[a]) * walk.inv_delta[a]
             }
-            while j < cend && go_on(j) {
-                let (id, end) = self.brick_segment(fine, span, &walk, j);
-                let end = end.min(cend);
-                if keep(fine.ranges[id], j) {
+        };
+        let mut tn = [face(0, b[0]), face(1, b[1]), face(2, b[2])];
+        let mut j = span.j0;
+        loop {
+            let a = if tn[0] <= tn[1] && tn[0] <= tn[2] {
+                0
+            } else if tn[1] <= tn[2] {
+                1
+            } else {
+                2
+            };
+            let t_exit = tn[a];
+            let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
+            let kept = keep(mm.ranges[id], j);
+            let end = if t_exit.is_finite() {
+                ceil_to(
+                    if kept {
+                        t_exit + walk.eps
+                    } else {
+                        t_exit - walk.eps
+                    },
+                    span.j1,
+                )
+            } else {
+                span.j1
+            };
+            if end > j {
+                if kept {
                     visit(j, end);
                 }
                 j = end;
             }
+            if j >= span.j1 || !t_exit.is_finite() || !go_on(j) {
+                break;
+            }
+            if walk.forward[a] {
+                b[a] += 1;
+            } else {
+                b[a] -= 1;
+            }
+            tn[a] = face(a, b[a]);
         }
     }
 
