@@ -9,6 +9,9 @@ use rayon::prelude::*;
 
 use crate::volume::{Grid, Voxel};
 
+/// How many fine bricks (per axis, as a shift) make one coarse brick of the two-level walk.
+pub const COARSE_SHIFT: u32 = 2;
+
 /// Brick side in voxels (a power of two, so a cell maps to its brick by a shift).
 pub const BRICK_SHIFT: u32 = 3;
 /// Brick side in voxels.
@@ -72,6 +75,27 @@ impl MinMaxGrid {
         }
     }
 
+    /// Bricks `1 << by` times wider on each axis, each with the union of the ranges it covers.
+    pub fn coarsen(&self, by: u32) -> Self {
+        let nb = self.bricks.map(|n| n.div_ceil(1 << by));
+        let mut ranges = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1] * nb[2]];
+        for bz in 0..self.bricks[2] {
+            for by_ in 0..self.bricks[1] {
+                for bx in 0..self.bricks[0] {
+                    let (lo, hi) = self.range([bx, by_, bz]);
+                    let c = ((bz >> by) * nb[1] + (by_ >> by)) * nb[0] + (bx >> by);
+                    ranges[c] = (ranges[c].0.min(lo), ranges[c].1.max(hi));
+                }
+            }
+        }
+        MinMaxGrid {
+            shift: self.shift + by,
+            bricks: nb,
+            last: self.last.map(|l| l >> by),
+            ranges,
+        }
+    }
+
     /// `(min, max)` of brick `(bx, by, bz)`.
     #[inline(always)]
     pub fn range(&self, b: [usize; 3]) -> (f32, f32) {
@@ -92,6 +116,32 @@ mod tests {
         let g = Grid::new(&data, d).unwrap();
         let mm = MinMaxGrid::build(&g);
         assert_eq!(mm.bricks, [3, 2, 2]);
+        let coarse = mm.coarsen(1);
+        assert_eq!(
+            (coarse.bricks, coarse.shift, coarse.last),
+            ([2, 1, 1], 4, [0, 0, 0])
+        );
+        let all = mm
+            .ranges
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |a, r| {
+                (a.0.min(r.0), a.1.max(r.1))
+            });
+        let (lo0, hi0) = coarse.range([0, 0, 0]);
+        let (lo1, hi1) = coarse.range([1, 0, 0]);
+        assert_eq!((lo0.min(lo1), hi0.max(hi1)), all);
+        assert_eq!(
+            coarse.range([0, 0, 0]).1,
+            mm.range([0, 0, 0])
+                .1
+                .max(mm.range([1, 0, 0]).1)
+                .max(mm.range([0, 1, 0]).1)
+                .max(mm.range([1, 1, 1]).1)
+                .max(mm.range([0, 0, 1]).1)
+                .max(mm.range([1, 1, 0]).1)
+                .max(mm.range([0, 1, 1]).1)
+                .max(mm.range([1, 0, 1]).1)
+        );
         for bz in 0..2 {
             for by in 0..2 {
                 for bx in 0..3 {

@@ -131,6 +131,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         let (cy, fy) = self.axis(1, p[1]);
         let (cz, fz) = self.axis(2, p[2]);
         let base = cx + cy * self.stride[1] + cz * self.stride[2];
+        let beyond = |bound: f32| if MAX { bound > best } else { bound < best };
         let [nx, ny, nz] = self.next;
         let v = [
             self.at(base),
@@ -159,8 +160,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
             pick(pick(v[0], v[1]), pick(v[2], v[3])),
             pick(pick(v[4], v[5]), pick(v[6], v[7])),
         );
-        let beyond = if MAX { bound > best } else { bound < best };
-        if !beyond {
+        if !beyond(bound) {
             return None;
         }
         let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;

@@ -119,8 +119,8 @@ fn ceil_to(t: f32, j1: i64) -> i64 {
 /// What stays fixed for every ray of a render.
 pub(crate) struct Context<'s, 'a, T> {
     sampler: &'s Sampler<'a, T>,
-    /// Brick ranges, when skipping.
-    minmax: Option<&'s MinMaxGrid>,
+    /// Fine and coarse brick ranges, when skipping.
+    minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
     mode: Mode,
     interpolation: Interpolation,
     extreme: (f32, f32),
@@ -129,10 +129,10 @@ pub(crate) struct Context<'s, 'a, T> {
 impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     pub(crate) fn new(
         sampler: &'s Sampler<'a, T>,
-        minmax: Option<&'s MinMaxGrid>,
+        minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
         settings: &RenderSettings,
     ) -> Self {
-        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |mm| {
+        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |(mm, _)| {
             mm.ranges
                 .iter()
                 .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), r| {
@@ -170,17 +170,19 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     /// it is visited if either is kept: a kept brick's run reaches `eps` past its exit and a
     /// skipped brick's run stops `eps` short of it. Skipping is therefore exact.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn walk_bricks(
         &self,
         mm: &MinMaxGrid,
         span: &Span,
-        mut keep: impl FnMut((f32, f32), i64) -> bool,
-        mut visit: impl FnMut(i64, i64),
-        mut go_on: impl FnMut(i64) -> bool,
+        walk: &Walk,
+        (j0, j1): (i64, i64),
+        keep: &impl Fn((f32, f32), i64) -> bool,
+        visit: &mut impl FnMut(i64, i64),
+        go_on: &impl Fn(i64) -> bool,
     ) {
-        let walk = Walk::new(span, self.sampler.offset());
         let sh = mm.shift;
-        let c = self.sampler.cell(span.pos(span.j0));
+        let c = self.sampler.cell(span.pos(j0));
         let mut b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
         // The parameter (in samples) where the ray leaves brick coordinate `bi` along axis a.
         let face = |a: usize, bi: usize| -> f32 {
@@ -197,7 +199,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             }
         };
         let mut tn = [face(0, b[0]), face(1, b[1]), face(2, b[2])];
-        let mut j = span.j0;
+        let mut j = j0;
         loop {
             let a = if tn[0] <= tn[1] && tn[0] <= tn[2] {
                 0
@@ -227,7 +229,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 }
                 j = end;
             }
-            if j >= span.j1 || !t_exit.is_finite() || !go_on(j) {
+            if j >= j1 || !t_exit.is_finite() || !go_on(j) {
                 break;
             }
             if walk.forward[a] {
@@ -237,6 +239,32 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             }
             tn[a] = face(a, b[a]);
         }
+    }
+
+    /// The two-level walk: coarse bricks first, then the fine bricks inside each coarse brick
+    /// that `keep` accepts.
+    #[inline(always)]
+    fn walk(
+        &self,
+        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
+        span: &Span,
+        keep: impl Fn((f32, f32), i64) -> bool,
+        mut visit: impl FnMut(i64, i64),
+        go_on: impl Fn(i64) -> bool,
+    ) {
+        let walk = Walk::new(span, self.sampler.offset());
+        let mut inner = |j: i64, end: i64| {
+            self.walk_bricks(fine, span, &walk, (j, end), &keep, &mut visit, &go_on);
+        };
+        self.walk_bricks(
+            coarse,
+            span,
+            &walk,
+            (span.j0, span.j1),
+            &keep,
+            &mut inner,
+            &go_on,
+        );
     }
 
     /// Sum of samples `[j, end)`.
@@ -265,7 +293,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             Some(grids) => {
                 let mut sum = 0.0;
                 // Adding the zeros of an all-zero brick changes no sum.
-                self.walk_bricks(
+                self.walk(
                     grids,
                     span,
                     |r, _| r != (0.0, 0.0),
@@ -342,7 +370,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 }
                 let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
                 let best = std::cell::Cell::new(best);
-                self.walk_bricks(
+                self.walk(
                     grids,
                     span,
                     // Something here could be strictly better, or as good and earlier.

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::error::{Error, Result};
-use crate::minmax::MinMaxGrid;
+use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
 use crate::render::projection::{self, Span};
@@ -122,8 +122,9 @@ pub(crate) fn render_tiles<T: Voxel>(
         step,
     };
     let run = || {
-        let grid = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
-        let mm = grid.as_ref();
+        let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
+        let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
+        let mm = fine.as_ref().zip(coarse.as_ref());
         let sampler = Sampler::with_offset(&brick.grid, brick.offset);
         let ctx = projection::Context::new(&sampler, mm, settings);
         let (w, h) = (camera.width, camera.height);
