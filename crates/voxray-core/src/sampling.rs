@@ -52,6 +52,13 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     }
 
     #[inline(always)]
+    fn raw(&self, idx: usize) -> T {
+        debug_assert!(idx < self.data.len());
+        // SAFETY: as for `at`.
+        unsafe { *self.data.get_unchecked(idx) }
+    }
+
+    #[inline(always)]
     fn at(&self, idx: usize) -> f32 {
         debug_assert!(idx < self.data.len());
         // SAFETY: every caller builds `idx` from cell corners clamped to `[0, n - 2]` (or
@@ -126,24 +133,31 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// with a weight in `[0, 1]` stays between its ends, also after rounding), so when no
     /// corner beats `best` the interpolation is skipped: the answer cannot change.
     #[inline(always)]
-    pub fn trilinear_beyond<const MAX: bool>(&self, p: [f32; 3], best: f32) -> Option<f32> {
+    ///
+    /// With `ties`, a value equal to `best` counts too (for samples earlier than the holder).
+    pub fn trilinear_beyond<const MAX: bool>(
+        &self,
+        p: [f32; 3],
+        best: f32,
+        ties: bool,
+    ) -> Option<f32> {
         let (cx, fx) = self.axis(0, p[0]);
         let (cy, fy) = self.axis(1, p[1]);
         let (cz, fz) = self.axis(2, p[2]);
         let base = cx + cy * self.stride[1] + cz * self.stride[2];
-        let beyond = |bound: f32| if MAX { bound > best } else { bound < best };
         let [nx, ny, nz] = self.next;
-        let v = [
-            self.at(base),
-            self.at(base + nx),
-            self.at(base + ny),
-            self.at(base + nx + ny),
-            self.at(base + nz),
-            self.at(base + nx + nz),
-            self.at(base + ny + nz),
-            self.at(base + nx + ny + nz),
+        let r = [
+            self.raw(base),
+            self.raw(base + nx),
+            self.raw(base + ny),
+            self.raw(base + nx + ny),
+            self.raw(base + nz),
+            self.raw(base + nx + nz),
+            self.raw(base + ny + nz),
+            self.raw(base + nx + ny + nz),
         ];
-        let pick = |a: f32, b: f32| {
+        // The bound in the voxel type itself: one conversion instead of eight when it fails.
+        let pick = |a: T, b: T| {
             if MAX {
                 if a > b {
                     a
@@ -157,12 +171,15 @@ impl<'a, T: Voxel> Sampler<'a, T> {
             }
         };
         let bound = pick(
-            pick(pick(v[0], v[1]), pick(v[2], v[3])),
-            pick(pick(v[4], v[5]), pick(v[6], v[7])),
+            pick(pick(r[0], r[1]), pick(r[2], r[3])),
+            pick(pick(r[4], r[5]), pick(r[6], r[7])),
         );
-        if !beyond(bound) {
+        let bound = bound.to_f32();
+        let beyond = if MAX { bound > best } else { bound < best };
+        if !(beyond || ties && bound == best) {
             return None;
         }
+        let v = r.map(|x| x.to_f32());
         let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
         let x00 = lerp(v[0], v[1], fx);
         let x10 = lerp(v[2], v[3], fx);

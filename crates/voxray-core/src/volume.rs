@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 pub const MAX_AXIS_VOXELS: usize = 1 << 20;
 
 /// A voxel type the renderers read. Closed set: `u8`, `u16`, `i16`, `f32`.
-pub trait Voxel: Copy + Send + Sync + 'static {
+pub trait Voxel: Copy + PartialOrd + Send + Sync + 'static {
     /// The numpy-style name of the type.
     const NAME: &'static str;
     /// The value as `f32` (exact for every supported integer type).

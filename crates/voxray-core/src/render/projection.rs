@@ -150,10 +150,10 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
 
     /// The ray's value (sum, or extreme) and the ray parameter of the extreme (NaN if none).
     ///
-    /// `hint` is a ray parameter where the extreme may lie (the neighbouring pixel's); MIP and
+    /// `hint` holds ray parameters where the extreme may lie (the neighbouring pixels'); MIP and
     /// MinIP look there first, which only makes skipping start earlier.
     #[inline]
-    pub(crate) fn integrate(&self, span: &Span, hint: f32) -> (f64, f32) {
+    pub(crate) fn integrate(&self, span: &Span, hint: [f32; 2]) -> (f64, f32) {
         match self.mode {
             Mode::Xray | Mode::Average => (self.line_integral(span), f32::NAN),
             Mode::Mip => self.extreme::<true>(span, hint),
@@ -323,15 +323,12 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         match self.interpolation {
             Interpolation::Trilinear => {
                 for j in j..end {
-                    if j < best.1 {
-                        let v = self.sampler.trilinear(span.pos(j));
-                        if better(v, best.0) || v == best.0 {
-                            *best = (v, j);
-                        }
-                    } else if let Some(v) =
-                        self.sampler.trilinear_beyond::<MAX>(span.pos(j), best.0)
+                    let ties = j < best.1;
+                    if let Some(v) = self
+                        .sampler
+                        .trilinear_beyond::<MAX>(span.pos(j), best.0, ties)
                     {
-                        if better(v, best.0) {
+                        if better(v, best.0) || (ties && v == best.0) {
                             *best = (v, j);
                         }
                     }
@@ -349,7 +346,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     }
 
     /// MIP (`MAX`) or MinIP: the extreme over owned samples and where it first occurs.
-    fn extreme<const MAX: bool>(&self, span: &Span, hint: f32) -> (f64, f32) {
+    fn extreme<const MAX: bool>(&self, span: &Span, hint: [f32; 2]) -> (f64, f32) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
         let none = if MAX {
             f32::NEG_INFINITY
@@ -361,12 +358,17 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         match self.minmax {
             None => self.extreme_range::<MAX>(span, span.j0, span.j1, &mut best),
             Some(grids) => {
-                // Probe the hinted sample first: a real sample of this ray, so a lower bound
+                // Probe the hinted samples first: real samples of this ray, so a lower bound
                 // (upper for MinIP) on the answer that lets bricks be skipped from the start.
-                if hint.is_finite() && span.j1 > span.j0 {
-                    let j = (((hint as f64 - span.t0) / span.step).round() as i64)
-                        .clamp(span.j0, span.j1 - 1);
-                    best = (self.sampler.sample(span.pos(j), self.interpolation), j);
+                for h in hint {
+                    if h.is_finite() && span.j1 > span.j0 {
+                        let j = (((h as f64 - span.t0) / span.step).round() as i64)
+                            .clamp(span.j0, span.j1 - 1);
+                        let v = self.sampler.sample(span.pos(j), self.interpolation);
+                        if better(v, best.0) || (v == best.0 && j < best.1) {
+                            best = (v, j);
+                        }
+                    }
                 }
                 let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
                 let best = std::cell::Cell::new(best);

@@ -34,6 +34,18 @@ fn sample_offset(seed: Option<u64>, pixel: usize) -> f64 {
     }
 }
 
+/// `ceil(x)` without a libm call (baseline x86-64 has no rounding instruction); exact for
+/// `|x| < 2^52`, far beyond any sample count.
+#[inline]
+fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    if t < x {
+        t + 1.0
+    } else {
+        t
+    }
+}
+
 /// Fixed per render: the index-space transform and the boxes.
 struct Setup {
     world_to_index: glam::DMat3,
@@ -59,17 +71,23 @@ impl Setup {
         let chord = t_out - t_in;
         let step = self.step;
         // Global samples t_k = (k + s) step in [t_in, t_out); none fit: one at the midpoint.
-        let kf = (t_in / step - s).ceil();
-        let k_end = (t_out / step - s).ceil();
+        let kf = ceil(t_in / step - s);
+        let k_end = ceil(t_out / step - s);
         let (t0, n) = if k_end > kf {
             ((kf + s) * step, (k_end - kf) as i64)
         } else {
             (0.5 * (t_in + t_out), 1)
         };
-        let (j0, j1) = match intersect_box(o, d, self.brick_lo, self.brick_hi, t_in, t_out) {
+        let whole = self.brick_lo == [-0.5; 3] && self.brick_hi == self.global_hi;
+        let owned = if whole {
+            Some((t_in, t_out))
+        } else {
+            intersect_box(o, d, self.brick_lo, self.brick_hi, t_in, t_out)
+        };
+        let (j0, j1) = match owned {
             None => (0, 0),
             Some((ta, tb)) => {
-                let first = |t: f64| (((t - t0) / step).ceil() as i64).clamp(0, n);
+                let first = |t: f64| (ceil((t - t0) / step) as i64).clamp(0, n);
                 // The brick holding the box entry (exit) takes the first (last) sample whatever
                 // the rounding of t0; inner faces split by the same formula on both sides.
                 let j0 = if ta <= t_in { 0 } else { first(ta) };
@@ -134,20 +152,24 @@ pub(crate) fn render_tiles<T: Voxel>(
             .map(|t| {
                 let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
                 let mut out = Vec::with_capacity(TILE * TILE);
-                // The previous pixel's depth, a hint where this one's extreme lies; fixed by
-                // the tile's own order, so it cannot make the image depend on threads.
-                let mut hint = f32::NAN;
+                // The depths of the pixels to the left and above: hints where this one's
+                // extreme lies. They come from the tile's own order, so they cannot make the
+                // image depend on threads.
+                let mut above = [f32::NAN; TILE];
                 for row in r0..(r0 + TILE).min(h) {
+                    let mut left = f32::NAN;
                     for col in c0..(c0 + TILE).min(w) {
                         let s = sample_offset(settings.jitter_seed, row * w + col);
-                        out.push(match setup.span(camera, row, col, s) {
+                        let up = above[col - c0];
+                        let (v, depth, chord) = match setup.span(camera, row, col, s) {
                             None => (Partial::empty_value(settings.mode), f32::NAN, 0.0),
                             Some((span, chord)) => {
-                                let (v, depth) = ctx.integrate(&span, hint);
-                                hint = depth;
+                                let (v, depth) = ctx.integrate(&span, [left, up]);
                                 (v, depth, chord as f32)
                             }
-                        });
+                        };
+                        (left, above[col - c0]) = (depth, depth);
+                        out.push((v, depth, chord));
                     }
                 }
                 out
