@@ -45,3 +45,14 @@ def test_engine_renders_in_every_mode(engine, mode, tmp_path):
 def test_engine_default_mip_is_numpy_max(engine):
     img = voxray.render(engine, "mip", size=256, interpolation="nearest")
     assert np.array_equal(img.values, engine.data.max(axis=0).astype(np.float32))
+
+
+@pytest.mark.parametrize("mode", voxray.MODES)
+def test_engine_skipping_changes_no_pixel(engine, mode):
+    cam = Camera(azimuth=-75, elevation=48)
+    depth = mode in ("mip", "minip")
+    a = voxray.render(engine, mode, camera=cam, size=96, depth=depth)
+    b = voxray.render(engine, mode, camera=cam, size=96, depth=depth, skipping=False)
+    assert np.array_equal(a.values, b.values)
+    if depth:
+        assert np.array_equal(a.depth, b.depth, equal_nan=True)

@@ -153,6 +153,43 @@ fn skipping_leaves_the_image_unchanged() {
 }
 
 #[test]
+fn skipping_is_exact_across_many_coarse_bricks() {
+    // Large enough for several coarse bricks per axis, with empty and busy regions.
+    let d = [100usize, 90, 70];
+    let mut data = vec![0u8; d[0] * d[1] * d[2]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let busy = (i / 13 + j / 11 + k / 9) % 3 == 0;
+                if busy {
+                    data[(k * d[1] + j) * d[0] + i] = ((i * 7 + j * 3 + k * 5) % 200) as u8 + 1;
+                }
+            }
+        }
+    }
+    let v = AnyVolume::U8(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    for (az, el) in [(0.0, 0.0), (30.0, 20.0), (-75.0, 48.0), (180.0, -89.0)] {
+        let cam = Camera::orbit(az, el, 64, 56);
+        for mode in [Mode::Xray, Mode::Mip, Mode::Minip, Mode::Average] {
+            let on = settings(mode);
+            let off = RenderSettings {
+                skipping: false,
+                ..on
+            };
+            let (a, b) = (
+                render(&v, &cam, &on).unwrap(),
+                render(&v, &cam, &off).unwrap(),
+            );
+            assert_eq!(a.values, b.values, "{mode:?} {az} {el}");
+            assert_eq!(depth_bits(&a), depth_bits(&b), "depth {mode:?} {az} {el}");
+        }
+    }
+}
+
+#[test]
 fn skipping_keeps_the_first_of_tied_maxima() {
     // Few distinct values with plateaus at the top: ties everywhere, as in 8-bit CT.
     let d = [37usize, 29, 33];

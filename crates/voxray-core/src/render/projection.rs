@@ -218,10 +218,10 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                     } else {
                         t_exit - walk.eps
                     },
-                    span.j1,
+                    j1,
                 )
             } else {
-                span.j1
+                j1
             };
             if end > j {
                 if kept {
