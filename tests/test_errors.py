@@ -106,7 +106,7 @@ def test_missing_and_broken_files(tmp_path):
     odd.write_bytes(b"\x00" * 400)
     with pytest.raises(ReadError, match="unknown file type"):
         voxray.load(odd)
-    with pytest.raises(ReadError, match="is a folder"):
+    with pytest.raises(ReadError, match="the folder holds no DICOM, TIFF or PNG slices"):
         voxray.load(tmp_path)
     with pytest.raises(ParameterError, match="unknown sample 'teapot'"):
         voxray.load("sample:teapot")

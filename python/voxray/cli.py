@@ -47,6 +47,37 @@ def _size(text: str) -> tuple[int, int]:
         raise _UsageError(f"--size must be N or WxH, got {text!r}") from None
 
 
+def _add_input_args(p: argparse.ArgumentParser) -> None:
+    from voxray.io import DEFAULT_MAX_VOXELS
+
+    g = p.add_argument_group("input")
+    g.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
+    g.add_argument("--series", metavar="UID", help="DICOM: the SeriesInstanceUID to read (default: the largest)")
+    g.add_argument("--scale-level", type=int, default=0, help="OME-Zarr: multiscale level, 0 the finest (default 0)")
+    g.add_argument("--shape", metavar="Z,Y,X", help="raw input: voxels per axis (Y,X per file for a glob)")
+    g.add_argument("--dtype", help="raw input: numpy type, e.g. uint8, int16, uint16, float32")
+    g.add_argument("--endian", default="little", choices=("little", "big"), help="raw input byte order")
+    g.add_argument("--spacing", metavar="Z,Y,X", help="voxel spacing (raw input, or to override a file's)")
+    g.add_argument("--offset", type=int, default=0, help="raw input: bytes to skip at the start of each file")
+
+
+def _load(args):
+    import voxray
+
+    shape = tuple(int(v) for v in _floats(args.shape, len(args.shape.split(",")), "--shape")) if args.shape else None
+    return voxray.load(
+        args.input,
+        max_voxels=args.max_voxels,
+        series=args.series,
+        level=args.scale_level,
+        shape=shape,
+        dtype=args.dtype,
+        endian=args.endian,
+        spacing=_floats(args.spacing, 3, "--spacing") if args.spacing else None,
+        offset=args.offset,
+    )
+
+
 def _add_camera_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("camera")
     g.add_argument("--azimuth", type=float, default=0.0, help="degrees about the view's up axis; 90 looks from +x (default 0)")
@@ -87,7 +118,7 @@ def _cmd_render(args) -> int:
 
     out = Path(args.output)
     cam = _camera(args)
-    vol = voxray.load(args.input, max_voxels=args.max_voxels)
+    vol = _load(args)
     if (args.window is None) != (args.level is None):
         raise _UsageError("--window and --level go together")
     t0 = time.perf_counter()
@@ -120,13 +151,19 @@ def _cmd_render(args) -> int:
 def _cmd_info(args) -> int:
     import numpy as np
 
-    import voxray
+    from voxray.io import format_of
 
-    vol = voxray.load(args.input, max_voxels=args.max_voxels)
+    kind = format_of(args.input)
+    vol = _load(args)
     lo, hi = vol.value_range()
-    kind = "built-in sample" if str(args.input).startswith("sample:") else _format_name(args.input)
     print(f"input:       {args.input}")
-    print(f"format:      {kind}")
+    print(f"format:      {_FORMAT_NAMES.get(kind, kind)}")
+    if kind == "dicom":
+        from voxray.io.dicom import list_series
+
+        folder = Path(args.input) if Path(args.input).is_dir() else Path(args.input).parent
+        for s in list_series(folder):
+            print(f"series:      {s.uid}  {s.count} files  {s.modality}  {s.description}")
     print(f"shape:       {vol.shape} (z, y, x); dims {vol.dims} (x, y, z)")
     print(f"dtype:       {vol.dtype}")
     print("spacing:     (" + ", ".join(f"{s:g}" for s in vol.spacing) + ") (z, y, x)")
@@ -145,13 +182,29 @@ def _cmd_info(args) -> int:
     return 0
 
 
-def _format_name(path: str) -> str:
-    name = str(path).lower()
-    if name.endswith((".nii", ".nii.gz")):
-        return "NIfTI"
-    if name.endswith(".npy"):
-        return "numpy .npy"
-    return "unknown"
+_FORMAT_NAMES = {
+    "sample": "built-in sample",
+    "nifti": "NIfTI",
+    "nrrd": "NRRD",
+    "metaimage": "MetaImage",
+    "tiff": "TIFF stack",
+    "slices": "folder of 2D slices",
+    "dicom": "DICOM series",
+    "zarr": "zarr / OME-Zarr",
+    "npy": "numpy .npy",
+    "raw": "raw with JSON sidecar",
+}
+
+
+def _cmd_convert(args) -> int:
+    from voxray.io import save
+
+    vol = _load(args)
+    path = save(vol, args.output)
+    if not args.quiet:
+        print(f"wrote {path} ({'x'.join(str(n) for n in vol.shape)} {vol.dtype}, spacing "
+              + ", ".join(f"{s:g}" for s in vol.spacing) + ")")
+    return 0
 
 
 def _cmd_demo(args) -> int:
@@ -180,12 +233,12 @@ def _cmd_demo(args) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from voxray.io import DEFAULT_MAX_VOXELS
     from voxray.render import INTERPOLATIONS, MODES
 
     p = _Parser(
         prog="voxray",
-        description="Volume visualization on CPU cores. Inputs: NIfTI (.nii, .nii.gz), .npy, or sample:NAME "
+        description="Volume visualization on CPU cores. Inputs: NIfTI, NRRD, MetaImage, TIFF stacks, DICOM "
+        "series, zarr / OME-Zarr, folders of slices, raw, .npy, or sample:NAME "
         "(ball, ellipsoid, shepp-logan, marschner-lobb, orientation).",
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks on errors")
@@ -207,15 +260,24 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--background", type=float, default=0.0, help="value where rays miss (default 0)")
     r.add_argument("--jitter", type=int, metavar="SEED", help="seeded per-pixel jitter of sample positions")
     r.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
-    r.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(r)
     _add_camera_args(r)
     r.set_defaults(func=_cmd_render)
 
     i = sub.add_parser("info", help="describe a volume", description="Print shape, type, geometry and values of a volume.")
     i.add_argument("input", help="volume file or sample:NAME")
-    i.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
+    _add_input_args(i)
     i.set_defaults(func=_cmd_info)
+
+    c = sub.add_parser("convert", help="convert a volume to another format",
+                       description="Read any supported input and write .nii, .nii.gz, .nrrd, .zarr (OME-Zarr), "
+                       ".raw (with a .raw.json sidecar) or .npy, keeping values and geometry.")
+    c.add_argument("input", help="volume file, folder or sample:NAME")
+    c.add_argument("output", help="output file; the type follows the suffix")
+    c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(c)
+    c.set_defaults(func=_cmd_convert)
 
     d = sub.add_parser("demo", help="render every built-in sample in every mode",
                        description="Render the built-in phantoms in every mode from two views into a folder.")

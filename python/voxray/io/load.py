@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from voxray._errors import LimitError, ReadError
+from voxray._errors import LimitError, ParameterError, ReadError
 from voxray.volume import Volume
 
-__all__ = ["load", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX"]
+__all__ = ["load", "format_of", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX", "FORMATS"]
 
 #: Default voxel limit, checked against a header before anything is allocated.
 DEFAULT_MAX_VOXELS = 2**31
@@ -32,13 +33,34 @@ def check_voxel_count(path: str, shape, max_voxels: int) -> None:
         )
 
 
+#: File types :func:`load` reads, by name (content is checked too).
+FORMATS = {
+    "nifti": (".nii", ".nii.gz"),
+    "nrrd": (".nrrd", ".nhdr"),
+    "metaimage": (".mha", ".mhd"),
+    "tiff": (".tif", ".tiff"),
+    "dicom": (".dcm", ".ima"),
+    "zarr": (".zarr",),
+    "npy": (".npy",),
+    "raw": (".raw",),
+}
+
+
 def _kind(path: Path) -> str:
+    """The format of ``path``, by folder layout, name, then magic bytes."""
+    from voxray.io.dicom import is_dicom_file
+    from voxray.io.zarr_io import is_zarr
+
+    if path.is_dir():
+        if is_zarr(path):
+            return "zarr"
+        if any(is_dicom_file(f) for f in _first_files(path)):
+            return "dicom"
+        return "slices"
     name = path.name.lower()
-    if name.endswith((".nii", ".nii.gz")):
-        return "nifti"
-    if name.endswith(".npy"):
-        return "npy"
-    # By content, for files with unusual names.
+    for kind, suffixes in FORMATS.items():
+        if name.endswith(suffixes):
+            return kind
     try:
         with open(path, "rb") as f:
             head = f.read(352)
@@ -46,28 +68,69 @@ def _kind(path: Path) -> str:
         raise ReadError(f"cannot read {str(path)!r}: {e.strerror or e}") from None
     if head[:6] == b"\x93NUMPY":
         return "npy"
+    if head[:4] == b"NRRD":
+        return "nrrd"
+    if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+        return "tiff"
+    if len(head) >= 132 and head[128:132] == b"DICM":
+        return "dicom"
     if head[:2] == _GZIP_MAGIC or (len(head) >= 348 and head[344:348] in (b"n+1\x00", b"ni1\x00", b"n+2\x00")):
         return "nifti"
     raise ReadError(
-        f"cannot read {str(path)!r}: unknown file type (known: .nii, .nii.gz, .npy, or {SAMPLE_PREFIX}NAME)"
+        f"cannot read {str(path)!r}: unknown file type (known: .nii, .nii.gz, .nrrd, .nhdr, .mha, .mhd, .tif, "
+        f".dcm or a DICOM folder, .zarr, .npy, .raw, a folder of slices, or {SAMPLE_PREFIX}NAME)"
     )
 
 
-def load(path: str | os.PathLike, *, max_voxels: int = DEFAULT_MAX_VOXELS) -> Volume:
-    """Read a volume from a file, or make a built-in sample.
+def _first_files(folder: Path, n: int = 20):
+    out = []
+    for f in sorted(folder.iterdir()):
+        if f.is_file() and not f.name.startswith("."):
+            out.append(f)
+            if len(out) >= n:
+                break
+    return out
+
+
+def load(
+    path: str | os.PathLike,
+    *,
+    max_voxels: int = DEFAULT_MAX_VOXELS,
+    series: str | None = None,
+    level: int = 0,
+    shape: Sequence[int] | None = None,
+    dtype: str | None = None,
+    endian: str = "little",
+    spacing: Sequence[float] | None = None,
+    offset: int = 0,
+) -> Volume:
+    """Read a volume from a file or folder, or make a built-in sample.
 
     Parameters
     ----------
     path : str or path-like
-        A NIfTI-1/2 file (``.nii``, ``.nii.gz``), a numpy ``.npy`` array indexed
-        ``[z, y, x]`` (spacing 1), or ``sample:NAME`` for a built-in phantom
-        (:data:`voxray.phantoms.SAMPLES`).
+        NIfTI-1/2 (``.nii``, ``.nii.gz``), NRRD (``.nrrd``, ``.nhdr``), MetaImage (``.mha``,
+        ``.mhd``), TIFF stacks (multi-page, ImageJ, OME-TIFF), a DICOM series (a folder, or
+        one file of it), zarr / OME-Zarr (``.zarr``), a folder of 2D TIFF or PNG slices,
+        numpy ``.npy`` (indexed ``[z, y, x]``), headerless raw (``.raw`` with a voxray JSON
+        sidecar, or any file or glob with ``shape`` and ``dtype``), or ``sample:NAME`` for a
+        built-in phantom (:data:`voxray.phantoms.SAMPLES`).
     max_voxels : int
-        Refuse files whose header claims more voxels, before reading them.
+        Refuse inputs whose header claims more voxels, before reading them.
+    series : str, optional
+        DICOM: the SeriesInstanceUID to read (default: the series with the most files).
+    level : int
+        OME-Zarr: the multiscale level (0 is the finest).
+    shape, dtype, endian, spacing, offset
+        Raw files: ``(Z, Y, X)`` (or ``(Y, X)`` per slice for a glob), numpy dtype name,
+        ``"little"`` or ``"big"``, spacing ``(z, y, x)``, bytes to skip. ``spacing`` also
+        overrides the spacing of any format that has none.
 
     Returns
     -------
     Volume
+        Medical formats come in RAS+ world coordinates (DICOM, NRRD and MetaImage LPS are
+        converted).
 
     Raises
     ------
@@ -87,17 +150,77 @@ def load(path: str | os.PathLike, *, max_voxels: int = DEFAULT_MAX_VOXELS) -> Vo
         from voxray import phantoms
 
         return phantoms.sample(text[len(SAMPLE_PREFIX):])
+    if shape is not None or dtype is not None:
+        from voxray.io.raw import read_raw
+
+        if shape is None or dtype is None:
+            raise ParameterError("invalid parameter `shape`: raw input needs both shape and dtype")
+        return read_raw(str(text), shape=shape, dtype=dtype, endian=endian, spacing=spacing or (1.0, 1.0, 1.0),
+                        offset=offset, max_voxels=max_voxels)
     p = Path(text)
     if not p.exists():
         raise ReadError(f"cannot read {text!r}: no such file")
-    if p.is_dir():
-        raise ReadError(f"cannot read {text!r}: is a folder, not a volume file")
     kind = _kind(p)
     if kind == "nifti":
         from voxray.io.nifti import read_nifti
 
-        return read_nifti(p, max_voxels=max_voxels)
-    return _read_npy(p, max_voxels)
+        vol = read_nifti(p, max_voxels=max_voxels)
+    elif kind == "nrrd":
+        from voxray.io.nrrd import read_nrrd
+
+        vol = read_nrrd(p, max_voxels=max_voxels)
+    elif kind == "metaimage":
+        from voxray.io.metaimage import read_metaimage
+
+        vol = read_metaimage(p, max_voxels=max_voxels)
+    elif kind == "tiff":
+        from voxray.io.tiff import read_tiff
+
+        vol = read_tiff(p, max_voxels=max_voxels)
+    elif kind == "slices":
+        from voxray.io.tiff import read_slice_folder
+
+        vol = read_slice_folder(p, max_voxels=max_voxels)
+    elif kind == "dicom":
+        from voxray.io.dicom import list_series, read_dicom
+
+        if p.is_file() and series is None:
+            # One file: read the series it belongs to, from its folder.
+            own = [s for s in list_series(p.parent) if p.resolve() in [f.resolve() for f in s.files]]
+            series = own[0].uid if own else None
+            p = p.parent
+        vol = read_dicom(p, series=series, max_voxels=max_voxels)
+    elif kind == "zarr":
+        from voxray.io.zarr_io import read_zarr
+
+        vol = read_zarr(p, level=level, max_voxels=max_voxels)
+    elif kind == "raw":
+        from voxray.io.raw import read_raw_with_sidecar
+
+        vol = read_raw_with_sidecar(p, max_voxels=max_voxels)
+    else:
+        vol = _read_npy(p, max_voxels)
+    if spacing is not None:
+        vol = Volume(vol.data, spacing=spacing, origin=vol.origin, direction=vol.direction, name=vol.name)
+    return vol
+
+
+def format_of(path: str | os.PathLike) -> str:
+    """The format name :func:`load` would use for ``path`` (``"sample"`` for samples).
+
+    Examples
+    --------
+    >>> from voxray.io.load import format_of
+    >>> format_of("sample:ball")
+    'sample'
+    """
+    text = os.fspath(path)
+    if isinstance(text, str) and text.startswith(SAMPLE_PREFIX):
+        return "sample"
+    p = Path(text)
+    if not p.exists():
+        raise ReadError(f"cannot read {text!r}: no such file")
+    return _kind(p)
 
 
 def _read_npy(path: Path, max_voxels: int) -> Volume:

@@ -1,0 +1,116 @@
+"""MetaImage (``.mha`` with the data inline, ``.mhd`` with a separate data file).
+
+The header is a short list of ``Key = Value`` lines (ITK's format); it is parsed here and the
+voxels read with numpy. MetaImage world coordinates are ITK's LPS; voxray's medical world is
+RAS+, so x and y are negated.
+"""
+
+from __future__ import annotations
+
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+from voxray._errors import ReadError, VolumeError
+from voxray.io.load import check_voxel_count
+from voxray.volume import Volume
+
+__all__ = ["read_metaimage", "ELEMENT_TYPES"]
+
+#: MetaImage element types and their numpy dtypes (little-endian unless the header says MSB).
+ELEMENT_TYPES = {
+    "MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2",
+    "MET_UINT": "u4", "MET_INT": "i4", "MET_ULONG_LONG": "u8", "MET_LONG_LONG": "i8",
+    "MET_FLOAT": "f4", "MET_DOUBLE": "f8",
+}
+_MAX_HEADER = 64 * 1024
+
+
+def _header(path: Path) -> tuple[dict[str, str], int]:
+    with open(path, "rb") as f:
+        blob = f.read(_MAX_HEADER)
+    fields: dict[str, str] = {}
+    pos = 0
+    while pos < len(blob):
+        end = blob.find(b"\n", pos)
+        if end < 0:
+            break
+        line = blob[pos:end].decode("latin-1").strip()
+        pos = end + 1
+        if "=" not in line:
+            raise ReadError(f"cannot read {str(path)!r}: header line {line[:40]!r} is not 'Key = Value'")
+        key, value = (s.strip() for s in line.split("=", 1))
+        fields[key] = value
+        if key == "ElementDataFile":
+            return fields, pos
+    raise ReadError(f"cannot read {str(path)!r}: no ElementDataFile line in the header")
+
+
+def _floats(fields, key, n, path, default=None):
+    if key not in fields:
+        return default
+    try:
+        vals = [float(v) for v in fields[key].split()]
+    except ValueError:
+        raise ReadError(f"cannot read {str(path)!r}: {key} is not numeric") from None
+    if len(vals) != n:
+        raise ReadError(f"cannot read {str(path)!r}: {key} needs {n} numbers, has {len(vals)}")
+    return vals
+
+
+def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
+    """Read a 3D MetaImage file."""
+    name = str(path)
+    fields, data_start = _header(path)
+    if fields.get("NDims", "3") != "3":
+        raise ReadError(f"cannot read {name!r}: need NDims = 3, found {fields.get('NDims')}")
+    if int(fields.get("ElementNumberOfChannels", "1")) != 1:
+        raise ReadError(f"cannot read {name!r}: only single-channel images are supported")
+    dims = [int(v) for v in _floats(fields, "DimSize", 3, path, [])]
+    if len(dims) != 3 or min(dims) <= 0:
+        raise ReadError(f"cannot read {name!r}: DimSize must be three positive numbers")
+    check_voxel_count(name, dims, max_voxels)
+    etype = fields.get("ElementType", "")
+    if etype not in ELEMENT_TYPES:
+        raise ReadError(f"cannot read {name!r}: ElementType {etype!r} is not one of {', '.join(ELEMENT_TYPES)}")
+    msb = fields.get("BinaryDataByteOrderMSB", fields.get("ElementByteOrderMSB", "False")).lower() == "true"
+    dtype = np.dtype(ELEMENT_TYPES[etype]).newbyteorder(">" if msb else "<")
+    count = dims[0] * dims[1] * dims[2]
+    nbytes = count * dtype.itemsize
+    source = fields["ElementDataFile"]
+    if source == "LOCAL":
+        data_path, offset = path, data_start
+    else:
+        data_path, offset = path.parent / source, 0
+        if not data_path.exists():
+            raise ReadError(f"cannot read {name!r}: its data file {str(data_path)!r} does not exist")
+    offset = int(fields.get("HeaderSize", offset)) if fields.get("HeaderSize", "-1") != "-1" else offset
+    compressed = fields.get("CompressedData", "False").lower() == "true"
+    with open(data_path, "rb") as f:
+        f.seek(offset)
+        if compressed:
+            raw = f.read()
+            try:
+                buf = zlib.decompressobj().decompress(raw, nbytes + 1)
+            except zlib.error as e:
+                raise ReadError(f"cannot read {name!r}: compressed data is damaged ({e})") from None
+        else:
+            buf = f.read(nbytes + 1)
+    if len(buf) < nbytes:
+        raise ReadError(f"cannot read {name!r}: data holds {len(buf)} bytes, DimSize x {etype} needs {nbytes}")
+    arr = np.frombuffer(buf[:nbytes], dtype=dtype).reshape(dims[::-1])
+    arr = arr.astype(dtype.newbyteorder("="), copy=False)
+    spacing = _floats(fields, "ElementSpacing", 3, path, [1.0, 1.0, 1.0])
+    origin = _floats(fields, "Offset", 3, path) or _floats(fields, "Origin", 3, path) or \
+        _floats(fields, "Position", 3, path) or [0.0, 0.0, 0.0]
+    matrix = _floats(fields, "TransformMatrix", 9, path) or _floats(fields, "Rotation", 9, path) or \
+        _floats(fields, "Orientation", 9, path) or [1, 0, 0, 0, 1, 0, 0, 0, 1]
+    # MetaImage stores the direction row by row with each row one index axis (ITK's column).
+    direction = np.array(matrix, dtype=np.float64).reshape(3, 3).T
+    flip = np.diag([-1.0, -1.0, 1.0])
+    try:
+        return Volume(arr, spacing=tuple(spacing[::-1]), origin=flip @ np.array(origin),
+                      direction=flip @ direction, name=path.name)
+    except VolumeError as e:
+        raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None

@@ -1,0 +1,116 @@
+"""Zarr arrays and OME-Zarr multiscale images through zarr.
+
+OME-Zarr (NGFF 0.4 and 0.5) scale and translation transforms give spacing and origin; a
+multiscale level is chosen with ``level`` (0 is the finest) and only that level is read.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from voxray._errors import ParameterError, ReadError
+from voxray.io.load import check_voxel_count
+from voxray.volume import Volume
+
+__all__ = ["read_zarr", "write_ome_zarr", "is_zarr"]
+
+
+def is_zarr(path: Path) -> bool:
+    """Whether ``path`` is a zarr store (v2 or v3 metadata present)."""
+    return path.is_dir() and any((path / m).exists() for m in (".zarray", ".zgroup", "zarr.json"))
+
+
+def _multiscales(attrs) -> list | None:
+    if "multiscales" in attrs:
+        return attrs["multiscales"]
+    ome = attrs.get("ome")
+    if isinstance(ome, dict) and "multiscales" in ome:
+        return ome["multiscales"]
+    return None
+
+
+def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
+    """Read a 3D zarr array, or one level of an OME-Zarr image."""
+    import zarr
+
+    name = str(path)
+    try:
+        node = zarr.open(name, mode="r")
+    except Exception as e:
+        raise ReadError(f"cannot read {name!r}: not a readable zarr store ({e})") from None
+    spacing, origin = (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)
+    direction = None
+    if isinstance(node, zarr.Group):
+        ms = _multiscales(dict(node.attrs))
+        if not ms:
+            raise ReadError(f"cannot read {name!r}: a zarr group without OME-Zarr multiscales metadata")
+        datasets = ms[0].get("datasets", [])
+        if not 0 <= level < len(datasets):
+            raise ParameterError(f"invalid parameter `level`: {name!r} has levels 0 to {len(datasets) - 1}, got {level}")
+        ds = datasets[level]
+        arr = node[ds["path"]]
+        axes = [a["name"] if isinstance(a, dict) else a for a in ms[0].get("axes", [])]
+        scale, trans = None, None
+        for t in list(ms[0].get("coordinateTransformations", [])) + list(ds.get("coordinateTransformations", [])):
+            if t.get("type") == "scale":
+                scale = np.asarray(t["scale"], float) * (1 if scale is None else scale)
+            elif t.get("type") == "translation":
+                trans = np.asarray(t["translation"], float) + (0 if trans is None else trans)
+        keep = [i for i, a in enumerate(axes) if a in ("z", "y", "x")] if axes else list(range(arr.ndim))[-3:]
+        if scale is not None:
+            spacing = tuple(float(scale[i]) for i in keep)
+        if trans is not None:
+            origin = tuple(float(trans[i]) for i in keep)[::-1]
+        extra = node.attrs.get("voxray", {})
+        direction = extra.get("direction")
+        if "origin" in extra:
+            origin = tuple(extra["origin"])
+    else:
+        arr = node
+    shape = tuple(int(n) for n in arr.shape)
+    squeezed = tuple(n for n in shape if n != 1)
+    if len(squeezed) != 3:
+        raise ReadError(f"cannot read {name!r}: need a 3D (z, y, x) image, found shape {shape}")
+    check_voxel_count(name, squeezed, max_voxels)
+    try:
+        data = np.asarray(arr[...]).reshape(squeezed)
+    except Exception as e:
+        raise ReadError(f"cannot read {name!r}: chunk data is damaged or missing ({e})") from None
+    return Volume(data, spacing=spacing, origin=origin, direction=direction, name=path.name)
+
+
+def write_ome_zarr(volume: Volume, path: Path, chunks: int = 64) -> None:
+    """Write ``volume`` as a one-level OME-Zarr (NGFF 0.4, zarr format 2) image.
+
+    Written into a temporary folder beside ``path`` and renamed into place.
+    """
+    import zarr
+
+    path = Path(path)
+    if path.exists():
+        raise ParameterError(f"invalid parameter `output`: {str(path)!r} exists; zarr output is never overwritten")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent if str(path.parent) else "."))
+    try:
+        root = zarr.open_group(str(tmp), mode="w", zarr_format=2)
+        c = tuple(min(chunks, n) for n in volume.shape)
+        arr = root.create_array("0", shape=volume.shape, dtype=volume.data.dtype, chunks=c)
+        arr[...] = volume.data
+        root.attrs["multiscales"] = [{
+            "version": "0.4",
+            "name": volume.name or "volume",
+            "axes": [{"name": a, "type": "space", "unit": "millimeter"} for a in "zyx"],
+            "datasets": [{"path": "0", "coordinateTransformations": [
+                {"type": "scale", "scale": list(volume.spacing)},
+                {"type": "translation", "translation": list(volume.origin)[::-1]},
+            ]}],
+        }]
+        root.attrs["voxray"] = {"direction": volume.direction.tolist(), "origin": list(volume.origin)}
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
