@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from voxray._errors import LimitError, ParameterError, ReadError
+from voxray._errors import LimitError, ParameterError, ReadError, VoxrayError
 from voxray.volume import Volume
 
 __all__ = ["load", "format_of", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX", "FORMATS"]
@@ -160,7 +160,21 @@ def load(
     p = Path(text)
     if not p.exists():
         raise ReadError(f"cannot read {text!r}: no such file")
-    kind = _kind(p)
+    try:
+        vol = _read(p, _kind(p), max_voxels=max_voxels, series=series, level=level)
+    except VoxrayError:
+        raise
+    except MemoryError:
+        raise LimitError(f"cannot read {text!r}: not enough memory for its voxels (lower max_voxels)") from None
+    except Exception as e:  # a library's own error on a damaged file: still one clear line
+        raise ReadError(f"cannot read {text!r}: damaged or unsupported file ({type(e).__name__}: {e})") from None
+    if spacing is not None:
+        vol = Volume(vol.data, spacing=spacing, origin=vol.origin, direction=vol.direction, name=vol.name)
+    return vol
+
+
+def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int) -> Volume:
+    """Dispatch to the reader for ``kind``."""
     if kind == "nifti":
         from voxray.io.nifti import read_nifti
 
@@ -200,9 +214,25 @@ def load(
         vol = read_raw_with_sidecar(p, max_voxels=max_voxels)
     else:
         vol = _read_npy(p, max_voxels)
-    if spacing is not None:
-        vol = Volume(vol.data, spacing=spacing, origin=vol.origin, direction=vol.direction, name=vol.name)
     return vol
+
+
+def gzip_size(path: Path) -> int | None:
+    """The uncompressed size a gzip file declares in its trailer (modulo 2^32), or None."""
+    try:
+        with open(path, "rb") as f:
+            if f.read(2) != _GZIP_MAGIC:
+                return None
+            f.seek(-4, os.SEEK_END)
+            return int.from_bytes(f.read(4), "little")
+    except OSError:
+        return None
+
+
+def check_data_size(path: str, need: int, have: int | None, what: str = "the file") -> None:
+    """Refuse a header whose voxels need more bytes than ``what`` holds."""
+    if have is not None and need > have:
+        raise ReadError(f"cannot read {path!r}: the header needs {need} bytes of voxels, {what} holds {have}")
 
 
 def format_of(path: str | os.PathLike) -> str:

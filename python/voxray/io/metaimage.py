@@ -114,3 +114,28 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
                       direction=flip @ direction, name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+
+
+_DTYPE_TO_MET = {np.dtype(v).str[1:]: k for k, v in ELEMENT_TYPES.items()}
+
+
+def write_metaimage(volume: Volume, path: Path) -> None:
+    """Write ``volume`` as a MetaImage ``.mha`` (data inline, little-endian, LPS world as ITK
+    expects)."""
+    flip = np.diag([-1.0, -1.0, 1.0])
+    origin = flip @ np.asarray(volume.origin)
+    direction = flip @ volume.direction
+    dims = volume.dims
+    etype = _DTYPE_TO_MET[np.dtype(volume.data.dtype).newbyteorder("<").str[1:]]
+    fmt = lambda v: " ".join(f"{x:.17g}" for x in v)  # noqa: E731
+    header = (
+        "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n"
+        "CompressedData = False\n"
+        f"TransformMatrix = {fmt(direction.T.ravel())}\nOffset = {fmt(origin)}\n"
+        f"ElementSpacing = {fmt(volume.spacing_xyz)}\nDimSize = {dims[0]} {dims[1]} {dims[2]}\n"
+        f"ElementType = {etype}\nElementDataFile = LOCAL\n"
+    )
+    data = np.ascontiguousarray(volume.data, dtype=volume.data.dtype.newbyteorder("<"))
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(data.tobytes())

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError
-from voxray.io.load import check_voxel_count
+from voxray.io.load import check_data_size, check_voxel_count, gzip_size
 from voxray.volume import Volume
 
 __all__ = ["read_nifti", "geometry_from_affine"]
@@ -52,6 +52,15 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
     if len(shape) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D image, found shape {tuple(img.shape)}")
     check_voxel_count(name, shape, max_voxels)
+    # The header's claim against the bytes there are, before anything is allocated.
+    need = int(np.prod(shape)) * img.get_data_dtype().itemsize
+    offset = int(img.header.get("vox_offset", 0))
+    size = path.stat().st_size
+    isize = gzip_size(path)
+    if isize is None:
+        check_data_size(name, offset + need, size)
+    elif offset + need < 2**32:  # a legitimate file this size has an exact gzip trailer
+        check_data_size(name, offset + need, isize, "its uncompressed data")
     try:
         slope, inter = img.dataobj.slope, img.dataobj.inter
         raw = np.asanyarray(img.dataobj)

@@ -13,7 +13,7 @@ from voxray.volume import Volume
 __all__ = ["save", "VOLUME_SUFFIXES"]
 
 #: File types :func:`save` writes.
-VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".zarr", ".raw", ".npy")
+VOLUME_SUFFIXES = (".nii", ".nii.gz", ".nrrd", ".mha", ".tif", ".tiff", ".zarr", ".raw", ".npy")
 
 
 def _suffix(path: Path) -> str:
@@ -25,7 +25,8 @@ def save(volume: Volume, path: str | os.PathLike) -> Path:
     """Write ``volume`` with its geometry; the type follows the suffix.
 
     ``.nii`` / ``.nii.gz`` (NIfTI-1, RAS+ affine as sform and qform), ``.nrrd`` (gzip, RAS
-    space), ``.zarr`` (OME-Zarr), ``.raw`` (little-endian voxels plus ``.raw.json`` with the
+    space), ``.mha`` (MetaImage, LPS as ITK expects), ``.tif`` (ImageJ hyperstack with the voxel
+    size; origin and direction are not stored), ``.zarr`` (OME-Zarr), ``.raw`` (little-endian voxels plus ``.raw.json`` with the
     geometry), ``.npy`` (voxels only). Files are written under a temporary name and renamed.
 
     Examples
@@ -58,6 +59,17 @@ def save(volume: Volume, path: str | os.PathLike) -> Path:
         def write(f):
             f.close()
             write_nrrd(volume, Path(f.name))
+
+        atomic_write(path, write)
+    elif suffix in (".mha", ".tif", ".tiff"):
+        from voxray.io.metaimage import write_metaimage
+        from voxray.io.tiff import write_tiff
+
+        writer = write_metaimage if suffix == ".mha" else write_tiff
+
+        def write(f):
+            f.close()
+            writer(volume, Path(f.name))
 
         atomic_write(path, write)
     elif suffix == ".zarr":

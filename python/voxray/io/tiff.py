@@ -120,3 +120,13 @@ def _read_slice(f: Path) -> np.ndarray:
     if img.ndim != 2:
         raise ReadError(f"cannot read {str(f)!r}: need a grey 2D slice, found shape {img.shape}")
     return img
+
+
+def write_tiff(volume: Volume, path: Path) -> None:
+    """Write ``volume`` as an ImageJ hyperstack TIFF with its voxel size (z spacing and X/Y
+    resolution), which ImageJ/Fiji and tifffile read back. Origin and direction are not kept."""
+    import tifffile
+
+    sz, sy, sx = volume.spacing
+    tifffile.imwrite(str(path), np.ascontiguousarray(volume.data), imagej=True, resolution=(1 / sx, 1 / sy),
+                     metadata={"spacing": sz, "unit": "mm", "axes": "ZYX"})
