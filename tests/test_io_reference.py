@@ -219,3 +219,25 @@ def test_mutated_files_fail_cleanly_within_the_voxel_limit(tmp_path, suffix):
             tracemalloc.stop()
         assert peak < 64 * limit + 4_000_000, f"mutation {n} allocated {peak} bytes"
         os.unlink(p)
+
+
+def test_resample_matches_scipy_map_coordinates():
+    from scipy.ndimage import map_coordinates
+
+    arr = RNG.random((9, 14, 11)).astype(np.float32)
+    vol = voxray.Volume(arr, spacing=(3.0, 1.0, 1.2), origin=(1.0, 2.0, 3.0))
+    out = vol.resample((1.0, 0.7, 0.5), threads=2)
+    assert out.shape == (27, 20, 26)
+    # Old index of each new centre, written here from the documented rule.
+    axes = [(-0.5 + (np.arange(n) + 0.5) * s_new / s_old) for n, s_new, s_old in zip(out.shape, out.spacing, vol.spacing)]
+    zz, yy, xx = np.meshgrid(*axes, indexing="ij")
+    want = map_coordinates(arr.astype(np.float64), [zz, yy, xx], order=1, mode="nearest")
+    np.testing.assert_allclose(out.data, want, atol=1e-5)
+    # The box is kept: its corners agree.
+    np.testing.assert_allclose(out.index_to_world([-0.5] * 3), vol.index_to_world([-0.5] * 3), atol=1e-12)
+    ints = voxray.Volume((arr * 1000).astype(np.int16), spacing=(3.0, 1.0, 1.0)).resample(1.0)
+    assert ints.dtype == np.int16 and ints.shape == (27, 14, 11)
+    with pytest.raises(voxray.LimitError, match="above the limit"):
+        vol.resample(0.01, max_voxels=10**6)
+    with pytest.raises(voxray.ParameterError, match="`spacing`"):
+        vol.resample((1.0, -1.0, 1.0))

@@ -181,6 +181,60 @@ class Volume:
             code += letters[axis][0 if col[axis] > 0 else 1]
         return code
 
+    def resample(
+        self,
+        spacing: float | Sequence[float],
+        *,
+        max_voxels: int = 2**31,
+        threads: int | None = None,
+    ) -> "Volume":
+        """A copy on a grid of ``spacing`` over the same box, by trilinear interpolation.
+
+        Parameters
+        ----------
+        spacing : float or (3,) sequence of float
+            New spacing, one number for a cubic grid or ``(z, y, x)``.
+        max_voxels : int
+            Refuse to make a larger grid.
+        threads : int, optional
+            Worker threads (default ``$VOXRAY_THREADS`` or all cores).
+
+        Returns
+        -------
+        Volume
+            Same dtype (integers rounded and clipped to their range), same direction; along
+            each axis ``round(n * s / s')`` voxels, the first centre half a new voxel inside the
+            box face. Outside the outer centres values are clamped to the edge.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from voxray import Volume
+        >>> vol = Volume(np.zeros((10, 32, 32), np.int16), spacing=(3.0, 0.75, 0.75))
+        >>> vol.resample(1.5).shape
+        (20, 16, 16)
+        """
+        from voxray import _core
+        from voxray._errors import ParameterError
+        from voxray.render import resolve_threads
+
+        if np.isscalar(spacing):
+            spacing = (spacing,) * 3  # type: ignore[assignment]
+        try:
+            new = tuple(float(v) for v in spacing)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}") from None
+        if len(new) != 3:
+            raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}")
+        values, origin = _core.resample(
+            self.data, self.spacing_xyz, self.origin, [tuple(c) for c in self.direction.T],
+            new[::-1], int(max_voxels), resolve_threads(threads),
+        )
+        if np.issubdtype(self.dtype, np.integer):
+            info = np.iinfo(self.dtype)
+            values = np.clip(np.rint(values), info.min, info.max).astype(self.dtype)
+        return Volume(values, spacing=new, origin=origin, direction=self.direction, name=self.name)
+
     def __repr__(self) -> str:
         sp = ", ".join(f"{s:g}" for s in self.spacing)
         name = f"{self.name!r}, " if self.name else ""

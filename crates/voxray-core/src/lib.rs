@@ -26,11 +26,13 @@ pub mod error;
 pub mod minmax;
 pub mod ray;
 pub mod render;
+pub mod resample;
 pub mod sampling;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use error::{Error, Result};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
+pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;
 pub use volume::{AnyVolume, Geometry, Grid, Volume, Voxel};

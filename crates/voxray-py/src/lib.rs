@@ -129,6 +129,42 @@ fn render<'py>(
     Ok(out)
 }
 
+/// Resample to `spacing` (x, y, z) over the same box; returns (values zyx float32, origin).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn resample<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    new_spacing: [f64; 3],
+    max_voxels: usize,
+    threads: Option<usize>,
+) -> PyResult<(Bound<'py, numpy::PyArray3<f32>>, [f64; 3])> {
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                voxray_core::resample(&grid, &geometry, new_spacing, max_voxels, threads)
+            })?
+        }};
+    }
+    let r = match &voxels {
+        Voxels::U8(a) => run!(a),
+        Voxels::U16(a) => run!(a),
+        Voxels::I16(a) => run!(a),
+        Voxels::F32(a) => run!(a),
+    };
+    let [nx, ny, nz] = r.dims;
+    let arr = numpy::ndarray::Array3::from_shape_vec((nz, ny, nx), r.values)
+        .map_err(|_| errors::internal_error(py, "resampled buffer has the wrong size"))?;
+    Ok((arr.into_pyarray(py), r.geometry.origin))
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -155,6 +191,7 @@ fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
+    m.add_function(wrap_pyfunction!(resample, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
