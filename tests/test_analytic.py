@@ -210,3 +210,23 @@ def test_jitter_is_seeded():
     b = voxray.render(vol, "xray", size=40, jitter=5).values
     c = voxray.render(vol, "xray", size=40, jitter=6).values
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_nan_voxels_give_the_same_pixels_with_and_without_skipping():
+    arr = np.zeros((40, 40, 40), np.float32)
+    arr[5:15, 5:15, 5:15] = 2.0
+    arr[20:30, 20:30, 20:30] = 1.0
+    arr[25, 25, 25] = np.nan  # inside the dimmer cube
+    arr[35, 2, 2] = np.nan  # alone in empty space
+    vol = Volume(arr)
+    for cam in (Camera(), Camera(azimuth=35, elevation=25)):
+        for mode in voxray.MODES:
+            # A background unlike any sum, so that a NaN sum (shown as background) shows.
+            a = voxray.render(vol, mode, camera=cam, size=48, background=-1)
+            b = voxray.render(vol, mode, camera=cam, size=48, background=-1, skipping=False)
+            assert np.array_equal(a.values, b.values), mode
+            if mode == "xray":
+                assert (a.values == -1).sum() > a.hit.size - a.hit.sum()  # some rays met a NaN
+    # MIP through the NaN still sees the finite samples around it.
+    mip = voxray.render(vol, "mip", size=40, interpolation="nearest").values
+    assert mip[25, 25] == 1.0

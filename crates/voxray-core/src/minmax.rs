@@ -3,7 +3,7 @@
 //! Brick `b` answers for every sample whose clamped cell corner lies in `[b B, (b + 1) B)` on
 //! each axis. Trilinear reads reach one voxel further, so its range covers voxels
 //! `[b B, min((b + 1) B, n - 1)]`: any sample taken inside the brick lies within its range,
-//! which is what makes skipping exact.
+//! which is what makes skipping exact. A brick holding a NaN gets the range `(-inf, inf)`.
 
 use rayon::prelude::*;
 
@@ -55,6 +55,11 @@ impl MinMaxGrid {
                             let (mut lo, mut hi) = out[by * nb[0] + bx];
                             for v in &row[i0..=i1] {
                                 let v = v.to_f32();
+                                if v.is_nan() {
+                                    // Unbounded: every mode then looks inside (a NaN turns
+                                    // sums to NaN, while MIP must still see the finite rest).
+                                    (lo, hi) = (f32::NEG_INFINITY, f32::INFINITY);
+                                }
                                 lo = lo.min(v);
                                 hi = hi.max(v);
                             }
