@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError
-from voxray.io.load import check_voxel_count
+from voxray.io.load import check_data_size, check_voxel_count
 from voxray.volume import Volume
 
 __all__ = ["read_nrrd", "write_nrrd", "SPACE_TO_RAS"]
@@ -38,6 +38,7 @@ def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
     if len(sizes) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D scalar image, found sizes {sizes}")
     check_voxel_count(name, sizes, max_voxels)
+    _check_raw_size(path, header, sizes)
     try:
         data, header = nrrd.read(name, index_order="C")
     except Exception as e:
@@ -61,6 +62,34 @@ def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
                       direction=lin / np.where(spacing > 0, spacing, 1), name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+
+
+# NRRD type names (with their synonyms) and their sizes in bytes.
+_ITEMSIZE = {
+    **dict.fromkeys(["signed char", "int8", "int8 t", "uchar", "unsigned char", "uint8", "uint8 t"], 1),
+    **dict.fromkeys(["short", "short int", "signed short", "signed short int", "int16", "int16 t", "ushort",
+                     "unsigned short", "unsigned short int", "uint16", "uint16 t"], 2),
+    **dict.fromkeys(["int", "signed int", "int32", "int32 t", "uint", "unsigned int", "uint32", "uint32 t",
+                     "float"], 4),
+    **dict.fromkeys(["longlong", "long long", "long long int", "signed long long", "signed long long int", "int64",
+                     "int64 t", "ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64 t",
+                     "double"], 8),
+}
+
+
+def _check_raw_size(path: Path, header: dict, sizes: list[int]) -> None:
+    """For raw-encoded data, the header's claim against the bytes the data file holds."""
+    if str(header.get("encoding", "raw")).lower() != "raw":
+        return
+    itemsize = _ITEMSIZE.get(str(header.get("type", "")).lower().replace("_", " "))
+    if itemsize is None:
+        return  # pynrrd refuses the type itself
+    need = int(np.prod(sizes)) * itemsize
+    data_file = header.get("data file") or header.get("datafile")
+    target = (path.parent / data_file) if data_file else path
+    if target.exists():
+        # Inline data follows the header: the file holds at most its own size.
+        check_data_size(str(path), need, target.stat().st_size, "its data")
 
 
 def write_nrrd(volume: Volume, path: Path) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError
-from voxray.io.load import check_voxel_count
+from voxray.io.load import check_data_size, check_voxel_count
 from voxray.volume import Volume
 
 __all__ = ["read_tiff", "read_slice_folder", "natural_key", "SLICE_SUFFIXES"]
@@ -72,6 +72,8 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
         if len(squeezed) != 3:
             raise ReadError(f"cannot read {name!r}: need a 3D stack (z, y, x), found shape {shape} ({series.axes})")
         check_voxel_count(name, squeezed, max_voxels)
+        if all(page.compression == 1 for page in tif.pages[:4]):  # uncompressed: bounded by the file
+            check_data_size(name, int(np.prod(squeezed)) * series.dtype.itemsize, path.stat().st_size)
         spacing = None
         if tif.is_ome and tif.ome_metadata:
             spacing = _ome_spacing(tif.ome_metadata)
