@@ -182,7 +182,7 @@ def test_metaimage_inline_detached_big_endian_and_compressed(tmp_path):
         # Rows of TransformMatrix are the index axes (ITK's direction columns), LPS -> RAS.
         np.testing.assert_allclose(vol.direction, np.diag([-1.0, -1.0, 1.0]) @ np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]))
     (tmp_path / "short.mha").write_bytes((hdr + "ElementDataFile = LOCAL\n").encode() + b"\x00" * 10)
-    with pytest.raises(ReadError, match="data holds 10 bytes"):
+    with pytest.raises(ReadError, match="needs 120 bytes of voxels, its data holds 10"):
         voxray.load(tmp_path / "short.mha")
 
 

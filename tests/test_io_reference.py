@@ -241,3 +241,36 @@ def test_resample_matches_scipy_map_coordinates():
         vol.resample(0.01, max_voxels=10**6)
     with pytest.raises(voxray.ParameterError, match="`spacing`"):
         vol.resample((1.0, -1.0, 1.0))
+
+
+def test_headers_claiming_more_than_the_file_holds_are_refused_before_reading(tmp_path):
+    import nibabel as nib
+    import tifffile
+
+    # NIfTI: a valid header for 10^8 voxels, followed by a few bytes.
+    hdr = nib.Nifti1Header()
+    hdr.set_data_shape((1000, 1000, 100))
+    hdr.set_data_dtype(np.uint8)
+    hdr["vox_offset"] = 352
+    (tmp_path / "big.nii").write_bytes(hdr.binaryblock + b"\0" * 4 + b"\0" * 100)
+    (tmp_path / "big.nii.gz").write_bytes(gzip_bytes(hdr.binaryblock + b"\0" * 104))
+    (tmp_path / "big.nrrd").write_bytes(b"NRRD0004\ntype: uint8\ndimension: 3\nsizes: 1000 1000 100\n"
+                                        b"encoding: raw\n\n" + b"\0" * 100)
+    (tmp_path / "big.mha").write_bytes(b"ObjectType = Image\nNDims = 3\nDimSize = 1000 1000 100\n"
+                                       b"ElementType = MET_UCHAR\nElementDataFile = LOCAL\n" + b"\0" * 100)
+    tifffile.imwrite(tmp_path / "big.tif", np.zeros((3, 40, 40), np.uint8), photometric="minisblack")
+    blob = bytearray((tmp_path / "big.tif").read_bytes())
+    (tmp_path / "big.tif").write_bytes(bytes(blob[: len(blob) // 3]))
+    for name in ("big.nii", "big.nii.gz", "big.nrrd", "big.mha", "big.tif"):
+        tracemalloc.start()
+        with pytest.raises(voxray.ReadError, match=name.replace(".", r"\.")):
+            voxray.load(tmp_path / name)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert peak < 20_000_000, f"{name}: {peak} bytes allocated before refusing"
+
+
+def gzip_bytes(b: bytes) -> bytes:
+    import gzip
+
+    return gzip.compress(b)

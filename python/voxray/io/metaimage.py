@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError
-from voxray.io.load import check_voxel_count
+from voxray.io.load import check_data_size, check_voxel_count
 from voxray.volume import Volume
 
 __all__ = ["read_metaimage", "ELEMENT_TYPES"]
@@ -87,6 +87,8 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
             raise ReadError(f"cannot read {name!r}: its data file {str(data_path)!r} does not exist")
     offset = int(fields.get("HeaderSize", offset)) if fields.get("HeaderSize", "-1") != "-1" else offset
     compressed = fields.get("CompressedData", "False").lower() == "true"
+    if not compressed:
+        check_data_size(name, nbytes, max(0, data_path.stat().st_size - offset), "its data")
     with open(data_path, "rb") as f:
         f.seek(offset)
         if compressed:
