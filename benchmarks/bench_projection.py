@@ -27,7 +27,7 @@ from voxray import Camera
 
 SIZE = 512
 STEP = 0.5
-REPEAT = 7
+REPEAT = 9
 SUB = 4  # reference on every SUB-th pixel
 
 
@@ -167,32 +167,45 @@ def main(argv=None):
         sys.exit(f"bench: {path} is absent")
     vol = voxray.load(path)
     cam = Camera(azimuth=30, elevation=20)
-    rows = []
     quality = {}
-    base = {}
+    # Every contender gets one render per round, in turn, so that the machine's noise falls on
+    # all of them alike; medians over the rounds.
+    contenders = {}
+    for mode in ("mip", "xray"):
+        for threads in (1, 2):
+            contenders[("voxray", mode, threads)] = (
+                lambda mode=mode, threads=threads: voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP, threads=threads)
+            )
+    img = voxray.render(vol, "mip", camera=cam, size=SIZE, step=STEP)
+    windows = {}
+    for threads in (1, 2):
+        vtk, win, ren = vtk_setup(vol, img.camera, threads)
+        win.Render()
+        windows[threads] = (win, ren)
+
+        def vtk_render(win=win, ren=ren):
+            ren.GetActiveCamera().Modified()  # force a new frame
+            win.Render()
+
+        contenders[("vtk", "mip", threads)] = vtk_render
+    times = {k: [] for k in contenders}
+    for fn in contenders.values():
+        fn()  # warm-up
+    for _ in range(REPEAT):
+        for k, fn in contenders.items():
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    med = {k: statistics.median(v) for k, v in times.items()}
     for mode in ("mip", "xray"):
         img = voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP)
         ref, (ri, ci) = reference(vol, img, mode, STEP / 10)
         peak = float(ref.max())
         quality[(mode, "voxray")] = psnr(img.values[np.ix_(ri, ci)], ref, peak)
-        for threads in (1, 2):
-            t = median_time(lambda: voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP, threads=threads))
-            base[(mode, threads)] = t
-            vt = None
-            if mode == "mip":
-                vtk, win, ren = vtk_setup(vol, img.camera, threads)
-                win.Render()
-                vcam = ren.GetActiveCamera()
-
-                def vtk_render():
-                    vcam.Modified()  # force a new frame
-                    win.Render()
-
-                vt = median_time(vtk_render)
-                if threads == 1:
-                    quality[(mode, "vtk")] = psnr(vtk_image(vtk, win)[np.ix_(ri, ci)], ref, peak)
-                del win, ren
-            rows.append((mode, threads, t, vt))
+        if mode == "mip":
+            quality[(mode, "vtk")] = psnr(vtk_image(vtk, windows[1][0])[np.ix_(ri, ci)], ref, peak)
+    rows = [(m, t, med[("voxray", m, t)], med.get(("vtk", m, t))) for m in ("mip", "xray") for t in (1, 2)]
+    base = {(m, t): med[("voxray", m, t)] for m in ("mip", "xray") for t in (1, 2)}
     lines = [
         "# Benchmarks",
         "",
@@ -202,7 +215,8 @@ def main(argv=None):
         f"numpy {np.__version__}; VTK {__import__('vtk').vtkVersion.GetVTKVersion()}.",
         "",
         f"`engine.nii.gz` (256 x 256 x 128 uint8), {SIZE} x {SIZE} pixels, orthographic, azimuth 30, elevation 20, "
-        f"trilinear, sample distance {STEP} voxel. Median of {REPEAT} renders.",
+        f"trilinear, sample distance {STEP} voxel. Median of {REPEAT} rounds; each round renders every "
+        "contender once, in turn.",
         "",
         "| mode | threads | voxray (ms) | VTK FixedPoint (ms) | VTK / voxray |",
         "| --- | --- | --- | --- | --- |",
