@@ -20,7 +20,10 @@ fn main() {
     let volume = AnyVolume::U8(Volume::new(grid, Geometry::default()));
     let mode = Mode::parse(&a[5]).unwrap();
     let threads = a[6].parse().ok();
-    let side: usize = std::env::var("SIDE").ok().and_then(|s| s.parse().ok()).unwrap_or(512);
+    let side: usize = std::env::var("SIDE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(512);
     let camera = Camera::orbit(30.0, 20.0, side, side);
     let skipping = std::env::var("SKIP").map_or(true, |v| v != "0");
     let settings = RenderSettings {
