@@ -290,3 +290,28 @@ def test_convert_cli(tmp_path):
     assert np.array_equal(vol.data, ref.data) and vol.spacing == ref.spacing
     r = run_cli("convert", "sample:ball", str(tmp_path / "x.bmp"))
     assert r.returncode == 2 and "volume file type '.bmp'" in r.stderr
+
+
+def test_dicom_transfer_syntaxes(tmp_path):
+    """pydicom's own sample files: RLE decodes natively; JPEG-LS needs an optional decoder,
+    and without one the error names what to install."""
+    import importlib.util
+    import shutil
+
+    import pydicom.data
+
+    def one(name):
+        folder = tmp_path / name
+        folder.mkdir()
+        shutil.copy(pydicom.data.get_testdata_file(name), folder / name)
+        return folder
+
+    plain = voxray.load(one("MR_small.dcm"))
+    rle = voxray.load(one("MR_small_RLE.dcm"))
+    assert plain.shape == (1, 64, 64) and np.array_equal(rle.data, plain.data)
+    jls = one("MR_small_jpeg_ls_lossless.dcm")
+    if importlib.util.find_spec("libjpeg") or importlib.util.find_spec("gdcm"):
+        assert np.array_equal(voxray.load(jls).data, plain.data)
+    else:
+        with pytest.raises(ReadError, match=r"JPEG-LS.*needs a decoder: pip install pylibjpeg"):
+            voxray.load(jls)

@@ -127,9 +127,7 @@ def test_real_dicom_shuffled_and_with_a_slice_removed(shared_data, tmp_path):
     files = sorted(folder.iterdir())
     ref = voxray.load(folder)
     rng = np.random.default_rng(5)
-    from voxray.io.dicom import read_dicom
-
-    shuffled = read_dicom([files[i] for i in rng.permutation(len(files))], max_voxels=2**31)
+    shuffled = voxray.load([files[i] for i in rng.permutation(len(files))])
     assert np.array_equal(shuffled.data, ref.data) and shuffled.origin == pytest.approx(ref.origin)
     copy = tmp_path / "dicom"
     shutil.copytree(folder, copy)

@@ -93,7 +93,7 @@ def _first_files(folder: Path, n: int = 20):
 
 
 def load(
-    path: str | os.PathLike,
+    path: str | os.PathLike | Sequence[str | os.PathLike],
     *,
     max_voxels: int = DEFAULT_MAX_VOXELS,
     series: str | None = None,
@@ -108,8 +108,8 @@ def load(
 
     Parameters
     ----------
-    path : str or path-like
-        NIfTI-1/2 (``.nii``, ``.nii.gz``), NRRD (``.nrrd``, ``.nhdr``), MetaImage (``.mha``,
+    path : str, path-like, or list of them
+        A list is read as the files of a DICOM series. Otherwise: NIfTI-1/2 (``.nii``, ``.nii.gz``), NRRD (``.nrrd``, ``.nhdr``), MetaImage (``.mha``,
         ``.mhd``), TIFF stacks (multi-page, ImageJ, OME-TIFF), a DICOM series (a folder, or
         one file of it), zarr / OME-Zarr (``.zarr``), a folder of 2D TIFF or PNG slices,
         numpy ``.npy`` (indexed ``[z, y, x]``), headerless raw (``.raw`` with a voxray JSON
@@ -145,6 +145,13 @@ def load(
     >>> voxray.load("sample:ball").shape
     (64, 64, 64)
     """
+    if isinstance(path, (list, tuple)):
+        from voxray.io.dicom import read_dicom
+
+        missing = [str(f) for f in path if not Path(f).is_file()]
+        if missing:
+            raise ReadError(f"cannot read {missing[0]!r}: no such file")
+        return read_dicom([Path(f) for f in path], series=series, max_voxels=max_voxels)
     text = os.fspath(path)
     if isinstance(text, str) and text.startswith(SAMPLE_PREFIX):
         from voxray import phantoms
