@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import shutil
 import tracemalloc
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -202,7 +203,7 @@ def test_mutated_files_fail_cleanly_within_the_voxel_limit(tmp_path, suffix):
     vol = voxray.Volume(RNG.integers(0, 255, size=(6, 7, 8)).astype(np.uint8), spacing=(2.0, 1.0, 1.0))
     clean = voxray.io.save(vol, tmp_path / f"clean{suffix}")
     blob = Path(clean).read_bytes()
-    rng = np.random.default_rng(hash(suffix) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(suffix.encode()))
     limit = 20_000
     for n, mutated in enumerate(_mutations(blob, rng, 60)):
         p = tmp_path / f"m{n}{suffix}"
