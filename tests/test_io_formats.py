@@ -315,3 +315,21 @@ def test_dicom_transfer_syntaxes(tmp_path):
     else:
         with pytest.raises(ReadError, match=r"JPEG-LS.*needs a decoder: pip install pylibjpeg"):
             voxray.load(jls)
+
+
+def test_zarr_opens_lazily(tmp_path):
+    import zarr
+
+    data = RNG.integers(0, 9, size=(6, 5, 4)).astype(np.uint16)
+    z = zarr.open_array(str(tmp_path / "a.zarr"), mode="w", shape=data.shape, dtype=data.dtype, chunks=(2, 5, 4))
+    z[...] = data
+    vol = voxray.load(tmp_path / "a.zarr")
+    assert not vol.is_loaded and vol.shape == (6, 5, 4) and vol.dtype == np.uint16 and vol.nbytes == data.nbytes
+    assert np.array_equal(vol.data, data) and vol.is_loaded
+    # A chunk lost after opening: reported when the voxels are read, naming the store.
+    vol = voxray.load(tmp_path / "a.zarr")
+    for chunk in (tmp_path / "a.zarr").rglob("*"):
+        if chunk.is_file() and "zarr.json" not in chunk.name and not chunk.name.startswith("."):
+            chunk.write_bytes(b"garbage")
+    with pytest.raises(ReadError, match=r"a\.zarr.*chunk data is damaged"):
+        voxray.render(vol, "mip", size=8)

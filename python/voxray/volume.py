@@ -82,13 +82,17 @@ class Volume:
         *,
         name: str | None = None,
     ) -> None:
-        arr = np.asarray(data)
-        if arr.ndim != 3:
-            raise VolumeError(f"volume data must be 3D, got an array of shape {arr.shape}")
-        for axis, n in zip("zyx", arr.shape):
+        # An array-like that is not a numpy array (a zarr array, say) is read on first use.
+        lazy = not isinstance(data, np.ndarray) and hasattr(data, "shape") and hasattr(data, "dtype")
+        shape = tuple(int(n) for n in data.shape) if lazy else np.shape(data)
+        if len(shape) != 3:
+            raise VolumeError(f"volume data must be 3D, got an array of shape {shape}")
+        for axis, n in zip("zyx", shape):
             if n == 0:
-                raise VolumeError(f"dimension along {axis} is zero (shape {arr.shape})")
-        arr = np.ascontiguousarray(_convert(arr))
+                raise VolumeError(f"dimension along {axis} is zero (shape {shape})")
+        self._lazy = data if lazy else None
+        self._shape = shape
+        self._data = None if lazy else np.ascontiguousarray(_convert(np.asarray(data)))
         self.spacing = _triple("spacing", spacing)
         self.origin = _triple("origin", origin)
         if direction is None:
@@ -107,15 +111,27 @@ class Volume:
         if np.any(norms < 1e-12) or abs(np.linalg.det(dmat / np.where(norms > 0, norms, 1))) < 1e-6:
             raise VolumeError("direction matrix is singular")
         self.direction = dmat / norms
-        self.data = arr
         self.name = name
+
+    @property
+    def data(self) -> np.ndarray:
+        """The voxels, ``(Z, Y, X)``, C-contiguous; read now if the volume was opened lazily."""
+        if self._data is None:
+            self._data = np.ascontiguousarray(_convert(np.asarray(self._lazy[...])))
+            self._lazy = None
+        return self._data
+
+    @property
+    def is_loaded(self) -> bool:
+        """False while a lazily opened volume has not read its voxels yet."""
+        return self._data is not None
 
     # -- shape and geometry -------------------------------------------------------------------
 
     @property
     def shape(self) -> tuple[int, int, int]:
         """Array shape ``(Z, Y, X)``."""
-        return tuple(int(n) for n in self.data.shape)  # type: ignore[return-value]
+        return tuple(int(n) for n in self._shape)  # type: ignore[return-value]
 
     @property
     def dims(self) -> tuple[int, int, int]:
@@ -125,7 +141,9 @@ class Volume:
 
     @property
     def dtype(self) -> np.dtype:
-        """The voxel type."""
+        """The voxel type (for a lazy volume of a directly supported type, without reading it)."""
+        if self._data is None and np.dtype(self._lazy.dtype) in SUPPORTED_DTYPES:
+            return np.dtype(self._lazy.dtype)
         return self.data.dtype
 
     @property
@@ -159,7 +177,7 @@ class Volume:
     @property
     def nbytes(self) -> int:
         """Bytes held by the voxels."""
-        return int(self.data.nbytes)
+        return int(np.prod(self.shape)) * self.dtype.itemsize
 
     def value_range(self) -> tuple[float, float]:
         """Smallest and largest finite value."""

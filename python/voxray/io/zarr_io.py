@@ -77,11 +77,20 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
     if len(squeezed) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D (z, y, x) image, found shape {shape}")
     check_voxel_count(name, squeezed, max_voxels)
-    try:
-        data = np.asarray(arr[...]).reshape(squeezed)
-    except Exception as e:
-        raise ReadError(f"cannot read {name!r}: chunk data is damaged or missing ({e})") from None
-    return Volume(data, spacing=spacing, origin=origin, direction=direction, name=path.name)
+    return Volume(_Lazy(arr, squeezed, name), spacing=spacing, origin=origin, direction=direction, name=path.name)
+
+
+class _Lazy:
+    """A zarr array seen as (z, y, x): read only when the voxels are first needed."""
+
+    def __init__(self, arr, shape, name):
+        self._arr, self.shape, self.dtype, self._name = arr, shape, arr.dtype, name
+
+    def __getitem__(self, key):
+        try:
+            return np.asarray(self._arr[...]).reshape(self.shape)[key]
+        except Exception as e:
+            raise ReadError(f"cannot read {self._name!r}: chunk data is damaged or missing ({e})") from None
 
 
 def write_ome_zarr(volume: Volume, path: Path, chunks: int = 64) -> None:
