@@ -23,6 +23,7 @@
 
 pub mod camera;
 pub mod error;
+pub mod mesh;
 pub mod minmax;
 pub mod ray;
 pub mod render;
@@ -32,6 +33,7 @@ pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use error::{Error, Result};
+pub use mesh::{isosurface, IsoSettings, Mesh, MeshStats};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;

@@ -1,0 +1,351 @@
+//! Marching cubes with the asymptotic decider on faces, built so that the surface is watertight.
+//!
+//! Per cell, the surface is assembled from its faces rather than looked up in a case table: on
+//! each of the six faces the level's crossings are joined by segments, and the segments chain
+//! into closed loops that are triangulated as fans. A face with four crossings (two diagonal
+//! corners above the level) is resolved by the asymptotic decider: the bilinear interpolant's
+//! saddle value says whether the above-level corners connect across the face. The decision
+//! depends on the face's four values only, so the two cells sharing a face draw the same
+//! segments; since every edge crossing is one vertex shared by all cells around the edge, the
+//! mesh of a closed surface has every edge in exactly two triangles. Loops are fanned from a
+//! corner, except a loop that a corner fan would cut with a chord lying on a cell face (the
+//! neighbour might draw the same chord): it gets a centre vertex of its own.
+//!
+//! Orientation: each face is walked counterclockwise as seen from outside its cell, and every
+//! segment runs from where the boundary leaves the above-level region to where it enters it.
+//! Neighbouring cells walk a shared face in opposite senses, so the whole mesh is consistently
+//! oriented; triangles face the side of lower values, where the normals point too.
+//!
+//! Parallel over slabs of cells along z; vertices are numbered by slab, then by their first use
+//! within the slab, so the mesh does not depend on the thread count.
+
+use std::collections::HashMap;
+
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+
+use crate::error::{ensure_param, Result};
+use crate::mesh::Mesh;
+use crate::volume::{Geometry, Grid, Voxel};
+
+/// Options of [`isosurface`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IsoSettings {
+    /// The level; corners with values above it are inside.
+    pub level: f32,
+    /// Worker threads; `None` uses rayon's global pool.
+    pub threads: Option<usize>,
+}
+
+/// Corners of a cell: bit 0 is +x, bit 1 is +y, bit 2 is +z.
+const CORNER: [[usize; 3]; 8] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [1, 1, 0],
+    [0, 0, 1],
+    [1, 0, 1],
+    [0, 1, 1],
+    [1, 1, 1],
+];
+
+/// Each face's corners, counterclockwise as seen from outside the cell.
+const FACES: [[usize; 4]; 6] = [
+    [0, 4, 6, 2], // -x
+    [1, 3, 7, 5], // +x
+    [0, 1, 5, 4], // -y
+    [2, 6, 7, 3], // +y
+    [0, 2, 3, 1], // -z
+    [4, 5, 7, 6], // +z
+];
+
+const SLAB: usize = 4;
+
+/// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
+pub fn isosurface<T: Voxel>(
+    grid: &Grid<'_, T>,
+    geometry: &Geometry,
+    settings: &IsoSettings,
+) -> Result<Mesh> {
+    ensure_param!(
+        settings.level.is_finite(),
+        "level",
+        "must be finite, got {}",
+        settings.level
+    );
+    if let Some(t) = settings.threads {
+        ensure_param!(
+            (1..=1024).contains(&t),
+            "threads",
+            "must be between 1 and 1024, got {t}"
+        );
+    }
+    let d = grid.dims();
+    if d.iter().any(|&n| n < 2) {
+        return Ok(Mesh::default());
+    }
+    let ctx = Ctx::new(grid, geometry, settings.level);
+    let slabs = (d[2] - 1).div_ceil(SLAB);
+    let run = || -> Vec<Part> { (0..slabs).into_par_iter().map(|s| ctx.slab(s)).collect() };
+    let parts = match settings.threads {
+        None => run(),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| crate::Error::Limit(format!("cannot start {n} threads: {e}")))?
+            .install(run),
+    };
+    Ok(weld(parts))
+}
+
+/// One slab's mesh with vertices keyed by their global edge id.
+struct Part {
+    edges: Vec<u64>,
+    vertices: Vec<[f64; 3]>,
+    normals: Vec<[f32; 3]>,
+    triangles: Vec<[u32; 3]>,
+}
+
+/// Join slab meshes, giving a vertex on a shared plane the number of its first appearance.
+fn weld(parts: Vec<Part>) -> Mesh {
+    let mut mesh = Mesh::default();
+    let mut index: HashMap<u64, u32> = HashMap::new();
+    for part in parts {
+        let mut local = Vec::with_capacity(part.edges.len());
+        for (n, &e) in part.edges.iter().enumerate() {
+            let next = mesh.vertices.len() as u32;
+            let id = *index.entry(e).or_insert_with(|| {
+                mesh.vertices.push(part.vertices[n]);
+                mesh.normals.push(part.normals[n]);
+                next
+            });
+            local.push(id);
+        }
+        mesh.triangles
+            .extend(part.triangles.iter().map(|t| t.map(|v| local[v as usize])));
+    }
+    mesh
+}
+
+struct Ctx<'g, 'a, T> {
+    grid: &'g Grid<'a, T>,
+    level: f32,
+    dims: [usize; 3],
+    to_world: DMat3,
+    origin: DVec3,
+    /// Gradient in index units to world units: direction * diag(1 / spacing).
+    grad_to_world: DMat3,
+}
+
+impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
+    fn new(grid: &'g Grid<'a, T>, g: &Geometry, level: f32) -> Self {
+        let dir = DMat3::from_cols_array_2d(&g.direction);
+        let inv_s = DMat3::from_diagonal(DVec3::from_array(g.spacing).recip());
+        Ctx {
+            grid,
+            level,
+            dims: grid.dims(),
+            to_world: g.index_to_world_linear(),
+            origin: DVec3::from_array(g.origin),
+            grad_to_world: dir * inv_s,
+        }
+    }
+
+    #[inline]
+    fn value(&self, p: [usize; 3]) -> f32 {
+        self.grid.get(p[0], p[1], p[2]).to_f32()
+    }
+
+    /// Central-difference gradient at a grid point, one-sided at the border.
+    fn gradient(&self, p: [usize; 3]) -> DVec3 {
+        let mut g = [0.0f64; 3];
+        for a in 0..3 {
+            let (mut lo, mut hi) = (p, p);
+            if p[a] > 0 {
+                lo[a] -= 1;
+            }
+            if p[a] + 1 < self.dims[a] {
+                hi[a] += 1;
+            }
+            let span = (hi[a] - lo[a]) as f64;
+            if span > 0.0 {
+                g[a] = (self.value(hi) as f64 - self.value(lo) as f64) / span;
+            }
+        }
+        self.grad_to_world * DVec3::from_array(g)
+    }
+
+    /// The vertex where the level crosses the edge from grid point `p` along `axis`.
+    fn vertex(&self, p: [usize; 3], axis: usize) -> ([f64; 3], [f32; 3]) {
+        let mut q = p;
+        q[axis] += 1;
+        let (a, b) = (self.value(p) as f64, self.value(q) as f64);
+        let t = ((self.level as f64 - a) / (b - a)).clamp(0.0, 1.0);
+        let mut idx = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        idx[axis] += t;
+        let pos = self.origin + self.to_world * idx;
+        let g = self.gradient(p) * (1.0 - t) + self.gradient(q) * t;
+        let n = if g.length() > 0.0 {
+            (-g).normalize()
+        } else {
+            DVec3::ZERO
+        };
+        (pos.to_array(), n.as_vec3().to_array())
+    }
+
+    /// An id for the centre vertex of loop `n` of a cell, apart from every edge id.
+    fn centre_id(&self, cell: usize, n: usize) -> u64 {
+        let edges = (self.dims[0] * self.dims[1] * self.dims[2] * 3) as u64;
+        edges + cell as u64 * 16 + n as u64
+    }
+
+    fn edge_id(&self, p: [usize; 3], axis: usize) -> u64 {
+        (((p[2] * self.dims[1] + p[1]) * self.dims[0] + p[0]) * 3 + axis) as u64
+    }
+
+    fn slab(&self, s: usize) -> Part {
+        let [nx, ny, nz] = self.dims;
+        let mut part = Part {
+            edges: vec![],
+            vertices: vec![],
+            normals: vec![],
+            triangles: vec![],
+        };
+        let mut local: HashMap<u64, u32> = HashMap::new();
+        let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
+        let mut face_masks: Vec<u8> = Vec::with_capacity(12);
+        for k in s * SLAB..((s + 1) * SLAB).min(nz - 1) {
+            for j in 0..ny - 1 {
+                for i in 0..nx - 1 {
+                    let mut v = [0f32; 8];
+                    let mut case = 0u8;
+                    for (c, off) in CORNER.iter().enumerate() {
+                        v[c] = self.value([i + off[0], j + off[1], k + off[2]]);
+                        if v[c] > self.level {
+                            case |= 1 << c;
+                        }
+                    }
+                    if case == 0 || case == 255 {
+                        continue;
+                    }
+                    // Directed segments between crossing edges, as (from, to) corner pairs.
+                    let mut next: [Option<(usize, usize)>; 64] = [None; 64];
+                    let key = |a: usize, b: usize| a.min(b) * 8 + a.max(b);
+                    let mut starts: Vec<(usize, usize)> = Vec::with_capacity(12);
+                    for face in &FACES {
+                        let above = face.map(|c| case & (1 << c) != 0);
+                        // Crossings in counterclockwise order: (edge, entering the above side).
+                        let mut cross: [(usize, usize, bool); 4] = [(0, 0, false); 4];
+                        let mut n = 0;
+                        for e in 0..4 {
+                            let (a, b) = (face[e], face[(e + 1) % 4]);
+                            if above[e] != above[(e + 1) % 4] {
+                                cross[n] = (a, b, above[(e + 1) % 4]);
+                                n += 1;
+                            }
+                        }
+                        let mut link = |from: (usize, usize), to: (usize, usize)| {
+                            next[key(from.0, from.1)] = Some(to);
+                            starts.push(from);
+                        };
+                        match n {
+                            2 => {
+                                let (inn, out) = if cross[0].2 { (0, 1) } else { (1, 0) };
+                                link((cross[out].0, cross[out].1), (cross[inn].0, cross[inn].1));
+                            }
+                            4 => {
+                                // Asymptotic decider: do the above corners connect over the face?
+                                // The two cells of a face list its corners in opposite senses
+                                // (b and d swap); both forms below are symmetric in b and d, so
+                                // they decide alike to the last bit.
+                                let [a, b, c, d] = face.map(|c| v[c] as f64);
+                                let denom = (a + c) - (b + d);
+                                let joined =
+                                    denom != 0.0 && (a * c - b * d) / denom > self.level as f64;
+                                // Each Out pairs with the In before it (separate) or after it.
+                                let first_in = if cross[0].2 { 0 } else { 1 };
+                                for m in 0..2 {
+                                    let inn = (first_in + 2 * m) % 4;
+                                    let out = (inn + 1) % 4;
+                                    let target = if joined { (inn + 2) % 4 } else { inn };
+                                    link(
+                                        (cross[out].0, cross[out].1),
+                                        (cross[target].0, cross[target].1),
+                                    );
+                                }
+                            }
+                            _ => {}
+                        }
+                    }
+                    // Chain the segments into loops and fan them into triangles.
+                    let mut used = [false; 64];
+                    let cell = (k * ny + j) * nx + i;
+                    for (loop_no, &start) in starts.iter().enumerate() {
+                        if used[key(start.0, start.1)] {
+                            continue;
+                        }
+                        loop_buf.clear();
+                        face_masks.clear();
+                        let mut e = start;
+                        while !used[key(e.0, e.1)] {
+                            used[key(e.0, e.1)] = true;
+                            let (lo, hi) = (e.0.min(e.1), e.0.max(e.1));
+                            let off = CORNER[lo];
+                            let p = [i + off[0], j + off[1], k + off[2]];
+                            let axis = (hi ^ lo).trailing_zeros() as usize;
+                            let id = self.edge_id(p, axis);
+                            let vi = *local.entry(id).or_insert_with(|| {
+                                let (pos, nrm) = self.vertex(p, axis);
+                                part.edges.push(id);
+                                part.vertices.push(pos);
+                                part.normals.push(nrm);
+                                (part.edges.len() - 1) as u32
+                            });
+                            loop_buf.push(vi);
+                            // The two cell faces this edge lies on (face 2b + side of axis b).
+                            let mut mask = 0u8;
+                            for b in (0..3).filter(|&b| b != axis) {
+                                mask |= 1 << (2 * b + (lo >> b & 1));
+                            }
+                            face_masks.push(mask);
+                            match next[key(e.0, e.1)] {
+                                Some(to) => e = to,
+                                None => break,
+                            }
+                        }
+                        let n = loop_buf.len();
+                        // A fan from one corner would draw chords; a chord between two vertices
+                        // on one face could be drawn by the neighbouring cell too. Such loops
+                        // get a centre vertex of their own instead.
+                        let chord_on_face = (0..n).any(|a| {
+                            (a + 2..n)
+                                .any(|b| (a, b) != (0, n - 1) && face_masks[a] & face_masks[b] != 0)
+                        });
+                        if !chord_on_face {
+                            for t in 1..n.saturating_sub(1) {
+                                part.triangles
+                                    .push([loop_buf[0], loop_buf[t + 1], loop_buf[t]]);
+                            }
+                            continue;
+                        }
+                        let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
+                        for &vi in &loop_buf {
+                            pos += DVec3::from_array(part.vertices[vi as usize]);
+                            nrm += DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
+                        }
+                        let centre = part.edges.len() as u32;
+                        part.edges.push(self.centre_id(cell, loop_no));
+                        part.vertices.push((pos / n as f64).to_array());
+                        part.normals
+                            .push(nrm.normalize_or_zero().as_vec3().to_array());
+                        for t in 0..n {
+                            part.triangles
+                                .push([centre, loop_buf[(t + 1) % n], loop_buf[t]]);
+                        }
+                    }
+                }
+            }
+        }
+        part
+    }
+}

@@ -1,0 +1,25 @@
+//! Triangle meshes: extraction by marching cubes ([`marching_cubes`]) and their statistics.
+
+pub mod marching_cubes;
+mod stats;
+
+pub use marching_cubes::{isosurface, IsoSettings};
+pub use stats::MeshStats;
+
+/// An indexed triangle mesh in world coordinates.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Mesh {
+    /// Vertex positions, world `(x, y, z)`.
+    pub vertices: Vec<[f64; 3]>,
+    /// Unit vertex normals from the field's gradient, pointing toward lower values.
+    pub normals: Vec<[f32; 3]>,
+    /// Triangles as vertex indices, counterclockwise seen from the side the normals face.
+    pub triangles: Vec<[u32; 3]>,
+}
+
+impl Mesh {
+    /// Area, enclosed volume, topology; see [`MeshStats`].
+    pub fn stats(&self) -> MeshStats {
+        stats::compute(self)
+    }
+}
