@@ -17,6 +17,7 @@ MODULES = [
     "voxray.io.load",
     "voxray.io.nifti",
     "voxray.cli",
+    "voxray.mesh",
 ]
 
 

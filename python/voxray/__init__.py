@@ -17,6 +17,7 @@ from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, V
 from voxray.camera import Camera
 from voxray.image import Image
 from voxray.io import load
+from voxray.mesh import Mesh, isosurface
 from voxray.render import MODES, render
 from voxray.volume import Volume
 
@@ -24,12 +25,14 @@ __all__ = [
     "Camera",
     "Image",
     "LimitError",
+    "Mesh",
     "MODES",
     "ParameterError",
     "ReadError",
     "Volume",
     "VolumeError",
     "VoxrayError",
+    "isosurface",
     "load",
     "phantoms",
     "render",

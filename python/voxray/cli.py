@@ -196,6 +196,20 @@ _FORMAT_NAMES = {
 }
 
 
+def _cmd_mesh(args) -> int:
+    import voxray
+
+    vol = _load(args)
+    t0 = time.perf_counter()
+    mesh = voxray.isosurface(vol, args.level, threads=args.threads)
+    dt = time.perf_counter() - t0
+    path = mesh.save(args.output)
+    if not args.quiet:
+        print(f"wrote {path} ({dt * 1000:.0f} ms)")
+        print(mesh.stats())
+    return 0
+
+
 def _cmd_convert(args) -> int:
     from voxray.io import save
 
@@ -269,6 +283,17 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("input", help="volume file or sample:NAME")
     _add_input_args(i)
     i.set_defaults(func=_cmd_info)
+
+    m = sub.add_parser("mesh", help="extract an isosurface mesh (marching cubes)",
+                       description="Extract the surface where the volume crosses LEVEL, in world coordinates, "
+                       "write it as binary STL, binary PLY with normals, or OBJ, and print its statistics.")
+    m.add_argument("input", help="volume file, folder or sample:NAME")
+    m.add_argument("-o", "--output", required=True, help="output mesh: .stl, .ply, .obj")
+    m.add_argument("--level", type=float, help="iso level (default: the middle of the value range)")
+    m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    m.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(m)
+    m.set_defaults(func=_cmd_mesh)
 
     c = sub.add_parser("convert", help="convert a volume to another format",
                        description="Read any supported input and write .nii, .nii.gz, .nrrd, .zarr (OME-Zarr), "

@@ -165,6 +165,91 @@ fn resample<'py>(
     Ok((arr.into_pyarray(py), r.geometry.origin))
 }
 
+/// Marching cubes: returns (vertices (V, 3) f64 world, normals (V, 3) f32, triangles (F, 3) u32).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn isosurface<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    level: f32,
+    threads: Option<usize>,
+) -> PyResult<(
+    Bound<'py, numpy::PyArray2<f64>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, numpy::PyArray2<u32>>,
+)> {
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let settings = voxray_core::IsoSettings { level, threads };
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                voxray_core::isosurface(&grid, &geometry, &settings)
+            })?
+        }};
+    }
+    let mesh = match &voxels {
+        Voxels::U8(a) => run!(a),
+        Voxels::U16(a) => run!(a),
+        Voxels::I16(a) => run!(a),
+        Voxels::F32(a) => run!(a),
+    };
+    let nv = mesh.vertices.len();
+    let nt = mesh.triangles.len();
+    let err = |_| errors::internal_error(py, "mesh buffer has the wrong size");
+    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect())
+        .map_err(err)?;
+    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_iter().flatten().collect())
+        .map_err(err)?;
+    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_iter().flatten().collect())
+        .map_err(err)?;
+    Ok((v.into_pyarray(py), n.into_pyarray(py), t.into_pyarray(py)))
+}
+
+/// Mesh statistics as a dict.
+#[pyfunction]
+fn mesh_stats<'py>(
+    py: Python<'py>,
+    vertices: numpy::PyReadonlyArray2<'py, f64>,
+    triangles: numpy::PyReadonlyArray2<'py, u32>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let nv = vertices.shape()[0];
+    let bad = |what: &str| errors::parameter_error(py, "mesh", what);
+    if vertices.shape()[1] != 3 || triangles.shape()[1] != 3 {
+        return Err(bad("vertices and triangles must have 3 columns"));
+    }
+    let vs = vertices
+        .as_slice()
+        .map_err(|_| bad("vertices must be C-contiguous"))?;
+    let ts = triangles
+        .as_slice()
+        .map_err(|_| bad("triangles must be C-contiguous"))?;
+    if ts.iter().any(|&i| i as usize >= nv) {
+        return Err(bad("a triangle refers to a vertex that does not exist"));
+    }
+    let mesh = voxray_core::Mesh {
+        vertices: vs.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        normals: vec![],
+        triangles: ts.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    let s = detach_catching(py, move || Ok(mesh.stats()))?;
+    let out = PyDict::new(py);
+    out.set_item("vertices", s.vertices)?;
+    out.set_item("triangles", s.triangles)?;
+    out.set_item("area", s.area)?;
+    out.set_item("volume", s.volume)?;
+    out.set_item("watertight", s.watertight)?;
+    out.set_item("consistently_oriented", s.consistently_oriented)?;
+    out.set_item("euler_characteristic", s.euler_characteristic)?;
+    out.set_item("components", s.components)?;
+    Ok(out)
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -192,6 +277,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
     m.add_function(wrap_pyfunction!(resample, m)?)?;
+    m.add_function(wrap_pyfunction!(isosurface, m)?)?;
+    m.add_function(wrap_pyfunction!(mesh_stats, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -1,0 +1,170 @@
+"""Isosurface meshes: extraction (in the core), statistics and files."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from voxray._errors import ParameterError
+from voxray.volume import Volume
+
+__all__ = ["Mesh", "MeshStats", "isosurface", "MESH_SUFFIXES"]
+
+#: File types :meth:`Mesh.save` writes.
+MESH_SUFFIXES = (".stl", ".ply", ".obj")
+
+
+@dataclass(frozen=True)
+class MeshStats:
+    """What :meth:`Mesh.stats` reports."""
+
+    vertices: int
+    triangles: int
+    area: float
+    volume: float
+    watertight: bool
+    consistently_oriented: bool
+    euler_characteristic: int
+    components: int
+
+    def __str__(self) -> str:
+        return (f"{self.vertices} vertices, {self.triangles} triangles, area {self.area:.6g}, "
+                f"enclosed volume {self.volume:.6g}, {'watertight' if self.watertight else 'open'}, "
+                f"Euler characteristic {self.euler_characteristic}, {self.components} component(s)")
+
+
+class Mesh:
+    """An indexed triangle mesh in world coordinates ``(x, y, z)``.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64 ndarray
+        World positions.
+    normals : (V, 3) float32 ndarray
+        Unit normals from the field's gradient, pointing toward lower values.
+    faces : (F, 3) uint32 ndarray
+        Triangles, counterclockwise seen from the side the normals point to.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> m = voxray.isosurface(voxray.phantoms.ball(32), 0.5)
+    >>> m.stats().watertight
+    True
+    """
+
+    def __init__(self, vertices: np.ndarray, normals: np.ndarray, faces: np.ndarray) -> None:
+        self.vertices = vertices
+        self.normals = normals
+        self.faces = faces
+
+    def stats(self) -> MeshStats:
+        """Vertex and triangle counts, area, enclosed volume, watertightness, Euler
+        characteristic and connected components.
+
+        Examples
+        --------
+        >>> import voxray
+        >>> s = voxray.isosurface(voxray.phantoms.ball(32), 0.5).stats()
+        >>> s.euler_characteristic, s.components
+        (2, 1)
+        """
+        from voxray import _core
+
+        return MeshStats(**_core.mesh_stats(np.ascontiguousarray(self.vertices, np.float64),
+                                            np.ascontiguousarray(self.faces, np.uint32)))
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write binary STL, binary PLY (with normals) or OBJ (with normals), by suffix,
+        through meshio; written under a temporary name and renamed.
+
+        Examples
+        --------
+        >>> import os, tempfile, voxray
+        >>> m = voxray.isosurface(voxray.phantoms.ball(16), 0.5)
+        >>> m.save(os.path.join(tempfile.mkdtemp(), "ball.ply")).suffix
+        '.ply'
+        """
+        import meshio
+
+        from voxray.image import atomic_write
+
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix not in MESH_SUFFIXES:
+            raise ParameterError(f"invalid parameter `output`: mesh file type {suffix or '(none)'!r} "
+                                 f"is not one of {', '.join(MESH_SUFFIXES)}")
+        cells = [("triangle", np.asarray(self.faces, dtype=np.int64))]
+        n = np.asarray(self.normals, dtype=np.float32)
+        if suffix == ".ply":
+            point_data = {"nx": n[:, 0], "ny": n[:, 1], "nz": n[:, 2]}
+        elif suffix == ".obj":
+            point_data = {"obj:vn": n}
+        else:
+            point_data = {}
+        mesh = meshio.Mesh(np.asarray(self.vertices, dtype=np.float64), cells, point_data=point_data)
+        fmt = {".stl": "stl", ".ply": "ply", ".obj": "obj"}[suffix]
+
+        def write(f):
+            f.close()
+            kwargs = {"binary": True} if fmt in ("stl", "ply") else {}
+            meshio.write(f.name, mesh, file_format=fmt, **kwargs)
+
+        return atomic_write(path, write)
+
+    def __repr__(self) -> str:
+        return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} triangles)"
+
+
+def isosurface(volume: Volume, level: float | None = None, *, threads: int | None = None) -> Mesh:
+    """Extract the surface where ``volume`` crosses ``level`` by marching cubes.
+
+    Parameters
+    ----------
+    volume : Volume
+        The field; its spacing, origin and direction place the mesh in world coordinates.
+    level : float, optional
+        Default: the middle of the value range.
+    threads : int, optional
+        Worker threads (default ``$VOXRAY_THREADS`` or all cores); the mesh does not depend on it.
+
+    Returns
+    -------
+    Mesh
+        Watertight where the surface closes inside the volume (ambiguous faces are resolved by
+        the asymptotic decider, the same way from both sides), consistently oriented, with the
+        normals toward lower values.
+
+    References
+    ----------
+    W. E. Lorensen and H. E. Cline, "Marching cubes", SIGGRAPH 1987, doi:10.1145/37402.37422.
+    G. M. Nielson and B. Hamann, "The asymptotic decider", IEEE Visualization 1991,
+    doi:10.1109/VISUAL.1991.175782.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> mesh = voxray.isosurface(voxray.phantoms.ball(32), 0.5)
+    >>> len(mesh.faces) > 0
+    True
+    """
+    from voxray import _core
+    from voxray.render import resolve_threads
+
+    if not isinstance(volume, Volume):
+        raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
+    if level is None:
+        lo, hi = volume.value_range()
+        level = 0.5 * (lo + hi)
+    try:
+        level = float(level)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `level`: must be a number, got {level!r}") from None
+    if not np.isfinite(level):
+        raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
+    v, n, t = _core.isosurface(volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
+                               level, resolve_threads(threads))
+    return Mesh(v, n, t)

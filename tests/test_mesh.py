@@ -1,0 +1,100 @@
+"""Isosurface meshes: analytic areas and volumes, topology, scikit-image as a peer, files."""
+
+from __future__ import annotations
+
+import meshio
+import numpy as np
+import pytest
+
+import voxray
+from voxray import Volume
+
+from test_errors import run_cli
+
+
+def sdf_volume(shape, f, spacing=(1.0, 1.0, 1.0)):
+    """A field sampled at world positions of voxel centres (origin 0)."""
+    z, y, x = (np.arange(n) * s for n, s in zip(shape, spacing))
+    zz, yy, xx = np.meshgrid(z, y, x, indexing="ij")
+    return Volume(f(xx, yy, zz).astype(np.float32), spacing=spacing)
+
+
+def test_ball_area_volume_topology_and_normals():
+    r = 20.0
+    vol = voxray.phantoms.ball(50, r)
+    mesh = voxray.isosurface(vol, 0.5)
+    s = mesh.stats()
+    assert s.area == pytest.approx(4 * np.pi * r * r, rel=0.01)
+    assert s.volume == pytest.approx(4 / 3 * np.pi * r**3, rel=0.01)
+    assert s.watertight and s.consistently_oriented
+    assert (s.euler_characteristic, s.components) == (2, 1)
+    radial = mesh.vertices - vol.center
+    radial /= np.linalg.norm(radial, axis=1, keepdims=True)
+    assert np.all(np.sum(radial * mesh.normals, axis=1) > 0.95)  # outward: toward lower values
+
+
+def test_torus_has_euler_characteristic_zero():
+    big, small = 14.0, 5.0
+    c = np.array([20.5, 20.5, 12.2])
+    vol = sdf_volume((25, 42, 42), lambda x, y, z: small - np.hypot(np.hypot(x - c[0], y - c[1]) - big, z - c[2]))
+    s = voxray.isosurface(vol, 0.0).stats()
+    assert s.watertight and (s.euler_characteristic, s.components) == (0, 1)
+    assert s.area == pytest.approx(4 * np.pi**2 * big * small, rel=0.01)
+
+
+def test_spacing_1_1_3_makes_the_sphere_the_right_ellipsoid():
+    r = 14.0
+    k, j, i = np.mgrid[0:36, 0:36, 0:36].astype(np.float64)
+    index_sphere = (r - np.sqrt((i - 17.5) ** 2 + (j - 17.5) ** 2 + (k - 17.5) ** 2)).astype(np.float32)
+    vol = Volume(index_sphere, spacing=(3.0, 1.0, 1.0))  # z, y, x: slices 3 apart
+    mesh = voxray.isosurface(vol, 0.0)
+    s = mesh.stats()
+    assert s.volume == pytest.approx(4 / 3 * np.pi * r * r * 3 * r, rel=0.01)
+    extent = mesh.vertices.max(0) - mesh.vertices.min(0)
+    np.testing.assert_allclose(extent, (2 * r, 2 * r, 6 * r), rtol=0.02)
+
+
+def test_agrees_with_scikit_image():
+    from skimage.measure import marching_cubes, mesh_surface_area
+
+    vol = voxray.load("sample:shepp-logan")
+    ours = voxray.isosurface(vol, 0.5).stats()
+    verts, faces, _, _ = marching_cubes(vol.data, 0.5, spacing=vol.spacing)
+    theirs = mesh_surface_area(verts, faces)
+    assert ours.area == pytest.approx(theirs, rel=0.005)
+    assert ours.watertight
+
+
+def test_mesh_is_independent_of_threads():
+    vol = voxray.load("sample:marschner-lobb")
+    a = voxray.isosurface(vol, 0.5, threads=1)
+    b = voxray.isosurface(vol, 0.5, threads=2)
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".stl", ".obj"])
+def test_mesh_files_read_back_in_meshio(tmp_path, suffix):
+    mesh = voxray.isosurface(voxray.phantoms.ball(24), 0.5)
+    path = mesh.save(tmp_path / f"m{suffix}")
+    back = meshio.read(path)
+    tri = back.cells_dict["triangle"]
+    if suffix == ".stl":  # STL stores each triangle's corners; compare the triangles' positions
+        np.testing.assert_allclose(back.points[tri], mesh.vertices[mesh.faces], atol=1e-4)
+    else:
+        np.testing.assert_allclose(back.points, mesh.vertices, atol=1e-5)
+        assert np.array_equal(tri, mesh.faces)
+    if suffix == ".ply":
+        n = np.stack([back.point_data[k] for k in ("nx", "ny", "nz")], axis=1)
+        np.testing.assert_allclose(n, mesh.normals, atol=1e-6)
+    with pytest.raises(voxray.ParameterError, match="mesh file type '.vtk'"):
+        mesh.save(tmp_path / "m.vtk")
+
+
+def test_mesh_cli_prints_statistics(tmp_path):
+    r = run_cli("mesh", "sample:ball", "--level", "0.5", "-o", str(tmp_path / "b.ply"))
+    assert r.returncode == 0, r.stderr
+    assert "watertight, Euler characteristic 2, 1 component(s)" in r.stdout
+    assert (tmp_path / "b.ply").stat().st_size > 1000
+    r = run_cli("mesh", "sample:ball", "--level", "nan", "-o", str(tmp_path / "c.ply"))
+    assert r.returncode == 2 and "`level`" in r.stderr
+    assert not (tmp_path / "c.ply").exists()
