@@ -56,3 +56,18 @@ def test_engine_skipping_changes_no_pixel(engine, mode):
     assert np.array_equal(a.values, b.values)
     if depth:
         assert np.array_equal(a.depth, b.depth, equal_nan=True)
+
+
+def test_engine_isosurface_against_scikit_image(engine):
+    from scipy.spatial import cKDTree
+    from skimage.measure import marching_cubes, mesh_surface_area
+
+    mesh = voxray.isosurface(engine, 100)
+    verts, faces, _, _ = marching_cubes(engine.data, 100)  # index space, (z, y, x)
+    assert len(mesh.faces) == pytest.approx(len(faces), rel=0.05)
+    s = mesh.stats()
+    assert s.area == pytest.approx(mesh_surface_area(verts, faces), rel=0.01)
+    inv = np.linalg.inv(engine.affine)
+    ours = (np.c_[mesh.vertices, np.ones(len(mesh.vertices))] @ inv.T)[:, 2::-1]
+    dist, _ = cKDTree(verts).query(ours)
+    assert dist.max() < 0.01

@@ -194,3 +194,45 @@ fn thousands_of_small_random_fields_are_all_watertight() {
         );
     }
 }
+
+#[test]
+fn every_pair_of_neighbouring_cube_configurations_is_crack_free() {
+    // Two cells side by side have 12 corners: all 4096 above/below patterns cover every cube
+    // configuration next to every compatible neighbour. Random magnitudes exercise both
+    // outcomes of the asymptotic decider; a border below the level closes every surface.
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut rand = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        0.05 + (state >> 40) as f32 / (1u64 << 24) as f32
+    };
+    for axis in 0..3 {
+        let mut d = [4usize, 4, 4];
+        d[axis] = 5;
+        for pattern in 0u32..4096 {
+            for _ in 0..2 {
+                let mut data = vec![-1.0f32; d[0] * d[1] * d[2]];
+                let mut bit = 0;
+                for k in 1..d[2] - 1 {
+                    for j in 1..d[1] - 1 {
+                        for i in 1..d[0] - 1 {
+                            let above = pattern >> bit & 1 == 1;
+                            bit += 1;
+                            data[(k * d[1] + j) * d[0] + i] = if above { rand() } else { -rand() };
+                        }
+                    }
+                }
+                let s = mesh_of(&data, d, [1.0; 3], 0.0, Some(1)).stats();
+                assert!(
+                    s.watertight && s.consistently_oriented,
+                    "axis {axis} pattern {pattern:#b}: {s:?}"
+                );
+                assert!(
+                    pattern == 0 || s.volume > 0.0,
+                    "axis {axis} pattern {pattern:#b}: inward"
+                );
+            }
+        }
+    }
+}

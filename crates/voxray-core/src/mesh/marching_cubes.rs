@@ -8,8 +8,8 @@
 //! depends on the face's four values only, so the two cells sharing a face draw the same
 //! segments; since every edge crossing is one vertex shared by all cells around the edge, the
 //! mesh of a closed surface has every edge in exactly two triangles. Loops are fanned from a
-//! corner, except a loop that a corner fan would cut with a chord lying on a cell face (the
-//! neighbour might draw the same chord): it gets a centre vertex of its own.
+//! vertex whose chords avoid lying on a cell face (the neighbour might draw the same chord);
+//! a loop without such a vertex gets a centre vertex of its own.
 //!
 //! Orientation: each face is walked counterclockwise as seen from outside its cell, and every
 //! segment runs from where the boundary leaves the above-level region to where it enters it.
@@ -314,17 +314,17 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                             }
                         }
                         let n = loop_buf.len();
-                        // A fan from one corner would draw chords; a chord between two vertices
-                        // on one face could be drawn by the neighbouring cell too. Such loops
-                        // get a centre vertex of their own instead.
-                        let chord_on_face = (0..n).any(|a| {
-                            (a + 2..n)
-                                .any(|b| (a, b) != (0, n - 1) && face_masks[a] & face_masks[b] != 0)
+                        // A fan from one loop vertex draws chords from it; a chord between two
+                        // vertices on one face could be drawn by the neighbouring cell too.
+                        // Fan from the first vertex whose chords all avoid that, else give the
+                        // loop a centre vertex of its own.
+                        let apex = (0..n).find(|&a| {
+                            (2..n - 1).all(|o| face_masks[a] & face_masks[(a + o) % n] == 0)
                         });
-                        if !chord_on_face {
-                            for t in 1..n.saturating_sub(1) {
-                                part.triangles
-                                    .push([loop_buf[0], loop_buf[t + 1], loop_buf[t]]);
+                        if let Some(a) = apex {
+                            for t in 1..n - 1 {
+                                let (p, q) = ((a + t) % n, (a + t + 1) % n);
+                                part.triangles.push([loop_buf[a], loop_buf[q], loop_buf[p]]);
                             }
                             continue;
                         }
