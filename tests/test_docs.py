@@ -18,6 +18,7 @@ MODULES = [
     "voxray.io.nifti",
     "voxray.cli",
     "voxray.mesh",
+    "voxray.slicing",
 ]
 
 

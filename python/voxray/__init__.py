@@ -19,6 +19,8 @@ from voxray.image import Image
 from voxray.io import load
 from voxray.mesh import Mesh, isosurface
 from voxray.render import MODES, render
+from voxray.slicing import Slice
+from voxray.slicing import slice_volume as slice  # noqa: A001 (the public name, as in the docs)
 from voxray.volume import Volume
 
 __all__ = [
@@ -29,6 +31,7 @@ __all__ = [
     "MODES",
     "ParameterError",
     "ReadError",
+    "Slice",
     "Volume",
     "VolumeError",
     "VoxrayError",
@@ -36,6 +39,7 @@ __all__ = [
     "load",
     "phantoms",
     "render",
+    "slice",
 ]
 
 __version__ = "0.1.0"

@@ -210,6 +210,28 @@ def _cmd_mesh(args) -> int:
     return 0
 
 
+def _cmd_slice(args) -> int:
+    import voxray
+
+    vol = _load(args)
+    kw = dict(interpolation=args.interpolation, thickness=args.thickness, slab=args.slab)
+    if args.axis:
+        if args.point or args.normal:
+            raise _UsageError("give --axis with --index/--position, or --point with --normal")
+        s = voxray.slice(vol, axis=args.axis, index=args.index, position=args.position, **kw)
+    else:
+        if not (args.point and args.normal):
+            raise _UsageError("give --axis with --index/--position, or --point with --normal")
+        s = voxray.slice(vol, point=_floats(args.point, 3, "--point"), normal=_floats(args.normal, 3, "--normal"),
+                         up=_floats(args.up, 3, "--up") if args.up else None, pixel_size=args.pixel_size,
+                         size=_size(args.size) if args.size else None, **kw)
+    path = s.save(args.output, window=args.window, level=args.level)
+    if not args.quiet:
+        h, w = s.values.shape
+        print(f"wrote {path} ({w}x{h}, pixel {s.pixel_size[0]:g} x {s.pixel_size[1]:g})")
+    return 0
+
+
 def _cmd_convert(args) -> int:
     from voxray.io import save
 
@@ -294,6 +316,29 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(m)
     m.set_defaults(func=_cmd_mesh)
+
+    sl = sub.add_parser("slice", help="cut a slice (axis-aligned or oblique, thin or a thick slab)",
+                        description="Sample the volume on a plane: --axis z|y|x with --index or --position "
+                        "(array layout), or --point and --normal (world x,y,z). PNG gets 8 bits; .npy and .tif "
+                        "keep float32 values.")
+    sl.add_argument("input", help="volume file, folder or sample:NAME")
+    sl.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
+    sl.add_argument("--axis", help="z, y or x (array axes)")
+    sl.add_argument("--index", type=int, help="voxel index along --axis")
+    sl.add_argument("--position", type=float, help="world distance from the origin along --axis")
+    sl.add_argument("--point", metavar="X,Y,Z", help="oblique: a world point on the plane (the image centre)")
+    sl.add_argument("--normal", metavar="A,B,C", help="oblique: the plane's normal (viewing direction)")
+    sl.add_argument("--up", metavar="A,B,C", help="oblique: world direction shown upward")
+    sl.add_argument("--pixel-size", type=float, help="oblique: world size of a pixel (default: smallest spacing)")
+    sl.add_argument("--size", help="oblique: N or WxH pixels (default: covers the volume)")
+    sl.add_argument("--interpolation", default="trilinear", choices=("nearest", "trilinear"))
+    sl.add_argument("--thickness", type=float, help="thick slab of this world thickness")
+    sl.add_argument("--slab", default="max", choices=("max", "min", "mean"), help="slab reduction (default max)")
+    sl.add_argument("--window", type=float, help="PNG window width (with --level)")
+    sl.add_argument("--level", type=float, help="PNG window centre (with --window)")
+    sl.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(sl)
+    sl.set_defaults(func=_cmd_slice)
 
     c = sub.add_parser("convert", help="convert a volume to another format",
                        description="Read any supported input and write .nii, .nii.gz, .nrrd, .zarr (OME-Zarr), "

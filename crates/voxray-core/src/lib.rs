@@ -29,6 +29,7 @@ pub mod ray;
 pub mod render;
 pub mod resample;
 pub mod sampling;
+pub mod slice;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
@@ -37,4 +38,5 @@ pub use mesh::{isosurface, IsoSettings, Mesh, MeshStats};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;
+pub use slice::{slice, Plane, Slab, SlabMode};
 pub use volume::{AnyVolume, Geometry, Grid, Volume, Voxel};

@@ -74,11 +74,7 @@ pub struct SettingsArgs {
 
 impl SettingsArgs {
     pub fn to_core(&self) -> voxray_core::Result<RenderSettings> {
-        let interpolation = match self.interpolation.as_str() {
-            "nearest" => Interpolation::Nearest,
-            "trilinear" => Interpolation::Trilinear,
-            other => return Err(choice("interpolation", "nearest, trilinear", other)),
-        };
+        let interpolation = interpolation(&self.interpolation)?;
         let settings = RenderSettings {
             mode: Mode::parse(&self.mode)?,
             interpolation,
@@ -91,6 +87,25 @@ impl SettingsArgs {
         };
         settings.validate()?;
         Ok(settings)
+    }
+}
+
+/// `interpolation` by name.
+pub fn interpolation(name: &str) -> voxray_core::Result<Interpolation> {
+    match name {
+        "nearest" => Ok(Interpolation::Nearest),
+        "trilinear" => Ok(Interpolation::Trilinear),
+        other => Err(choice("interpolation", "nearest, trilinear", other)),
+    }
+}
+
+/// A thick slab's reduction by name.
+pub fn slab_mode(name: &str) -> voxray_core::Result<voxray_core::SlabMode> {
+    match name {
+        "max" => Ok(voxray_core::SlabMode::Max),
+        "min" => Ok(voxray_core::SlabMode::Min),
+        "mean" => Ok(voxray_core::SlabMode::Mean),
+        other => Err(choice("slab", "max, min, mean", other)),
     }
 }
 

@@ -250,6 +250,60 @@ fn mesh_stats<'py>(
     Ok(out)
 }
 
+/// A slice: `plane` is (centre, normal, up, pixel_u, pixel_v, width, height); `slab` is
+/// (thickness, mode, step) or None. Returns the (height, width) float32 image.
+#[pyfunction]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn slice<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    plane: ([f64; 3], [f64; 3], [f64; 3], f64, f64, usize, usize),
+    interpolation: &str,
+    slab: Option<(f64, String, Option<f64>)>,
+    fill: f32,
+) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let (centre, normal, up, pu, pv, w, h) = plane;
+    let plane = voxray_core::Plane {
+        centre,
+        normal,
+        up,
+        pixel: [pu, pv],
+        size: [w, h],
+    };
+    let interpolation = convert::interpolation(interpolation).map_err(|e| core_error(py, e))?;
+    let slab = match slab {
+        None => None,
+        Some((thickness, mode, step)) => Some(voxray_core::Slab {
+            thickness,
+            mode: convert::slab_mode(&mode).map_err(|e| core_error(py, e))?,
+            step,
+        }),
+    };
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr) => {{
+            let (sl, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(sl, dims)?;
+                voxray_core::slice(&grid, &geometry, &plane, interpolation, slab, fill)
+            })?
+        }};
+    }
+    let values = match &voxels {
+        Voxels::U8(a) => run!(a),
+        Voxels::U16(a) => run!(a),
+        Voxels::I16(a) => run!(a),
+        Voxels::F32(a) => run!(a),
+    };
+    let arr = Array2::from_shape_vec((h, w), values)
+        .map_err(|_| errors::internal_error(py, "slice buffer has the wrong size"))?;
+    Ok(arr.into_pyarray(py))
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -279,6 +333,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(resample, m)?)?;
     m.add_function(wrap_pyfunction!(isosurface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_stats, m)?)?;
+    m.add_function(wrap_pyfunction!(slice, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
