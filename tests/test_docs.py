@@ -19,6 +19,7 @@ MODULES = [
     "voxray.cli",
     "voxray.mesh",
     "voxray.slicing",
+    "voxray.contours",
 ]
 
 

@@ -15,6 +15,7 @@ Arrays are indexed ``[z, y, x]``; world coordinates are ``(x, y, z)``. See
 from voxray import phantoms
 from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, VoxrayError
 from voxray.camera import Camera
+from voxray.contours import Contour, contours
 from voxray.image import Image
 from voxray.io import load
 from voxray.mesh import Mesh, isosurface
@@ -25,6 +26,7 @@ from voxray.volume import Volume
 
 __all__ = [
     "Camera",
+    "Contour",
     "Image",
     "LimitError",
     "Mesh",
@@ -35,6 +37,7 @@ __all__ = [
     "Volume",
     "VolumeError",
     "VoxrayError",
+    "contours",
     "isosurface",
     "load",
     "phantoms",

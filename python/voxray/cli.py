@@ -232,6 +232,26 @@ def _cmd_slice(args) -> int:
     return 0
 
 
+def _cmd_contour(args) -> int:
+    import voxray
+    from voxray.contours import save_contours
+
+    vol = _load(args)
+    if args.axis:
+        s = voxray.slice(vol, axis=args.axis, index=args.index, position=args.position)
+    elif args.point and args.normal:
+        s = voxray.slice(vol, point=_floats(args.point, 3, "--point"), normal=_floats(args.normal, 3, "--normal"))
+    else:
+        raise _UsageError("give --axis with --index/--position, or --point with --normal")
+    levels = _floats(args.levels, len(args.levels.split(",")), "--levels")
+    lines = voxray.contours(s, levels)
+    path = save_contours(args.output, lines, s)
+    if not args.quiet:
+        closed = sum(c.closed for c in lines)
+        print(f"wrote {path} ({len(lines)} lines, {closed} closed, levels {', '.join(f'{v:g}' for v in levels)})")
+    return 0
+
+
 def _cmd_convert(args) -> int:
     from voxray.io import save
 
@@ -339,6 +359,21 @@ def _parser() -> argparse.ArgumentParser:
     sl.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(sl)
     sl.set_defaults(func=_cmd_slice)
+
+    ct = sub.add_parser("contour", help="contour lines on a slice, as SVG or GeoJSON",
+                        description="Trace contour lines (marching squares, asymptotic decider) on a slice and "
+                        "write them as SVG over the slice image, or GeoJSON in world coordinates.")
+    ct.add_argument("input", help="volume file, folder or sample:NAME")
+    ct.add_argument("-o", "--output", required=True, help="output: .svg, .geojson")
+    ct.add_argument("--levels", required=True, help="comma-separated levels")
+    ct.add_argument("--axis", help="z, y or x (array axes)")
+    ct.add_argument("--index", type=int, help="voxel index along --axis")
+    ct.add_argument("--position", type=float, help="world distance from the origin along --axis")
+    ct.add_argument("--point", metavar="X,Y,Z", help="oblique: a world point on the plane")
+    ct.add_argument("--normal", metavar="A,B,C", help="oblique: the plane's normal")
+    ct.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(ct)
+    ct.set_defaults(func=_cmd_contour)
 
     c = sub.add_parser("convert", help="convert a volume to another format",
                        description="Read any supported input and write .nii, .nii.gz, .nrrd, .zarr (OME-Zarr), "

@@ -22,6 +22,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod camera;
+pub mod contour;
 pub mod error;
 pub mod mesh;
 pub mod minmax;
@@ -33,6 +34,7 @@ pub mod slice;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
+pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use mesh::{isosurface, IsoSettings, Mesh, MeshStats};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};

@@ -304,6 +304,29 @@ fn slice<'py>(
     Ok(arr.into_pyarray(py))
 }
 
+/// Contour lines of a (H, W) float32 image: a list of ((N, 2) row/col points, closed).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn contours<'py>(
+    py: Python<'py>,
+    image: numpy::PyReadonlyArray2<'py, f32>,
+    level: f32,
+) -> PyResult<Vec<(Bound<'py, numpy::PyArray2<f64>>, bool)>> {
+    let (h, w) = (image.shape()[0], image.shape()[1]);
+    let values = image
+        .as_slice()
+        .map_err(|_| errors::parameter_error(py, "image", "must be C-contiguous"))?;
+    let lines = detach_catching(py, move || voxray_core::contours(values, w, h, level))?;
+    let mut out = Vec::with_capacity(lines.len());
+    for l in lines {
+        let n = l.points.len();
+        let arr = Array2::from_shape_vec((n, 2), l.points.into_iter().flatten().collect())
+            .map_err(|_| errors::internal_error(py, "contour buffer has the wrong size"))?;
+        out.push((arr.into_pyarray(py), l.closed));
+    }
+    Ok(out)
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -334,6 +357,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(isosurface, m)?)?;
     m.add_function(wrap_pyfunction!(mesh_stats, m)?)?;
     m.add_function(wrap_pyfunction!(slice, m)?)?;
+    m.add_function(wrap_pyfunction!(contours, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
