@@ -240,7 +240,11 @@ def main(argv=None):
         v = quality.get((mode, "vtk"))
         lines.append(f"| {mode} | {quality[(mode, 'voxray')]:.1f} | {f'{v:.1f}' if v else 'n/a'} |")
     text = "\n".join(lines) + "\n"
-    Path(args.out).write_text(text)
+    out = Path(args.out)
+    # Keep the sections other benchmark scripts wrote.
+    old = out.read_text() if out.exists() else ""
+    tail = old[old.index("\n## Isosurfaces"):] if "\n## Isosurfaces" in old else ""
+    out.write_text(text + tail)
     print(text)
 
 

@@ -1,0 +1,132 @@
+"""voxray's marching cubes against VTK (Flying Edges, marching cubes) and scikit-image, and
+its oblique slices against scipy.ndimage.map_coordinates, on the real volumes.
+
+Same data, same level, normals on for every contender. Times are medians of rounds in which
+every contender runs once, in turn. The thread counts apply to voxray and to VTK's SMP tools.
+
+Run: python benchmarks/bench_geometry.py [--data ../shared/data] [--out BENCHMARKS.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import voxray
+
+ROUNDS = 3
+CASES = [("engine.nii.gz", 100.0), ("bonsai.nii.gz", None), ("heptane.nii.gz", None)]
+
+
+def vtk_image(vol):
+    import vtk
+    from vtk.util import numpy_support
+
+    img = vtk.vtkImageData()
+    img.SetDimensions(*vol.dims)
+    img.SetSpacing(*vol.spacing_xyz)
+    img.GetPointData().SetScalars(numpy_support.numpy_to_vtk(vol.data.ravel(), deep=True))
+    return img
+
+
+def vtk_filter(kind, img, level):
+    import vtk
+
+    f = vtk.vtkFlyingEdges3D() if kind == "fe" else vtk.vtkMarchingCubes()
+    f.SetInputData(img)
+    f.SetValue(0, level)
+    f.ComputeNormalsOn()
+
+    def run():
+        f.Modified()
+        f.Update()
+        return f.GetOutput().GetNumberOfPolys()
+
+    return run
+
+
+def rounds(contenders):
+    times = {k: [] for k in contenders}
+    for fn in contenders.values():
+        fn()
+    for _ in range(ROUNDS):
+        for k, fn in contenders.items():
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "BENCHMARKS.md"))
+    args = ap.parse_args(argv)
+    import vtk
+    from scipy.ndimage import map_coordinates
+    from skimage.measure import marching_cubes
+
+    smp = vtk.vtkSMPTools()
+    lines = ["", "## Isosurfaces", "",
+             "Produced by `python benchmarks/bench_geometry.py`. Median of "
+             f"{ROUNDS} rounds; triangles as each contender counts them.", "",
+             "| volume | level | voxray 1 thr (ms) | voxray 2 thr (ms) | Flying Edges 2 thr (ms) | vtkMarchingCubes (ms) "
+             "| skimage (ms) | FE / voxray | skimage / voxray | voxray triangles | FE triangles |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, level in CASES:
+        path = Path(args.data) / name
+        if not path.exists():
+            sys.exit(f"bench: {path} is absent")
+        vol = voxray.load(path)
+        if level is None:
+            lo, hi = vol.value_range()
+            level = 0.5 * (lo + hi)
+        img = vtk_image(vol)
+        smp.Initialize(2)
+        c = {
+            "v1": lambda: voxray.isosurface(vol, level, threads=1),
+            "v2": lambda: voxray.isosurface(vol, level, threads=2),
+            "fe": vtk_filter("fe", img, level),
+            "mc": vtk_filter("mc", img, level),
+            "sk": lambda: marching_cubes(vol.data, level, spacing=vol.spacing),
+        }
+        t = rounds(c)
+        ntri = len(voxray.isosurface(vol, level).faces)
+        nfe = c["fe"]()
+        lines.append(f"| {name} | {level:g} | {t['v1'] * 1e3:.0f} | {t['v2'] * 1e3:.0f} | {t['fe'] * 1e3:.0f} | "
+                     f"{t['mc'] * 1e3:.0f} | {t['sk'] * 1e3:.0f} | {t['fe'] / t['v2']:.2f}x | {t['sk'] / t['v2']:.1f}x | "
+                     f"{ntri} | {nfe} |")
+    # Oblique slices.
+    vol = voxray.load(Path(args.data) / "engine.nii.gz")
+    normal = np.array([0.3, -0.5, 0.81])
+    data64 = vol.data.astype(np.float32)
+    sl = voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512)
+    h, w = sl.values.shape
+    cols = (np.arange(w) + 0.5 - w / 2) * sl.pixel_size[0]
+    rows = (np.arange(h) + 0.5 - h / 2) * sl.pixel_size[1]
+    pts = sl.centre + cols[None, :, None] * sl.right - rows[:, None, None] * sl.up
+    inv = np.linalg.inv(vol.affine)
+    ijk = pts @ inv[:3, :3].T + inv[:3, 3]
+    coords = [ijk[..., 2], ijk[..., 1], ijk[..., 0]]
+    t = rounds({
+        "v1": lambda: voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512),
+        "mc": lambda: map_coordinates(data64, coords, order=1, mode="nearest"),
+    })
+    lines += ["", "## Slices", "",
+              f"512 x 512 oblique trilinear slice of engine.nii.gz: voxray {t['v1'] * 1e3:.1f} ms, "
+              f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x.", ""]
+    text = "\n".join(lines) + "\n"
+    out = Path(args.out)
+    old = out.read_text() if out.exists() else "# Benchmarks\n"
+    head = old.split("\n## Isosurfaces")[0].rstrip("\n") + "\n"
+    out.write_text(head + text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
