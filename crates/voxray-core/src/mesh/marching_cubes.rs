@@ -98,6 +98,44 @@ pub fn isosurface<T: Voxel>(
     Ok(weld(parts))
 }
 
+/// Along one grid row: `first` is the first index on the other side than index 0 (`nx` if
+/// none), `last` one past the last index on the other side than the row's end (0 if none).
+#[derive(Debug, Clone, Copy)]
+struct RowSpan {
+    first: usize,
+    last: usize,
+    start_above: bool,
+    end_above: bool,
+}
+
+/// The range of cell indices along x that may hold surface, given the four rows around them.
+fn trim(quad: &[RowSpan; 4], nx: usize) -> (usize, usize) {
+    let cells = nx - 1;
+    let same_start = quad.iter().all(|r| r.start_above == quad[0].start_above);
+    let same_end = quad.iter().all(|r| r.end_above == quad[0].end_above);
+    // Cell i spans points i and i + 1: uniform while i + 1 < first for every row.
+    let i0 = if same_start {
+        quad.iter()
+            .map(|r| r.first)
+            .min()
+            .unwrap_or(0)
+            .saturating_sub(1)
+    } else {
+        0
+    };
+    // ... and from the right while i >= last for every row.
+    let i1 = if same_end {
+        quad.iter()
+            .map(|r| r.last)
+            .max()
+            .unwrap_or(cells)
+            .min(cells)
+    } else {
+        cells
+    };
+    (i0.min(cells), i1.max(i0.min(cells)))
+}
+
 /// One slab's mesh with vertices keyed by their global edge id.
 struct Part {
     edges: Vec<u64>,
@@ -193,6 +231,24 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         (pos.to_array(), n.as_vec3().to_array())
     }
 
+    /// Where row `(j, k)` first and last changes side of the level, and its end sides.
+    fn row_span(&self, j: usize, k: usize) -> RowSpan {
+        let nx = self.dims[0];
+        let above = |i: usize| self.value([i, j, k]) > self.level;
+        let (a0, a1) = (above(0), above(nx - 1));
+        let first = (1..nx).find(|&i| above(i) != a0).unwrap_or(nx);
+        let last = (0..nx - 1)
+            .rev()
+            .find(|&i| above(i) != a1)
+            .map_or(0, |i| i + 1);
+        RowSpan {
+            first,
+            last,
+            start_above: a0,
+            end_above: a1,
+        }
+    }
+
     /// An id for the centre vertex of loop `n` of a cell, apart from every edge id.
     fn centre_id(&self, cell: usize, n: usize) -> u64 {
         let edges = (self.dims[0] * self.dims[1] * self.dims[2] * 3) as u64;
@@ -214,9 +270,20 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut local: HashMap<u64, u32> = HashMap::new();
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
         let mut face_masks: Vec<u8> = Vec::with_capacity(12);
-        for k in s * SLAB..((s + 1) * SLAB).min(nz - 1) {
+        let k_end = ((s + 1) * SLAB).min(nz - 1);
+        // Per grid row of this slab: where the above/below side first and last changes.
+        let rows: Vec<RowSpan> = (s * SLAB..=k_end)
+            .flat_map(|k| (0..ny).map(move |j| (j, k)))
+            .map(|(j, k)| self.row_span(j, k))
+            .collect();
+        let row = |j: usize, k: usize| rows[(k - s * SLAB) * ny + j];
+        for k in s * SLAB..k_end {
             for j in 0..ny - 1 {
-                for i in 0..nx - 1 {
+                // Cells where none of the four rows around them changes side, and all four
+                // are on the same side, hold no surface: trim them from both ends.
+                let quad = [row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)];
+                let (i0, i1) = trim(&quad, nx);
+                for i in i0..i1 {
                     let mut v = [0f32; 8];
                     let mut case = 0u8;
                     for (c, off) in CORNER.iter().enumerate() {
