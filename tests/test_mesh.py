@@ -98,3 +98,27 @@ def test_mesh_cli_prints_statistics(tmp_path):
     r = run_cli("mesh", "sample:ball", "--level", "nan", "-o", str(tmp_path / "c.ply"))
     assert r.returncode == 2 and "`level`" in r.stderr
     assert not (tmp_path / "c.ply").exists()
+
+
+def test_mesh_render_lines_up_with_the_ray_caster():
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    ball = voxray.phantoms.ball(48, 18.0)
+    mesh = voxray.isosurface(ball, 0.5)
+    for cam in (voxray.Camera(), voxray.Camera(azimuth=40, elevation=25, projection="perspective")):
+        pic = voxray.render_mesh(mesh, camera=cam, volume=ball, size=80)
+        mip = voxray.render(ball, "mip", camera=cam, size=80)
+        covered, inside = pic.rgba[..., 3] > 0, mip.values > 0.5
+        # Within one pixel: each silhouette lies between the other's erosion and dilation.
+        assert np.all(binary_erosion(inside) <= covered) and np.all(covered <= binary_dilation(inside))
+        assert pic.camera == mip.camera
+
+
+def test_render_cli_mesh_level(tmp_path):
+    from PIL import Image as PILImage
+
+    r = run_cli("render", "sample:ball", "--mesh-level", "0.5", "--size", "48", "-o", str(tmp_path / "m.png"))
+    assert r.returncode == 0, r.stderr
+    assert "mesh at level 0.5" in r.stdout
+    img = np.asarray(PILImage.open(tmp_path / "m.png"))
+    assert img.shape == (48, 48, 3) and img[24, 24].max() > 100 and img[0, 0].max() == 0

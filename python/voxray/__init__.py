@@ -18,7 +18,7 @@ from voxray.camera import Camera
 from voxray.contours import Contour, contours
 from voxray.image import Image
 from voxray.io import load
-from voxray.mesh import Mesh, isosurface
+from voxray.mesh import Mesh, isosurface, render_mesh
 from voxray.render import MODES, render
 from voxray.slicing import Slice
 from voxray.slicing import slice_volume as slice  # noqa: A001 (the public name, as in the docs)
@@ -42,6 +42,7 @@ __all__ = [
     "load",
     "phantoms",
     "render",
+    "render_mesh",
     "slice",
 ]
 

@@ -121,6 +121,16 @@ def _cmd_render(args) -> int:
     vol = _load(args)
     if (args.window is None) != (args.level is None):
         raise _UsageError("--window and --level go together")
+    if args.mesh_level is not None:
+        t0 = time.perf_counter()
+        mesh = voxray.isosurface(vol, args.mesh_level, threads=args.threads)
+        pic = voxray.render_mesh(mesh, camera=cam, size=_size(args.size), volume=vol, threads=args.threads)
+        pic.save(out)
+        if not args.quiet:
+            h, w = pic.depth.shape
+            print(f"wrote {out} ({w}x{h}, mesh at level {args.mesh_level:g}, {len(mesh.faces)} triangles, "
+                  f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
+        return 0
     t0 = time.perf_counter()
     img = voxray.render(
         vol,
@@ -307,6 +317,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("input", help="volume file or sample:NAME")
     r.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
     r.add_argument("--mode", default="mip", choices=MODES, help="what each ray computes (default mip)")
+    r.add_argument("--mesh-level", type=float, metavar="LEVEL",
+                   help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
     r.add_argument("--size", default="512", help="image size N or WxH in pixels (default 512)")
     r.add_argument("--step", type=float, help="sample distance in world units (default: half the smallest spacing)")
     r.add_argument("--interpolation", default="trilinear", choices=INTERPOLATIONS, help="default trilinear")

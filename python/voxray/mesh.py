@@ -11,7 +11,7 @@ import numpy as np
 from voxray._errors import ParameterError
 from voxray.volume import Volume
 
-__all__ = ["Mesh", "MeshStats", "isosurface", "MESH_SUFFIXES"]
+__all__ = ["Mesh", "MeshStats", "MeshRender", "isosurface", "render_mesh", "MESH_SUFFIXES"]
 
 #: File types :meth:`Mesh.save` writes.
 MESH_SUFFIXES = (".stl", ".ply", ".obj")
@@ -168,3 +168,97 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
     v, n, t = _core.isosurface(volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
                                level, resolve_threads(threads))
     return Mesh(v, n, t)
+
+
+class MeshRender:
+    """A rasterized mesh: premultiplied RGBA, depth, and the camera used.
+
+    Attributes
+    ----------
+    rgba : (H, W, 4) float32 ndarray
+        Premultiplied colour and coverage (alpha 1 where the mesh covers the pixel centre).
+    depth : (H, W) float32 ndarray
+        Ray parameter of the visible surface (NaN where empty), as in the ray caster.
+    camera : dict
+        The resolved camera (see :class:`voxray.Image`).
+    """
+
+    def __init__(self, rgba, depth, camera, background) -> None:
+        self.rgba, self.depth, self.camera, self.background = rgba, depth, camera, background
+
+    def to_uint8(self) -> np.ndarray:
+        """(H, W, 3) 8-bit RGB over the background colour."""
+        a = self.rgba[..., 3:4]
+        rgb = self.rgba[..., :3] + (1 - a) * np.asarray(self.background, dtype=np.float32)
+        return np.clip(np.rint(rgb * 255), 0, 255).astype(np.uint8)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write a PNG (8-bit RGB over the background), atomically."""
+        from voxray.image import save_array
+
+        if Path(path).suffix.lower() != ".png":
+            raise ParameterError("invalid parameter `output`: a mesh render is written as .png")
+        return save_array(path, self.depth, self.to_uint8())
+
+    def _repr_png_(self) -> bytes:
+        import io
+
+        from PIL import Image as PILImage
+
+        buf = io.BytesIO()
+        PILImage.fromarray(self.to_uint8()).save(buf, format="PNG")
+        return buf.getvalue()
+
+
+def render_mesh(
+    mesh: Mesh,
+    *,
+    camera=None,
+    size: int | tuple[int, int] = 512,
+    volume: Volume | None = None,
+    color: tuple[float, float, float] = (0.9, 0.85, 0.75),
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ambient: float = 0.15,
+    diffuse: float = 0.75,
+    specular: float = 0.25,
+    shininess: float = 40.0,
+    threads: int | None = None,
+) -> MeshRender:
+    """Rasterize ``mesh`` with a z-buffer and Gouraud shading under a headlight.
+
+    The camera is the ray caster's: with ``volume`` given, the view is framed on the volume's
+    box, so the picture lines up pixel for pixel with ``voxray.render(volume, ...)`` under
+    the same camera and size; otherwise on the mesh's bounding box.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> ball = voxray.phantoms.ball(32)
+    >>> pic = voxray.render_mesh(voxray.isosurface(ball, 0.5), volume=ball, size=64)
+    >>> pic.to_uint8().shape
+    (64, 64, 3)
+    """
+    from voxray import _core
+    from voxray.camera import Camera
+    from voxray.render import _size, resolve_threads
+
+    if not isinstance(mesh, Mesh):
+        raise ParameterError(f"invalid parameter `mesh`: must be a voxray.Mesh, got {type(mesh).__name__}")
+    camera = Camera() if camera is None else camera
+    w, h = _size(size)
+    if volume is not None:
+        nx, ny, nz = volume.dims
+        corners = [tuple(volume.index_to_world([i, j, k])) for k in (-0.5, nz - 0.5) for j in (-0.5, ny - 0.5)
+                   for i in (-0.5, nx - 0.5)]
+    elif len(mesh.vertices):
+        lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+        corners = [(x, y, z) for z in (lo[2], hi[2]) for y in (lo[1], hi[1]) for x in (lo[0], hi[0])]
+    else:
+        corners = [(float(x), float(y), float(z)) for z in (0, 1) for y in (0, 1) for x in (0, 1)]
+    rgba, depth, cam = _core.render_mesh(
+        np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.normals, np.float32),
+        np.ascontiguousarray(mesh.faces, np.uint32), corners, camera._core_args(w, h),
+        (tuple(float(c) for c in color), float(ambient), float(diffuse), float(specular), float(shininess)),
+        resolve_threads(threads),
+    )
+    return MeshRender(rgba, depth, cam, background)

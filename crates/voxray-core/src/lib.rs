@@ -36,7 +36,7 @@ pub mod volume;
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
-pub use mesh::{isosurface, IsoSettings, Mesh, MeshStats};
+pub use mesh::{isosurface, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;

@@ -327,6 +327,73 @@ fn contours<'py>(
     Ok(out)
 }
 
+/// Rasterize a mesh under a camera framed on `box_corners` (8 world points): returns
+/// ((H, W, 4) premultiplied RGBA float32, (H, W) depth, camera dict).
+#[pyfunction]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn render_mesh<'py>(
+    py: Python<'py>,
+    vertices: numpy::PyReadonlyArray2<'py, f64>,
+    normals: numpy::PyReadonlyArray2<'py, f32>,
+    triangles: numpy::PyReadonlyArray2<'py, u32>,
+    box_corners: [[f64; 3]; 8],
+    camera: CameraArgs,
+    shading: ([f32; 3], f32, f32, f32, f32),
+    threads: Option<usize>,
+) -> PyResult<(
+    Bound<'py, numpy::PyArray3<f32>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, PyDict>,
+)> {
+    let bad = |what: &str| errors::parameter_error(py, "mesh", what);
+    let (vs, ns, ts) = (
+        vertices
+            .as_slice()
+            .map_err(|_| bad("vertices must be C-contiguous"))?,
+        normals
+            .as_slice()
+            .map_err(|_| bad("normals must be C-contiguous"))?,
+        triangles
+            .as_slice()
+            .map_err(|_| bad("faces must be C-contiguous"))?,
+    );
+    if vertices.shape()[1] != 3 || normals.shape() != vertices.shape() || triangles.shape()[1] != 3
+    {
+        return Err(bad("vertices and normals must be (V, 3), faces (F, 3)"));
+    }
+    let mesh = voxray_core::Mesh {
+        vertices: vs.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        normals: ns.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        triangles: ts.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+    };
+    let camera = camera.to_core().map_err(|e| core_error(py, e))?;
+    let (color, ambient, diffuse, specular, shininess) = shading;
+    let shading = voxray_core::Shading {
+        color,
+        ambient,
+        diffuse,
+        specular,
+        shininess,
+    };
+    let corners = box_corners.map(glam::DVec3::from_array);
+    let (img, rc) = detach_catching(py, move || {
+        let rc = camera.resolve(&corners)?;
+        Ok((voxray_core::render_mesh(&mesh, &rc, &shading, threads)?, rc))
+    })?;
+    let (h, w) = (rc.height, rc.width);
+    let err = |_| errors::internal_error(py, "mesh image buffer has the wrong size");
+    let rgba = numpy::ndarray::Array3::from_shape_vec((h, w, 4), img.rgba).map_err(err)?;
+    let depth = Array2::from_shape_vec((h, w), img.depth).map_err(err)?;
+    let cam = PyDict::new(py);
+    cam.set_item("perspective", rc.perspective)?;
+    cam.set_item("right", rc.right.to_array())?;
+    cam.set_item("up", rc.up.to_array())?;
+    cam.set_item("forward", rc.forward.to_array())?;
+    cam.set_item("eye", rc.eye.to_array())?;
+    cam.set_item("pixel", rc.pixel)?;
+    Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -358,6 +425,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mesh_stats, m)?)?;
     m.add_function(wrap_pyfunction!(slice, m)?)?;
     m.add_function(wrap_pyfunction!(contours, m)?)?;
+    m.add_function(wrap_pyfunction!(render_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

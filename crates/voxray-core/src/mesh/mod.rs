@@ -1,9 +1,11 @@
 //! Triangle meshes: extraction by marching cubes ([`marching_cubes`]) and their statistics.
 
 pub mod marching_cubes;
+pub mod raster;
 mod stats;
 
 pub use marching_cubes::{isosurface, IsoSettings};
+pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 
 /// An indexed triangle mesh in world coordinates.
