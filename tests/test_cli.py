@@ -59,9 +59,11 @@ def test_demo_renders_every_sample_in_every_mode(tmp_path):
     r = run_cli("demo", "-o", str(tmp_path / "demo"), "--size", "48")
     assert r.returncode == 0, r.stderr
     files = sorted(p.name for p in (tmp_path / "demo").iterdir())
-    assert len(files) == len(voxray.phantoms.SAMPLES) * len(voxray.MODES) * 2
-    assert "shepp-logan-mip-oblique.png" in files
-    assert f"{len(files)} images" in r.stdout
+    assert len(files) == len(voxray.phantoms.SAMPLES) * (len(voxray.MODES) * 2 + 4)
+    for name in ("shepp-logan-mip-oblique.png", "ball-mesh.ply", "ball-mesh-oblique.png", "orientation-slice-z.png",
+                 "marschner-lobb-contours-z.svg"):
+        assert name in files
+    assert f"{len(files)} files" in r.stdout
 
 
 def test_help_is_complete():

@@ -275,6 +275,7 @@ def _cmd_convert(args) -> int:
 
 def _cmd_demo(args) -> int:
     import voxray
+    from voxray.contours import save_contours
     from voxray.phantoms import SAMPLES
 
     out = Path(args.output)
@@ -283,18 +284,31 @@ def _cmd_demo(args) -> int:
     views = {"front": voxray.Camera(), "oblique": voxray.Camera(azimuth=30, elevation=20)}
     written = []
     t0 = time.perf_counter()
+
+    def wrote(path):
+        written.append(path)
+        if not args.quiet:
+            print(f"wrote {path}")
+
     for name in SAMPLES:
         vol = voxray.load(f"sample:{name}")
         for mode in voxray.MODES:
             for view, cam in views.items():
                 img = voxray.render(vol, mode, camera=cam, size=size, threads=args.threads)
-                path = img.save(out / f"{name}-{mode}-{view}.png")
-                written.append(path)
-                if not args.quiet:
-                    print(f"wrote {path}")
+                wrote(img.save(out / f"{name}-{mode}-{view}.png"))
+        # Geometry: the isosurface half way up the value range, a slice and its contours.
+        lo, hi = vol.value_range()
+        level = lo + 0.5 * (hi - lo) if name != "shepp-logan" else 0.15
+        mesh = voxray.isosurface(vol, level, threads=args.threads)
+        wrote(mesh.save(out / f"{name}-mesh.ply"))
+        pic = voxray.render_mesh(mesh, camera=views["oblique"], volume=vol, size=size, threads=args.threads)
+        wrote(pic.save(out / f"{name}-mesh-oblique.png"))
+        sl = voxray.slice(vol, axis="z", index=vol.shape[0] // 2)
+        wrote(sl.save(out / f"{name}-slice-z.png"))
+        wrote(save_contours(out / f"{name}-contours-z.svg", voxray.contours(sl, [level]), sl))
     if not args.quiet:
-        print(f"{len(written)} images of {len(SAMPLES)} samples in {len(voxray.MODES)} modes in "
-              f"{time.perf_counter() - t0:.1f} s, in {out}/")
+        print(f"{len(written)} files from {len(SAMPLES)} samples ({len(voxray.MODES)} render modes, meshes, "
+              f"slices, contours) in {time.perf_counter() - t0:.1f} s, in {out}/")
     return 0
 
 
@@ -396,8 +410,9 @@ def _parser() -> argparse.ArgumentParser:
     _add_input_args(c)
     c.set_defaults(func=_cmd_convert)
 
-    d = sub.add_parser("demo", help="render every built-in sample in every mode",
-                       description="Render the built-in phantoms in every mode from two views into a folder.")
+    d = sub.add_parser("demo", help="render every built-in sample in every mode, with meshes, slices, contours",
+                       description="Render the built-in phantoms in every mode from two views, extract and draw "
+                       "an isosurface, cut a slice and trace its contours, into a folder.")
     d.add_argument("-o", "--output", default="voxray-demo", help="folder to write into (default ./voxray-demo)")
     d.add_argument("--size", default="256", help="image size (default 256)")
     d.add_argument("--threads", type=int, help="worker threads")

@@ -97,7 +97,7 @@ class Mesh:
         if suffix not in MESH_SUFFIXES:
             raise ParameterError(f"invalid parameter `output`: mesh file type {suffix or '(none)'!r} "
                                  f"is not one of {', '.join(MESH_SUFFIXES)}")
-        cells = [("triangle", np.asarray(self.faces, dtype=np.int64))]
+        cells = [("triangle", np.asarray(self.faces, dtype=np.int32))]
         n = np.asarray(self.normals, dtype=np.float32)
         if suffix == ".ply":
             point_data = {"nx": n[:, 0], "ny": n[:, 1], "nz": n[:, 2]}
