@@ -333,3 +333,29 @@ def test_zarr_opens_lazily(tmp_path):
             chunk.write_bytes(b"garbage")
     with pytest.raises(ReadError, match=r"a\.zarr.*chunk data is damaged"):
         voxray.render(vol, "mip", size=8)
+
+
+def test_uncompressed_nifti_is_memory_mapped(tmp_path):
+    import nibabel as nib
+
+    arr = RNG.integers(0, 255, size=(8, 9, 10)).astype(np.uint8)
+    nib.save(nib.Nifti1Image(arr, np.eye(4)), tmp_path / "m.nii")
+    vol = voxray.load(tmp_path / "m.nii")
+    base = vol.data
+    while base is not None and not isinstance(base, np.memmap):
+        base = base.base
+    assert isinstance(base, np.memmap), "the voxels were copied instead of mapped"
+    assert np.array_equal(vol.data, arr.T)
+
+
+def test_info_lists_the_dicom_series(tmp_path):
+    from test_errors import run_cli
+
+    write_dicom_series(tmp_path / "mix", RNG.integers(0, 9, size=(4, 3, 3)).astype(np.uint16), uid="1.1")
+    write_dicom_series(tmp_path / "mix", RNG.integers(0, 9, size=(2, 3, 3)).astype(np.uint16), uid="2.2")
+    r = run_cli("info", str(tmp_path / "mix"))
+    assert r.returncode == 0, r.stderr
+    assert "format:      DICOM series" in r.stdout
+    assert "series:      1.1  4 files  MR" in r.stdout and "series:      2.2  2 files  MR" in r.stdout
+    r = run_cli("info", str(tmp_path / "mix"), "--series", "2.2")
+    assert "shape:       (2, 3, 3)" in r.stdout
