@@ -24,6 +24,7 @@ def ball():
         ({"mode": "mpi"}, r"`mode`: must be one of xray, mip, minip, average, got 'mpi'"),
         ({"size": 0}, r"`size`"),
         ({"size": (10, -3)}, r"`size`"),
+        ({"size": (16384, 16384)}, r"`size`: 16384x16384 is 268435456 pixels, above the limit"),
         ({"step": 0}, r"`step`: must be finite and positive"),
         ({"step": -1.0}, r"`step`"),
         ({"step": float("nan")}, r"`step`"),

@@ -41,6 +41,8 @@ use crate::ray::Ray;
 
 /// Largest image side, in pixels.
 pub const MAX_IMAGE_SIDE: usize = 16384;
+/// Largest image, in pixels (a 8192 x 8192 poster); larger ones would take gigabytes.
+pub const MAX_IMAGE_PIXELS: usize = 1 << 26;
 
 /// Parallel or central projection.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,6 +134,14 @@ impl Camera {
                 "must be between 1 and {MAX_IMAGE_SIDE} pixels, got {n}"
             );
         }
+        ensure_param!(
+            self.width * self.height <= MAX_IMAGE_PIXELS,
+            "size",
+            "{}x{} is {} pixels, above the limit of {MAX_IMAGE_PIXELS}",
+            self.width,
+            self.height,
+            self.width * self.height
+        );
         ensure_param!(
             self.zoom.is_finite() && self.zoom > 0.0,
             "zoom",
