@@ -105,6 +105,13 @@ pub fn slice<T: Voxel>(
             "must be 1 to 16384 pixels, got {n}"
         );
     }
+    ensure_param!(
+        w * h <= crate::camera::MAX_IMAGE_PIXELS,
+        "size",
+        "{w}x{h} is {} pixels, above the limit of {}",
+        w * h,
+        crate::camera::MAX_IMAGE_PIXELS
+    );
     let offsets: Vec<f64> = match slab {
         None => vec![0.0],
         Some(s) => {
