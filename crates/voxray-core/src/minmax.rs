@@ -108,9 +108,88 @@ impl MinMaxGrid {
     }
 }
 
+/// Per trilinear cell, the largest (or smallest) of its eight corners: one read tells whether a
+/// sample in the cell can beat a running maximum (minimum). Cells are the sampler's clamped
+/// cells, `max(n - 1, 1)` per axis.
+#[derive(Debug, Clone)]
+pub struct CellBounds<T> {
+    /// Cells along x, y, z.
+    pub dims: [usize; 3],
+    /// The bound of each cell, x fastest.
+    pub values: Vec<T>,
+}
+
+impl<T: Voxel> CellBounds<T> {
+    /// Build the bounds of `grid`: maxima when `max`, else minima (three separable passes).
+    pub fn build(grid: &Grid<'_, T>, max: bool) -> Self {
+        let d = grid.dims();
+        let c = d.map(|n| n.saturating_sub(1).max(1));
+        let pick = |a: T, b: T| if (a > b) == max { a } else { b };
+        let data = grid.data();
+        // Along x, then y, then z: each pass folds a voxel with its +1 neighbour.
+        let mut a: Vec<T> = Vec::with_capacity(c[0] * d[1] * d[2]);
+        for row in data.chunks_exact(d[0]) {
+            if d[0] == 1 {
+                a.push(row[0]);
+            } else {
+                a.extend(row.windows(2).map(|w| pick(w[0], w[1])));
+            }
+        }
+        let fold = |src: &[T], n_slow: usize, n_axis: usize, inner: usize| -> Vec<T> {
+            let cells = n_axis.saturating_sub(1).max(1);
+            let mut out = Vec::with_capacity(n_slow * cells * inner);
+            for s in 0..n_slow {
+                let block = &src[s * n_axis * inner..(s + 1) * n_axis * inner];
+                for k in 0..cells {
+                    let lo = &block[k * inner..(k + 1) * inner];
+                    let hi = &block[(k + 1).min(n_axis - 1) * inner..][..inner];
+                    out.extend(lo.iter().zip(hi).map(|(&x, &y)| pick(x, y)));
+                }
+            }
+            out
+        };
+        let b = fold(&a, d[2], d[1], c[0]);
+        let values = fold(&b, 1, d[2], c[0] * c[1]);
+        CellBounds { dims: c, values }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_bounds_are_the_extremes_of_the_eight_corners() {
+        let d = [5usize, 4, 3];
+        let data: Vec<u16> = (0..60).map(|n| ((n * 37) % 23) as u16).collect();
+        let g = Grid::new(&data, d).unwrap();
+        for max in [true, false] {
+            let cb = CellBounds::build(&g, max);
+            assert_eq!(cb.dims, [4, 3, 2]);
+            for k in 0..2 {
+                for j in 0..3 {
+                    for i in 0..4 {
+                        let corners = [0, 1].iter().flat_map(|&dz| {
+                            [0, 1].iter().flat_map(move |&dy| {
+                                [0, 1].iter().map(move |&dx| (i + dx, j + dy, k + dz))
+                            })
+                        });
+                        let vals: Vec<u16> = corners.map(|(x, y, z)| g.get(x, y, z)).collect();
+                        let want = if max {
+                            *vals.iter().max().unwrap()
+                        } else {
+                            *vals.iter().min().unwrap()
+                        };
+                        assert_eq!(cb.values[(k * 3 + j) * 4 + i], want);
+                    }
+                }
+            }
+        }
+        // One-voxel axes fold nothing.
+        let one = [7u8, 9];
+        let cb = CellBounds::build(&Grid::new(&one, [1, 1, 2]).unwrap(), true);
+        assert_eq!((cb.dims, cb.values), ([1, 1, 1], vec![9]));
+    }
 
     #[test]
     fn ranges_cover_the_shared_face_voxels() {

@@ -127,6 +127,31 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
     }
 
+    /// The clamped cell of `p`, the fractions within it, and the index of its first voxel.
+    #[inline(always)]
+    pub fn locate(&self, p: [f32; 3]) -> ([usize; 3], [f32; 3], usize) {
+        let (cx, fx) = self.axis(0, p[0]);
+        let (cy, fy) = self.axis(1, p[1]);
+        let (cz, fz) = self.axis(2, p[2]);
+        (
+            [cx, cy, cz],
+            [fx, fy, fz],
+            cx + cy * self.stride[1] + cz * self.stride[2],
+        )
+    }
+
+    /// Trilinear value in the cell whose first voxel is `base`, at fractions `f`.
+    #[inline(always)]
+    pub fn trilinear_in(&self, base: usize, f: [f32; 3]) -> f32 {
+        let [nx, ny, nz] = self.next;
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let x00 = lerp(self.at(base), self.at(base + nx), f[0]);
+        let x10 = lerp(self.at(base + ny), self.at(base + nx + ny), f[0]);
+        let x01 = lerp(self.at(base + nz), self.at(base + nx + nz), f[0]);
+        let x11 = lerp(self.at(base + ny + nz), self.at(base + nx + ny + nz), f[0]);
+        lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+    }
+
     /// Trilinear value at `p` if it can exceed `best` (MIP, `MAX`) or fall below it (MinIP).
     ///
     /// A trilinear value lies between the smallest and largest of its eight corners (each lerp

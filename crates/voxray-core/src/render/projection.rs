@@ -6,7 +6,7 @@
 //! it has met the brick's largest value. Ties keep the first sample, so the skipped and the
 //! plain picture are identical, depth included.
 
-use crate::minmax::MinMaxGrid;
+use crate::minmax::{CellBounds, MinMaxGrid};
 use crate::render::{Mode, RenderSettings};
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::Voxel;
@@ -121,6 +121,8 @@ pub(crate) struct Context<'s, 'a, T> {
     sampler: &'s Sampler<'a, T>,
     /// Fine and coarse brick ranges, when skipping.
     minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
+    /// Per-cell corner extremes (MIP and MinIP with trilinear sampling, when skipping).
+    cells: Option<&'s CellBounds<T>>,
     mode: Mode,
     interpolation: Interpolation,
     extreme: (f32, f32),
@@ -130,6 +132,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     pub(crate) fn new(
         sampler: &'s Sampler<'a, T>,
         minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
+        cells: Option<&'s CellBounds<T>>,
         settings: &RenderSettings,
     ) -> Self {
         let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |(mm, _)| {
@@ -142,6 +145,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         Context {
             sampler,
             minmax,
+            cells,
             mode: settings.mode,
             interpolation: settings.interpolation,
             extreme,
@@ -321,6 +325,23 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     fn extreme_range<const MAX: bool>(&self, span: &Span, j: i64, end: i64, best: &mut (f32, i64)) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
         match self.interpolation {
+            Interpolation::Trilinear if self.cells.is_some() => {
+                let cb = self.cells.unwrap_or_else(|| unreachable!());
+                for j in j..end {
+                    let ties = j < best.1;
+                    let (c, f, base) = self.sampler.locate(span.pos(j));
+                    // One read says whether anything in this cell can beat the holder.
+                    let bound = cb.values[(c[2] * cb.dims[1] + c[1]) * cb.dims[0] + c[0]].to_f32();
+                    let beyond = if MAX { bound > best.0 } else { bound < best.0 };
+                    if !(beyond || ties && bound == best.0) {
+                        continue;
+                    }
+                    let v = self.sampler.trilinear_in(base, f);
+                    if better(v, best.0) || (ties && v == best.0) {
+                        *best = (v, j);
+                    }
+                }
+            }
             Interpolation::Trilinear => {
                 for j in j..end {
                     let ties = j < best.1;

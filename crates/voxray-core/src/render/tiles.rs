@@ -8,11 +8,12 @@ use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::error::{Error, Result};
-use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
 use crate::render::projection::{self, Span};
 use crate::render::{Mode, RenderSettings};
+use crate::sampling::Interpolation;
 use crate::sampling::Sampler;
 use crate::volume::Voxel;
 
@@ -143,8 +144,12 @@ pub(crate) fn render_tiles<T: Voxel>(
         let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
         let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
         let mm = fine.as_ref().zip(coarse.as_ref());
+        let extreme = matches!(settings.mode, Mode::Mip | Mode::Minip);
+        let cells =
+            (settings.skipping && extreme && settings.interpolation == Interpolation::Trilinear)
+                .then(|| CellBounds::build(&brick.grid, settings.mode == Mode::Mip));
         let sampler = Sampler::with_offset(&brick.grid, brick.offset);
-        let ctx = projection::Context::new(&sampler, mm, settings);
+        let ctx = projection::Context::new(&sampler, mm, cells.as_ref(), settings);
         let (w, h) = (camera.width, camera.height);
         let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
         let tiles: Vec<Vec<(f64, f32, f32)>> = (0..tx * ty)
