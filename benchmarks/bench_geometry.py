@@ -117,9 +117,12 @@ def main(argv=None):
         "v1": lambda: voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512),
         "mc": lambda: map_coordinates(data64, coords, order=1, mode="nearest"),
     })
-    lines += ["", "## Slices", "",
+    lines += ["", "Targets (issue: meshes and slices): at least 2x faster than Flying Edges with 2 threads, "
+              "20x faster than scikit-image, 1 -> 2 threads at least 1.8x: not met yet (see the ratios above).",
+              "", "## Slices", "",
               f"512 x 512 oblique trilinear slice of engine.nii.gz: voxray {t['v1'] * 1e3:.1f} ms, "
-              f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x.", ""]
+              f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x "
+              f"(target 5x: {'met' if t['mc'] / t['v1'] >= 5 else 'not met yet'}).", ""]
     text = "\n".join(lines) + "\n"
     out = Path(args.out)
     old = out.read_text() if out.exists() else "# Benchmarks\n"

@@ -225,7 +225,11 @@ def main(argv=None):
         ratio = f"{vt / t:.2f}x" if vt else "n/a"
         vts = f"{vt * 1e3:.1f}" if vt else "n/a (no line-integral blend in the fixed-point mapper)"
         lines.append(f"| {mode} | {threads} | {t * 1e3:.1f} | {vts} | {ratio} |")
+    ratio2 = med[("vtk", "mip", 2)] / med[("voxray", "mip", 2)]
     lines += [
+        "",
+        f"Target (issue: core engine): MIP at least 3x faster than VTK with equal settings; measured "
+        f"{ratio2:.2f}x with 2 threads, {'met' if ratio2 >= 3 else 'not met yet'}.",
         "",
         "Thread scaling (1 -> 2 threads): "
         + ", ".join(f"{m} {base[(m, 1)] / base[(m, 2)]:.2f}x" for m in ("mip", "xray")),
