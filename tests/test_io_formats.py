@@ -109,6 +109,9 @@ def test_dicom_series_choice(tmp_path):
     write_dicom_series(tmp_path / "mix", RNG.integers(0, 9, size=(3, 3, 3)).astype(np.uint16), uid="2.2")
     from voxray.io.dicom import list_series
 
+    # Files that are not DICOM images, as scanners and people leave them, are passed over.
+    (tmp_path / "mix" / "README.txt").write_text("exported by the scanner")
+    (tmp_path / "mix" / "DICOMDIR").write_bytes(b"\0" * 128 + b"DICM" + b"\0" * 40)
     found = list_series(tmp_path / "mix")
     assert [(s.uid, s.count) for s in found] == [("1.1", 5), ("2.2", 3)]
     assert voxray.load(tmp_path / "mix").shape[0] == 5
