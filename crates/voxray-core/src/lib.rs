@@ -37,6 +37,7 @@ pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use mesh::{isosurface, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading};
+pub use render::shaded::{render_rgba, Lighting, Look, RgbaImage, TransferFunction};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;

@@ -12,6 +12,7 @@
 
 pub mod brick;
 pub mod projection;
+pub mod shaded;
 pub mod tiles;
 
 use crate::camera::{Camera, ResolvedCamera};

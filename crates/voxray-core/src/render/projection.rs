@@ -30,7 +30,7 @@ pub(crate) struct Span {
 
 impl Span {
     #[inline(always)]
-    fn pos(&self, j: i64) -> [f32; 3] {
+    pub(crate) fn pos(&self, j: i64) -> [f32; 3] {
         let j = j as f32;
         [
             self.a[0] + j * self.delta[0],
@@ -40,14 +40,14 @@ impl Span {
     }
 
     #[inline(always)]
-    fn t(&self, j: i64) -> f64 {
+    pub(crate) fn t(&self, j: i64) -> f64 {
         self.t0 + j as f64 * self.step
     }
 
     /// The length of ray that sample `j` stands for: `step`, except that the first and the last
     /// sample reach to the box faces, so the weights add up to the chord exactly.
     #[inline]
-    fn weight(&self, j: i64) -> f64 {
+    pub(crate) fn weight(&self, j: i64) -> f64 {
         let t = self.t(j);
         let lo = if j == 0 {
             self.t_in

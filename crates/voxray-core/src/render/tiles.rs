@@ -21,7 +21,7 @@ const TILE: usize = 16;
 
 /// The per-pixel offset of samples within a step: 0.5, or a seeded hash in `[0, 1)`.
 #[inline]
-fn sample_offset(seed: Option<u64>, pixel: usize) -> f64 {
+pub(crate) fn sample_offset(seed: Option<u64>, pixel: usize) -> f64 {
     match seed {
         None => 0.5,
         Some(seed) => {
@@ -48,7 +48,7 @@ fn ceil(x: f64) -> f64 {
 }
 
 /// Fixed per render: the index-space transform and the boxes.
-struct Setup {
+pub(crate) struct Setup {
     world_to_index: glam::DMat3,
     origin: DVec3,
     global_hi: [f64; 3],
@@ -58,9 +58,28 @@ struct Setup {
 }
 
 impl Setup {
+    /// The setup for a whole volume of `dims` placed by `g`.
+    pub(crate) fn whole(g: &crate::volume::Geometry, dims: [usize; 3], step: f64) -> Self {
+        let hi = dims.map(|n| n as f64 - 0.5);
+        Setup {
+            world_to_index: g.index_to_world_linear().inverse(),
+            origin: DVec3::from_array(g.origin),
+            global_hi: hi,
+            brick_lo: [-0.5; 3],
+            brick_hi: hi,
+            step,
+        }
+    }
+
     /// The span of samples this brick owns on the ray through `(row, col)` and its global
     /// chord length, or `None` when the ray misses the volume.
-    fn span(&self, camera: &ResolvedCamera, row: usize, col: usize, s: f64) -> Option<(Span, f64)> {
+    pub(crate) fn span(
+        &self,
+        camera: &ResolvedCamera,
+        row: usize,
+        col: usize,
+        s: f64,
+    ) -> Option<(Span, f64)> {
         let ray = camera.ray(row as f64, col as f64);
         let o = self.world_to_index * (ray.origin - self.origin);
         let d = self.world_to_index * ray.dir;

@@ -1,0 +1,349 @@
+//! The colour modes: direct volume rendering through a transfer function (`dvr`) and the
+//! ray-cast isosurface (`iso`), both to premultiplied RGBA.
+//!
+//! DVR is emission-absorption, front to back: each sample's opacity from the transfer function
+//! is given per `reference_step` of world length and corrected for the length the sample
+//! stands for, `1 - (1 - a)^(w / reference_step)`, so halving the step leaves the picture the
+//! same apart from sampling error; the end samples stand for the pieces up to the box faces,
+//! so a uniform slab of length L lets `(1 - a)^(L / reference_step)` through, exactly. Rays
+//! stop once their opacity reaches `early_stop`. A back-to-front integrator gives the same
+//! picture (tests compare them).
+//!
+//! Iso finds the first sample at or above the level, refines the crossing by bisection of the
+//! trilinear field, and shades it with Blinn-Phong under a headlight, the normal from the
+//! field's gradient (central differences, in world units).
+
+use glam::DVec3;
+use rayon::prelude::*;
+
+use crate::camera::Camera;
+use crate::error::{ensure_param, Result};
+use crate::render::tiles::{sample_offset, Setup};
+use crate::render::RenderSettings;
+use crate::sampling::Sampler;
+use crate::volume::{AnyVolume, Geometry, Grid, Voxel};
+use crate::with_volume;
+
+/// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction {
+    lo: f32,
+    scale: f32,
+    lut: Vec<[f32; 4]>,
+}
+
+/// Entries of the lookup table: fine enough for 16-bit data over its whole range.
+pub const LUT_SIZE: usize = 65536;
+
+impl TransferFunction {
+    /// From control points `(value, [r, g, b, a])` in increasing value order; below the first
+    /// and above the last point the end colours hold.
+    pub fn from_points(points: &[(f32, [f32; 4])]) -> Result<Self> {
+        ensure_param!(
+            !points.is_empty(),
+            "transfer_function",
+            "needs at least one control point"
+        );
+        for w in points.windows(2) {
+            ensure_param!(
+                w[0].0 <= w[1].0,
+                "transfer_function",
+                "control points must be in increasing value order"
+            );
+        }
+        for (v, c) in points {
+            ensure_param!(
+                v.is_finite(),
+                "transfer_function",
+                "values must be finite, got {v}"
+            );
+            ensure_param!(
+                c.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)),
+                "transfer_function",
+                "colours and opacities must be in [0, 1], got {c:?}"
+            );
+        }
+        let (lo, hi) = (points[0].0, points[points.len() - 1].0);
+        let span = (hi - lo).max(f32::MIN_POSITIVE);
+        let lut = (0..LUT_SIZE)
+            .map(|k| {
+                let v = lo + span * k as f32 / (LUT_SIZE - 1) as f32;
+                let i = points.partition_point(|p| p.0 <= v);
+                if i == 0 {
+                    points[0].1
+                } else if i == points.len() {
+                    points[points.len() - 1].1
+                } else {
+                    let (a, b) = (points[i - 1], points[i]);
+                    let t = if b.0 > a.0 {
+                        (v - a.0) / (b.0 - a.0)
+                    } else {
+                        1.0
+                    };
+                    [0, 1, 2, 3].map(|c| a.1[c] + (b.1[c] - a.1[c]) * t)
+                }
+            })
+            .collect();
+        Ok(TransferFunction {
+            lo,
+            scale: (LUT_SIZE - 1) as f32 / span,
+            lut,
+        })
+    }
+
+    /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
+    #[inline(always)]
+    pub fn lookup(&self, v: f32) -> [f32; 4] {
+        if v.is_nan() {
+            return [0.0; 4];
+        }
+        let k = ((v - self.lo) * self.scale + 0.5)
+            .max(0.0)
+            .min((LUT_SIZE - 1) as f32) as usize;
+        self.lut[k]
+    }
+}
+
+/// Blinn-Phong lighting under a headlight.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lighting {
+    /// Ambient weight.
+    pub ambient: f32,
+    /// Diffuse weight.
+    pub diffuse: f32,
+    /// Specular weight.
+    pub specular: f32,
+    /// Specular exponent.
+    pub shininess: f32,
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Lighting {
+            ambient: 0.2,
+            diffuse: 0.7,
+            specular: 0.3,
+            shininess: 40.0,
+        }
+    }
+}
+
+/// What a colour render draws.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Look {
+    /// Direct volume rendering.
+    Dvr {
+        /// Colour and opacity per value.
+        tf: TransferFunction,
+        /// World length the transfer function's opacities are given for.
+        reference_step: f64,
+        /// Rays stop at this opacity.
+        early_stop: f32,
+        /// Shade samples by the gradient (Blinn-Phong under a headlight).
+        lighting: Option<Lighting>,
+        /// Integrate back to front instead (same picture; for tests).
+        back_to_front: bool,
+    },
+    /// The first crossing of `level`, shaded.
+    Iso {
+        /// The level.
+        level: f32,
+        /// Surface colour.
+        color: [f32; 3],
+        /// Lighting.
+        lighting: Lighting,
+    },
+}
+
+/// A colour render: premultiplied RGBA and the ray parameter of the first surface (iso) or of
+/// the point where the opacity first passed one half (DVR), NaN where there is none.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RgbaImage {
+    /// `height * width * 4`.
+    pub rgba: Vec<f32>,
+    /// `height * width`.
+    pub depth: Vec<f32>,
+    /// The camera used.
+    pub camera: crate::camera::ResolvedCamera,
+}
+
+/// Render `volume` in colour.
+pub fn render_rgba(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+) -> Result<RgbaImage> {
+    settings.validate()?;
+    if let Look::Dvr {
+        reference_step,
+        early_stop,
+        ..
+    } = look
+    {
+        ensure_param!(
+            reference_step.is_finite() && *reference_step > 0.0,
+            "reference_step",
+            "must be positive"
+        );
+        ensure_param!(
+            (0.0..=1.0).contains(early_stop),
+            "early_stop",
+            "must be in [0, 1], got {early_stop}"
+        );
+    }
+    if let Look::Iso { level, .. } = look {
+        ensure_param!(level.is_finite(), "level", "must be finite, got {level}");
+    }
+    let dims = volume.dims();
+    let geometry = *volume.geometry();
+    let global = crate::render::GlobalGrid { dims, geometry };
+    let step = settings.resolve_step(&global)?;
+    let rc = camera.resolve(&geometry.box_corners(dims))?;
+    let run =
+        || with_volume!(volume, v => shade_all(&v.grid, &geometry, &rc, settings, look, step));
+    match settings.threads {
+        None => Ok(run()),
+        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map_err(|e| crate::Error::Limit(format!("cannot start {n} threads: {e}")))?
+            .install(run)),
+    }
+}
+
+fn shade_all<T: Voxel>(
+    grid: &Grid<'_, T>,
+    geometry: &Geometry,
+    rc: &crate::camera::ResolvedCamera,
+    settings: &RenderSettings,
+    look: &Look,
+    step: f64,
+) -> RgbaImage {
+    let setup = Setup::whole(geometry, grid.dims(), step);
+    let sampler = Sampler::new(grid);
+    let (w, h) = (rc.width, rc.height);
+    let inv_spacing = DVec3::from_array(geometry.spacing).recip();
+    let dir = glam::DMat3::from_cols_array_2d(&geometry.direction);
+    let light = -rc.forward;
+    let mut rgba = vec![0f32; w * h * 4];
+    let mut depth = vec![f32::NAN; w * h];
+    rgba.par_chunks_mut(w * 4)
+        .zip(depth.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(row, (line, dline))| {
+            for col in 0..w {
+                let s = sample_offset(settings.jitter_seed, row * w + col);
+                let Some((span, _)) = setup.span(rc, row, col, s) else {
+                    continue;
+                };
+                let sample = |p: [f32; 3]| sampler.sample(p, settings.interpolation);
+                // World-space normal toward lower values at index position p.
+                let normal = |p: [f32; 3]| -> DVec3 {
+                    let mut g = [0f64; 3];
+                    for a in 0..3 {
+                        let (mut lo, mut hi) = (p, p);
+                        lo[a] -= 0.5;
+                        hi[a] += 0.5;
+                        g[a] = (sampler.trilinear(hi) - sampler.trilinear(lo)) as f64;
+                    }
+                    (-(dir * (DVec3::from_array(g) * inv_spacing))).normalize_or_zero()
+                };
+                let lit = |c: [f32; 3], n: DVec3, l: &Lighting| -> [f32; 3] {
+                    let ndl = n.dot(light).abs() as f32; // two-sided headlight
+                    let spec = l.specular * ndl.powf(l.shininess);
+                    c.map(|x| (x * (l.ambient + l.diffuse * ndl) + spec).min(1.0))
+                };
+                let mut px = [0f32; 4];
+                let mut d = f32::NAN;
+                match look {
+                    Look::Dvr {
+                        tf,
+                        reference_step,
+                        early_stop,
+                        lighting,
+                        back_to_front,
+                    } => {
+                        let sample_rgba = |j: i64| -> [f32; 4] {
+                            let p = span.pos(j);
+                            let c = tf.lookup(sample(p));
+                            if c[3] <= 0.0 {
+                                return [0.0; 4];
+                            }
+                            let a =
+                                1.0 - (1.0 - c[3]).powf((span.weight(j) / reference_step) as f32);
+                            let rgb = match lighting {
+                                Some(l) => lit([c[0], c[1], c[2]], normal(p), l),
+                                None => [c[0], c[1], c[2]],
+                            };
+                            [rgb[0] * a, rgb[1] * a, rgb[2] * a, a]
+                        };
+                        if *back_to_front {
+                            for j in (span.j0..span.j1).rev() {
+                                let c = sample_rgba(j);
+                                for k in 0..4 {
+                                    px[k] = c[k] + (1.0 - c[3]) * px[k];
+                                }
+                            }
+                        } else {
+                            for j in span.j0..span.j1 {
+                                let c = sample_rgba(j);
+                                let t = 1.0 - px[3];
+                                for k in 0..4 {
+                                    px[k] += t * c[k];
+                                }
+                                if d.is_nan() && px[3] >= 0.5 {
+                                    d = span.t(j) as f32;
+                                }
+                                if px[3] >= *early_stop {
+                                    break;
+                                }
+                            }
+                        }
+                    }
+                    Look::Iso {
+                        level,
+                        color,
+                        lighting,
+                    } => {
+                        let mut prev: Option<(f64, f32)> = None;
+                        for j in span.j0..span.j1 {
+                            let v = sample(span.pos(j));
+                            if v >= *level {
+                                // Bisect between the previous sample (below) and this one.
+                                let at = |t: f64| -> [f32; 3] {
+                                    let f = (t - span.t0) / span.step;
+                                    [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
+                                };
+                                let mut t_hit = span.t(j);
+                                if let Some((mut lo, _)) = prev {
+                                    let mut hi = span.t(j);
+                                    for _ in 0..12 {
+                                        let mid = 0.5 * (lo + hi);
+                                        if sampler.trilinear(at(mid)) >= *level {
+                                            hi = mid;
+                                        } else {
+                                            lo = mid;
+                                        }
+                                    }
+                                    t_hit = hi;
+                                }
+                                let c = lit(*color, normal(at(t_hit)), lighting);
+                                px = [c[0], c[1], c[2], 1.0];
+                                d = t_hit as f32;
+                                break;
+                            }
+                            prev = Some((span.t(j), v));
+                        }
+                    }
+                }
+                line[col * 4..col * 4 + 4].copy_from_slice(&px);
+                dline[col] = d;
+            }
+        });
+    RgbaImage {
+        rgba,
+        depth,
+        camera: *rc,
+    }
+}

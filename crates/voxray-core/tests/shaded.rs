@@ -1,0 +1,183 @@
+//! DVR and the ray-cast isosurface against analytic answers.
+
+use glam::DVec3;
+use voxray_core::{
+    isosurface, render_mesh, render_rgba, AnyVolume, Camera, Geometry, Grid, IsoSettings, Lighting,
+    Look, RenderSettings, Shading, TransferFunction, Volume,
+};
+
+fn dvr(a: f32, back_to_front: bool) -> Look {
+    Look::Dvr {
+        tf: TransferFunction::from_points(&[
+            (0.0, [1.0, 1.0, 1.0, 0.0]),
+            (1.0, [1.0, 0.5, 0.25, a]),
+        ])
+        .unwrap(),
+        reference_step: 1.0,
+        early_stop: 1.0,
+        lighting: None,
+        back_to_front,
+    }
+}
+
+#[test]
+fn beer_lambert_through_a_uniform_slab() {
+    // A constant block 12 voxels thick along z: transmittance (1 - a)^(12 / reference_step).
+    let d = [10usize, 10, 12];
+    let data = vec![1.0f32; 10 * 10 * 12];
+    let sp = [1.0, 1.0, 0.5];
+    let g = Geometry::new(sp, [0.0; 3], Geometry::default().direction).unwrap();
+    let v = AnyVolume::F32(Volume::new(Grid::new(&data, d).unwrap(), g));
+    let a = 0.1f32;
+    for step in [0.25, 0.1, 0.37] {
+        let s = RenderSettings {
+            step: Some(step),
+            ..Default::default()
+        };
+        let img = render_rgba(&v, &Camera::orbit(0.0, 0.0, 16, 16), &s, &dvr(a, false)).unwrap();
+        let alpha = img.rgba[(8 * 16 + 8) * 4 + 3];
+        let want = 1.0 - (1.0 - a).powf(12.0 * 0.5);
+        assert!(
+            (alpha - want).abs() < 1e-5,
+            "step {step}: {alpha} vs {want}"
+        );
+        // Premultiplied: the colour channels scale with alpha.
+        assert!((img.rgba[(8 * 16 + 8) * 4 + 1] - 0.5 * alpha).abs() < 1e-5);
+    }
+}
+
+fn blob() -> (Vec<f32>, [usize; 3]) {
+    let d = [30usize, 28, 26];
+    let mut data = Vec::new();
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let p = DVec3::new(i as f64, j as f64, k as f64) - DVec3::new(14.5, 13.5, 12.5);
+                data.push(
+                    (-(p.length_squared()) / 40.0).exp() as f32
+                        + 0.1 * ((i * 7 + j * 3 + k) % 5) as f32 / 5.0,
+                );
+            }
+        }
+    }
+    (data, d)
+}
+
+#[test]
+fn front_to_back_equals_back_to_front_and_step_halving_converges() {
+    let (data, d) = blob();
+    let v = AnyVolume::F32(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    let cam = Camera::orbit(30.0, 20.0, 40, 36);
+    let s = RenderSettings {
+        step: Some(0.5),
+        ..Default::default()
+    };
+    let f = render_rgba(&v, &cam, &s, &dvr(0.2, false)).unwrap();
+    let b = render_rgba(&v, &cam, &s, &dvr(0.2, true)).unwrap();
+    for (x, y) in f.rgba.iter().zip(&b.rgba) {
+        assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+    }
+    // Opacity correction: finer steps approach a limit, each halving closer.
+    let at = |step: f64| {
+        render_rgba(
+            &v,
+            &cam,
+            &RenderSettings {
+                step: Some(step),
+                ..Default::default()
+            },
+            &dvr(0.2, false),
+        )
+        .unwrap()
+        .rgba
+    };
+    let fine = at(0.05);
+    let err = |img: &[f32]| {
+        img.iter()
+            .zip(&fine)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let (e1, e2, e3) = (err(&at(0.8)), err(&at(0.4)), err(&at(0.2)));
+    assert!(e1 > e2 && e2 > e3 && e3 < 0.02, "{e1} {e2} {e3}");
+}
+
+#[test]
+fn iso_sphere_depth_silhouette_and_the_mesh_agree() {
+    let (n, c, r) = (40usize, 19.5, 13.0);
+    let mut data = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                data.push(
+                    (r - (DVec3::new(i as f64, j as f64, k as f64) - DVec3::splat(c)).length())
+                        as f32,
+                );
+            }
+        }
+    }
+    let g = Geometry::default();
+    let grid = Grid::new(&data, [n; 3]).unwrap();
+    let v = AnyVolume::F32(Volume::new(grid, g));
+    let look = Look::Iso {
+        level: 0.0,
+        color: [1.0, 1.0, 1.0],
+        lighting: Lighting::default(),
+    };
+    let cam = Camera::orbit(25.0, -35.0, 64, 64);
+    let img = render_rgba(
+        &v,
+        &cam,
+        &RenderSettings {
+            step: Some(0.5),
+            ..Default::default()
+        },
+        &look,
+    )
+    .unwrap();
+    let rc = img.camera;
+    let mesh = isosurface(
+        &grid,
+        &g,
+        &IsoSettings {
+            level: 0.0,
+            threads: None,
+        },
+    )
+    .unwrap();
+    let pic = render_mesh(&mesh, &rc, &Shading::default(), None).unwrap();
+    let mut differ = 0;
+    for row in 0..64 {
+        for col in 0..64 {
+            let p = row * 64 + col;
+            let ray = rc.ray(row as f64, col as f64);
+            let w = DVec3::splat(c) - ray.origin;
+            let along = w.dot(ray.dir);
+            let dist2 = w.length_squared() - along * along;
+            let hit = img.rgba[p * 4 + 3] > 0.0;
+            if dist2 < (r - 1.0).powi(2) {
+                assert!(hit);
+                let t = along - (r * r - dist2).sqrt();
+                assert!(
+                    (img.depth[p] as f64 - t).abs() < 0.05,
+                    "depth {} vs {t}",
+                    img.depth[p]
+                );
+            } else if dist2 > (r + 1.0).powi(2) {
+                assert!(!hit);
+            }
+            if hit != (pic.rgba[p * 4 + 3] > 0.0) {
+                differ += 1;
+                // Only at the rim: within a pixel of the silhouette.
+                assert!(
+                    (dist2.sqrt() - r).abs() < rc.pixel * 1.5,
+                    "pixel {row},{col}"
+                );
+            }
+        }
+    }
+    assert!(differ < 40, "{differ} pixels differ");
+}
