@@ -20,6 +20,7 @@ MODULES = [
     "voxray.mesh",
     "voxray.slicing",
     "voxray.contours",
+    "voxray.transfer",
 ]
 
 

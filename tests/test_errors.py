@@ -21,7 +21,7 @@ def ball():
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"mode": "mpi"}, r"`mode`: must be one of xray, mip, minip, average, got 'mpi'"),
+        ({"mode": "mpi"}, r"`mode`: must be one of xray, mip, minip, average, dvr, iso, got 'mpi'"),
         ({"size": 0}, r"`size`"),
         ({"size": (10, -3)}, r"`size`"),
         ({"size": (16384, 16384)}, r"`size`: 16384x16384 is 268435456 pixels, above the limit"),

@@ -21,6 +21,7 @@ from voxray.io import load
 from voxray.mesh import Mesh, isosurface, render_mesh
 from voxray.render import MODES, render
 from voxray.slicing import Slice
+from voxray.transfer import TransferFunction
 from voxray.slicing import slice_volume as slice  # noqa: A001 (the public name, as in the docs)
 from voxray.volume import Volume
 
@@ -34,6 +35,7 @@ __all__ = [
     "ParameterError",
     "ReadError",
     "Slice",
+    "TransferFunction",
     "Volume",
     "VolumeError",
     "VoxrayError",

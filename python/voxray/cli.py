@@ -132,9 +132,19 @@ def _cmd_render(args) -> int:
                   f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
         return 0
     t0 = time.perf_counter()
+    color_kw = {}
+    if args.mode in ("dvr", "iso"):
+        from voxray.transfer import TransferFunction
+
+        color_kw = dict(
+            transfer_function=TransferFunction.load(args.tf) if args.tf else None,
+            shade=args.shade,
+            level=args.iso_level,
+        )
     img = voxray.render(
         vol,
         args.mode,
+        **color_kw,
         camera=cam,
         size=_size(args.size),
         step=args.step,
@@ -146,7 +156,7 @@ def _cmd_render(args) -> int:
     )
     dt = time.perf_counter() - t0
     img.save(out, window=args.window, level=args.level)
-    if args.depth is not None:
+    if args.depth is not None and img.depth is not None:
         from voxray.image import save_array
 
         save_array(args.depth, img.depth)
@@ -313,7 +323,7 @@ def _cmd_demo(args) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from voxray.render import INTERPOLATIONS, MODES
+    from voxray.render import COLOR_MODES, INTERPOLATIONS, MODES
 
     p = _Parser(
         prog="voxray",
@@ -330,7 +340,11 @@ def _parser() -> argparse.ArgumentParser:
                        ".npy and .tif keep the raw float32 values.")
     r.add_argument("input", help="volume file or sample:NAME")
     r.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
-    r.add_argument("--mode", default="mip", choices=MODES, help="what each ray computes (default mip)")
+    r.add_argument("--mode", default="mip", choices=MODES + COLOR_MODES,
+                   help="what each ray computes (default mip); dvr and iso give colour images")
+    r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file (default: a grey ramp)")
+    r.add_argument("--shade", action="store_true", help="dvr: shade by the gradient")
+    r.add_argument("--iso-level", type=float, help="iso: the level (default: the middle of the value range)")
     r.add_argument("--mesh-level", type=float, metavar="LEVEL",
                    help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
     r.add_argument("--size", default="512", help="image size N or WxH in pixels (default 512)")

@@ -144,7 +144,7 @@ class Image:
     @property
     def shape(self) -> tuple[int, int]:
         """``(height, width)``."""
-        return self.values.shape
+        return self.values.shape[:2]
 
     def to_uint8(self, window: float | None = None, level: float | None = None) -> np.ndarray:
         """8-bit grey image by window/level, or auto-normalised over the pixels that hit.
@@ -156,6 +156,8 @@ class Image:
         >>> int(img.to_uint8().max())
         255
         """
+        if self.values.ndim == 3:  # premultiplied RGBA: over black
+            return np.clip(np.rint(self.values[..., :3] * 255), 0, 255).astype(np.uint8)
         return to_uint8(self.values, window, level, mask=self.hit)
 
     def ray(self, row: float, col: float) -> tuple[np.ndarray, np.ndarray]:

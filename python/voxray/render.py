@@ -14,8 +14,10 @@ from voxray.volume import Volume
 
 __all__ = ["render", "MODES", "INTERPOLATIONS", "resolve_threads"]
 
-#: Allowed values of ``mode``.
+#: Projection modes (float images).
 MODES = ("xray", "mip", "minip", "average")
+#: Colour modes (premultiplied RGBA images).
+COLOR_MODES = ("dvr", "iso")
 #: Allowed values of ``interpolation``.
 INTERPOLATIONS = ("nearest", "trilinear")
 #: Largest image side in pixels.
@@ -73,6 +75,11 @@ def render(
     jitter: int | None = None,
     threads: int | None = None,
     skipping: bool = True,
+    transfer_function=None,
+    shade: bool = False,
+    level: float | None = None,
+    color: Sequence[float] = (0.9, 0.85, 0.75),
+    early_stop: float = 0.99,
 ) -> Image:
     """Ray-cast a projection of ``volume``.
 
@@ -80,9 +87,11 @@ def render(
     ----------
     volume : Volume
         The volume to render (world geometry from its spacing, origin and direction).
-    mode : {"xray", "mip", "minip", "average"}
+    mode : {"xray", "mip", "minip", "average", "dvr", "iso"}
         ``xray``: the line integral ``sum f * step`` in value x world units; ``mip`` / ``minip``:
-        the maximum / minimum along the ray; ``average``: the line integral over the chord.
+        the maximum / minimum along the ray; ``average``: the line integral over the chord;
+        ``dvr``: emission-absorption through ``transfer_function``; ``iso``: the first
+        crossing of ``level``, shaded. The colour modes give premultiplied RGBA.
     camera : Camera, optional
         How the volume is seen; default ``Camera()`` (orthographic, looking along +z).
     size : int or (width, height)
@@ -105,6 +114,16 @@ def render(
         on it.
     skipping : bool
         Skip empty bricks and stop rays early; the image is identical either way.
+    transfer_function : TransferFunction, optional
+        ``dvr``: colour and opacity per value (default: a grey ramp over the value range).
+    shade : bool
+        ``dvr``: Blinn-Phong shading by the gradient under a headlight.
+    level : float, optional
+        ``iso``: the level (default: the middle of the value range).
+    color : (3,) sequence of float
+        ``iso``: the surface colour.
+    early_stop : float
+        ``dvr``: rays stop once their opacity reaches this.
 
     Returns
     -------
@@ -123,8 +142,8 @@ def render(
     """
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
-    if mode not in MODES:
-        raise ParameterError(f"invalid parameter `mode`: must be one of {', '.join(MODES)}, got {mode!r}")
+    if mode not in MODES + COLOR_MODES:
+        raise ParameterError(f"invalid parameter `mode`: must be one of {', '.join(MODES + COLOR_MODES)}, got {mode!r}")
     if interpolation not in INTERPOLATIONS:
         raise ParameterError(
             f"invalid parameter `interpolation`: must be one of {', '.join(INTERPOLATIONS)}, got {interpolation!r}"
@@ -159,6 +178,9 @@ def render(
     }
     from voxray import _core
 
+    if mode in COLOR_MODES:
+        return _render_color(volume, mode, camera, width, height, settings, transfer_function, shade, level, color,
+                             early_stop)
     out = _core.render(
         volume.data,
         volume.spacing_xyz,
@@ -175,3 +197,38 @@ def render(
         step=out["step"],
         camera=out["camera"],
     )
+
+
+def _render_color(volume, mode, camera, width, height, settings, tf, shade, level, color, early_stop) -> Image:
+    from voxray import _core
+    from voxray.transfer import TransferFunction
+
+    lo, hi = volume.value_range()
+    if tf is None:
+        tf = TransferFunction.ramp(lo, hi)
+    elif not isinstance(tf, TransferFunction):
+        tf = TransferFunction(tf)
+    if level is None:
+        level = 0.5 * (lo + hi)
+    level = float(level)
+    if not np.isfinite(level):
+        raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
+    early_stop = float(early_stop)
+    if not 0 <= early_stop <= 1:
+        raise ParameterError(f"invalid parameter `early_stop`: must be in [0, 1], got {early_stop}")
+    look = {
+        "kind": mode,
+        "points": tf._core_points(),
+        "reference_step": float(min(volume.spacing)),
+        "early_stop": early_stop,
+        "shade": bool(shade),
+        "back_to_front": False,
+        "level": level,
+        "color": tuple(float(c) for c in color),
+        "lighting": (0.2, 0.7, 0.3, 40.0),
+    }
+    rgba, depth, cam = _core.render_rgba(
+        volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
+        camera._core_args(width, height), dict(settings, mode="xray", depth=False), look,
+    )
+    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam)

@@ -115,3 +115,45 @@ fn choice(name: &'static str, allowed: &str, got: &str) -> Error {
         message: format!("must be one of {allowed}, got {got:?}"),
     }
 }
+
+/// A colour look (dvr or iso) as the Python package passes it.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct LookArgs {
+    kind: String,
+    points: Vec<(f32, [f32; 4])>,
+    reference_step: f64,
+    early_stop: f32,
+    shade: bool,
+    back_to_front: bool,
+    level: f32,
+    color: [f32; 3],
+    lighting: [f32; 4],
+}
+
+impl LookArgs {
+    pub fn to_core(&self) -> voxray_core::Result<voxray_core::Look> {
+        let [ambient, diffuse, specular, shininess] = self.lighting;
+        let lighting = voxray_core::Lighting {
+            ambient,
+            diffuse,
+            specular,
+            shininess,
+        };
+        match self.kind.as_str() {
+            "dvr" => Ok(voxray_core::Look::Dvr {
+                tf: voxray_core::TransferFunction::from_points(&self.points)?,
+                reference_step: self.reference_step,
+                early_stop: self.early_stop,
+                lighting: self.shade.then_some(lighting),
+                back_to_front: self.back_to_front,
+            }),
+            "iso" => Ok(voxray_core::Look::Iso {
+                level: self.level,
+                color: self.color,
+                lighting,
+            }),
+            other => Err(choice("mode", "dvr, iso", other)),
+        }
+    }
+}

@@ -394,6 +394,59 @@ fn render_mesh<'py>(
     Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
 }
 
+/// A colour render (dvr or iso): returns ((H, W, 4) premultiplied RGBA, (H, W) depth, camera).
+#[pyfunction]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn render_rgba<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    camera: CameraArgs,
+    settings: SettingsArgs,
+    look: convert::LookArgs,
+) -> PyResult<(
+    Bound<'py, numpy::PyArray3<f32>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, PyDict>,
+)> {
+    let camera = camera.to_core().map_err(|e| core_error(py, e))?;
+    let settings = settings.to_core().map_err(|e| core_error(py, e))?;
+    let look = look.to_core().map_err(|e| core_error(py, e))?;
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr, $variant:ident) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                let volume = AnyVolume::$variant(Volume::new(grid, geometry));
+                voxray_core::render_rgba(&volume, &camera, &settings, &look)
+            })?
+        }};
+    }
+    let img = match &voxels {
+        Voxels::U8(a) => run!(a, U8),
+        Voxels::U16(a) => run!(a, U16),
+        Voxels::I16(a) => run!(a, I16),
+        Voxels::F32(a) => run!(a, F32),
+    };
+    let rc = img.camera;
+    let (h, w) = (rc.height, rc.width);
+    let err = |_| errors::internal_error(py, "image buffer has the wrong size");
+    let rgba = numpy::ndarray::Array3::from_shape_vec((h, w, 4), img.rgba).map_err(err)?;
+    let depth = Array2::from_shape_vec((h, w), img.depth).map_err(err)?;
+    let cam = PyDict::new(py);
+    cam.set_item("perspective", rc.perspective)?;
+    cam.set_item("right", rc.right.to_array())?;
+    cam.set_item("up", rc.up.to_array())?;
+    cam.set_item("forward", rc.forward.to_array())?;
+    cam.set_item("eye", rc.eye.to_array())?;
+    cam.set_item("pixel", rc.pixel)?;
+    Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -426,6 +479,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(slice, m)?)?;
     m.add_function(wrap_pyfunction!(contours, m)?)?;
     m.add_function(wrap_pyfunction!(render_mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(render_rgba, m)?)?;
     m.add_function(wrap_pyfunction!(_panic_for_tests, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

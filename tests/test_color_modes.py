@@ -1,0 +1,62 @@
+"""The colour modes through Python and the CLI: DVR and the ray-cast isosurface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import voxray
+from voxray import Camera, TransferFunction, Volume
+
+from test_errors import run_cli
+
+
+def test_dvr_of_a_uniform_slab_follows_beer_lambert():
+    vol = Volume(np.ones((12, 10, 10), np.float32), spacing=(0.5, 1.0, 1.0))
+    tf = TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 0.1)])
+    img = voxray.render(vol, "dvr", size=16, transfer_function=tf, step=0.1)
+    # Opacity per reference step (the smallest spacing, 0.5) over 6 world units: 12 steps.
+    assert img.values.shape == (16, 16, 4)
+    assert img.values[8, 8, 3] == pytest.approx(1 - 0.9**12, abs=1e-5)
+
+
+def test_iso_of_a_ball_has_the_analytic_depth():
+    from rays import look_at_rays
+
+    r = 18.0
+    ball = voxray.phantoms.ball(48, r)
+    c = ball.center
+    eye = c + (0.0, 0.0, -200.0)
+    cam = Camera.look_at(eye, c, (0, -1, 0), view_width=50.0)
+    img = voxray.render(ball, "iso", camera=cam, size=50, level=0.5)
+    o, d = look_at_rays(eye, c, (0, -1, 0), 50, 50, view_width=50.0)
+    w = c - o
+    along = np.sum(w * d, -1)
+    dist2 = np.sum(w * w, -1) - along**2
+    inside = dist2 < (r - 1.5) ** 2
+    t = along - np.sqrt(np.maximum(r * r - dist2, 0))
+    assert np.all(img.hit[inside]) and not np.any(img.hit[dist2 > (r + 1.5) ** 2])
+    assert np.abs(img.depth[inside] - t[inside]).max() < 0.1
+
+
+def test_transfer_function_json_and_errors(tmp_path):
+    tf = TransferFunction.ramp(0, 1, 0.3)
+    path = tf.save(tmp_path / "tf.json")
+    assert TransferFunction.load(path).points == tf.points
+    with pytest.raises(voxray.ParameterError, match="values must increase"):
+        TransferFunction([(1, 0, 0, 0, 0), (0, 1, 1, 1, 1)])
+    with pytest.raises(voxray.ParameterError, match=r"in \[0, 1\]"):
+        TransferFunction([(0, 0, 0, 0, 2)])
+    with pytest.raises(voxray.ReadError, match="not a transfer function"):
+        TransferFunction.load(tmp_path / "missing.json")
+
+
+def test_color_modes_from_the_cli(tmp_path):
+    from PIL import Image as PILImage
+
+    TransferFunction.ramp(0, 1, 0.2).save(tmp_path / "tf.json")
+    for args in (["--mode", "dvr", "--tf", str(tmp_path / "tf.json"), "--shade"], ["--mode", "iso", "--iso-level", "0.5"]):
+        r = run_cli("render", "sample:ball", *args, "--size", "40", "-o", str(tmp_path / "c.png"))
+        assert r.returncode == 0, r.stderr
+        img = np.asarray(PILImage.open(tmp_path / "c.png"))
+        assert img.shape == (40, 40, 3) and img[20, 20].max() > 30 and img[0, 0].max() == 0
