@@ -31,6 +31,7 @@ pub mod render;
 pub mod resample;
 pub mod sampling;
 pub mod slice;
+pub mod threads;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};

@@ -93,14 +93,7 @@ pub fn resample<T: Voxel>(
                 }
             })
     };
-    match threads {
-        None => fill(&mut values),
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| Error::Limit(format!("cannot start {n} threads: {e}")))?
-            .install(|| fill(&mut values)),
-    }
+    crate::threads::with_threads(threads, || fill(&mut values))?;
     let lin = geometry.index_to_world_linear();
     let shift =
         glam::DVec3::from_array([0, 1, 2].map(|a| -0.5 + 0.5 * spacing[a] / geometry.spacing[a]));

@@ -17,6 +17,21 @@ use voxray_core::{AnyVolume, Geometry, Grid, Volume};
 use crate::convert::{CameraArgs, SettingsArgs};
 use crate::errors::{core_error, detach_catching};
 
+/// A resolved camera as the dict the Python package keeps with each image.
+fn camera_dict<'py>(
+    py: Python<'py>,
+    c: &voxray_core::ResolvedCamera,
+) -> PyResult<Bound<'py, PyDict>> {
+    let cam = PyDict::new(py);
+    cam.set_item("perspective", c.perspective)?;
+    cam.set_item("right", c.right.to_array())?;
+    cam.set_item("up", c.up.to_array())?;
+    cam.set_item("forward", c.forward.to_array())?;
+    cam.set_item("eye", c.eye.to_array())?;
+    cam.set_item("pixel", c.pixel)?;
+    Ok(cam)
+}
+
 /// Borrowed voxels of one of the supported numpy dtypes.
 enum Voxels<'py> {
     U8(PyReadonlyArray3<'py, u8>),
@@ -117,15 +132,7 @@ fn render<'py>(
         None => out.set_item("depth", py.None())?,
     }
     out.set_item("step", image.step)?;
-    let c = image.camera;
-    let cam = PyDict::new(py);
-    cam.set_item("perspective", c.perspective)?;
-    cam.set_item("right", c.right.to_array())?;
-    cam.set_item("up", c.up.to_array())?;
-    cam.set_item("forward", c.forward.to_array())?;
-    cam.set_item("eye", c.eye.to_array())?;
-    cam.set_item("pixel", c.pixel)?;
-    out.set_item("camera", cam)?;
+    out.set_item("camera", camera_dict(py, &image.camera)?)?;
     Ok(out)
 }
 
@@ -384,13 +391,7 @@ fn render_mesh<'py>(
     let err = |_| errors::internal_error(py, "mesh image buffer has the wrong size");
     let rgba = numpy::ndarray::Array3::from_shape_vec((h, w, 4), img.rgba).map_err(err)?;
     let depth = Array2::from_shape_vec((h, w), img.depth).map_err(err)?;
-    let cam = PyDict::new(py);
-    cam.set_item("perspective", rc.perspective)?;
-    cam.set_item("right", rc.right.to_array())?;
-    cam.set_item("up", rc.up.to_array())?;
-    cam.set_item("forward", rc.forward.to_array())?;
-    cam.set_item("eye", rc.eye.to_array())?;
-    cam.set_item("pixel", rc.pixel)?;
+    let cam = camera_dict(py, &rc)?;
     Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
 }
 
@@ -437,13 +438,7 @@ fn render_rgba<'py>(
     let err = |_| errors::internal_error(py, "image buffer has the wrong size");
     let rgba = numpy::ndarray::Array3::from_shape_vec((h, w, 4), img.rgba).map_err(err)?;
     let depth = Array2::from_shape_vec((h, w), img.depth).map_err(err)?;
-    let cam = PyDict::new(py);
-    cam.set_item("perspective", rc.perspective)?;
-    cam.set_item("right", rc.right.to_array())?;
-    cam.set_item("up", rc.up.to_array())?;
-    cam.set_item("forward", rc.forward.to_array())?;
-    cam.set_item("eye", rc.eye.to_array())?;
-    cam.set_item("pixel", rc.pixel)?;
+    let cam = camera_dict(py, &rc)?;
     Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
 }
 

@@ -87,14 +87,7 @@ pub fn isosurface<T: Voxel>(
     let ctx = Ctx::new(grid, geometry, settings.level);
     let slabs = (d[2] - 1).div_ceil(SLAB);
     let run = || -> Vec<Part> { (0..slabs).into_par_iter().map(|s| ctx.slab(s)).collect() };
-    let parts = match settings.threads {
-        None => run(),
-        Some(n) => rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| crate::Error::Limit(format!("cannot start {n} threads: {e}")))?
-            .install(run),
-    };
+    let parts = crate::threads::with_threads(settings.threads, run)?;
     Ok(weld(parts))
 }
 

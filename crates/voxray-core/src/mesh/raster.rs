@@ -210,12 +210,5 @@ pub fn render_mesh(
             });
         MeshImage { rgba, depth }
     };
-    match threads {
-        None => Ok(run()),
-        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| crate::Error::Limit(format!("cannot start {n} threads: {e}")))?
-            .install(run)),
-    }
+    crate::threads::with_threads(threads, run)
 }

@@ -202,14 +202,7 @@ pub fn render_rgba(
     let rc = camera.resolve(&geometry.box_corners(dims))?;
     let run =
         || with_volume!(volume, v => shade_all(&v.grid, &geometry, &rc, settings, look, step));
-    match settings.threads {
-        None => Ok(run()),
-        Some(n) => Ok(rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build()
-            .map_err(|e| crate::Error::Limit(format!("cannot start {n} threads: {e}")))?
-            .install(run)),
-    }
+    crate::threads::with_threads(settings.threads, run)
 }
 
 fn shade_all<T: Voxel>(

@@ -7,7 +7,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
@@ -220,14 +220,5 @@ pub(crate) fn render_tiles<T: Voxel>(
             chord,
         }
     };
-    match settings.threads {
-        None => Ok(run()),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n)
-                .build()
-                .map_err(|e| Error::Limit(format!("cannot start {n} threads: {e}")))?;
-            Ok(pool.install(run))
-        }
-    }
+    crate::threads::with_threads(settings.threads, run)
 }
