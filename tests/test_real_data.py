@@ -71,3 +71,11 @@ def test_engine_isosurface_against_scikit_image(engine):
     ours = (np.c_[mesh.vertices, np.ones(len(mesh.vertices))] @ inv.T)[:, 2::-1]
     dist, _ = cKDTree(verts).query(ours)
     assert dist.max() < 0.01
+
+
+def test_engine_dvr_skipping_changes_no_pixel(engine):
+    tf = voxray.TransferFunction([(60, 0, 0, 0, 0), (100, 0.9, 0.6, 0.3, 0.05), (255, 1, 1, 1, 0.5)])
+    cam = Camera(azimuth=30, elevation=20)
+    a = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True)
+    b = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True, skipping=False)
+    assert np.array_equal(a.values, b.values) and a.values[..., 3].max() > 0.5

@@ -181,3 +181,66 @@ fn iso_sphere_depth_silhouette_and_the_mesh_agree() {
     }
     assert!(differ < 40, "{differ} pixels differ");
 }
+
+#[test]
+fn dvr_skipping_leaves_the_picture_unchanged() {
+    // Mostly empty, with values the transfer function leaves transparent, and a NaN.
+    let d = [70usize, 60, 50];
+    let mut data = vec![0.05f32; d[0] * d[1] * d[2]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                if (i / 9 + j / 7 + k / 11) % 4 == 0 {
+                    data[(k * d[1] + j) * d[0] + i] =
+                        0.2 + ((i * 13 + j * 7 + k * 3) % 17) as f32 / 20.0;
+                }
+            }
+        }
+    }
+    data[(25 * d[1] + 30) * d[0] + 35] = f32::NAN;
+    let v = AnyVolume::F32(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    let tf = TransferFunction::from_points(&[
+        (0.1, [0.0; 4]),
+        (0.3, [1.0, 0.6, 0.2, 0.3]),
+        (1.0, [1.0, 1.0, 1.0, 0.8]),
+    ])
+    .unwrap();
+    for lighting in [None, Some(Lighting::default())] {
+        for early_stop in [0.99, 1.0] {
+            let look = Look::Dvr {
+                tf: tf.clone(),
+                reference_step: 1.0,
+                early_stop,
+                lighting,
+                back_to_front: false,
+            };
+            for cam in [
+                Camera::orbit(0.0, 0.0, 48, 40),
+                Camera::orbit(33.0, -47.0, 48, 40),
+            ] {
+                let on = RenderSettings {
+                    step: Some(0.5),
+                    ..Default::default()
+                };
+                let off = RenderSettings {
+                    skipping: false,
+                    ..on
+                };
+                let (a, b) = (
+                    render_rgba(&v, &cam, &on, &look).unwrap(),
+                    render_rgba(&v, &cam, &off, &look).unwrap(),
+                );
+                let bits = |i: &voxray_core::RgbaImage| {
+                    (
+                        i.rgba.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                        i.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    )
+                };
+                assert_eq!(bits(&a), bits(&b));
+            }
+        }
+    }
+}

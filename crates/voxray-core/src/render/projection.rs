@@ -248,7 +248,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     /// The two-level walk: coarse bricks first, then the fine bricks inside each coarse brick
     /// that `keep` accepts.
     #[inline(always)]
-    fn walk(
+    pub(crate) fn walk(
         &self,
         (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
         span: &Span,

@@ -9,6 +9,10 @@
 //! stop once their opacity reaches `early_stop`. A back-to-front integrator gives the same
 //! picture (tests compare them).
 //!
+//! With skipping on, DVR steps over bricks whose value range the transfer function maps to
+//! zero opacity (a constant-time range-maximum over the lookup table); those samples would add
+//! exactly nothing, so the picture is the same.
+//!
 //! Iso finds the first sample at or above the level, refines the crossing by bisection of the
 //! trilinear field, and shades it with Blinn-Phong under a headlight, the normal from the
 //! field's gradient (central differences, in world units).
@@ -18,6 +22,8 @@ use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::error::{ensure_param, Result};
+use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::render::projection::Context;
 use crate::render::tiles::{sample_offset, Setup};
 use crate::render::RenderSettings;
 use crate::sampling::Sampler;
@@ -91,16 +97,63 @@ impl TransferFunction {
         })
     }
 
+    /// The table entry of `v` (clamped at the ends); monotone in `v`.
+    #[inline(always)]
+    fn index(&self, v: f32) -> usize {
+        ((v - self.lo) * self.scale + 0.5)
+            .max(0.0)
+            .min((LUT_SIZE - 1) as f32) as usize
+    }
+
     /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
     #[inline(always)]
     pub fn lookup(&self, v: f32) -> [f32; 4] {
         if v.is_nan() {
             return [0.0; 4];
         }
-        let k = ((v - self.lo) * self.scale + 0.5)
-            .max(0.0)
-            .min((LUT_SIZE - 1) as f32) as usize;
-        self.lut[k]
+        self.lut[self.index(v)]
+    }
+
+    /// The largest opacity over power-of-two runs of entries, for [`AlphaRange`].
+    fn alpha_table(&self) -> Vec<Vec<f32>> {
+        let mut levels = vec![self.lut.iter().map(|c| c[3]).collect::<Vec<f32>>()];
+        let mut width = 1;
+        while width * 2 <= LUT_SIZE {
+            let prev = &levels[levels.len() - 1];
+            let next: Vec<f32> = (0..=LUT_SIZE - 2 * width)
+                .map(|k| prev[k].max(prev[k + width]))
+                .collect();
+            levels.push(next);
+            width *= 2;
+        }
+        levels
+    }
+}
+
+/// The largest opacity of a transfer function over any value range, in constant time.
+pub(crate) struct AlphaRange<'t> {
+    tf: &'t TransferFunction,
+    levels: Vec<Vec<f32>>,
+}
+
+impl<'t> AlphaRange<'t> {
+    pub(crate) fn new(tf: &'t TransferFunction) -> Self {
+        AlphaRange {
+            tf,
+            levels: tf.alpha_table(),
+        }
+    }
+
+    /// The largest opacity the function gives any value in `[lo, hi]`.
+    #[inline]
+    pub(crate) fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
+        if lo > hi {
+            return 0.0; // an empty range: a brick of NaNs only, which look up transparent
+        }
+        let (a, b) = (self.tf.index(lo), self.tf.index(hi));
+        let level = (usize::BITS - 1 - (b - a + 1).leading_zeros()) as usize;
+        let row = &self.levels[level];
+        row[a].max(row[b + 1 - (1 << level)])
     }
 }
 
@@ -215,6 +268,19 @@ fn shade_all<T: Voxel>(
 ) -> RgbaImage {
     let setup = Setup::whole(geometry, grid.dims(), step);
     let sampler = Sampler::new(grid);
+    // Empty-space skipping for DVR: bricks the transfer function leaves transparent.
+    let dvr_skip = match look {
+        Look::Dvr {
+            tf,
+            back_to_front: false,
+            ..
+        } if settings.skipping => Some(AlphaRange::new(tf)),
+        _ => None,
+    };
+    let fine = dvr_skip.as_ref().map(|_| MinMaxGrid::build(grid));
+    let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
+    let grids = fine.as_ref().zip(coarse.as_ref());
+    let ctx = Context::new(&sampler, grids, None, settings);
     let (w, h) = (rc.width, rc.height);
     let inv_spacing = DVec3::from_array(geometry.spacing).recip();
     let dir = glam::DMat3::from_cols_array_2d(&geometry.direction);
@@ -279,17 +345,43 @@ fn shade_all<T: Voxel>(
                                 }
                             }
                         } else {
-                            for j in span.j0..span.j1 {
-                                let c = sample_rgba(j);
-                                let t = 1.0 - px[3];
-                                for k in 0..4 {
-                                    px[k] += t * c[k];
+                            // Front to back over `[j, end)`; true once the ray is opaque enough.
+                            let composite =
+                                |j: i64, end: i64, px: &mut [f32; 4], d: &mut f32| -> bool {
+                                    for j in j..end {
+                                        let c = sample_rgba(j);
+                                        let t = 1.0 - px[3];
+                                        for k in 0..4 {
+                                            px[k] += t * c[k];
+                                        }
+                                        if d.is_nan() && px[3] >= 0.5 {
+                                            *d = span.t(j) as f32;
+                                        }
+                                        if px[3] >= *early_stop {
+                                            return true;
+                                        }
+                                    }
+                                    false
+                                };
+                            match (grids, &dvr_skip) {
+                                (Some(grids), Some(alpha)) => {
+                                    // Skipped samples are transparent: they would add exactly 0.
+                                    let state = std::cell::Cell::new((px, d, false));
+                                    ctx.walk(
+                                        grids,
+                                        &span,
+                                        |r, _| alpha.max_alpha(r.0, r.1) > 0.0,
+                                        |j, end| {
+                                            let (mut p, mut dd, _) = state.get();
+                                            let done = composite(j, end, &mut p, &mut dd);
+                                            state.set((p, dd, done));
+                                        },
+                                        |_| !state.get().2,
+                                    );
+                                    (px, d, _) = state.get();
                                 }
-                                if d.is_nan() && px[3] >= 0.5 {
-                                    d = span.t(j) as f32;
-                                }
-                                if px[3] >= *early_stop {
-                                    break;
+                                _ => {
+                                    composite(span.j0, span.j1, &mut px, &mut d);
                                 }
                             }
                         }
