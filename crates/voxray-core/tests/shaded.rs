@@ -244,3 +244,23 @@ fn dvr_skipping_leaves_the_picture_unchanged() {
         }
     }
 }
+
+#[test]
+fn iso_skipping_leaves_the_picture_unchanged() {
+    let (data, d) = blob();
+    let v = AnyVolume::F32(Volume::new(Grid::new(&data, d).unwrap(), Geometry::default()));
+    for level in [0.3f32, 0.75] {
+        let look = Look::Iso { level, color: [1.0, 0.8, 0.6], lighting: Lighting::default() };
+        for cam in [Camera::orbit(0.0, 0.0, 40, 36), Camera::orbit(-40.0, 30.0, 40, 36)] {
+            let on = RenderSettings { step: Some(0.5), ..Default::default() };
+            let off = RenderSettings { skipping: false, ..on };
+            let (a, b) = (render_rgba(&v, &cam, &on, &look).unwrap(), render_rgba(&v, &cam, &off, &look).unwrap());
+            assert!(a.rgba.iter().any(|&x| x > 0.0));
+            assert_eq!(a.rgba, b.rgba);
+            assert_eq!(
+                a.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                b.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
+        }
+    }
+}

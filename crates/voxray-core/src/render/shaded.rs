@@ -13,6 +13,8 @@
 //! zero opacity (a constant-time range-maximum over the lookup table); those samples would add
 //! exactly nothing, so the picture is the same.
 //!
+//! Iso steps over bricks whose largest value is below the level.
+//!
 //! Iso finds the first sample at or above the level, refines the crossing by bisection of the
 //! trilinear field, and shades it with Blinn-Phong under a headlight, the normal from the
 //! field's gradient (central differences, in world units).
@@ -277,7 +279,8 @@ fn shade_all<T: Voxel>(
         } if settings.skipping => Some(AlphaRange::new(tf)),
         _ => None,
     };
-    let fine = dvr_skip.as_ref().map(|_| MinMaxGrid::build(grid));
+    let want_grids = dvr_skip.is_some() || (settings.skipping && matches!(look, Look::Iso { .. }));
+    let fine = want_grids.then(|| MinMaxGrid::build(grid));
     let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
     let grids = fine.as_ref().zip(coarse.as_ref());
     let ctx = Context::new(&sampler, grids, None, settings);
@@ -391,34 +394,49 @@ fn shade_all<T: Voxel>(
                         color,
                         lighting,
                     } => {
-                        let mut prev: Option<(f64, f32)> = None;
-                        for j in span.j0..span.j1 {
-                            let v = sample(span.pos(j));
-                            if v >= *level {
-                                // Bisect between the previous sample (below) and this one.
-                                let at = |t: f64| -> [f32; 3] {
-                                    let f = (t - span.t0) / span.step;
-                                    [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
-                                };
-                                let mut t_hit = span.t(j);
-                                if let Some((mut lo, _)) = prev {
-                                    let mut hi = span.t(j);
-                                    for _ in 0..12 {
-                                        let mid = 0.5 * (lo + hi);
-                                        if sampler.trilinear(at(mid)) >= *level {
-                                            hi = mid;
-                                        } else {
-                                            lo = mid;
+                        let first =
+                            |j: i64, end: i64| (j..end).find(|&j| sample(span.pos(j)) >= *level);
+                        let hit = match grids {
+                            // Bricks whose largest value is below the level cannot hold the hit.
+                            Some(grids) => {
+                                let found = std::cell::Cell::new(None);
+                                ctx.walk(
+                                    grids,
+                                    &span,
+                                    |r, _| r.1 >= *level,
+                                    |j, end| {
+                                        if found.get().is_none() {
+                                            found.set(first(j, end));
                                         }
-                                    }
-                                    t_hit = hi;
-                                }
-                                let c = lit(*color, normal(at(t_hit)), lighting);
-                                px = [c[0], c[1], c[2], 1.0];
-                                d = t_hit as f32;
-                                break;
+                                    },
+                                    |_| found.get().is_none(),
+                                );
+                                found.get()
                             }
-                            prev = Some((span.t(j), v));
+                            None => first(span.j0, span.j1),
+                        };
+                        if let Some(j) = hit {
+                            // Bisect between the sample before (below the level) and this one.
+                            let at = |t: f64| -> [f32; 3] {
+                                let f = (t - span.t0) / span.step;
+                                [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
+                            };
+                            let mut t_hit = span.t(j);
+                            if j > span.j0 {
+                                let (mut lo, mut hi) = (span.t(j - 1), span.t(j));
+                                for _ in 0..12 {
+                                    let mid = 0.5 * (lo + hi);
+                                    if sampler.trilinear(at(mid)) >= *level {
+                                        hi = mid;
+                                    } else {
+                                        lo = mid;
+                                    }
+                                }
+                                t_hit = hi;
+                            }
+                            let c = lit(*color, normal(at(t_hit)), lighting);
+                            px = [c[0], c[1], c[2], 1.0];
+                            d = t_hit as f32;
                         }
                     }
                 }
