@@ -22,6 +22,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod camera;
+pub mod clip;
 pub mod contour;
 pub mod error;
 pub mod mesh;
@@ -35,10 +36,14 @@ pub mod threads;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
+pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use mesh::{isosurface, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading};
-pub use render::shaded::{render_rgba, Lighting, Look, RgbaImage, TransferFunction};
+pub use render::lighting::Lighting;
+pub use render::overlay::{draw_box, over, render_with_mesh, BoxStyle};
+pub use render::shaded::{render_rgba, render_rgba_until, Classify, Dvr, Look, RgbaImage};
+pub use render::transfer::{Curve, PreIntegrated, Region2D, TransferFunction, TransferFunction2D};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;

@@ -2,22 +2,23 @@
 
 use glam::DVec3;
 use voxray_core::{
-    isosurface, render_mesh, render_rgba, AnyVolume, Camera, Geometry, Grid, IsoSettings, Lighting,
-    Look, RenderSettings, Shading, TransferFunction, Volume,
+    isosurface, render_mesh, render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, IsoSettings,
+    Lighting, Look, RenderSettings, Shading, TransferFunction, Volume,
 };
 
 fn dvr(a: f32, back_to_front: bool) -> Look {
-    Look::Dvr {
-        tf: TransferFunction::from_points(&[
-            (0.0, [1.0, 1.0, 1.0, 0.0]),
-            (1.0, [1.0, 0.5, 0.25, a]),
-        ])
-        .unwrap(),
-        reference_step: 1.0,
+    Look::Dvr(Dvr {
         early_stop: 1.0,
-        lighting: None,
         back_to_front,
-    }
+        ..Dvr::new(
+            TransferFunction::from_points(&[
+                (0.0, [1.0, 1.0, 1.0, 0.0]),
+                (1.0, [1.0, 0.5, 0.25, a]),
+            ])
+            .unwrap(),
+            1.0,
+        )
+    })
 }
 
 #[test]
@@ -210,13 +211,11 @@ fn dvr_skipping_leaves_the_picture_unchanged() {
     .unwrap();
     for lighting in [None, Some(Lighting::default())] {
         for early_stop in [0.99, 1.0] {
-            let look = Look::Dvr {
-                tf: tf.clone(),
-                reference_step: 1.0,
+            let look = Look::Dvr(Dvr {
                 early_stop,
                 lighting,
-                back_to_front: false,
-            };
+                ..Dvr::new(tf.clone(), 1.0)
+            });
             for cam in [
                 Camera::orbit(0.0, 0.0, 48, 40),
                 Camera::orbit(33.0, -47.0, 48, 40),
@@ -248,13 +247,32 @@ fn dvr_skipping_leaves_the_picture_unchanged() {
 #[test]
 fn iso_skipping_leaves_the_picture_unchanged() {
     let (data, d) = blob();
-    let v = AnyVolume::F32(Volume::new(Grid::new(&data, d).unwrap(), Geometry::default()));
+    let v = AnyVolume::F32(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
     for level in [0.3f32, 0.75] {
-        let look = Look::Iso { level, color: [1.0, 0.8, 0.6], lighting: Lighting::default() };
-        for cam in [Camera::orbit(0.0, 0.0, 40, 36), Camera::orbit(-40.0, 30.0, 40, 36)] {
-            let on = RenderSettings { step: Some(0.5), ..Default::default() };
-            let off = RenderSettings { skipping: false, ..on };
-            let (a, b) = (render_rgba(&v, &cam, &on, &look).unwrap(), render_rgba(&v, &cam, &off, &look).unwrap());
+        let look = Look::Iso {
+            level,
+            color: [1.0, 0.8, 0.6],
+            lighting: Lighting::default(),
+        };
+        for cam in [
+            Camera::orbit(0.0, 0.0, 40, 36),
+            Camera::orbit(-40.0, 30.0, 40, 36),
+        ] {
+            let on = RenderSettings {
+                step: Some(0.5),
+                ..Default::default()
+            };
+            let off = RenderSettings {
+                skipping: false,
+                ..on
+            };
+            let (a, b) = (
+                render_rgba(&v, &cam, &on, &look).unwrap(),
+                render_rgba(&v, &cam, &off, &look).unwrap(),
+            );
             assert!(a.rgba.iter().any(|&x| x > 0.0));
             assert_eq!(a.rgba, b.rgba);
             assert_eq!(

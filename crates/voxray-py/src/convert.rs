@@ -70,11 +70,30 @@ pub struct SettingsArgs {
     depth: bool,
     skipping: bool,
     threads: Option<usize>,
+    clip_planes: Vec<([f64; 3], [f64; 3])>,
+    crop: Option<[[f64; 3]; 2]>,
 }
 
 impl SettingsArgs {
     pub fn to_core(&self) -> voxray_core::Result<RenderSettings> {
         let interpolation = interpolation(&self.interpolation)?;
+        let mut clipping = voxray_core::Clipping {
+            crop: self.crop,
+            ..Default::default()
+        };
+        if self.clip_planes.len() > voxray_core::MAX_CLIP_PLANES {
+            return Err(Error::Parameter {
+                name: "clip_planes",
+                message: format!(
+                    "at most {} planes, got {}",
+                    voxray_core::MAX_CLIP_PLANES,
+                    self.clip_planes.len()
+                ),
+            });
+        }
+        for (slot, &(point, normal)) in clipping.planes.iter_mut().zip(&self.clip_planes) {
+            *slot = Some(voxray_core::ClipPlane { point, normal });
+        }
         let settings = RenderSettings {
             mode: Mode::parse(&self.mode)?,
             interpolation,
@@ -84,6 +103,7 @@ impl SettingsArgs {
             depth: self.depth,
             skipping: self.skipping,
             threads: self.threads,
+            clipping,
         };
         settings.validate()?;
         Ok(settings)
@@ -116,6 +136,9 @@ fn choice(name: &'static str, allowed: &str, got: &str) -> Error {
     }
 }
 
+/// One 2D transfer-function region: value range, gradient range, RGBA.
+type RegionArgs = ([f32; 2], [f32; 2], [f32; 4]);
+
 /// A colour look (dvr or iso) as the Python package passes it.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
@@ -129,6 +152,10 @@ pub struct LookArgs {
     level: f32,
     color: [f32; 3],
     lighting: [f32; 4],
+    light: Option<[f64; 3]>,
+    regions: Option<Vec<RegionArgs>>,
+    gradient_opacity: Option<Vec<(f32, f32)>>,
+    preintegrated: bool,
 }
 
 impl LookArgs {
@@ -139,15 +166,42 @@ impl LookArgs {
             diffuse,
             specular,
             shininess,
+            direction: self.light,
         };
         match self.kind.as_str() {
-            "dvr" => Ok(voxray_core::Look::Dvr {
-                tf: voxray_core::TransferFunction::from_points(&self.points)?,
-                reference_step: self.reference_step,
-                early_stop: self.early_stop,
-                lighting: self.shade.then_some(lighting),
-                back_to_front: self.back_to_front,
-            }),
+            "dvr" => {
+                let classify = match &self.regions {
+                    None => voxray_core::Classify::Value(
+                        voxray_core::TransferFunction::from_points(&self.points)?,
+                    ),
+                    Some(regions) => {
+                        let regions: Vec<voxray_core::Region2D> = regions
+                            .iter()
+                            .map(|&(value, gradient, rgba)| voxray_core::Region2D {
+                                value,
+                                gradient,
+                                rgba,
+                            })
+                            .collect();
+                        voxray_core::Classify::ValueGradient(
+                            voxray_core::TransferFunction2D::from_regions(&regions)?,
+                        )
+                    }
+                };
+                let gradient_opacity = match &self.gradient_opacity {
+                    None => None,
+                    Some(points) => Some(voxray_core::Curve::from_points(points)?),
+                };
+                Ok(voxray_core::Look::Dvr(voxray_core::Dvr {
+                    classify,
+                    gradient_opacity,
+                    reference_step: self.reference_step,
+                    early_stop: self.early_stop,
+                    lighting: self.shade.then_some(lighting),
+                    back_to_front: self.back_to_front,
+                    preintegrated: self.preintegrated,
+                }))
+            }
             "iso" => Ok(voxray_core::Look::Iso {
                 level: self.level,
                 color: self.color,

@@ -396,7 +396,10 @@ fn render_mesh<'py>(
 }
 
 /// A colour render (dvr or iso): returns ((H, W, 4) premultiplied RGBA, (H, W) depth, camera).
+/// `behind` (RGBA, depth) is geometry the volume is composited over by depth; `draw_box`
+/// draws the bounding box and axes over the result.
 #[pyfunction]
+#[pyo3(signature = (data, spacing, origin, direction, camera, settings, look, behind=None, draw_box=false))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn render_rgba<'py>(
     py: Python<'py>,
@@ -407,6 +410,11 @@ fn render_rgba<'py>(
     camera: CameraArgs,
     settings: SettingsArgs,
     look: convert::LookArgs,
+    behind: Option<(
+        numpy::PyReadonlyArray3<'py, f32>,
+        numpy::PyReadonlyArray2<'py, f32>,
+    )>,
+    draw_box: bool,
 ) -> PyResult<(
     Bound<'py, numpy::PyArray3<f32>>,
     Bound<'py, numpy::PyArray2<f32>>,
@@ -416,14 +424,47 @@ fn render_rgba<'py>(
     let settings = settings.to_core().map_err(|e| core_error(py, e))?;
     let look = look.to_core().map_err(|e| core_error(py, e))?;
     let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let behind = match &behind {
+        None => None,
+        Some((rgba, depth)) => {
+            let bad = |what: &str| errors::parameter_error(py, "behind", what);
+            let (h, w) = (camera.height, camera.width);
+            if rgba.shape() != [h, w, 4] || depth.shape() != [h, w] {
+                return Err(bad(
+                    "must be an (H, W, 4) image and an (H, W) depth of the render's size",
+                ));
+            }
+            Some(voxray_core::MeshImage {
+                rgba: rgba
+                    .as_slice()
+                    .map_err(|_| bad("must be C-contiguous"))?
+                    .to_vec(),
+                depth: depth
+                    .as_slice()
+                    .map_err(|_| bad("must be C-contiguous"))?
+                    .to_vec(),
+            })
+        }
+    };
     let voxels = Voxels::extract(data)?;
     macro_rules! run {
         ($arr:expr, $variant:ident) => {{
             let (slice, dims) = slice_of(py, $arr)?;
+            let behind = &behind;
             detach_catching(py, move || {
                 let grid = Grid::new(slice, dims)?;
                 let volume = AnyVolume::$variant(Volume::new(grid, geometry));
-                voxray_core::render_rgba(&volume, &camera, &settings, &look)
+                let mut img = match behind {
+                    None => voxray_core::render_rgba(&volume, &camera, &settings, &look)?,
+                    Some(m) => {
+                        voxray_core::render_with_mesh(&volume, &camera, &settings, &look, m)?
+                    }
+                };
+                if draw_box {
+                    let corners = geometry.box_corners(dims);
+                    voxray_core::draw_box(&mut img, &corners, &voxray_core::BoxStyle::default())?;
+                }
+                Ok(img)
             })?
         }};
     }

@@ -11,11 +11,15 @@
 //! would.
 
 pub mod brick;
+pub mod lighting;
+pub mod overlay;
 pub mod projection;
 pub mod shaded;
 pub mod tiles;
+pub mod transfer;
 
 use crate::camera::{Camera, ResolvedCamera};
+use crate::clip::Clipping;
 use crate::error::{ensure_param, Error, Result};
 use crate::sampling::Interpolation;
 use crate::volume::AnyVolume;
@@ -78,6 +82,8 @@ pub struct RenderSettings {
     pub skipping: bool,
     /// Worker threads; `None` uses rayon's global pool (all cores).
     pub threads: Option<usize>,
+    /// The crop box and clip planes (world coordinates).
+    pub clipping: Clipping,
 }
 
 impl Default for RenderSettings {
@@ -91,6 +97,7 @@ impl Default for RenderSettings {
             depth: false,
             skipping: true,
             threads: None,
+            clipping: Clipping::default(),
         }
     }
 }
@@ -117,6 +124,7 @@ impl RenderSettings {
 
     /// Check every field; the error names the parameter.
     pub fn validate(&self) -> Result<()> {
+        self.clipping.validate()?;
         ensure_param!(
             self.background.is_finite(),
             "background",

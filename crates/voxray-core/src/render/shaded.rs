@@ -4,182 +4,119 @@
 //! DVR is emission-absorption, front to back: each sample's opacity from the transfer function
 //! is given per `reference_step` of world length and corrected for the length the sample
 //! stands for, `1 - (1 - a)^(w / reference_step)`, so halving the step leaves the picture the
-//! same apart from sampling error; the end samples stand for the pieces up to the box faces,
-//! so a uniform slab of length L lets `(1 - a)^(L / reference_step)` through, exactly. Rays
-//! stop once their opacity reaches `early_stop`. A back-to-front integrator gives the same
-//! picture (tests compare them).
+//! same apart from sampling error; the end samples stand for the pieces up to the box faces
+//! (or clip surfaces), so a uniform slab of length L lets `(1 - a)^(L / reference_step)`
+//! through, exactly. Rays stop once their opacity reaches `early_stop`. A back-to-front
+//! integrator gives the same picture (tests compare them).
+//!
+//! Pre-integrated DVR composites segments between consecutive samples instead, from a table
+//! of whole segments ([`PreIntegrated`]); the pieces from the box faces to the first and last
+//! sample are constant-value pieces.
 //!
 //! With skipping on, DVR steps over bricks whose value range the transfer function maps to
 //! zero opacity (a constant-time range-maximum over the lookup table); those samples would add
-//! exactly nothing, so the picture is the same.
-//!
-//! Iso steps over bricks whose largest value is below the level.
+//! exactly nothing, so the picture is the same. Iso steps over bricks whose largest value is
+//! below the level.
 //!
 //! Iso finds the first sample at or above the level, refines the crossing by bisection of the
-//! trilinear field, and shades it with Blinn-Phong under a headlight, the normal from the
-//! field's gradient (central differences, in world units).
+//! trilinear field, and shades it, the normal from the field's gradient (central differences,
+//! in world units).
 
-use glam::DVec3;
+use std::cell::Cell;
+
+use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
-use crate::camera::Camera;
+use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
 use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
-use crate::render::projection::Context;
+use crate::render::lighting::{Lighting, Lights};
+use crate::render::projection::{Context, Span};
 use crate::render::tiles::{sample_offset, Setup};
+use crate::render::transfer::{
+    AlphaRange, Curve, PreIntegrated, TransferFunction, TransferFunction2D,
+};
 use crate::render::RenderSettings;
-use crate::sampling::Sampler;
+use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{AnyVolume, Geometry, Grid, Voxel};
 use crate::with_volume;
 
-/// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
+/// How DVR classifies a sample.
 #[derive(Debug, Clone, PartialEq)]
-pub struct TransferFunction {
-    lo: f32,
-    scale: f32,
-    lut: Vec<[f32; 4]>,
+pub enum Classify {
+    /// By value.
+    Value(TransferFunction),
+    /// By value and gradient magnitude.
+    ValueGradient(TransferFunction2D),
 }
 
-/// Entries of the lookup table: fine enough for 16-bit data over its whole range.
-pub const LUT_SIZE: usize = 65536;
+/// Direct volume rendering settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dvr {
+    /// Colour and opacity per sample.
+    pub classify: Classify,
+    /// Opacity times this factor of the gradient magnitude (value units per world unit).
+    pub gradient_opacity: Option<Curve>,
+    /// World length the transfer function's opacities are given for.
+    pub reference_step: f64,
+    /// Rays stop at this opacity.
+    pub early_stop: f32,
+    /// Shade samples by the gradient.
+    pub lighting: Option<Lighting>,
+    /// Integrate back to front instead (same picture; for tests).
+    pub back_to_front: bool,
+    /// Composite pre-integrated segments between samples (1D transfer functions only).
+    pub preintegrated: bool,
+}
 
-impl TransferFunction {
-    /// From control points `(value, [r, g, b, a])` in increasing value order; below the first
-    /// and above the last point the end colours hold.
-    pub fn from_points(points: &[(f32, [f32; 4])]) -> Result<Self> {
+impl Dvr {
+    /// Plain DVR of a 1D transfer function: no shading, early stop at 0.99.
+    pub fn new(tf: TransferFunction, reference_step: f64) -> Self {
+        Dvr {
+            classify: Classify::Value(tf),
+            gradient_opacity: None,
+            reference_step,
+            early_stop: 0.99,
+            lighting: None,
+            back_to_front: false,
+            preintegrated: false,
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
         ensure_param!(
-            !points.is_empty(),
-            "transfer_function",
-            "needs at least one control point"
+            self.reference_step.is_finite() && self.reference_step > 0.0,
+            "reference_step",
+            "must be positive"
         );
-        for w in points.windows(2) {
+        ensure_param!(
+            (0.0..=1.0).contains(&self.early_stop),
+            "early_stop",
+            "must be in [0, 1], got {}",
+            self.early_stop
+        );
+        if let Some(l) = &self.lighting {
+            l.validate()?;
+        }
+        if self.preintegrated {
             ensure_param!(
-                w[0].0 <= w[1].0,
-                "transfer_function",
-                "control points must be in increasing value order"
+                matches!(self.classify, Classify::Value(_)),
+                "preintegrated",
+                "needs a 1D transfer function"
+            );
+            ensure_param!(
+                !self.back_to_front,
+                "preintegrated",
+                "has no back-to-front path"
             );
         }
-        for (v, c) in points {
-            ensure_param!(
-                v.is_finite(),
-                "transfer_function",
-                "values must be finite, got {v}"
-            );
-            ensure_param!(
-                c.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)),
-                "transfer_function",
-                "colours and opacities must be in [0, 1], got {c:?}"
-            );
-        }
-        let (lo, hi) = (points[0].0, points[points.len() - 1].0);
-        let span = (hi - lo).max(f32::MIN_POSITIVE);
-        let lut = (0..LUT_SIZE)
-            .map(|k| {
-                let v = lo + span * k as f32 / (LUT_SIZE - 1) as f32;
-                let i = points.partition_point(|p| p.0 <= v);
-                if i == 0 {
-                    points[0].1
-                } else if i == points.len() {
-                    points[points.len() - 1].1
-                } else {
-                    let (a, b) = (points[i - 1], points[i]);
-                    let t = if b.0 > a.0 {
-                        (v - a.0) / (b.0 - a.0)
-                    } else {
-                        1.0
-                    };
-                    [0, 1, 2, 3].map(|c| a.1[c] + (b.1[c] - a.1[c]) * t)
-                }
-            })
-            .collect();
-        Ok(TransferFunction {
-            lo,
-            scale: (LUT_SIZE - 1) as f32 / span,
-            lut,
-        })
+        Ok(())
     }
 
-    /// The table entry of `v` (clamped at the ends); monotone in `v`.
-    #[inline(always)]
-    fn index(&self, v: f32) -> usize {
-        ((v - self.lo) * self.scale + 0.5)
-            .max(0.0)
-            .min((LUT_SIZE - 1) as f32) as usize
-    }
-
-    /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
-    #[inline(always)]
-    pub fn lookup(&self, v: f32) -> [f32; 4] {
-        if v.is_nan() {
-            return [0.0; 4];
-        }
-        self.lut[self.index(v)]
-    }
-
-    /// The largest opacity over power-of-two runs of entries, for [`AlphaRange`].
-    fn alpha_table(&self) -> Vec<Vec<f32>> {
-        let mut levels = vec![self.lut.iter().map(|c| c[3]).collect::<Vec<f32>>()];
-        let mut width = 1;
-        while width * 2 <= LUT_SIZE {
-            let prev = &levels[levels.len() - 1];
-            let next: Vec<f32> = (0..=LUT_SIZE - 2 * width)
-                .map(|k| prev[k].max(prev[k + width]))
-                .collect();
-            levels.push(next);
-            width *= 2;
-        }
-        levels
-    }
-}
-
-/// The largest opacity of a transfer function over any value range, in constant time.
-pub(crate) struct AlphaRange<'t> {
-    tf: &'t TransferFunction,
-    levels: Vec<Vec<f32>>,
-}
-
-impl<'t> AlphaRange<'t> {
-    pub(crate) fn new(tf: &'t TransferFunction) -> Self {
-        AlphaRange {
-            tf,
-            levels: tf.alpha_table(),
-        }
-    }
-
-    /// The largest opacity the function gives any value in `[lo, hi]`.
-    #[inline]
-    pub(crate) fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
-        if lo > hi {
-            return 0.0; // an empty range: a brick of NaNs only, which look up transparent
-        }
-        let (a, b) = (self.tf.index(lo), self.tf.index(hi));
-        let level = (usize::BITS - 1 - (b - a + 1).leading_zeros()) as usize;
-        let row = &self.levels[level];
-        row[a].max(row[b + 1 - (1 << level)])
-    }
-}
-
-/// Blinn-Phong lighting under a headlight.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Lighting {
-    /// Ambient weight.
-    pub ambient: f32,
-    /// Diffuse weight.
-    pub diffuse: f32,
-    /// Specular weight.
-    pub specular: f32,
-    /// Specular exponent.
-    pub shininess: f32,
-}
-
-impl Default for Lighting {
-    fn default() -> Self {
-        Lighting {
-            ambient: 0.2,
-            diffuse: 0.7,
-            specular: 0.3,
-            shininess: 40.0,
-        }
+    fn needs_gradient(&self) -> bool {
+        self.lighting.is_some()
+            || self.gradient_opacity.is_some()
+            || matches!(self.classify, Classify::ValueGradient(_))
     }
 }
 
@@ -187,18 +124,7 @@ impl Default for Lighting {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Look {
     /// Direct volume rendering.
-    Dvr {
-        /// Colour and opacity per value.
-        tf: TransferFunction,
-        /// World length the transfer function's opacities are given for.
-        reference_step: f64,
-        /// Rays stop at this opacity.
-        early_stop: f32,
-        /// Shade samples by the gradient (Blinn-Phong under a headlight).
-        lighting: Option<Lighting>,
-        /// Integrate back to front instead (same picture; for tests).
-        back_to_front: bool,
-    },
+    Dvr(Dvr),
     /// The first crossing of `level`, shaded.
     Iso {
         /// The level.
@@ -219,7 +145,7 @@ pub struct RgbaImage {
     /// `height * width`.
     pub depth: Vec<f32>,
     /// The camera used.
-    pub camera: crate::camera::ResolvedCamera,
+    pub camera: ResolvedCamera,
 }
 
 /// Render `volume` in colour.
@@ -229,65 +155,150 @@ pub fn render_rgba(
     settings: &RenderSettings,
     look: &Look,
 ) -> Result<RgbaImage> {
+    render_rgba_until(volume, camera, settings, look, None)
+}
+
+/// Render `volume` in colour, each ray stopping at the ray parameter `far[pixel]` (NaN: no
+/// limit): the volume in front of geometry drawn at those depths (see
+/// [`crate::render::overlay`]).
+pub fn render_rgba_until(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+    far: Option<&[f32]>,
+) -> Result<RgbaImage> {
     settings.validate()?;
-    if let Look::Dvr {
-        reference_step,
-        early_stop,
-        ..
-    } = look
-    {
-        ensure_param!(
-            reference_step.is_finite() && *reference_step > 0.0,
-            "reference_step",
-            "must be positive"
-        );
-        ensure_param!(
-            (0.0..=1.0).contains(early_stop),
-            "early_stop",
-            "must be in [0, 1], got {early_stop}"
-        );
-    }
-    if let Look::Iso { level, .. } = look {
-        ensure_param!(level.is_finite(), "level", "must be finite, got {level}");
+    match look {
+        Look::Dvr(dvr) => dvr.validate()?,
+        Look::Iso {
+            level, lighting, ..
+        } => {
+            ensure_param!(level.is_finite(), "level", "must be finite, got {level}");
+            lighting.validate()?;
+        }
     }
     let dims = volume.dims();
     let geometry = *volume.geometry();
     let global = crate::render::GlobalGrid { dims, geometry };
     let step = settings.resolve_step(&global)?;
     let rc = camera.resolve(&geometry.box_corners(dims))?;
+    if let Some(far) = far {
+        ensure_param!(
+            far.len() == rc.width * rc.height,
+            "depth",
+            "has {} values for a {}x{} image",
+            far.len(),
+            rc.width,
+            rc.height
+        );
+    }
     let run =
-        || with_volume!(volume, v => shade_all(&v.grid, &geometry, &rc, settings, look, step));
+        || with_volume!(volume, v => shade_all(&v.grid, &geometry, &rc, settings, look, step, far));
     crate::threads::with_threads(settings.threads, run)
 }
 
+/// Per render: reading the field and its gradient.
+struct Field<'s, 'a, T> {
+    sampler: &'s Sampler<'a, T>,
+    interpolation: Interpolation,
+    /// Index-space differences to a world gradient.
+    to_world: DMat3,
+}
+
+impl<T: Voxel> Field<'_, '_, T> {
+    #[inline]
+    fn value(&self, p: [f32; 3]) -> f32 {
+        self.sampler.sample(p, self.interpolation)
+    }
+
+    /// The world gradient at index position `p` (central differences of the trilinear field).
+    #[inline]
+    fn gradient(&self, p: [f32; 3]) -> DVec3 {
+        let mut g = [0f64; 3];
+        for a in 0..3 {
+            let (mut lo, mut hi) = (p, p);
+            lo[a] -= 0.5;
+            hi[a] += 0.5;
+            g[a] = (self.sampler.trilinear(hi) - self.sampler.trilinear(lo)) as f64;
+        }
+        self.to_world * DVec3::from_array(g)
+    }
+}
+
+/// One ray's colour and depth, from its span.
+type RayShader<'a> = Box<dyn Fn(&Span) -> ([f32; 4], f32) + Sync + 'a>;
+
+/// The shading normal from a gradient: toward lower values, unit length (zero if flat).
+#[inline]
+fn normal(g: DVec3) -> DVec3 {
+    (-g).normalize_or_zero()
+}
+
+#[allow(clippy::too_many_arguments)]
 fn shade_all<T: Voxel>(
     grid: &Grid<'_, T>,
     geometry: &Geometry,
-    rc: &crate::camera::ResolvedCamera,
+    rc: &ResolvedCamera,
     settings: &RenderSettings,
     look: &Look,
     step: f64,
+    far: Option<&[f32]>,
 ) -> RgbaImage {
-    let setup = Setup::whole(geometry, grid.dims(), step);
+    let setup = Setup::whole(geometry, grid.dims(), step, &settings.clipping);
     let sampler = Sampler::new(grid);
-    // Empty-space skipping for DVR: bricks the transfer function leaves transparent.
-    let dvr_skip = match look {
-        Look::Dvr {
-            tf,
-            back_to_front: false,
-            ..
-        } if settings.skipping => Some(AlphaRange::new(tf)),
-        _ => None,
+    let field = Field {
+        sampler: &sampler,
+        interpolation: settings.interpolation,
+        to_world: DMat3::from_cols_array_2d(&geometry.direction)
+            * DMat3::from_diagonal(DVec3::from_array(geometry.spacing).recip()),
     };
-    let want_grids = dvr_skip.is_some() || (settings.skipping && matches!(look, Look::Iso { .. }));
+    let want_grids = settings.skipping
+        && match look {
+            Look::Dvr(d) => !d.back_to_front,
+            Look::Iso { .. } => true,
+        };
     let fine = want_grids.then(|| MinMaxGrid::build(grid));
     let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
     let grids = fine.as_ref().zip(coarse.as_ref());
     let ctx = Context::new(&sampler, grids, None, settings);
+    let ray_shader: RayShader<'_> = match look {
+        Look::Dvr(dvr) => {
+            let alpha = grids.map(|_| match &dvr.classify {
+                Classify::Value(tf) => tf.alpha_range(),
+                Classify::ValueGradient(tf) => tf.alpha_range(),
+            });
+            let pre = match (&dvr.classify, dvr.preintegrated) {
+                (Classify::Value(tf), true) => Some(PreIntegrated::new(
+                    tf,
+                    dvr.reference_step,
+                    step,
+                    value_range(fine.as_ref(), grid),
+                )),
+                _ => None,
+            };
+            let ray = DvrRay {
+                dvr,
+                field: &field,
+                lights: dvr.lighting.map(|l| Lights::new(&l, rc.forward)),
+                pre,
+            };
+            Box::new(move |span: &Span| match (grids, &alpha) {
+                (Some(grids), Some(alpha)) => ray.skipping(&ctx, grids, alpha, span),
+                _ => ray.plain(span),
+            })
+        }
+        Look::Iso {
+            level,
+            color,
+            lighting,
+        } => {
+            let lights = Lights::new(lighting, rc.forward);
+            let (field, ctx) = (&field, &ctx);
+            Box::new(move |span: &Span| iso_ray(field, ctx, grids, span, *level, *color, &lights))
+        }
+    };
     let (w, h) = (rc.width, rc.height);
-    let inv_spacing = DVec3::from_array(geometry.spacing).recip();
-    let dir = glam::DMat3::from_cols_array_2d(&geometry.direction);
-    let light = -rc.forward;
     let mut rgba = vec![0f32; w * h * 4];
     let mut depth = vec![f32::NAN; w * h];
     rgba.par_chunks_mut(w * 4)
@@ -296,150 +307,18 @@ fn shade_all<T: Voxel>(
         .for_each(|(row, (line, dline))| {
             for col in 0..w {
                 let s = sample_offset(settings.jitter_seed, row * w + col);
-                let Some((span, _)) = setup.span(rc, row, col, s) else {
+                let t_max = far.map_or(f64::INFINITY, |f| {
+                    let t = f[row * w + col];
+                    if t.is_nan() {
+                        f64::INFINITY
+                    } else {
+                        t as f64
+                    }
+                });
+                let Some((span, _)) = setup.span(rc, row, col, s, t_max) else {
                     continue;
                 };
-                let sample = |p: [f32; 3]| sampler.sample(p, settings.interpolation);
-                // World-space normal toward lower values at index position p.
-                let normal = |p: [f32; 3]| -> DVec3 {
-                    let mut g = [0f64; 3];
-                    for a in 0..3 {
-                        let (mut lo, mut hi) = (p, p);
-                        lo[a] -= 0.5;
-                        hi[a] += 0.5;
-                        g[a] = (sampler.trilinear(hi) - sampler.trilinear(lo)) as f64;
-                    }
-                    (-(dir * (DVec3::from_array(g) * inv_spacing))).normalize_or_zero()
-                };
-                let lit = |c: [f32; 3], n: DVec3, l: &Lighting| -> [f32; 3] {
-                    let ndl = n.dot(light).abs() as f32; // two-sided headlight
-                    let spec = l.specular * ndl.powf(l.shininess);
-                    c.map(|x| (x * (l.ambient + l.diffuse * ndl) + spec).min(1.0))
-                };
-                let mut px = [0f32; 4];
-                let mut d = f32::NAN;
-                match look {
-                    Look::Dvr {
-                        tf,
-                        reference_step,
-                        early_stop,
-                        lighting,
-                        back_to_front,
-                    } => {
-                        let sample_rgba = |j: i64| -> [f32; 4] {
-                            let p = span.pos(j);
-                            let c = tf.lookup(sample(p));
-                            if c[3] <= 0.0 {
-                                return [0.0; 4];
-                            }
-                            let a =
-                                1.0 - (1.0 - c[3]).powf((span.weight(j) / reference_step) as f32);
-                            let rgb = match lighting {
-                                Some(l) => lit([c[0], c[1], c[2]], normal(p), l),
-                                None => [c[0], c[1], c[2]],
-                            };
-                            [rgb[0] * a, rgb[1] * a, rgb[2] * a, a]
-                        };
-                        if *back_to_front {
-                            for j in (span.j0..span.j1).rev() {
-                                let c = sample_rgba(j);
-                                for k in 0..4 {
-                                    px[k] = c[k] + (1.0 - c[3]) * px[k];
-                                }
-                            }
-                        } else {
-                            // Front to back over `[j, end)`; true once the ray is opaque enough.
-                            let composite =
-                                |j: i64, end: i64, px: &mut [f32; 4], d: &mut f32| -> bool {
-                                    for j in j..end {
-                                        let c = sample_rgba(j);
-                                        let t = 1.0 - px[3];
-                                        for k in 0..4 {
-                                            px[k] += t * c[k];
-                                        }
-                                        if d.is_nan() && px[3] >= 0.5 {
-                                            *d = span.t(j) as f32;
-                                        }
-                                        if px[3] >= *early_stop {
-                                            return true;
-                                        }
-                                    }
-                                    false
-                                };
-                            match (grids, &dvr_skip) {
-                                (Some(grids), Some(alpha)) => {
-                                    // Skipped samples are transparent: they would add exactly 0.
-                                    let state = std::cell::Cell::new((px, d, false));
-                                    ctx.walk(
-                                        grids,
-                                        &span,
-                                        |r, _| alpha.max_alpha(r.0, r.1) > 0.0,
-                                        |j, end| {
-                                            let (mut p, mut dd, _) = state.get();
-                                            let done = composite(j, end, &mut p, &mut dd);
-                                            state.set((p, dd, done));
-                                        },
-                                        |_| !state.get().2,
-                                    );
-                                    (px, d, _) = state.get();
-                                }
-                                _ => {
-                                    composite(span.j0, span.j1, &mut px, &mut d);
-                                }
-                            }
-                        }
-                    }
-                    Look::Iso {
-                        level,
-                        color,
-                        lighting,
-                    } => {
-                        let first =
-                            |j: i64, end: i64| (j..end).find(|&j| sample(span.pos(j)) >= *level);
-                        let hit = match grids {
-                            // Bricks whose largest value is below the level cannot hold the hit.
-                            Some(grids) => {
-                                let found = std::cell::Cell::new(None);
-                                ctx.walk(
-                                    grids,
-                                    &span,
-                                    |r, _| r.1 >= *level,
-                                    |j, end| {
-                                        if found.get().is_none() {
-                                            found.set(first(j, end));
-                                        }
-                                    },
-                                    |_| found.get().is_none(),
-                                );
-                                found.get()
-                            }
-                            None => first(span.j0, span.j1),
-                        };
-                        if let Some(j) = hit {
-                            // Bisect between the sample before (below the level) and this one.
-                            let at = |t: f64| -> [f32; 3] {
-                                let f = (t - span.t0) / span.step;
-                                [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
-                            };
-                            let mut t_hit = span.t(j);
-                            if j > span.j0 {
-                                let (mut lo, mut hi) = (span.t(j - 1), span.t(j));
-                                for _ in 0..12 {
-                                    let mid = 0.5 * (lo + hi);
-                                    if sampler.trilinear(at(mid)) >= *level {
-                                        hi = mid;
-                                    } else {
-                                        lo = mid;
-                                    }
-                                }
-                                t_hit = hi;
-                            }
-                            let c = lit(*color, normal(at(t_hit)), lighting);
-                            px = [c[0], c[1], c[2], 1.0];
-                            d = t_hit as f32;
-                        }
-                    }
-                }
+                let (px, d) = ray_shader(&span);
                 line[col * 4..col * 4 + 4].copy_from_slice(&px);
                 dline[col] = d;
             }
@@ -449,4 +328,269 @@ fn shade_all<T: Voxel>(
         depth,
         camera: *rc,
     }
+}
+
+/// The values a render can meet: from the brick grid when there is one, else a scan.
+fn value_range<T: Voxel>(fine: Option<&MinMaxGrid>, grid: &Grid<'_, T>) -> (f32, f32) {
+    let ranges: Box<dyn Iterator<Item = (f32, f32)>> = match fine {
+        Some(f) => Box::new(f.ranges.iter().copied()),
+        None => Box::new(grid.data().iter().map(|v| {
+            let v = v.to_f32();
+            (v, v)
+        })),
+    };
+    let (lo, hi) = ranges
+        .filter(|r| r.0.is_finite() && r.1.is_finite())
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), r| {
+            (a.min(r.0), b.max(r.1))
+        });
+    if lo <= hi {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+/// The running state of one DVR ray.
+#[derive(Clone, Copy)]
+struct Accum {
+    px: [f32; 4],
+    depth: f32,
+    /// The next pre-integration piece to composite (pieces are numbered from -1).
+    next_piece: i64,
+    done: bool,
+}
+
+/// One DVR ray's integrator.
+struct DvrRay<'r, 's, 'a, T> {
+    dvr: &'r Dvr,
+    field: &'r Field<'s, 'a, T>,
+    lights: Option<Lights>,
+    pre: Option<PreIntegrated>,
+}
+
+impl<T: Voxel> DvrRay<'_, '_, '_, T> {
+    /// Straight RGBA per reference step at index position `p` of value `v`, and the gradient
+    /// when one was needed.
+    #[inline]
+    fn classify(&self, p: [f32; 3], v: f32) -> ([f32; 4], DVec3) {
+        let d = self.dvr;
+        let gradient = |c: [f32; 4]| {
+            let wanted = c[3] > 0.0 || matches!(d.classify, Classify::ValueGradient(_));
+            if wanted && d.needs_gradient() {
+                return self.field.gradient(p);
+            }
+            DVec3::ZERO
+        };
+        let (mut c, g) = match &d.classify {
+            Classify::Value(tf) => {
+                let c = tf.lookup(v);
+                (c, gradient(c))
+            }
+            Classify::ValueGradient(tf) => {
+                let g = gradient([0.0; 4]);
+                (tf.lookup(v, g.length() as f32), g)
+            }
+        };
+        if let Some(curve) = &d.gradient_opacity {
+            c[3] *= curve.at(g.length() as f32);
+        }
+        (c, g)
+    }
+
+    /// Premultiplied RGBA of sample `j`, its opacity corrected for the length it stands for.
+    #[inline]
+    fn sample(&self, span: &Span, j: i64) -> [f32; 4] {
+        let p = span.pos(j);
+        let (c, g) = self.classify(p, self.field.value(p));
+        if c[3] <= 0.0 {
+            return [0.0; 4];
+        }
+        let a = 1.0 - (1.0 - c[3]).powf((span.weight(j) / self.dvr.reference_step) as f32);
+        let rgb = match &self.lights {
+            Some(l) => l.color([c[0], c[1], c[2]], normal(g)),
+            None => [c[0], c[1], c[2]],
+        };
+        [rgb[0] * a, rgb[1] * a, rgb[2] * a, a]
+    }
+
+    /// Premultiplied RGBA of pre-integration piece `k`: `[t_in, t_0]` for `k = -1`, `[t_k,
+    /// t_k+1]` for `0 <= k < n - 1`, `[t_n-1, t_out]` for `k = n - 1`.
+    #[inline]
+    fn piece(&self, pre: &PreIntegrated, span: &Span, k: i64) -> [f32; 4] {
+        let ends = |k: i64, length: f64| -> [f32; 4] {
+            let p = span.pos(k);
+            let (c, g) = self.classify(p, self.field.value(p));
+            if c[3] <= 0.0 || length <= 0.0 {
+                return [0.0; 4];
+            }
+            let a = 1.0 - (1.0 - c[3]).powf((length / self.dvr.reference_step) as f32);
+            let rgb = match &self.lights {
+                Some(l) => l.color([c[0], c[1], c[2]], normal(g)),
+                None => [c[0], c[1], c[2]],
+            };
+            [rgb[0] * a, rgb[1] * a, rgb[2] * a, a]
+        };
+        if k < 0 {
+            return ends(0, span.t0 - span.t_in);
+        }
+        if k >= span.n - 1 {
+            return ends(span.n - 1, span.t_out - span.t(span.n - 1));
+        }
+        let (pf, pb) = (span.pos(k), span.pos(k + 1));
+        let mut c = pre.segment(self.field.value(pf), self.field.value(pb));
+        if c[3] <= 0.0 {
+            return [0.0; 4];
+        }
+        if self.dvr.needs_gradient() {
+            let g = self.field.gradient(pb);
+            if let Some(curve) = &self.dvr.gradient_opacity {
+                let f = curve.at(g.length() as f32);
+                c = c.map(|x| x * f);
+            }
+            if let Some(l) = &self.lights {
+                c = l.premultiplied(c, normal(g));
+            }
+        }
+        c
+    }
+
+    /// Front to back over samples `[j, end)` (or the pieces they bound).
+    #[inline]
+    fn composite(&self, span: &Span, j: i64, end: i64, acc: &mut Accum) {
+        let add = |c: [f32; 4], t: f64, acc: &mut Accum| -> bool {
+            let keep = 1.0 - acc.px[3];
+            for k in 0..4 {
+                acc.px[k] += keep * c[k];
+            }
+            if acc.depth.is_nan() && acc.px[3] >= 0.5 {
+                acc.depth = t as f32;
+            }
+            acc.px[3] >= self.dvr.early_stop
+        };
+        match &self.pre {
+            None => {
+                for j in j..end {
+                    if add(self.sample(span, j), span.t(j), acc) {
+                        acc.done = true;
+                        return;
+                    }
+                }
+            }
+            Some(pre) => {
+                // Samples [j, end) bound pieces j - 1 ..= end - 1.
+                for k in (j - 1).max(acc.next_piece)..end {
+                    acc.next_piece = k + 1;
+                    let t = span.t((k + 1).min(span.n - 1));
+                    if add(self.piece(pre, span, k), t, acc) {
+                        acc.done = true;
+                        return;
+                    }
+                }
+            }
+        }
+    }
+
+    fn start() -> Accum {
+        Accum {
+            px: [0.0; 4],
+            depth: f32::NAN,
+            next_piece: -1,
+            done: false,
+        }
+    }
+
+    fn plain(&self, span: &Span) -> ([f32; 4], f32) {
+        let mut acc = Self::start();
+        if self.dvr.back_to_front {
+            for j in (span.j0..span.j1).rev() {
+                let c = self.sample(span, j);
+                for k in 0..4 {
+                    acc.px[k] = c[k] + (1.0 - c[3]) * acc.px[k];
+                }
+            }
+            return (acc.px, f32::NAN);
+        }
+        self.composite(span, span.j0, span.j1, &mut acc);
+        (acc.px, acc.depth)
+    }
+
+    /// Front to back over the bricks the transfer function does not leave transparent:
+    /// skipped samples would add exactly nothing.
+    fn skipping(
+        &self,
+        ctx: &Context<'_, '_, T>,
+        grids: (&MinMaxGrid, &MinMaxGrid),
+        alpha: &AlphaRange,
+        span: &Span,
+    ) -> ([f32; 4], f32) {
+        let state = Cell::new(Self::start());
+        ctx.walk(
+            grids,
+            span,
+            |r, _| alpha.max_alpha(r.0, r.1) > 0.0,
+            |j, end| {
+                let mut acc = state.get();
+                self.composite(span, j, end, &mut acc);
+                state.set(acc);
+            },
+            |_| !state.get().done,
+        );
+        let acc = state.get();
+        (acc.px, acc.depth)
+    }
+}
+
+fn iso_ray<T: Voxel>(
+    field: &Field<'_, '_, T>,
+    ctx: &Context<'_, '_, T>,
+    grids: Option<(&MinMaxGrid, &MinMaxGrid)>,
+    span: &Span,
+    level: f32,
+    color: [f32; 3],
+    lights: &Lights,
+) -> ([f32; 4], f32) {
+    let first = |j: i64, end: i64| (j..end).find(|&j| field.value(span.pos(j)) >= level);
+    let hit = match grids {
+        // Bricks whose largest value is below the level cannot hold the hit.
+        Some(grids) => {
+            let found = Cell::new(None);
+            ctx.walk(
+                grids,
+                span,
+                |r, _| r.1 >= level,
+                |j, end| {
+                    if found.get().is_none() {
+                        found.set(first(j, end));
+                    }
+                },
+                |_| found.get().is_none(),
+            );
+            found.get()
+        }
+        None => first(span.j0, span.j1),
+    };
+    let Some(j) = hit else {
+        return ([0.0; 4], f32::NAN);
+    };
+    // Bisect between the sample before (below the level) and this one.
+    let at = |t: f64| -> [f32; 3] {
+        let f = (t - span.t0) / span.step;
+        [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
+    };
+    let mut t_hit = span.t(j);
+    if j > span.j0 {
+        let (mut lo, mut hi) = (span.t(j - 1), span.t(j));
+        for _ in 0..12 {
+            let mid = 0.5 * (lo + hi);
+            if field.sampler.trilinear(at(mid)) >= level {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        t_hit = hi;
+    }
+    let c = lights.color(color, normal(field.gradient(at(t_hit))));
+    ([c[0], c[1], c[2], 1.0], t_hit as f32)
 }

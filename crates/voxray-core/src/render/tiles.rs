@@ -7,6 +7,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
+use crate::clip::{clip_interval, Clipping};
 use crate::error::Result;
 use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
@@ -55,11 +56,18 @@ pub(crate) struct Setup {
     brick_lo: [f64; 3],
     brick_hi: [f64; 3],
     step: f64,
+    /// Clip half-spaces in index space (see [`crate::clip`]).
+    clip: Vec<[f64; 4]>,
 }
 
 impl Setup {
     /// The setup for a whole volume of `dims` placed by `g`.
-    pub(crate) fn whole(g: &crate::volume::Geometry, dims: [usize; 3], step: f64) -> Self {
+    pub(crate) fn whole(
+        g: &crate::volume::Geometry,
+        dims: [usize; 3],
+        step: f64,
+        clipping: &Clipping,
+    ) -> Self {
         let hi = dims.map(|n| n as f64 - 0.5);
         Setup {
             world_to_index: g.index_to_world_linear().inverse(),
@@ -68,23 +76,27 @@ impl Setup {
             brick_lo: [-0.5; 3],
             brick_hi: hi,
             step,
+            clip: clipping.half_spaces(g),
         }
     }
 
     /// The span of samples this brick owns on the ray through `(row, col)` and its global
-    /// chord length, or `None` when the ray misses the volume.
+    /// chord length (inside the box, the clip surfaces and `t_max`), or `None` when the ray
+    /// misses what is left of the volume.
     pub(crate) fn span(
         &self,
         camera: &ResolvedCamera,
         row: usize,
         col: usize,
         s: f64,
+        t_max: f64,
     ) -> Option<(Span, f64)> {
         let ray = camera.ray(row as f64, col as f64);
         let o = self.world_to_index * (ray.origin - self.origin);
         let d = self.world_to_index * ray.dir;
         let (o, d) = (o.to_array(), d.to_array());
-        let (t_in, t_out) = intersect_box(o, d, [-0.5; 3], self.global_hi, 0.0, f64::INFINITY)?;
+        let (t_in, t_out) = intersect_box(o, d, [-0.5; 3], self.global_hi, 0.0, t_max)?;
+        let (t_in, t_out) = clip_interval(&self.clip, o, d, t_in, t_out)?;
         if t_out <= t_in {
             return None;
         }
@@ -158,6 +170,7 @@ pub(crate) fn render_tiles<T: Voxel>(
         brick_lo: brick.lo.map(|n| n as f64 - 0.5),
         brick_hi: brick.hi.map(|n| n as f64 - 0.5),
         step,
+        clip: settings.clipping.half_spaces(g),
     };
     let run = || {
         let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
@@ -185,7 +198,8 @@ pub(crate) fn render_tiles<T: Voxel>(
                     for col in c0..(c0 + TILE).min(w) {
                         let s = sample_offset(settings.jitter_seed, row * w + col);
                         let up = above[col - c0];
-                        let (v, depth, chord) = match setup.span(camera, row, col, s) {
+                        let (v, depth, chord) = match setup.span(camera, row, col, s, f64::INFINITY)
+                        {
                             None => (Partial::empty_value(settings.mode), f32::NAN, 0.0),
                             Some((span, chord)) => {
                                 let (v, depth) = ctx.integrate(&span, [left, up]);

@@ -1,0 +1,509 @@
+//! Transfer functions: value (and gradient magnitude) -> colour and opacity, as lookup tables.
+//!
+//! - [`TransferFunction`]: piecewise-linear RGBA over the value, in data units, sampled into
+//!   [`LUT_SIZE`] entries (fine enough for 16-bit data over its whole range).
+//! - [`Curve`]: a piecewise-linear factor in `[0, 1]`, used to modulate opacity by the
+//!   gradient magnitude.
+//! - [`TransferFunction2D`]: RGBA over (value, gradient magnitude), from rectangles as in
+//!   ParaView's 2D transfer function editor; picks out boundaries between materials.
+//! - [`PreIntegrated`]: the colour and opacity of a whole ray segment whose ends hold two given
+//!   values, assuming the value varies linearly between them (Engel, Kraus and Ertl 2001); a
+//!   sharp transfer function then no longer shows the sample slabs.
+//! - [`AlphaRange`]: the largest opacity over any value range in constant time, for skipping.
+
+use crate::error::{ensure_param, Result};
+
+/// Entries of a 1D lookup table.
+pub const LUT_SIZE: usize = 65536;
+
+/// Bins per axis of a [`PreIntegrated`] table.
+pub const PREINTEGRATION_BINS: usize = 512;
+
+/// Value bins and gradient bins of a [`TransferFunction2D`] table.
+pub const TABLE_2D: [usize; 2] = [512, 256];
+
+/// Evenly spaced table entries over `[lo, lo + (n - 1) / scale]`, nearest-entry lookup.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Axis {
+    lo: f32,
+    scale: f32,
+    n: usize,
+}
+
+impl Axis {
+    fn new(lo: f32, hi: f32, n: usize) -> Self {
+        let span = (hi - lo).max(f32::MIN_POSITIVE);
+        Axis {
+            lo,
+            scale: (n - 1) as f32 / span,
+            n,
+        }
+    }
+
+    /// The value at entry `k`.
+    fn value(&self, k: usize) -> f32 {
+        self.lo + k as f32 / self.scale
+    }
+
+    /// The entry nearest `v`, clamped at the ends; monotone in `v`. NaN maps to entry 0.
+    #[inline(always)]
+    pub(crate) fn index(&self, v: f32) -> usize {
+        ((v - self.lo) * self.scale + 0.5)
+            .max(0.0)
+            .min((self.n - 1) as f32) as usize
+    }
+}
+
+fn check_rgba(c: &[f32; 4]) -> Result<()> {
+    ensure_param!(
+        c.iter().all(|x| x.is_finite() && (0.0..=1.0).contains(x)),
+        "transfer_function",
+        "colours and opacities must be in [0, 1], got {c:?}"
+    );
+    Ok(())
+}
+
+/// Linear interpolation of sorted control points at `v`; the end points hold beyond the ends.
+fn interpolate<const N: usize>(points: &[(f32, [f32; N])], v: f32) -> [f32; N] {
+    let i = points.partition_point(|p| p.0 <= v);
+    if i == 0 {
+        points[0].1
+    } else if i == points.len() {
+        points[points.len() - 1].1
+    } else {
+        let (a, b) = (points[i - 1], points[i]);
+        let t = if b.0 > a.0 {
+            (v - a.0) / (b.0 - a.0)
+        } else {
+            1.0
+        };
+        std::array::from_fn(|c| a.1[c] + (b.1[c] - a.1[c]) * t)
+    }
+}
+
+fn check_points<const N: usize>(points: &[(f32, [f32; N])], name: &'static str) -> Result<()> {
+    ensure_param!(!points.is_empty(), name, "needs at least one control point");
+    for (v, _) in points {
+        ensure_param!(v.is_finite(), name, "values must be finite, got {v}");
+    }
+    for w in points.windows(2) {
+        ensure_param!(
+            w[0].0 <= w[1].0,
+            name,
+            "control points must be in increasing value order"
+        );
+    }
+    Ok(())
+}
+
+/// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction {
+    axis: Axis,
+    lut: Vec<[f32; 4]>,
+}
+
+impl TransferFunction {
+    /// From control points `(value, [r, g, b, a])` in increasing value order; below the first
+    /// and above the last point the end colours hold.
+    pub fn from_points(points: &[(f32, [f32; 4])]) -> Result<Self> {
+        check_points(points, "transfer_function")?;
+        for (_, c) in points {
+            check_rgba(c)?;
+        }
+        let axis = Axis::new(points[0].0, points[points.len() - 1].0, LUT_SIZE);
+        let lut = (0..LUT_SIZE)
+            .map(|k| interpolate(points, axis.value(k)))
+            .collect();
+        Ok(TransferFunction { axis, lut })
+    }
+
+    /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
+    #[inline(always)]
+    pub fn lookup(&self, v: f32) -> [f32; 4] {
+        if v.is_nan() {
+            return [0.0; 4];
+        }
+        self.lut[self.axis.index(v)]
+    }
+
+    /// The skipping structure: the largest opacity over any value range.
+    pub(crate) fn alpha_range(&self) -> AlphaRange {
+        AlphaRange::new(self.axis, self.lut.iter().map(|c| c[3]).collect())
+    }
+}
+
+/// A piecewise-linear factor in `[0, 1]` over a non-negative quantity (gradient magnitude).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    axis: Axis,
+    lut: Vec<f32>,
+}
+
+impl Curve {
+    /// From `(x, factor)` points in increasing `x`; the end factors hold beyond the ends.
+    pub fn from_points(points: &[(f32, f32)]) -> Result<Self> {
+        let pts: Vec<(f32, [f32; 1])> = points.iter().map(|&(x, y)| (x, [y])).collect();
+        check_points(&pts, "gradient_opacity")?;
+        for (_, y) in points {
+            ensure_param!(
+                y.is_finite() && (0.0..=1.0).contains(y),
+                "gradient_opacity",
+                "factors must be in [0, 1], got {y}"
+            );
+        }
+        let axis = Axis::new(pts[0].0, pts[pts.len() - 1].0, 4096);
+        let lut = (0..4096)
+            .map(|k| interpolate(&pts, axis.value(k))[0])
+            .collect();
+        Ok(Curve { axis, lut })
+    }
+
+    /// The factor at `x`.
+    #[inline]
+    pub fn at(&self, x: f32) -> f32 {
+        self.lut[self.axis.index(x)]
+    }
+}
+
+/// One rectangle of a 2D transfer function: values in `value`, gradient magnitudes (value
+/// units per world unit) in `gradient`, get colour and opacity `rgba`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Region2D {
+    /// `[low, high]` value.
+    pub value: [f32; 2],
+    /// `[low, high]` gradient magnitude; the high end may be infinite.
+    pub gradient: [f32; 2],
+    /// Colour and opacity (per reference step).
+    pub rgba: [f32; 4],
+}
+
+/// Colour and opacity over (value, gradient magnitude), from rectangles. Where rectangles
+/// overlap, opacities combine as independent layers (`1 - prod(1 - a_i)`) and colours average
+/// weighted by opacity.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferFunction2D {
+    value: Axis,
+    gradient: Axis,
+    table: Vec<[f32; 4]>,
+}
+
+impl TransferFunction2D {
+    /// Build the table from `regions`.
+    pub fn from_regions(regions: &[Region2D]) -> Result<Self> {
+        ensure_param!(
+            !regions.is_empty(),
+            "transfer_function",
+            "a 2D transfer function needs at least one region"
+        );
+        for r in regions {
+            check_rgba(&r.rgba)?;
+            ensure_param!(
+                r.value.iter().all(|v| v.is_finite()) && r.value[0] <= r.value[1],
+                "transfer_function",
+                "a region's value range must be finite and increasing, got {:?}",
+                r.value
+            );
+            ensure_param!(
+                !r.gradient[0].is_nan()
+                    && r.gradient[0].is_finite()
+                    && r.gradient[0] >= 0.0
+                    && r.gradient[0] <= r.gradient[1],
+                "transfer_function",
+                "a region's gradient range must be >= 0 and increasing, got {:?}",
+                r.gradient
+            );
+        }
+        let [nv, ng] = TABLE_2D;
+        let v_lo = regions
+            .iter()
+            .map(|r| r.value[0])
+            .fold(f32::INFINITY, f32::min);
+        let v_hi = regions
+            .iter()
+            .map(|r| r.value[1])
+            .fold(f32::NEG_INFINITY, f32::max);
+        // One empty entry beyond each end, so values outside every region look up transparent.
+        let pad = (v_hi - v_lo).max(f32::MIN_POSITIVE) / (nv - 3) as f32;
+        let value = Axis::new(v_lo - pad, v_hi + pad, nv);
+        // The last gradient entry lies above every finite bound: it stands for "steeper still".
+        let g_top = regions
+            .iter()
+            .flat_map(|r| r.gradient)
+            .filter(|g| g.is_finite())
+            .fold(0.0f32, f32::max)
+            .max(f32::MIN_POSITIVE)
+            * 1.25;
+        let gradient = Axis::new(0.0, g_top, ng);
+        let mut table = vec![[0f32; 4]; nv * ng];
+        for gi in 0..ng {
+            let g = gradient.value(gi);
+            for vi in 0..nv {
+                let v = value.value(vi);
+                let (mut clear, mut rgb, mut weight) = (1.0f32, [0f32; 3], 0f32);
+                for r in regions {
+                    let inside = (r.value[0]..=r.value[1]).contains(&v)
+                        && g >= r.gradient[0]
+                        && g <= r.gradient[1];
+                    if inside {
+                        clear *= 1.0 - r.rgba[3];
+                        weight += r.rgba[3];
+                        for c in 0..3 {
+                            rgb[c] += r.rgba[3] * r.rgba[c];
+                        }
+                    }
+                }
+                if weight > 0.0 {
+                    let e = &mut table[gi * nv + vi];
+                    *e = [
+                        rgb[0] / weight,
+                        rgb[1] / weight,
+                        rgb[2] / weight,
+                        1.0 - clear,
+                    ];
+                }
+            }
+        }
+        Ok(TransferFunction2D {
+            value,
+            gradient,
+            table,
+        })
+    }
+
+    /// RGBA at value `v` and gradient magnitude `g` (NaN is transparent).
+    #[inline]
+    pub fn lookup(&self, v: f32, g: f32) -> [f32; 4] {
+        if v.is_nan() {
+            return [0.0; 4];
+        }
+        let (vi, gi) = (self.value.index(v), self.gradient.index(g));
+        self.table[gi * self.value.n + vi]
+    }
+
+    /// The skipping structure: the largest opacity over any value range, at any gradient.
+    pub(crate) fn alpha_range(&self) -> AlphaRange {
+        let nv = self.value.n;
+        let alphas = (0..nv)
+            .map(|vi| {
+                (0..self.gradient.n)
+                    .map(|gi| self.table[gi * nv + vi][3])
+                    .fold(0.0, f32::max)
+            })
+            .collect();
+        AlphaRange::new(self.value, alphas)
+    }
+}
+
+/// The largest opacity of a table over any value range, in constant time (a sparse table of
+/// maxima over power-of-two runs of entries).
+pub(crate) struct AlphaRange {
+    axis: Axis,
+    levels: Vec<Vec<f32>>,
+}
+
+impl AlphaRange {
+    fn new(axis: Axis, alphas: Vec<f32>) -> Self {
+        let n = alphas.len();
+        let mut levels = vec![alphas];
+        let mut width = 1;
+        while width * 2 <= n {
+            let prev = &levels[levels.len() - 1];
+            let next: Vec<f32> = (0..=n - 2 * width)
+                .map(|k| prev[k].max(prev[k + width]))
+                .collect();
+            levels.push(next);
+            width *= 2;
+        }
+        AlphaRange { axis, levels }
+    }
+
+    /// The largest opacity the table gives any value in `[lo, hi]`.
+    #[inline]
+    pub(crate) fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
+        if lo > hi {
+            return 0.0; // an empty range: a brick of NaNs only, which look up transparent
+        }
+        let (a, b) = (self.axis.index(lo), self.axis.index(hi));
+        let level = (usize::BITS - 1 - (b - a + 1).leading_zeros()) as usize;
+        let row = &self.levels[level];
+        row[a].max(row[b + 1 - (1 << level)])
+    }
+}
+
+/// Opacity per reference step to extinction per world unit; full opacity is capped just
+/// below one so the extinction stays finite.
+fn extinction(alpha: f32, reference_step: f64) -> f64 {
+    -(1.0 - (alpha as f64).min(1.0 - 1e-6)).ln() / reference_step
+}
+
+/// Premultiplied colour and opacity of ray segments of one length between two values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PreIntegrated {
+    axis: Axis,
+    table: Vec<[f32; 4]>,
+}
+
+impl PreIntegrated {
+    /// The table of `tf` for segments of world length `length`, opacities given per
+    /// `reference_step`, over values `range` (widened to the function's own points).
+    ///
+    /// The segment's opacity is `1 - exp(-length * mean extinction)` with the extinction
+    /// averaged over the values between the two ends; its colour is the extinction-weighted
+    /// mean colour (self-attenuation inside one segment is neglected, as is usual).
+    pub fn new(tf: &TransferFunction, reference_step: f64, length: f64, range: (f32, f32)) -> Self {
+        let n = PREINTEGRATION_BINS;
+        let lo = range.0.min(tf.axis.lo);
+        let hi = range.1.max(tf.axis.value(LUT_SIZE - 1));
+        let axis = Axis::new(lo, hi, n);
+        let samples: Vec<[f32; 4]> = (0..n).map(|k| tf.lookup(axis.value(k))).collect();
+        let tau: Vec<f64> = samples
+            .iter()
+            .map(|c| extinction(c[3], reference_step))
+            .collect();
+        // Trapezoid prefix sums of extinction and of colour x extinction, per bin.
+        let mut p_tau = vec![0f64; n];
+        let mut p_col = vec![[0f64; 3]; n];
+        for k in 1..n {
+            p_tau[k] = p_tau[k - 1] + 0.5 * (tau[k - 1] + tau[k]);
+            for c in 0..3 {
+                p_col[k][c] = p_col[k - 1][c]
+                    + 0.5 * (tau[k - 1] * samples[k - 1][c] as f64 + tau[k] * samples[k][c] as f64);
+            }
+        }
+        let mut table = vec![[0f32; 4]; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                let (mean_tau, col) = if i == j {
+                    let c = samples[i];
+                    (tau[i], [c[0] as f64, c[1] as f64, c[2] as f64])
+                } else {
+                    let (a, b) = (i.min(j), i.max(j));
+                    let w = (b - a) as f64;
+                    let t = (p_tau[b] - p_tau[a]) / w;
+                    let col = if t > 0.0 {
+                        [0, 1, 2].map(|c| (p_col[b][c] - p_col[a][c]) / w / t)
+                    } else {
+                        [0.0; 3]
+                    };
+                    (t, col)
+                };
+                let alpha = 1.0 - (-mean_tau * length).exp();
+                table[i * n + j] = [
+                    (col[0] * alpha) as f32,
+                    (col[1] * alpha) as f32,
+                    (col[2] * alpha) as f32,
+                    alpha as f32,
+                ];
+            }
+        }
+        PreIntegrated { axis, table }
+    }
+
+    /// Premultiplied RGBA of a segment from value `front` to value `back` (NaN: transparent).
+    #[inline]
+    pub fn segment(&self, front: f32, back: f32) -> [f32; 4] {
+        if front.is_nan() || back.is_nan() {
+            return [0.0; 4];
+        }
+        self.table[self.axis.index(front) * self.axis.n + self.axis.index(back)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn alpha_range_matches_a_scan() {
+        let tf = TransferFunction::from_points(&[
+            (0.0, [0.0; 4]),
+            (10.0, [0.0; 4]),
+            (12.0, [1.0, 1.0, 1.0, 0.5]),
+            (14.0, [0.0; 4]),
+        ])
+        .unwrap();
+        let r = tf.alpha_range();
+        for (lo, hi) in [
+            (0.0, 9.9),
+            (0.0, 10.5),
+            (12.5, 20.0),
+            (14.1, 20.0),
+            (-5.0, 0.0),
+        ] {
+            let scan = (0..=1000)
+                .map(|k| tf.lookup(lo + (hi - lo) * k as f32 / 1000.0)[3])
+                .fold(0.0, f32::max);
+            let got = r.max_alpha(lo, hi);
+            assert!(got >= scan, "{lo}..{hi}: {got} < {scan}");
+            assert_eq!(got == 0.0, scan == 0.0, "{lo}..{hi}");
+        }
+    }
+
+    #[test]
+    fn regions_overlap_as_layers_and_outside_is_clear() {
+        let r = |v: [f32; 2], g: [f32; 2], rgba| Region2D {
+            value: v,
+            gradient: g,
+            rgba,
+        };
+        let tf = TransferFunction2D::from_regions(&[
+            r([10.0, 20.0], [0.0, f32::INFINITY], [1.0, 0.0, 0.0, 0.5]),
+            r([15.0, 30.0], [5.0, 10.0], [0.0, 0.0, 1.0, 0.5]),
+        ])
+        .unwrap();
+        assert_eq!(tf.lookup(12.0, 100.0), [1.0, 0.0, 0.0, 0.5]);
+        let both = tf.lookup(17.0, 7.0);
+        assert!((both[3] - 0.75).abs() < 1e-6 && (both[0] - 0.5).abs() < 1e-6);
+        assert_eq!(tf.lookup(25.0, 2.0)[3], 0.0);
+        assert_eq!(tf.lookup(25.0, 11.0)[3], 0.0);
+        assert_eq!(tf.lookup(5.0, 7.0)[3], 0.0);
+        assert_eq!(tf.lookup(35.0, 7.0)[3], 0.0);
+        assert_eq!(tf.alpha_range().max_alpha(0.0, 9.0), 0.0);
+        assert!(tf.alpha_range().max_alpha(21.0, 22.0) > 0.0);
+    }
+
+    #[test]
+    fn preintegrated_constant_segments_follow_beer_lambert() {
+        let tf = TransferFunction::from_points(&[
+            (0.0, [1.0, 0.5, 0.0, 0.2]),
+            (100.0, [1.0, 0.5, 0.0, 0.2]),
+        ])
+        .unwrap();
+        let p = PreIntegrated::new(&tf, 1.0, 0.5, (0.0, 100.0));
+        let c = p.segment(10.0, 90.0);
+        let want = 1.0 - 0.8f32.powf(0.5);
+        assert!((c[3] - want).abs() < 1e-5, "{} vs {want}", c[3]);
+        assert!((c[1] - 0.5 * c[3]).abs() < 1e-6);
+    }
+
+    #[test]
+    fn preintegrated_sees_a_spike_between_two_clear_values() {
+        // The ends are clear, the value passes a thin opaque band: the segment is not clear.
+        let tf = TransferFunction::from_points(&[
+            (0.0, [0.0; 4]),
+            (49.0, [0.0; 4]),
+            (50.0, [1.0, 1.0, 1.0, 0.9]),
+            (51.0, [0.0; 4]),
+            (100.0, [0.0; 4]),
+        ])
+        .unwrap();
+        let p = PreIntegrated::new(&tf, 1.0, 1.0, (0.0, 100.0));
+        assert_eq!(tf.lookup(20.0)[3], 0.0);
+        assert_eq!(tf.lookup(80.0)[3], 0.0);
+        assert!(p.segment(20.0, 80.0)[3] > 0.01);
+        assert_eq!(p.segment(20.0, 30.0)[3], 0.0);
+    }
+
+    #[test]
+    fn bad_functions_are_named() {
+        assert!(TransferFunction::from_points(&[(1.0, [0.0; 4]), (0.0, [0.0; 4])]).is_err());
+        assert!(Curve::from_points(&[(0.0, 2.0)]).is_err());
+        let bad = Region2D {
+            value: [5.0, 1.0],
+            gradient: [0.0, 1.0],
+            rgba: [0.0; 4],
+        };
+        assert!(TransferFunction2D::from_regions(&[bad]).is_err());
+    }
+}
