@@ -59,7 +59,8 @@ def test_demo_renders_every_sample_in_every_mode(tmp_path):
     r = run_cli("demo", "-o", str(tmp_path / "demo"), "--size", "48")
     assert r.returncode == 0, r.stderr
     files = sorted(p.name for p in (tmp_path / "demo").iterdir())
-    assert len(files) == len(voxray.phantoms.SAMPLES) * (len(voxray.MODES) * 2 + 4)
+    assert len(files) == len(voxray.phantoms.SAMPLES) * (len(voxray.MODES) * 2 + 4 + 3)
+    assert "ball-dvr-oblique.png" in files and "ball-iso-oblique.png" in files and "ball-dvr-clipped.png" in files
     for name in ("shepp-logan-mip-oblique.png", "ball-mesh.ply", "ball-mesh-oblique.png", "orientation-slice-z.png",
                  "marschner-lobb-contours-z.svg"):
         assert name in files

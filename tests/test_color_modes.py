@@ -45,9 +45,9 @@ def test_transfer_function_json_and_errors(tmp_path):
     assert TransferFunction.load(path).points == tf.points
     with pytest.raises(voxray.ParameterError, match="values must increase"):
         TransferFunction([(1, 0, 0, 0, 0), (0, 1, 1, 1, 1)])
-    with pytest.raises(voxray.ParameterError, match=r"in \[0, 1\]"):
+    with pytest.raises(voxray.ParameterError, match=r"opacity of point 0: 2 is outside 0..1"):
         TransferFunction([(0, 0, 0, 0, 2)])
-    with pytest.raises(voxray.ReadError, match="not a transfer function"):
+    with pytest.raises(voxray.ReadError, match="missing.json"):
         TransferFunction.load(tmp_path / "missing.json")
 
 

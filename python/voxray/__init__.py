@@ -16,12 +16,12 @@ from voxray import phantoms
 from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, VoxrayError
 from voxray.camera import Camera
 from voxray.contours import Contour, contours
-from voxray.image import Image
+from voxray.image import Image, over
 from voxray.io import load
 from voxray.mesh import Mesh, isosurface, render_mesh
 from voxray.render import MODES, render
 from voxray.slicing import Slice
-from voxray.transfer import TransferFunction
+from voxray.transfer import TransferFunction, TransferFunction2D, load_transfer_function
 from voxray.slicing import slice_volume as slice  # noqa: A001 (the public name, as in the docs)
 from voxray.volume import Volume
 
@@ -36,6 +36,9 @@ __all__ = [
     "ReadError",
     "Slice",
     "TransferFunction",
+    "TransferFunction2D",
+    "load_transfer_function",
+    "over",
     "Volume",
     "VolumeError",
     "VoxrayError",

@@ -37,6 +37,18 @@ def _floats(text: str, n: int, name: str) -> tuple[float, ...]:
     return vals
 
 
+def _number(text: str, name: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise _UsageError(f"{name} must be a number, got {text!r}") from None
+
+
+def _plane(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    v = _floats(text, 6, "--clip-plane")
+    return v[:3], v[3:]
+
+
 def _size(text: str) -> tuple[int, int]:
     try:
         if "x" in text.lower():
@@ -119,7 +131,8 @@ def _cmd_render(args) -> int:
     out = Path(args.output)
     cam = _camera(args)
     vol = _load(args)
-    if (args.window is None) != (args.level is None):
+    iso_level = args.mode == "iso" and args.window is None
+    if (args.window is None) != (args.level is None) and not iso_level:
         raise _UsageError("--window and --level go together")
     if args.mesh_level is not None:
         t0 = time.perf_counter()
@@ -132,30 +145,53 @@ def _cmd_render(args) -> int:
                   f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
         return 0
     t0 = time.perf_counter()
-    color_kw = {}
+    kw = dict(
+        clip_planes=[_plane(p) for p in args.clip_plane],
+        crop=_floats(args.crop, 6, "--crop") if args.crop else None,
+    )
     if args.mode in ("dvr", "iso"):
-        from voxray.transfer import TransferFunction
+        if args.tf and args.preset:
+            raise _UsageError("--tf and --preset are alternatives; give one")
+        from voxray.transfer import load_transfer_function
 
-        color_kw = dict(
-            transfer_function=TransferFunction.load(args.tf) if args.tf else None,
+        level = args.iso_level
+        if args.mode == "iso" and args.level is not None and args.window is None:
+            level, args.level = args.level, None
+        if args.window is not None or args.colormap:
+            raise _UsageError("--window, --level and --colormap apply to the projection modes")
+        background = args.background.strip().lower()
+        kw.update(
+            transfer_function=load_transfer_function(args.tf) if args.tf else args.preset,
             shade=args.shade,
-            level=args.iso_level,
+            light=_floats(args.light, 3, "--light") if args.light else None,
+            preintegrate=args.preintegrate,
+            early_stop=args.early_stop,
+            level=level,
+            color=_floats(args.color, 3, "--color"),
+            box=args.box,
+            background=None if background == "none" else _floats(background, 3, "--background")
+            if "," in background else _number(background, "--background"),
         )
+    else:
+        for flag, given in (("--tf", args.tf), ("--preset", args.preset), ("--shade", args.shade),
+                            ("--preintegrate", args.preintegrate), ("--box", args.box), ("--light", args.light)):
+            if given:
+                raise _UsageError(f"{flag} applies to --mode dvr or iso")
+        kw["background"] = _number(args.background, "--background")
     img = voxray.render(
         vol,
         args.mode,
-        **color_kw,
+        **kw,
         camera=cam,
         size=_size(args.size),
         step=args.step,
         interpolation=args.interpolation,
         depth=args.depth is not None,
-        background=args.background,
         jitter=args.jitter,
         threads=args.threads,
     )
     dt = time.perf_counter() - t0
-    img.save(out, window=args.window, level=args.level)
+    img.save(out, window=args.window, level=args.level, colormap=args.colormap)
     if args.depth is not None and img.depth is not None:
         from voxray.image import save_array
 
@@ -309,6 +345,16 @@ def _cmd_demo(args) -> int:
         # Geometry: the isosurface half way up the value range, a slice and its contours.
         lo, hi = vol.value_range()
         level = lo + 0.5 * (hi - lo) if name != "shepp-logan" else 0.15
+        # Colour: shaded DVR, the ray-cast isosurface with the box, and DVR cut open.
+        cam = views["oblique"]
+        img = voxray.render(vol, "dvr", camera=cam, size=size, shade=True, threads=args.threads)
+        wrote(img.save(out / f"{name}-dvr-oblique.png"))
+        img = voxray.render(vol, "iso", camera=cam, size=size, level=level, box=True, threads=args.threads)
+        wrote(img.save(out / f"{name}-iso-oblique.png"))
+        centre = tuple(float(c) for c in vol.center)
+        img = voxray.render(vol, "dvr", camera=cam, size=size, shade=True, preintegrate=True,
+                            clip_planes=[(centre, (-1.0, 0.0, 0.0))], threads=args.threads)
+        wrote(img.save(out / f"{name}-dvr-clipped.png"))
         mesh = voxray.isosurface(vol, level, threads=args.threads)
         wrote(mesh.save(out / f"{name}-mesh.ply"))
         pic = voxray.render_mesh(mesh, camera=views["oblique"], volume=vol, size=size, threads=args.threads)
@@ -317,13 +363,15 @@ def _cmd_demo(args) -> int:
         wrote(sl.save(out / f"{name}-slice-z.png"))
         wrote(save_contours(out / f"{name}-contours-z.svg", voxray.contours(sl, [level]), sl))
     if not args.quiet:
-        print(f"{len(written)} files from {len(SAMPLES)} samples ({len(voxray.MODES)} render modes, meshes, "
+        print(f"{len(written)} files from {len(SAMPLES)} samples ({len(voxray.MODES)} projections, dvr, iso, meshes, "
               f"slices, contours) in {time.perf_counter() - t0:.1f} s, in {out}/")
     return 0
 
 
 def _parser() -> argparse.ArgumentParser:
+    from voxray.colormaps import COLORMAPS
     from voxray.render import COLOR_MODES, INTERPOLATIONS, MODES
+    from voxray.transfer import PRESETS
 
     p = _Parser(
         prog="voxray",
@@ -342,18 +390,30 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
     r.add_argument("--mode", default="mip", choices=MODES + COLOR_MODES,
                    help="what each ray computes (default mip); dvr and iso give colour images")
-    r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file (default: a grey ramp)")
-    r.add_argument("--shade", action="store_true", help="dvr: shade by the gradient")
+    r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file, 1D or 2D (default: --preset grey)")
+    r.add_argument("--preset", choices=PRESETS, help="dvr: a built-in transfer function (CT ones in HU)")
+    r.add_argument("--shade", action="store_true", help="dvr: shade by the gradient (iso is always shaded)")
+    r.add_argument("--light", metavar="X,Y,Z", help="world direction toward the light (default: a headlight)")
+    r.add_argument("--preintegrate", action="store_true", help="dvr: pre-integrated transfer function lookup")
+    r.add_argument("--early-stop", type=float, default=0.99, help="dvr: stop rays at this opacity (default 0.99)")
     r.add_argument("--iso-level", type=float, help="iso: the level (default: the middle of the value range)")
+    r.add_argument("--color", metavar="R,G,B", default="0.9,0.85,0.75", help="iso: surface colour")
+    r.add_argument("--box", action="store_true", help="dvr, iso: draw the bounding box and axes")
+    r.add_argument("--clip-plane", action="append", default=[], metavar="PX,PY,PZ,NX,NY,NZ",
+                   help="keep the side of the plane through P that N points to (world; up to 6, repeatable)")
+    r.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1", help="keep only this world box")
+    r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--mesh-level", type=float, metavar="LEVEL",
                    help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
     r.add_argument("--size", default="512", help="image size N or WxH in pixels (default 512)")
     r.add_argument("--step", type=float, help="sample distance in world units (default: half the smallest spacing)")
     r.add_argument("--interpolation", default="trilinear", choices=INTERPOLATIONS, help="default trilinear")
     r.add_argument("--window", type=float, help="PNG window width (with --level)")
-    r.add_argument("--level", type=float, help="PNG window centre (with --window)")
+    r.add_argument("--level", type=float, help="PNG window centre (with --window); with --mode iso, the iso level")
     r.add_argument("--depth", metavar="FILE", help="also write the depth of the extreme (mip, minip) to FILE (.npy, .tif)")
-    r.add_argument("--background", type=float, default=0.0, help="value where rays miss (default 0)")
+    r.add_argument("--background", default="0",
+                   help="projections: value where rays miss; dvr, iso: grey, R,G,B in 0..1, or 'none' for "
+                        "a transparent PNG (default 0)")
     r.add_argument("--jitter", type=int, metavar="SEED", help="seeded per-pixel jitter of sample positions")
     r.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")

@@ -11,7 +11,7 @@ import numpy as np
 
 from voxray._errors import ParameterError
 
-__all__ = ["Image", "to_uint8", "atomic_write"]
+__all__ = ["Image", "to_uint8", "atomic_write", "over"]
 
 #: File types :meth:`Image.save` writes, by suffix.
 IMAGE_SUFFIXES = (".png", ".npy", ".tif", ".tiff")
@@ -66,6 +66,32 @@ def to_uint8(
     scale = 255.0 / (hi - lo) if hi > lo else 0.0
     out = np.clip((np.nan_to_num(v, nan=lo) - lo) * scale, 0, 255)
     return np.floor(out + 0.5).astype(np.uint8)
+
+
+def over(front, back) -> np.ndarray:
+    """Composite premultiplied RGBA ``front`` over ``back``: ``front + (1 - front.a) * back``.
+
+    Parameters
+    ----------
+    front, back : Image or (H, W, 4) ndarray
+        Premultiplied RGBA of the same size (colour renders, mesh renders).
+
+    Returns
+    -------
+    (H, W, 4) float32 ndarray
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> red = np.zeros((1, 1, 4), np.float32); red[...] = (0.5, 0, 0, 0.5)
+    >>> blue = np.zeros((1, 1, 4), np.float32); blue[...] = (0, 0, 1, 1)
+    >>> voxray.over(red, blue)[0, 0].tolist()
+    [0.5, 0.0, 0.5, 1.0]
+    """
+    f, b = (np.asarray(getattr(x, "rgba", getattr(x, "values", x)), dtype=np.float32) for x in (front, back))
+    if f.shape != b.shape or f.ndim != 3 or f.shape[-1] != 4:
+        raise ParameterError(f"invalid parameter `images`: must be RGBA of the same size, got {f.shape} and {b.shape}")
+    return f + (1.0 - f[..., 3:4]) * b
 
 
 def atomic_write(path: str | os.PathLike, write) -> Path:
@@ -133,21 +159,27 @@ class Image:
     dtype('uint8')
     """
 
-    def __init__(self, values, depth, hit, mode, step, camera) -> None:
+    def __init__(self, values, depth, hit, mode, step, camera, background=(0.0, 0.0, 0.0)) -> None:
         self.values = values
         self.depth = depth
         self.hit = hit
         self.mode = mode
         self.step = step
         self.camera = camera
+        #: Colour images: the RGB the picture is laid over when written, or None (transparent).
+        self.background = background
 
     @property
     def shape(self) -> tuple[int, int]:
         """``(height, width)``."""
         return self.values.shape[:2]
 
-    def to_uint8(self, window: float | None = None, level: float | None = None) -> np.ndarray:
-        """8-bit grey image by window/level, or auto-normalised over the pixels that hit.
+    def to_uint8(
+        self, window: float | None = None, level: float | None = None, colormap: str | None = None
+    ) -> np.ndarray:
+        """8 bits per channel: float images by window/level (or auto-normalised over the pixels
+        that hit) in grey or through ``colormap``; colour images over their background (RGBA,
+        straight alpha, when the background is None).
 
         Examples
         --------
@@ -155,9 +187,26 @@ class Image:
         >>> img = voxray.render(voxray.phantoms.ball(16), "xray", size=8)
         >>> int(img.to_uint8().max())
         255
+        >>> img.to_uint8(colormap="viridis").shape
+        (8, 8, 3)
         """
-        if self.values.ndim == 3:  # premultiplied RGBA: over black
-            return np.clip(np.rint(self.values[..., :3] * 255), 0, 255).astype(np.uint8)
+        if self.values.ndim == 3:
+            if window is not None or level is not None or colormap is not None:
+                raise ParameterError(
+                    f"invalid parameter `window`: window, level and colormap apply to float images, not {self.mode!r}"
+                )
+            rgba = self.values
+            if self.background is None:  # straight alpha for viewers that composite
+                a = rgba[..., 3:4]
+                rgb = np.where(a > 0, rgba[..., :3] / np.maximum(a, 1e-12), 0.0)
+                out = np.concatenate([rgb, a], axis=-1)
+            else:
+                out = rgba[..., :3] + (1.0 - rgba[..., 3:4]) * np.asarray(self.background, np.float32)
+            return np.floor(np.clip(out, 0, 1) * 255 + 0.5).astype(np.uint8)
+        if colormap is not None:
+            from voxray.colormaps import apply_colormap
+
+            return apply_colormap(self.values, colormap, window, level, mask=self.hit)
         return to_uint8(self.values, window, level, mask=self.hit)
 
     def ray(self, row: float, col: float) -> tuple[np.ndarray, np.ndarray]:
@@ -199,9 +248,15 @@ class Image:
         o, d = self.ray(row, col)
         return o + t * d
 
-    def save(self, path: str | os.PathLike, window: float | None = None, level: float | None = None) -> Path:
-        """Write the image: ``.png`` as 8 bits (window/level or auto range), ``.npy`` and
-        ``.tif`` with the raw float32 values. Written to a temporary name, then renamed.
+    def save(
+        self,
+        path: str | os.PathLike,
+        window: float | None = None,
+        level: float | None = None,
+        colormap: str | None = None,
+    ) -> Path:
+        """Write the image: ``.png`` as 8 bits (see :meth:`to_uint8`), ``.npy`` and ``.tif``
+        with the raw float32 values. Written to a temporary name, then renamed.
 
         Examples
         --------
@@ -211,7 +266,7 @@ class Image:
         >>> p.suffix
         '.png'
         """
-        return save_array(path, self.values, self.to_uint8(window, level))
+        return save_array(path, self.values, self.to_uint8(window, level, colormap))
 
     def _repr_png_(self) -> bytes:
         from PIL import Image as PILImage

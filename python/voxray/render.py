@@ -71,15 +71,22 @@ def render(
     step: float | None = None,
     interpolation: str = "trilinear",
     depth: bool = False,
-    background: float = 0.0,
+    background: float | Sequence[float] | None = 0.0,
     jitter: int | None = None,
     threads: int | None = None,
     skipping: bool = True,
+    clip_planes: Sequence[tuple[Sequence[float], Sequence[float]]] = (),
+    crop: Sequence[float] | None = None,
     transfer_function=None,
     shade: bool = False,
+    light: Sequence[float] | None = None,
+    lighting: Sequence[float] = (0.2, 0.7, 0.3, 40.0),
+    preintegrate: bool = False,
     level: float | None = None,
     color: Sequence[float] = (0.9, 0.85, 0.75),
     early_stop: float = 0.99,
+    mesh=None,
+    box: bool = False,
 ) -> Image:
     """Ray-cast a projection of ``volume``.
 
@@ -104,8 +111,10 @@ def render(
         For ``mip`` and ``minip``: also return, per pixel, the distance along the ray (from
         the eye, or from the eye plane of an orthographic camera) of the first sample holding
         the extreme value, NaN where the ray misses.
-    background : float
-        Value of pixels whose ray misses the volume.
+    background : float, (r, g, b) or None
+        Projections: the value of pixels whose ray misses the volume. Colour modes: the grey
+        level or RGB the picture is laid over when written (None: a transparent RGBA PNG);
+        ``image.values`` stays premultiplied RGBA over nothing.
     jitter : int, optional
         Seed of a per-pixel random offset of the samples against wood-grain artifacts; the
         same seed gives the same image.
@@ -114,16 +123,34 @@ def render(
         on it.
     skipping : bool
         Skip empty bricks and stop rays early; the image is identical either way.
-    transfer_function : TransferFunction, optional
-        ``dvr``: colour and opacity per value (default: a grey ramp over the value range).
+    clip_planes : sequence of (point, normal)
+        Up to six planes in world coordinates (x, y, z); each keeps the side its normal
+        points into. Every mode honours them.
+    crop : (x0, x1, y0, y1, z0, z1), optional
+        Keep only the world-axis-aligned box between these bounds.
+    transfer_function : TransferFunction, TransferFunction2D or str, optional
+        ``dvr``: colour and opacity per value (and gradient), or a preset name from
+        :data:`voxray.transfer.PRESETS` (default: ``"grey"``, a ramp over the data's range).
     shade : bool
-        ``dvr``: Blinn-Phong shading by the gradient under a headlight.
+        ``dvr``: Blinn-Phong shading by the gradient (``iso`` is always shaded).
+    light : (x, y, z), optional
+        World direction from the scene toward the light; default a headlight.
+    lighting : (ambient, diffuse, specular, shininess)
+        Blinn-Phong weights for ``dvr`` with ``shade`` and for ``iso``.
+    preintegrate : bool
+        ``dvr``: composite pre-integrated segments between samples (1D transfer functions),
+        which removes the slab artifacts of sharp transfer functions without jitter's noise.
     level : float, optional
         ``iso``: the level (default: the middle of the value range).
     color : (3,) sequence of float
         ``iso``: the surface colour.
     early_stop : float
         ``dvr``: rays stop once their opacity reaches this.
+    mesh : Mesh, optional
+        Colour modes: a surface drawn inside the volume, composited by depth.
+    box : bool
+        Colour modes: draw the volume's bounding box, its x, y and z edges red, green and blue,
+        hidden where the volume in front is opaque.
 
     Returns
     -------
@@ -161,9 +188,15 @@ def render(
             raise ParameterError(f"invalid parameter `step`: must be finite and positive, got {step}")
     if depth and mode not in ("mip", "minip"):
         raise ParameterError(f"invalid parameter `depth`: is only defined for mip and minip, not {mode!r}")
-    background = float(background)
-    if not np.isfinite(background):
-        raise ParameterError(f"invalid parameter `background`: must be finite, got {background}")
+    if mode in MODES:
+        try:
+            background = float(background)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise ParameterError(f"invalid parameter `background`: must be a number for {mode}, got {background!r}") from None
+        if not np.isfinite(background):
+            raise ParameterError(f"invalid parameter `background`: must be finite, got {background}")
+        if mesh is not None or box:
+            raise ParameterError("invalid parameter `mesh`: meshes and the box overlay go with dvr and iso")
     if jitter is not None and not (isinstance(jitter, (int, np.integer)) and 0 <= jitter < 2**64):
         raise ParameterError(f"invalid parameter `jitter`: must be a seed from 0 to 2**64 - 1, got {jitter!r}")
     settings = {
@@ -171,16 +204,19 @@ def render(
         "interpolation": interpolation,
         "step": step,
         "jitter": None if jitter is None else int(jitter),
-        "background": background,
+        "background": background if mode in MODES else 0.0,
         "depth": bool(depth),
         "skipping": bool(skipping),
         "threads": resolve_threads(threads),
+        "clip_planes": _clip_planes(clip_planes),
+        "crop": _crop(crop),
     }
     from voxray import _core
 
     if mode in COLOR_MODES:
-        return _render_color(volume, mode, camera, width, height, settings, transfer_function, shade, level, color,
-                             early_stop)
+        look = _look(volume, mode, transfer_function, shade, light, lighting, preintegrate, level, color, early_stop)
+        return _render_color(volume, mode, camera, width, height, settings, look, _color_background(background),
+                             mesh, box)
     out = _core.render(
         volume.data,
         volume.spacing_xyz,
@@ -199,16 +235,74 @@ def render(
     )
 
 
-def _render_color(volume, mode, camera, width, height, settings, tf, shade, level, color, early_stop) -> Image:
-    from voxray import _core
-    from voxray.transfer import TransferFunction
+def _vector(v, name: str) -> tuple[float, float, float]:
+    try:
+        x = tuple(float(c) for c in v)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `{name}`: must be three numbers, got {v!r}") from None
+    if len(x) != 3 or not all(np.isfinite(x)):
+        raise ParameterError(f"invalid parameter `{name}`: must be three finite numbers, got {v!r}")
+    return x  # type: ignore[return-value]
 
-    lo, hi = volume.value_range()
+
+def _clip_planes(planes) -> list:
+    try:
+        planes = list(planes)
+    except TypeError:
+        raise ParameterError("invalid parameter `clip_planes`: must be a list of (point, normal)") from None
+    if len(planes) > 6:
+        raise ParameterError(f"invalid parameter `clip_planes`: at most 6 planes, got {len(planes)}")
+    out = []
+    for p in planes:
+        try:
+            point, normal = p
+        except (TypeError, ValueError):
+            raise ParameterError(f"invalid parameter `clip_planes`: each plane is (point, normal), got {p!r}") from None
+        point, normal = _vector(point, "clip_planes"), _vector(normal, "clip_planes")
+        if not any(normal):
+            raise ParameterError("invalid parameter `clip_planes`: a normal must not be zero")
+        out.append((point, normal))
+    return out
+
+
+def _crop(crop):
+    if crop is None:
+        return None
+    try:
+        b = [float(v) for v in np.asarray(crop, dtype=float).ravel()]
+    except (TypeError, ValueError):
+        b = []
+    if len(b) != 6 or not all(np.isfinite(b)):
+        raise ParameterError(f"invalid parameter `crop`: must be six finite numbers x0, x1, y0, y1, z0, z1, got {crop!r}")
+    if b[0] > b[1] or b[2] > b[3] or b[4] > b[5]:
+        raise ParameterError(f"invalid parameter `crop`: each minimum must not exceed its maximum, got {b}")
+    return ((b[0], b[2], b[4]), (b[1], b[3], b[5]))
+
+
+def _color_background(background):
+    if background is None:
+        return None
+    if isinstance(background, (int, float, np.number)) and not isinstance(background, bool):
+        background = (background,) * 3
+    bg = _vector(background, "background")
+    if not all(0 <= c <= 1 for c in bg):
+        raise ParameterError(f"invalid parameter `background`: colour channels must be in [0, 1], got {bg}")
+    return bg
+
+
+def _look(volume, mode, tf, shade, light, lighting, preintegrate, level, color, early_stop) -> dict:
+    from voxray.transfer import TransferFunction, TransferFunction2D, preset, robust_range
+
     if tf is None:
-        tf = TransferFunction.ramp(lo, hi)
-    elif not isinstance(tf, TransferFunction):
+        tf = "grey"
+    if isinstance(tf, str):
+        tf = preset(tf, robust_range(volume.data) if tf in ("mr", "grey") else None)
+    elif not isinstance(tf, (TransferFunction, TransferFunction2D)):
         tf = TransferFunction(tf)
+    if preintegrate and not isinstance(tf, TransferFunction):
+        raise ParameterError("invalid parameter `preintegrate`: needs a 1D transfer function")
     if level is None:
+        lo, hi = volume.value_range()
         level = 0.5 * (lo + hi)
     level = float(level)
     if not np.isfinite(level):
@@ -216,19 +310,43 @@ def _render_color(volume, mode, camera, width, height, settings, tf, shade, leve
     early_stop = float(early_stop)
     if not 0 <= early_stop <= 1:
         raise ParameterError(f"invalid parameter `early_stop`: must be in [0, 1], got {early_stop}")
-    look = {
+    try:
+        weights = tuple(float(w) for w in lighting)
+    except (TypeError, ValueError):
+        weights = ()
+    if len(weights) != 4 or not all(np.isfinite(weights)) or min(weights) < 0 or weights[3] <= 0:
+        raise ParameterError(
+            f"invalid parameter `lighting`: must be (ambient, diffuse, specular, shininess) >= 0, got {lighting!r}"
+        )
+    return {
         "kind": mode,
-        "points": tf._core_points(),
+        **tf._core_look(),
         "reference_step": float(min(volume.spacing)),
         "early_stop": early_stop,
         "shade": bool(shade),
         "back_to_front": False,
         "level": level,
-        "color": tuple(float(c) for c in color),
-        "lighting": (0.2, 0.7, 0.3, 40.0),
+        "color": _vector(color, "color"),
+        "lighting": weights,
+        "light": None if light is None else _vector(light, "light"),
+        "preintegrated": bool(preintegrate),
     }
+
+
+def _render_color(volume, mode, camera, width, height, settings, look, background, mesh, box) -> Image:
+    from voxray import _core
+
+    behind = None
+    if mesh is not None:
+        from voxray.mesh import Mesh, render_mesh
+
+        if not isinstance(mesh, Mesh):
+            raise ParameterError(f"invalid parameter `mesh`: must be a voxray.Mesh, got {type(mesh).__name__}")
+        pic = render_mesh(mesh, camera=camera, size=(width, height), volume=volume, threads=settings["threads"])
+        behind = (np.ascontiguousarray(pic.rgba, dtype=np.float32), np.ascontiguousarray(pic.depth, np.float32))
     rgba, depth, cam = _core.render_rgba(
         volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
-        camera._core_args(width, height), dict(settings, mode="xray", depth=False), look,
+        camera._core_args(width, height), dict(settings, mode="xray", depth=False), look, behind, bool(box),
     )
-    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam)
+    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
+                 background=background)
