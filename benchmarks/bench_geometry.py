@@ -17,7 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-import voxray
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import voxray  # noqa: E402
+from common import write_section  # noqa: E402
 
 ROUNDS = 3
 CASES = [("engine.nii.gz", 100.0), ("bonsai.nii.gz", None), ("heptane.nii.gz", None)]
@@ -124,10 +127,7 @@ def main(argv=None):
               f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x "
               f"(target 5x: {'met' if t['mc'] / t['v1'] >= 5 else 'not met yet'}).", ""]
     text = "\n".join(lines) + "\n"
-    out = Path(args.out)
-    old = out.read_text() if out.exists() else "# Benchmarks\n"
-    head = old.split("\n## Isosurfaces")[0].rstrip("\n") + "\n"
-    out.write_text(head + text)
+    write_section(Path(args.out), "bench_geometry", text)
     print(text)
 
 

@@ -22,7 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-import voxray
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import voxray  # noqa: E402
+from common import write_section  # noqa: E402
 from voxray import Camera
 
 SIZE = 512
@@ -207,7 +210,7 @@ def main(argv=None):
     rows = [(m, t, med[("voxray", m, t)], med.get(("vtk", m, t))) for m in ("mip", "xray") for t in (1, 2)]
     base = {(m, t): med[("voxray", m, t)] for m in ("mip", "xray") for t in (1, 2)}
     lines = [
-        "# Benchmarks",
+        "## Projections",
         "",
         "Produced by `python benchmarks/bench_projection.py` (see its docstring for the setup).",
         "",
@@ -244,11 +247,7 @@ def main(argv=None):
         v = quality.get((mode, "vtk"))
         lines.append(f"| {mode} | {quality[(mode, 'voxray')]:.1f} | {f'{v:.1f}' if v else 'n/a'} |")
     text = "\n".join(lines) + "\n"
-    out = Path(args.out)
-    # Keep the sections other benchmark scripts wrote.
-    old = out.read_text() if out.exists() else ""
-    tail = old[old.index("\n## Isosurfaces"):] if "\n## Isosurfaces" in old else ""
-    out.write_text(text + tail)
+    write_section(Path(args.out), "bench_projection", text)
     print(text)
 
 

@@ -483,6 +483,27 @@ fn render_rgba<'py>(
     Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
 }
 
+/// Median seconds to rebuild what a transfer-function change costs: the lookup table and the
+/// skipping table over it (for benchmarks).
+#[pyfunction]
+fn _time_transfer_function(
+    py: Python<'_>,
+    points: Vec<(f32, [f32; 4])>,
+    repeat: usize,
+) -> PyResult<f64> {
+    detach_catching(py, move || {
+        let mut times = Vec::with_capacity(repeat.max(1));
+        for _ in 0..repeat.max(1) {
+            let t = std::time::Instant::now();
+            let tf = voxray_core::TransferFunction::from_points(&points)?;
+            std::hint::black_box(tf.alpha_range().max_alpha(0.0, 1.0));
+            times.push(t.elapsed().as_secs_f64());
+        }
+        times.sort_by(f64::total_cmp);
+        Ok(times[times.len() / 2])
+    })
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -508,6 +529,7 @@ fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(_time_transfer_function, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
     m.add_function(wrap_pyfunction!(resample, m)?)?;
     m.add_function(wrap_pyfunction!(isosurface, m)?)?;

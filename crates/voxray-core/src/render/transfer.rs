@@ -127,8 +127,9 @@ impl TransferFunction {
         self.lut[self.axis.index(v)]
     }
 
-    /// The skipping structure: the largest opacity over any value range.
-    pub(crate) fn alpha_range(&self) -> AlphaRange {
+    /// The skipping structure: the largest opacity over any value range. Rebuilt on every
+    /// change of the function; it must stay cheap (benchmarks time it).
+    pub fn alpha_range(&self) -> AlphaRange {
         AlphaRange::new(self.axis, self.lut.iter().map(|c| c[3]).collect())
     }
 }
@@ -282,7 +283,7 @@ impl TransferFunction2D {
     }
 
     /// The skipping structure: the largest opacity over any value range, at any gradient.
-    pub(crate) fn alpha_range(&self) -> AlphaRange {
+    pub fn alpha_range(&self) -> AlphaRange {
         let nv = self.value.n;
         let alphas = (0..nv)
             .map(|vi| {
@@ -297,7 +298,7 @@ impl TransferFunction2D {
 
 /// The largest opacity of a table over any value range, in constant time (a sparse table of
 /// maxima over power-of-two runs of entries).
-pub(crate) struct AlphaRange {
+pub struct AlphaRange {
     axis: Axis,
     levels: Vec<Vec<f32>>,
 }
@@ -320,7 +321,7 @@ impl AlphaRange {
 
     /// The largest opacity the table gives any value in `[lo, hi]`.
     #[inline]
-    pub(crate) fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
+    pub fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
         if lo > hi {
             return 0.0; // an empty range: a brick of NaNs only, which look up transparent
         }
