@@ -127,6 +127,57 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
     }
 
+    /// Central differences of the trilinear field over one voxel, `f(p + e_a / 2) - f(p - e_a /
+    /// 2)` per axis `a` (index units).
+    ///
+    /// Away from the faces the two samples of an axis lie exactly one voxel apart with the same
+    /// fractions, so they share their middle voxels: 36 reads instead of 48. Near a face, where
+    /// clamping decides, it takes the six samples one by one.
+    #[inline(always)]
+    pub fn central_difference(&self, p: [f32; 3]) -> [f32; 3] {
+        let q = [0, 1, 2].map(|a| p[a] - self.offset[a]);
+        let interior = (0..3).all(|a| q[a] >= 0.5 && q[a] < self.hi[a] - 0.5);
+        if !interior {
+            return [0, 1, 2].map(|a| {
+                let (mut lo, mut hi) = (p, p);
+                lo[a] -= 0.5;
+                hi[a] += 0.5;
+                self.trilinear(hi) - self.trilinear(lo)
+            });
+        }
+        let cells = [self.axis(0, p[0]), self.axis(1, p[1]), self.axis(2, p[2])];
+        [
+            self.difference_along(0, q[0], &cells),
+            self.difference_along(1, q[1], &cells),
+            self.difference_along(2, q[2], &cells),
+        ]
+    }
+
+    /// One axis of [`Self::central_difference`] in the interior: `q` is the position along
+    /// axis `a` (offset removed), `cells` the cells and fractions of the point on every axis.
+    #[inline(always)]
+    fn difference_along(&self, a: usize, q: f32, cells: &[(usize, f32); 3]) -> f32 {
+        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
+        let (u, v) = ((a + 1) % 3, (a + 2) % 3);
+        let lo = q - 0.5;
+        let c = to_index(lo);
+        let t = lo - c as f32;
+        let mut corner = [0usize; 3];
+        corner[a] = c as usize;
+        corner[u] = cells[u].0;
+        corner[v] = cells[v].0;
+        let base = corner[0] + corner[1] * self.stride[1] + corner[2] * self.stride[2];
+        let (sa, nu, nv) = (self.stride[a], self.next[u], self.next[v]);
+        let diff = |b: usize| {
+            let (v0, v1, v2) = (self.at(b), self.at(b + sa), self.at(b + 2 * sa));
+            lerp(v1 - v0, v2 - v1, t)
+        };
+        let (d00, d10) = (diff(base), diff(base + nu));
+        let (d01, d11) = (diff(base + nv), diff(base + nu + nv));
+        let (fu, fv) = (cells[u].1, cells[v].1);
+        lerp(lerp(d00, d10, fu), lerp(d01, d11, fu), fv)
+    }
+
     /// The clamped cell of `p`, the fractions within it, and the index of its first voxel.
     #[inline(always)]
     pub fn locate(&self, p: [f32; 3]) -> ([usize; 3], [f32; 3], usize) {
@@ -274,6 +325,36 @@ mod tests {
         ] {
             let want = f(p[0], p[1], p[2]);
             assert!((s.trilinear(p) - want).abs() < 1e-5, "{p:?}");
+        }
+    }
+
+    #[test]
+    fn central_difference_equals_two_samples_per_axis() {
+        let dims = [7usize, 6, 5];
+        let data: Vec<f32> = (0..7 * 6 * 5)
+            .map(|i| ((i * 37) % 11) as f32 + 0.1 * i as f32)
+            .collect();
+        let g = Grid::new(&data, dims).unwrap();
+        let s = Sampler::new(&g);
+        let mut seed = 1u32;
+        let mut rnd = |hi: f32| {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            (seed >> 8) as f32 / (1 << 24) as f32 * (hi + 2.0) - 1.0
+        };
+        for _ in 0..2000 {
+            let p = [rnd(6.0), rnd(5.0), rnd(4.0)];
+            let got = s.central_difference(p);
+            for a in 0..3 {
+                let (mut lo, mut hi) = (p, p);
+                lo[a] -= 0.5;
+                hi[a] += 0.5;
+                let want = s.trilinear(hi) - s.trilinear(lo);
+                assert!(
+                    (got[a] - want).abs() < 1e-4,
+                    "{p:?} axis {a}: {} vs {want}",
+                    got[a]
+                );
+            }
         }
     }
 

@@ -4,7 +4,7 @@
 //! the same from both sides. The default light is a headlight (from the eye); a fixed world
 //! direction can be set instead.
 
-use glam::DVec3;
+use glam::{DVec3, Vec3};
 
 use crate::error::{ensure_param, Result};
 
@@ -67,13 +67,18 @@ impl Lighting {
     }
 }
 
-/// Lighting fixed for one render: unit vectors toward the viewer, the light and halfway.
-#[derive(Debug, Clone, Copy)]
+/// Entries of the table of `x^shininess` over `[0, 1]`.
+const SPECULAR_ENTRIES: usize = 4096;
+
+/// Lighting fixed for one render: unit vectors toward the viewer, the light and halfway, and
+/// `x^shininess` tabled (a power per sample costs more than the rest of the shading).
+#[derive(Debug, Clone)]
 pub(crate) struct Lights {
     lighting: Lighting,
-    view: DVec3,
-    light: DVec3,
-    half: DVec3,
+    view: Vec3,
+    light: Vec3,
+    half: Vec3,
+    specular: Vec<f32>,
 }
 
 impl Lights {
@@ -84,26 +89,41 @@ impl Lights {
             .direction
             .map_or(view, |d| DVec3::from_array(d).normalize());
         let half = (view + light).normalize_or(view);
+        let n = SPECULAR_ENTRIES;
+        let specular = (0..=n + 1)
+            .map(|k| ((k.min(n) as f64 / n as f64).powf(lighting.shininess as f64)) as f32)
+            .collect();
         Lights {
             lighting: *lighting,
-            view,
-            light,
-            half,
+            view: view.as_vec3(),
+            light: light.as_vec3(),
+            half: half.as_vec3(),
+            specular,
         }
+    }
+
+    /// `x^shininess` for `x` in `[0, 1]`, linear between table entries (error under 2e-4 for
+    /// shininess up to 128).
+    #[inline(always)]
+    fn power(&self, x: f32) -> f32 {
+        let f = x.clamp(0.0, 1.0) * SPECULAR_ENTRIES as f32;
+        let i = f as usize;
+        let t = f - i as f32;
+        self.specular[i] + (self.specular[i + 1] - self.specular[i]) * t
     }
 
     /// The ambient-plus-diffuse factor and the specular term for unit normal `n` (zero for a
     /// zero normal: ambient only).
-    #[inline]
-    pub(crate) fn terms(&self, n: DVec3) -> (f32, f32) {
+    #[inline(always)]
+    pub(crate) fn terms(&self, n: Vec3) -> (f32, f32) {
         let l = &self.lighting;
-        if n == DVec3::ZERO {
+        if n == Vec3::ZERO {
             return (l.ambient, 0.0);
         }
         let n = if n.dot(self.view) < 0.0 { -n } else { n };
-        let ndl = n.dot(self.light).max(0.0) as f32;
+        let ndl = n.dot(self.light).max(0.0);
         let spec = if ndl > 0.0 {
-            (n.dot(self.half).max(0.0) as f32).powf(l.shininess)
+            self.power(n.dot(self.half).max(0.0))
         } else {
             0.0
         };
@@ -111,15 +131,15 @@ impl Lights {
     }
 
     /// Lit straight colour `c` (each channel at most 1).
-    #[inline]
-    pub(crate) fn color(&self, c: [f32; 3], n: DVec3) -> [f32; 3] {
+    #[inline(always)]
+    pub(crate) fn color(&self, c: [f32; 3], n: Vec3) -> [f32; 3] {
         let (k, s) = self.terms(n);
         c.map(|x| (x * k + s).min(1.0))
     }
 
     /// Lit premultiplied colour `c` (each channel at most its alpha).
-    #[inline]
-    pub(crate) fn premultiplied(&self, c: [f32; 4], n: DVec3) -> [f32; 4] {
+    #[inline(always)]
+    pub(crate) fn premultiplied(&self, c: [f32; 4], n: Vec3) -> [f32; 4] {
         let (k, s) = self.terms(n);
         let a = c[3];
         [
@@ -136,10 +156,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_specular_table_matches_the_power() {
+        for shininess in [1.0f32, 8.0, 40.0, 128.0] {
+            let l = Lights::new(
+                &Lighting {
+                    shininess,
+                    ..Default::default()
+                },
+                DVec3::Z,
+            );
+            for k in 0..=5000 {
+                let x = k as f32 / 5000.0;
+                assert!(
+                    (l.power(x) - x.powf(shininess)).abs() < 2e-4,
+                    "{shininess} {x}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn headlight_is_two_sided_and_a_side_light_darkens_a_facing_normal() {
         let head = Lights::new(&Lighting::default(), DVec3::Z);
-        let (front, s) = head.terms(-DVec3::Z);
-        let (back, _) = head.terms(DVec3::Z);
+        let (front, s) = head.terms(-Vec3::Z);
+        let (back, _) = head.terms(Vec3::Z);
         assert!((front - 0.9).abs() < 1e-6 && (back - 0.9).abs() < 1e-6 && (s - 0.3).abs() < 1e-6);
         let side = Lights::new(
             &Lighting {
@@ -148,9 +188,9 @@ mod tests {
             },
             DVec3::Z,
         );
-        let (k, _) = side.terms(-DVec3::Z);
+        let (k, _) = side.terms(-Vec3::Z);
         assert!((k - 0.2).abs() < 1e-6, "only ambient: {k}");
-        let (k, _) = side.terms(DVec3::X);
+        let (k, _) = side.terms(Vec3::X);
         assert!((k - 0.9).abs() < 1e-6);
     }
 }

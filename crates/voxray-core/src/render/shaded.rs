@@ -24,7 +24,7 @@
 
 use std::cell::Cell;
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 
 use crate::camera::{Camera, ResolvedCamera};
@@ -34,7 +34,7 @@ use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{Context, Span};
 use crate::render::tiles::{sample_offset, Setup};
 use crate::render::transfer::{
-    AlphaRange, Curve, PreIntegrated, TransferFunction, TransferFunction2D,
+    AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
 use crate::render::RenderSettings;
 use crate::sampling::{Interpolation, Sampler};
@@ -203,7 +203,7 @@ struct Field<'s, 'a, T> {
     sampler: &'s Sampler<'a, T>,
     interpolation: Interpolation,
     /// Index-space differences to a world gradient.
-    to_world: DMat3,
+    to_world: Mat3,
 }
 
 impl<T: Voxel> Field<'_, '_, T> {
@@ -214,15 +214,8 @@ impl<T: Voxel> Field<'_, '_, T> {
 
     /// The world gradient at index position `p` (central differences of the trilinear field).
     #[inline]
-    fn gradient(&self, p: [f32; 3]) -> DVec3 {
-        let mut g = [0f64; 3];
-        for a in 0..3 {
-            let (mut lo, mut hi) = (p, p);
-            lo[a] -= 0.5;
-            hi[a] += 0.5;
-            g[a] = (self.sampler.trilinear(hi) - self.sampler.trilinear(lo)) as f64;
-        }
-        self.to_world * DVec3::from_array(g)
+    fn gradient(&self, p: [f32; 3]) -> Vec3 {
+        self.to_world * Vec3::from_array(self.sampler.central_difference(p))
     }
 }
 
@@ -231,7 +224,7 @@ type RayShader<'a> = Box<dyn Fn(&Span) -> ([f32; 4], f32) + Sync + 'a>;
 
 /// The shading normal from a gradient: toward lower values, unit length (zero if flat).
 #[inline]
-fn normal(g: DVec3) -> DVec3 {
+fn normal(g: Vec3) -> Vec3 {
     (-g).normalize_or_zero()
 }
 
@@ -250,8 +243,9 @@ fn shade_all<T: Voxel>(
     let field = Field {
         sampler: &sampler,
         interpolation: settings.interpolation,
-        to_world: DMat3::from_cols_array_2d(&geometry.direction)
-            * DMat3::from_diagonal(DVec3::from_array(geometry.spacing).recip()),
+        to_world: (DMat3::from_cols_array_2d(&geometry.direction)
+            * DMat3::from_diagonal(DVec3::from_array(geometry.spacing).recip()))
+        .as_mat3(),
     };
     let want_grids = settings.skipping
         && match look {
@@ -277,11 +271,19 @@ fn shade_all<T: Voxel>(
                 )),
                 _ => None,
             };
+            // Interior samples all stand for one step: their opacity correction is tabled.
+            let interior = match (&dvr.classify, &dvr.gradient_opacity) {
+                (Classify::Value(tf), None) => {
+                    Some(tf.for_step((step / dvr.reference_step) as f32, dvr.lighting.is_none()))
+                }
+                _ => None,
+            };
             let ray = DvrRay {
                 dvr,
                 field: &field,
                 lights: dvr.lighting.map(|l| Lights::new(&l, rc.forward)),
                 pre,
+                interior,
             };
             Box::new(move |span: &Span| match (grids, &alpha) {
                 (Some(grids), Some(alpha)) => ray.skipping(&ctx, grids, alpha, span),
@@ -367,20 +369,22 @@ struct DvrRay<'r, 's, 'a, T> {
     field: &'r Field<'s, 'a, T>,
     lights: Option<Lights>,
     pre: Option<PreIntegrated>,
+    /// 1D functions without gradient opacity: the corrected table of interior samples.
+    interior: Option<StepTable>,
 }
 
 impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// Straight RGBA per reference step at index position `p` of value `v`, and the gradient
     /// when one was needed.
-    #[inline]
-    fn classify(&self, p: [f32; 3], v: f32) -> ([f32; 4], DVec3) {
+    #[inline(always)]
+    fn classify(&self, p: [f32; 3], v: f32) -> ([f32; 4], Vec3) {
         let d = self.dvr;
         let gradient = |c: [f32; 4]| {
             let wanted = c[3] > 0.0 || matches!(d.classify, Classify::ValueGradient(_));
             if wanted && d.needs_gradient() {
                 return self.field.gradient(p);
             }
-            DVec3::ZERO
+            Vec3::ZERO
         };
         let (mut c, g) = match &d.classify {
             Classify::Value(tf) => {
@@ -399,9 +403,24 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     }
 
     /// Premultiplied RGBA of sample `j`, its opacity corrected for the length it stands for.
-    #[inline]
+    #[inline(always)]
     fn sample(&self, span: &Span, j: i64) -> [f32; 4] {
         let p = span.pos(j);
+        if let Some(table) = &self.interior {
+            if j > 0 && j < span.n - 1 {
+                let c = table.lookup(self.field.value(p));
+                if c[3] <= 0.0 {
+                    return [0.0; 4];
+                }
+                return match &self.lights {
+                    None => c,
+                    Some(l) => {
+                        let rgb = l.color([c[0], c[1], c[2]], normal(self.field.gradient(p)));
+                        [rgb[0] * c[3], rgb[1] * c[3], rgb[2] * c[3], c[3]]
+                    }
+                };
+            }
+        }
         let (c, g) = self.classify(p, self.field.value(p));
         if c[3] <= 0.0 {
             return [0.0; 4];

@@ -127,10 +127,48 @@ impl TransferFunction {
         self.lut[self.axis.index(v)]
     }
 
+    /// The table for samples that stand for `ratio` reference steps: opacity corrected to
+    /// `1 - (1 - a)^ratio`, colour premultiplied by it when `premultiply`.
+    pub(crate) fn for_step(&self, ratio: f32, premultiply: bool) -> StepTable {
+        let lut = self
+            .lut
+            .iter()
+            .map(|c| {
+                if c[3] <= 0.0 {
+                    return [0.0; 4];
+                }
+                let a = 1.0 - (1.0 - c[3]).powf(ratio);
+                let k = if premultiply { a } else { 1.0 };
+                [c[0] * k, c[1] * k, c[2] * k, a]
+            })
+            .collect();
+        StepTable {
+            axis: self.axis,
+            lut,
+        }
+    }
+
     /// The skipping structure: the largest opacity over any value range. Rebuilt on every
     /// change of the function; it must stay cheap (benchmarks time it).
     pub fn alpha_range(&self) -> AlphaRange {
         AlphaRange::new(self.axis, self.lut.iter().map(|c| c[3]).collect())
+    }
+}
+
+/// A transfer function's table with opacities corrected for one sample length.
+pub(crate) struct StepTable {
+    axis: Axis,
+    lut: Vec<[f32; 4]>,
+}
+
+impl StepTable {
+    /// The entry of `v` (NaN is transparent).
+    #[inline(always)]
+    pub(crate) fn lookup(&self, v: f32) -> [f32; 4] {
+        if v.is_nan() {
+            return [0.0; 4];
+        }
+        self.lut[self.axis.index(v)]
     }
 }
 
