@@ -15,6 +15,19 @@ grep -E "^(test result|error|---- )" "$log"
 if [ $rc -ne 0 ]; then status=1; tail -60 "$log"; fi
 rm -f "$log"
 
+echo "== Browser: Debian's chromium for the viewer tests"
+if [ ! -x /usr/bin/chromium ]; then
+  apt=""
+  if [ "$(id -u)" = 0 ]; then apt="apt-get"; elif command -v sudo >/dev/null 2>&1; then apt="sudo -n apt-get"; fi
+  if [ -n "$apt" ]; then
+    ($apt update -qq && DEBIAN_FRONTEND=noninteractive $apt install -y -qq chromium) >/dev/null 2>&1 \
+      || echo "voxray: could not install chromium; the browser tests will say so"
+  else
+    echo "voxray: no root and no sudo: cannot install chromium; the browser tests will say so"
+  fi
+fi
+[ -x /usr/bin/chromium ] && /usr/bin/chromium --version 2>/dev/null | head -1
+
 echo "== Python: build and install into .venv"
 if [ ! -x .venv/bin/python ]; then "$python" -m venv .venv || exit 1; fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null 2>&1 || true

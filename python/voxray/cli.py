@@ -129,6 +129,12 @@ def _cmd_render(args) -> int:
     import voxray
 
     out = Path(args.output)
+    if args.scene:
+        return _render_scene(args, out)
+    if not args.input:
+        raise _UsageError("give an input volume or --scene")
+    if args.size is None:
+        args.size = "512"
     cam = _camera(args)
     vol = _load(args)
     iso_level = args.mode == "iso" and args.window is None
@@ -201,6 +207,22 @@ def _cmd_render(args) -> int:
         print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
         if args.depth is not None:
             print(f"wrote {args.depth} (depth)")
+    return 0
+
+
+def _render_scene(args, out: Path) -> int:
+    from voxray.scene import load_scene
+
+    if args.input:
+        raise _UsageError("--scene names its own volume; give no input")
+    scene = load_scene(args.scene)
+    t0 = time.perf_counter()
+    img = scene.render(size=_size(args.size) if args.size else None, threads=args.threads)
+    dt = time.perf_counter() - t0
+    img.save(out, **scene.png_args())
+    if not args.quiet:
+        h, w = img.shape
+        print(f"wrote {out} ({w}x{h}, {scene.mode} from {args.scene}, {dt * 1000:.0f} ms)")
     return 0
 
 
@@ -368,6 +390,31 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+def _cmd_view(args) -> int:
+    from voxray.render import resolve_threads
+
+    try:
+        import aiohttp  # noqa: F401
+    except ImportError:
+        raise _UsageError("the viewer needs aiohttp: pip install 'voxray[viewer]'") from None
+    from voxray.viewer.server import serve
+
+    source = args.input or "sample:shepp-logan"
+    if args.root:
+        root = Path(args.root)
+    elif source.startswith("sample:"):
+        root = Path.cwd()
+    else:
+        root = Path(source).resolve().parent
+    if not root.is_dir():
+        raise _UsageError(f"--root {str(root)!r} is not a folder")
+    if not (0 <= args.port <= 65535):
+        raise _UsageError(f"--port must be 0 to 65535, got {args.port}")
+    serve(source, root, host=args.host, port=args.port, open_browser=not args.no_browser,
+          threads=resolve_threads(args.threads))
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     from voxray.colormaps import COLORMAPS
     from voxray.render import COLOR_MODES, INTERPOLATIONS, MODES
@@ -386,8 +433,9 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="render a projection to an image file",
                        description="Ray-cast a projection. PNG gets 8 bits (window/level or the image's range); "
                        ".npy and .tif keep the raw float32 values.")
-    r.add_argument("input", help="volume file or sample:NAME")
+    r.add_argument("input", nargs="?", help="volume file or sample:NAME (or give --scene)")
     r.add_argument("-o", "--output", required=True, help="output image: .png, .npy, .tif")
+    r.add_argument("--scene", metavar="FILE.json", help="render a scene file (as the viewer saves it); --size overrides its size")
     r.add_argument("--mode", default="mip", choices=MODES + COLOR_MODES,
                    help="what each ray computes (default mip); dvr and iso give colour images")
     r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file, 1D or 2D (default: --preset grey)")
@@ -405,7 +453,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--mesh-level", type=float, metavar="LEVEL",
                    help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
-    r.add_argument("--size", default="512", help="image size N or WxH in pixels (default 512)")
+    r.add_argument("--size", help="image size N or WxH in pixels (default 512)")
     r.add_argument("--step", type=float, help="sample distance in world units (default: half the smallest spacing)")
     r.add_argument("--interpolation", default="trilinear", choices=INTERPOLATIONS, help="default trilinear")
     r.add_argument("--window", type=float, help="PNG window width (with --level)")
@@ -483,6 +531,17 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(c)
     c.set_defaults(func=_cmd_convert)
+
+    v = sub.add_parser("view", help="interactive viewer in the browser",
+                       description="Serve an interactive viewer on this machine; rendering runs in voxray's core. "
+                       "The printed URL holds a per-run token; requests without it are refused.")
+    v.add_argument("input", nargs="?", help="volume file or sample:NAME (default sample:shepp-logan)")
+    v.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; still token-protected)")
+    v.add_argument("--port", type=int, default=0, help="port (default: any free one)")
+    v.add_argument("--root", help="folder the page may open files from (default: the input's folder)")
+    v.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    v.add_argument("--threads", type=int, help="worker threads per frame")
+    v.set_defaults(func=_cmd_view)
 
     d = sub.add_parser("demo", help="render every built-in sample in every mode, with meshes, slices, contours",
                        description="Render the built-in phantoms in every mode from two views, extract and draw "

@@ -221,7 +221,7 @@ class Image:
         True
         """
         c = self.camera
-        h, w = self.values.shape
+        h, w = self.values.shape[:2]
         u = (col + 0.5 - w / 2) * c["pixel"]
         v = (h / 2 - row - 0.5) * c["pixel"]
         right, up, fwd, eye = (np.asarray(c[k]) for k in ("right", "up", "forward", "eye"))

@@ -393,11 +393,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             }
             Classify::ValueGradient(tf) => {
                 let g = gradient([0.0; 4]);
-                (tf.lookup(v, g.length() as f32), g)
+                (tf.lookup(v, g.length()), g)
             }
         };
         if let Some(curve) = &d.gradient_opacity {
-            c[3] *= curve.at(g.length() as f32);
+            c[3] *= curve.at(g.length());
         }
         (c, g)
     }
@@ -464,7 +464,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         if self.dvr.needs_gradient() {
             let g = self.field.gradient(pb);
             if let Some(curve) = &self.dvr.gradient_opacity {
-                let f = curve.at(g.length() as f32);
+                let f = curve.at(g.length());
                 c = c.map(|x| x * f);
             }
             if let Some(l) = &self.lights {

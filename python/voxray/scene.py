@@ -1,0 +1,231 @@
+"""Scene files: everything that makes a picture, as one JSON document.
+
+The viewer saves the view it shows as a scene; ``voxray render --scene scene.json --size 2048
+-o poster.png`` renders exactly that view from the shell at any size. A scene holds the volume
+(a path, relative to the scene file, or ``sample:NAME``), the mode, the camera, the transfer
+function, window/level and colormap, clipping, light and the sampling settings::
+
+    {"voxray_scene": 1, "volume": "engine.nii.gz", "mode": "dvr", "size": [512, 512],
+     "camera": {"eye": [...], "target": [...], "up": [0, -1, 0], "zoom": 1.0,
+                "projection": "orthographic"},
+     "transfer_function": {"preset": "grey"}, "shade": true, ...}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from voxray._errors import ParameterError, ReadError
+
+__all__ = ["Scene", "load_scene"]
+
+VERSION = 1
+_CAMERA_KEYS = {"azimuth", "elevation", "roll", "rotations", "eye", "target", "up", "projection", "fov", "zoom",
+                "view_width"}
+
+
+def _problem(name: str, message: str) -> ParameterError:
+    return ParameterError(f"invalid parameter `scene.{name}`: {message}")
+
+
+@dataclass
+class Scene:
+    """A complete description of one picture.
+
+    Parameters are those of :func:`voxray.render` (see there), plus ``volume`` (path or
+    ``sample:NAME``), ``size``, ``camera`` (a dict of :class:`voxray.Camera` fields),
+    ``transfer_function`` (``{"preset": NAME}``, ``{"points": ...}`` or ``{"regions": ...}``),
+    and ``window``, ``level``, ``colormap`` for the PNG of projections.
+
+    Examples
+    --------
+    >>> from voxray.scene import Scene
+    >>> s = Scene(volume="sample:ball", mode="mip", size=(32, 32))
+    >>> s.render().values.shape
+    (32, 32)
+    >>> Scene.from_dict(s.to_dict()) == s
+    True
+    """
+
+    volume: str
+    mode: str = "mip"
+    size: tuple[int, int] = (512, 512)
+    camera: dict = field(default_factory=dict)
+    step: float | None = None
+    interpolation: str = "trilinear"
+    window: float | None = None
+    level: float | None = None
+    colormap: str | None = None
+    transfer_function: dict = field(default_factory=lambda: {"preset": "grey"})
+    shade: bool = False
+    light: tuple[float, float, float] | None = None
+    preintegrate: bool = False
+    iso_level: float | None = None
+    color: tuple[float, float, float] = (0.9, 0.85, 0.75)
+    clip_planes: list = field(default_factory=list)
+    crop: tuple[float, ...] | None = None
+    background: Any = 0.0
+    box: bool = False
+    jitter: int | None = None
+
+    def to_dict(self) -> dict:
+        """The JSON form."""
+        d = asdict(self)
+        d["size"] = list(self.size)
+        return {"voxray_scene": VERSION, **d}
+
+    @classmethod
+    def from_dict(cls, d: dict, base: str | os.PathLike | None = None) -> "Scene":
+        """From the JSON form; a relative volume path is taken relative to ``base``.
+
+        Unknown keys are refused (a misspelt key would otherwise be silently ignored).
+        """
+        if not isinstance(d, dict):
+            raise _problem("", "a scene is a JSON object")
+        d = dict(d)
+        version = d.pop("voxray_scene", VERSION)
+        if version != VERSION:
+            raise _problem("voxray_scene", f"version {version!r} is not supported (this is {VERSION})")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise _problem(unknown[0], f"unknown key (allowed: {', '.join(sorted(names))})")
+        if "volume" not in d or not isinstance(d["volume"], str):
+            raise _problem("volume", "missing: give a path or sample:NAME")
+        if base is not None and not d["volume"].startswith("sample:") and not os.path.isabs(d["volume"]):
+            d["volume"] = str(Path(base) / d["volume"])
+        if "size" in d:
+            try:
+                w, h = (int(v) for v in d["size"])
+            except (TypeError, ValueError):
+                raise _problem("size", f"must be [width, height], got {d['size']!r}") from None
+            d["size"] = (w, h)
+        cam = d.get("camera", {})
+        if not isinstance(cam, dict) or set(cam) - _CAMERA_KEYS:
+            bad = sorted(set(cam) - _CAMERA_KEYS) if isinstance(cam, dict) else ["(not an object)"]
+            raise _problem("camera", f"unknown key {bad[0]!r}")
+        for key in ("light", "color"):
+            if d.get(key) is not None:
+                d[key] = tuple(d[key])
+        if d.get("crop") is not None:
+            d["crop"] = tuple(d["crop"])
+        if isinstance(d.get("background"), list):
+            d["background"] = tuple(d["background"])
+        tf = d.get("transfer_function", {"preset": "grey"})
+        if not isinstance(tf, dict) or not ({"preset", "points", "regions"} & set(tf)):
+            raise _problem("transfer_function", "give {\"preset\": NAME}, {\"points\": ...} or {\"regions\": ...}")
+        return cls(**d)
+
+    def camera_object(self):
+        """The :class:`voxray.Camera` of this scene."""
+        from voxray.camera import Camera
+
+        cam = dict(self.camera)
+        for key in ("rotations", "eye", "target", "up"):
+            if cam.get(key) is not None:
+                cam[key] = tuple(float(v) for v in cam[key])
+        try:
+            return Camera(**cam)
+        except TypeError as e:
+            raise _problem("camera", str(e)) from None
+
+    def transfer_function_object(self):
+        """The transfer function (an object or a preset name) of this scene."""
+        from voxray.transfer import TransferFunction, TransferFunction2D
+
+        tf = self.transfer_function
+        if "preset" in tf:
+            return str(tf["preset"])
+        if "regions" in tf:
+            return TransferFunction2D.from_dict(tf)
+        return TransferFunction.from_dict(tf)
+
+    def render(self, volume=None, size: tuple[int, int] | int | None = None, **overrides):
+        """Render the scene (``volume`` given saves loading it again; ``size`` overrides).
+
+        Examples
+        --------
+        >>> from voxray.scene import Scene
+        >>> Scene(volume="sample:ball", mode="iso", iso_level=0.5).render(size=16).values.shape
+        (16, 16, 4)
+        """
+        import voxray
+
+        vol = voxray.load(self.volume) if volume is None else volume
+        colour = self.mode in ("dvr", "iso")
+        kw: dict = dict(
+            camera=self.camera_object(),
+            size=self.size if size is None else size,
+            step=self.step,
+            interpolation=self.interpolation,
+            clip_planes=[(tuple(p), tuple(n)) for p, n in self.clip_planes],
+            crop=self.crop,
+            background=self.background,
+            jitter=self.jitter,
+        )
+        if colour:
+            kw.update(transfer_function=self.transfer_function_object(), shade=self.shade, light=self.light,
+                      preintegrate=self.preintegrate, level=self.iso_level, color=self.color, box=self.box)
+        elif not isinstance(self.background, (int, float)) or isinstance(self.background, bool):
+            kw["background"] = 0.0
+        kw.update(overrides)
+        return voxray.render(vol, self.mode, **kw)
+
+    def png_args(self) -> dict:
+        """Window, level and colormap for writing a projection (nothing for colour modes)."""
+        if self.mode in ("dvr", "iso"):
+            return {}
+        both = self.window is not None and self.level is not None
+        return {"window": self.window if both else None, "level": self.level if both else None,
+                "colormap": self.colormap}
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the scene as JSON, atomically.
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> from voxray.scene import Scene, load_scene
+        >>> p = Scene(volume="sample:ball").save(os.path.join(tempfile.mkdtemp(), "s.json"))
+        >>> load_scene(p).volume
+        'sample:ball'
+        """
+        from voxray.image import atomic_write
+
+        text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        return atomic_write(path, lambda f: f.write(text.encode()))
+
+    def with_(self, **changes) -> "Scene":
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+
+def load_scene(path: str | os.PathLike) -> Scene:
+    """Read a scene file; a bad file raises ``ReadError`` naming it and the problem.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from voxray.scene import load_scene
+    >>> p = os.path.join(tempfile.mkdtemp(), "s.json")
+    >>> _ = open(p, "w").write('{"volume": "sample:ball", "mdoe": "mip"}')
+    >>> load_scene(p)
+    Traceback (most recent call last):
+    ...
+    voxray._errors.ReadError: cannot read '...s.json': invalid parameter `scene.mdoe`: unknown key (allowed: ...)
+    """
+    try:
+        d = json.loads(Path(path).read_text())
+    except OSError as e:
+        raise ReadError(f"cannot read {str(path)!r}: {e.strerror or e}") from None
+    except (ValueError, UnicodeDecodeError) as e:
+        raise ReadError(f"cannot read {str(path)!r}: not JSON ({e})") from None
+    try:
+        return Scene.from_dict(d, base=Path(path).resolve().parent)
+    except ParameterError as e:
+        raise ReadError(f"cannot read {str(path)!r}: {e}") from None
+

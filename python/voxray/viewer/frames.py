@@ -1,0 +1,243 @@
+"""What the viewer's server computes for a client, without any networking: frames of the 3D
+view, slices with contours, picks, volume info. Each function is a plain call that releases the
+GIL inside the core, so the server runs them on worker threads."""
+
+from __future__ import annotations
+
+import io
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from voxray._errors import ParameterError
+from voxray.scene import Scene
+
+#: Frames while the mouse moves: this fraction of the size per side, and the step times this.
+INTERACTIVE_SCALE = 0.5
+INTERACTIVE_STEP = 2.0
+#: Largest frame side a client may ask for.
+MAX_SIDE = 4096
+
+_LABELS = {0: ("R", "L"), 1: ("A", "P"), 2: ("S", "I")}  # world RAS+: +x R, +y A, +z S
+_MEDICAL = ("nifti", "dicom", "nrrd", "metaimage")
+
+
+@dataclass
+class Loaded:
+    """A volume the server holds, with what the page needs to know about it."""
+
+    key: str
+    volume: object
+    medical: bool
+    info: dict
+
+
+def png_bytes(pixels: np.ndarray) -> bytes:
+    """Encode 8-bit grey, RGB or RGBA as PNG, quickly (low compression)."""
+    from PIL import Image as PILImage
+
+    buf = io.BytesIO()
+    PILImage.fromarray(pixels).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def label(direction) -> str:
+    """The anatomical label (RAS+) of the world axis nearest ``direction``.
+
+    Examples
+    --------
+    >>> from voxray.viewer.frames import label
+    >>> label((0.1, -0.9, 0.2)), label((1, 0, 0))
+    ('P', 'R')
+    """
+    d = np.asarray(direction, float)
+    a = int(np.argmax(np.abs(d)))
+    return _LABELS[a][0 if d[a] > 0 else 1]
+
+
+def edge_labels(right, up) -> dict:
+    """Labels for the four edges of a picture whose +column is ``right`` and -row is ``up``."""
+    r, u = np.asarray(right, float), np.asarray(up, float)
+    return {"right": label(r), "left": label(-r), "top": label(u), "bottom": label(-u)}
+
+
+def load(key: str, path_for_load) -> Loaded:
+    """Load ``path_for_load`` (a path or ``sample:NAME``) and describe it for the page."""
+    import voxray
+    from voxray.io import format_of
+    from voxray.transfer import PRESETS, preset, robust_range
+
+    vol = voxray.load(path_for_load)
+    kind = format_of(path_for_load)
+    lo, hi = vol.value_range()
+    data = np.asarray(vol.data)
+    stride = max(1, round((data.size / 2e6) ** (1 / 3)))
+    sub = data[::stride, ::stride, ::stride].astype(np.float64).ravel()
+    sub = sub[np.isfinite(sub)]
+    counts, edges = np.histogram(sub, bins=128, range=(lo, hi if hi > lo else lo + 1))
+    rr = robust_range(data)
+    presets = {}
+    for name in PRESETS:
+        tf = preset(name, rr if name in ("mr", "grey") else None)
+        presets[name] = [list(p) for p in tf.points]
+    corners = np.array([vol.index_to_world([i, j, k]) for i in (-0.5, vol.dims[0] - 0.5)
+                        for j in (-0.5, vol.dims[1] - 0.5) for k in (-0.5, vol.dims[2] - 0.5)])
+    info = {
+        "type": "info",
+        "name": str(key),
+        "shape": list(vol.shape),
+        "spacing": list(vol.spacing),
+        "dtype": str(vol.dtype),
+        "range": [lo, hi],
+        "robust_range": list(rr),
+        "histogram": {"counts": counts.tolist(), "edges": edges.tolist()},
+        "center": [float(c) for c in vol.center],
+        "radius": float(np.linalg.norm(corners - vol.center, axis=1).max()),
+        "bounds": [float(corners[:, a].min()) for a in range(3)] + [float(corners[:, a].max()) for a in range(3)],
+        "presets": presets,
+        "medical": kind in _MEDICAL,
+        "orientation": vol.orientation_code(),
+    }
+    return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info)
+
+
+def scene_for(loaded: Loaded, request: dict) -> Scene:
+    """The scene of a render request: the client's fields over the volume's key."""
+    d = dict(request)
+    d["volume"] = loaded.key
+    d.pop("voxray_scene", None)
+    return Scene.from_dict(d)
+
+
+def _size(size, scale=1.0) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in size)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `size`: must be [width, height], got {size!r}") from None
+    if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
+        raise ParameterError(f"invalid parameter `size`: each side must be 1 to {MAX_SIDE}, got {w}x{h}")
+    return max(1, round(w * scale)), max(1, round(h * scale))
+
+
+def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None = None) -> tuple[dict, bytes]:
+    """Render the 3D view: (metadata, PNG). Interactive frames are smaller, with a larger step."""
+    scene = scene_for(loaded, request)
+    t0 = time.perf_counter()
+    size = _size(scene.size, INTERACTIVE_SCALE if interactive else 1.0)
+    overrides = {"threads": threads}
+    if interactive:
+        vol = loaded.volume
+        base = scene.step if scene.step is not None else 0.5 * min(vol.spacing)
+        overrides["step"] = base * INTERACTIVE_STEP
+    img = scene.render(volume=loaded.volume, size=size, **overrides)
+    pixels = img.to_uint8(**scene.png_args())
+    render_ms = (time.perf_counter() - t0) * 1e3
+    data = png_bytes(pixels)
+    cam = img.camera
+    meta = {
+        "type": "frame",
+        "width": size[0],
+        "height": size[1],
+        "interactive": interactive,
+        "render_ms": render_ms,
+        "total_ms": (time.perf_counter() - t0) * 1e3,
+        "pixel": cam["pixel"] * (scene.size[0] / size[0]),
+        "camera": {k: (list(map(float, v)) if isinstance(v, (list, tuple, np.ndarray)) else v)
+                   for k, v in cam.items()},
+    }
+    if loaded.medical:
+        meta["labels"] = edge_labels(cam["right"], cam["up"])
+    return meta, data
+
+
+def pick(loaded: Loaded, request: dict, row: float, col: float) -> dict:
+    """The world point under pixel ``(row, col)`` of the full-size view: the first sample past
+    half opacity (DVR), the surface (iso), or the maximum along the ray (the projections)."""
+    scene = scene_for(loaded, request)
+    w, h = _size(scene.size)
+    if not (0 <= row < h and 0 <= col < w):
+        raise ParameterError(f"invalid parameter `pick`: pixel ({row}, {col}) is outside the {w}x{h} view")
+    if scene.mode in ("dvr", "iso"):
+        img = scene.render(volume=loaded.volume, box=False)
+    else:
+        img = scene.with_(mode="mip").render(volume=loaded.volume, depth=True)
+    p = img.world_point(int(row), int(col))
+    if p is None:
+        return {"type": "pick", "world": None, "voxel": None}
+    vox = np.linalg.solve(loaded.volume.affine[:3, :3], np.asarray(p) - loaded.volume.origin)  # (i, j, k)
+    return {"type": "pick", "world": [float(v) for v in p], "voxel": [float(vox[2]), float(vox[1]), float(vox[0])]}
+
+
+AXES = {"z": 0, "y": 1, "x": 2}
+
+
+def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, colormap=None,
+               contours=()) -> tuple[dict, bytes]:
+    """An axis-aligned slice as PNG, with contour polylines in pixel coordinates and the
+    mappings between its pixels and voxel indices ``(z, y, x)``."""
+    import voxray
+    from voxray.colormaps import apply_colormap
+
+    if axis not in AXES:
+        raise ParameterError(f"invalid parameter `axis`: must be one of z, y, x, got {axis!r}")
+    vol = loaded.volume
+    n = vol.shape[AXES[axis]]
+    try:
+        index = int(index)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `index`: must be an integer, got {index!r}") from None
+    index = min(max(index, 0), n - 1)
+    sl = voxray.slice(vol, axis=axis, index=index)
+    both = window is not None and level is not None
+    pixels = apply_colormap(sl.values, colormap or "gray", window if both else None, level if both else None,
+                            mask=np.isfinite(sl.values))
+    h, w = sl.values.shape
+    # pixel (col, row) -> world -> voxel (i, j, k), then reordered to (z, y, x).
+    px, py = sl.pixel_size
+    origin_world = sl.centre + (0.5 - w / 2) * px * sl.right - (0.5 - h / 2) * py * sl.up
+    lin = vol.affine[:3, :3]
+    to_vox = np.linalg.inv(lin)
+    a_col = to_vox @ (px * np.asarray(sl.right))
+    a_row = to_vox @ (-py * np.asarray(sl.up))
+    a0 = to_vox @ (origin_world - np.asarray(vol.origin))
+    pix_to_vox = np.stack([a_col, a_row, a0], axis=1)[::-1]  # rows z, y, x over [col, row, 1]
+    m = pix_to_vox[:, :2]
+    vox_to_pix = np.linalg.pinv(m)  # (2, 3): [col, row] from (voxel - offset)
+    lines = []
+    levels = [float(v) for v in contours if v is not None and math.isfinite(float(v))]
+    if levels:
+        for c in voxray.contours(sl, levels):
+            pts = np.asarray(c.points)[:, ::-1]  # (col, row)
+            lines.append({"level": c.level, "closed": bool(c.closed), "points": np.round(pts, 2).tolist()})
+    meta = {
+        "type": "slice",
+        "axis": axis,
+        "index": index,
+        "count": n,
+        "width": w,
+        "height": h,
+        "aspect": py / px,
+        "pixel_to_voxel": pix_to_vox.tolist(),
+        "voxel_to_pixel": {"matrix": vox_to_pix.tolist(), "offset": pix_to_vox[:, 2].tolist()},
+        "contours": lines,
+    }
+    if loaded.medical:
+        meta["labels"] = edge_labels(sl.right, sl.up)
+    return meta, png_bytes(pixels)
+
+
+def mesh_ply(loaded: Loaded, level: float) -> bytes:
+    """The isosurface at ``level`` as binary PLY."""
+    import os
+    import tempfile
+
+    import voxray
+
+    mesh = voxray.isosurface(loaded.volume, float(level))
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "mesh.ply")
+        mesh.save(path)
+        with open(path, "rb") as f:
+            return f.read()

@@ -1,0 +1,288 @@
+"""The viewer's web server (aiohttp): static page, token check, a WebSocket per tab.
+
+Every request carries the per-run token (query ``token=`` or the cookie the page sets); without
+it the answer is 403. Only the package's own static files are served, by name from a fixed
+list, and volumes only from under ``root``. Each WebSocket connection keeps its own state; its
+render, slice and pick requests are coalesced per kind, latest wins, so a fast drag never
+builds a queue. Rendering runs on worker threads (the core releases the GIL).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import secrets
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from urllib.parse import unquote
+
+from voxray._errors import ParameterError, VoxrayError
+from voxray.viewer import frames
+
+STATIC = Path(__file__).with_name("static")
+#: Largest WebSocket message accepted from a client.
+MAX_MESSAGE = 1 << 20
+_TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
+
+
+class Viewer:
+    """The server's state: the token, the root folder and the volumes loaded so far.
+
+    Parameters
+    ----------
+    source : str
+        The first volume: a path or ``sample:NAME``.
+    root : Path
+        Files the page may open must lie under this folder.
+    token : str, optional
+        The access token (default: a random one).
+    threads : int, optional
+        Threads per render (default: all cores).
+    """
+
+    def __init__(self, source: str, root: Path, token: str | None = None, threads: int | None = None) -> None:
+        self.token = token or secrets.token_urlsafe(18)
+        self.root = Path(root).resolve()
+        self.threads = threads
+        self.static = {p.name: p for p in STATIC.iterdir() if p.suffix in _TYPES}
+        self.pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="voxray-render")
+        self.volumes: dict[str, frames.Loaded] = {}
+        self.first = self._load(source)
+
+    def _load(self, source: str) -> frames.Loaded:
+        if source not in self.volumes:
+            self.volumes[source] = frames.load(source, source)
+            if len(self.volumes) > 4:  # keep memory bounded: drop the oldest other volume
+                oldest = next(k for k in self.volumes if k != source)
+                del self.volumes[oldest]
+        return self.volumes[source]
+
+    def resolve(self, text: str) -> str:
+        """A path the page asked to open, checked to lie under the root; or ``sample:NAME``."""
+        if not isinstance(text, str) or not text or "\x00" in text:
+            raise ParameterError("invalid parameter `path`: give a file under the viewer's root")
+        if text.startswith("sample:"):
+            return text
+        rel = unquote(text)
+        candidate = Path(rel)
+        if candidate.is_absolute() or ".." in candidate.parts:
+            raise ParameterError(f"invalid parameter `path`: {text!r} must be relative to the root, without '..'")
+        full = (self.root / candidate).resolve()
+        if not full.is_relative_to(self.root):
+            raise ParameterError(f"invalid parameter `path`: {text!r} leads outside the root")
+        if not full.exists():
+            raise ParameterError(f"invalid parameter `path`: {text!r} does not exist under the root")
+        return str(full)
+
+    # -- HTTP --------------------------------------------------------------------------------
+
+    def app(self):
+        from aiohttp import web
+
+        @web.middleware
+        async def guard(request, handler):
+            token = request.query.get("token") or request.cookies.get("voxray_token")
+            if not token or not secrets.compare_digest(token, self.token):
+                return web.Response(status=403, text="voxray: a valid token is required\n")
+            return await handler(request)
+
+        app = web.Application(middlewares=[guard], client_max_size=MAX_MESSAGE)
+        app.router.add_get("/", self.index)
+        app.router.add_get("/static/{name}", self.static_file)
+        app.router.add_get("/ws", self.websocket)
+        app.router.add_get("/api/mesh.ply", self.mesh)
+        app.on_shutdown.append(self._shutdown)
+        return app
+
+    async def _shutdown(self, app) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+    async def index(self, request):
+        from aiohttp import web
+
+        resp = web.Response(body=(STATIC / "index.html").read_bytes(), content_type="text/html")
+        resp.set_cookie("voxray_token", self.token, httponly=True, samesite="Strict")
+        return resp
+
+    async def static_file(self, request):
+        from aiohttp import web
+
+        path = self.static.get(request.match_info["name"])
+        if path is None:
+            return web.Response(status=404, text="voxray: no such file\n")
+        return web.Response(body=path.read_bytes(), content_type=_TYPES[path.suffix])
+
+    async def mesh(self, request):
+        from aiohttp import web
+
+        try:
+            loaded = self._load(self.resolve(request.query.get("volume", self.first.key))
+                                if "volume" in request.query else self.first.key)
+            level = float(request.query.get("level", "nan"))
+            if level != level:
+                raise ParameterError("invalid parameter `level`: give the iso level")
+            data = await asyncio.get_running_loop().run_in_executor(self.pool, frames.mesh_ply, loaded, level)
+        except (VoxrayError, ValueError) as e:
+            return web.Response(status=400, text=f"voxray: {e}\n")
+        return web.Response(body=data, content_type="application/octet-stream",
+                            headers={"Content-Disposition": 'attachment; filename="isosurface.ply"'})
+
+    # -- WebSocket ---------------------------------------------------------------------------
+
+    async def websocket(self, request):
+        from aiohttp import WSMsgType, web
+
+        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=30)
+        await ws.prepare(request)
+        session = Session(self, ws)
+        workers = [asyncio.create_task(session.worker(kind)) for kind in Session.KINDS]
+        try:
+            await session.send_json(self.first.info)
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT:
+                    await session.receive(msg.data)
+                elif msg.type == WSMsgType.BINARY:
+                    await session.send_json({"type": "error", "message": "binary messages are not understood"})
+                elif msg.type == WSMsgType.ERROR:
+                    break
+        finally:
+            for w in workers:
+                w.cancel()
+        return ws
+
+
+class Session:
+    """One browser tab: its volume, and the latest pending request of each kind."""
+
+    KINDS = ("render", "slice:z", "slice:y", "slice:x", "pick")
+
+    def __init__(self, viewer: Viewer, ws) -> None:
+        self.viewer, self.ws = viewer, ws
+        self.lock = asyncio.Lock()  # a frame's metadata and bytes go out together
+        self.loaded = viewer.first
+        self.pending: dict[str, dict | None] = {k: None for k in self.KINDS}
+        self.wake = {k: asyncio.Event() for k in self.KINDS}
+
+    async def send_json(self, obj: dict) -> None:
+        async with self.lock:
+            if not self.ws.closed:
+                try:
+                    await self.ws.send_str(json.dumps(obj, default=float))
+                except (ConnectionError, RuntimeError):
+                    pass  # the client left mid-frame: nothing to do
+
+    async def send_pair(self, meta: dict, data: bytes) -> None:
+        async with self.lock:
+            if not self.ws.closed:
+                try:
+                    await self.ws.send_str(json.dumps(meta, default=float))
+                    await self.ws.send_bytes(data)
+                except (ConnectionError, RuntimeError):
+                    pass
+
+    async def receive(self, text: str) -> None:
+        try:
+            msg = json.loads(text)
+            if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
+                raise ValueError("a message is a JSON object with a \"type\"")
+        except ValueError as e:
+            await self.send_json({"type": "error", "message": f"malformed message: {e}"})
+            return
+        kind = msg["type"]
+        if kind == "slice":
+            kind = f"slice:{msg.get('axis')}"
+            if kind not in self.KINDS:
+                await self.send_json({"type": "error", "id": msg.get("id"),
+                                      "message": f"invalid parameter `axis`: must be z, y or x, got {msg.get('axis')!r}"})
+                return
+        if kind in self.KINDS:
+            self.pending[kind] = msg  # latest wins
+            self.wake[kind].set()
+        elif kind == "open":
+            await self._open(msg)
+        elif kind == "scene":
+            await self._scene(msg)
+        else:
+            await self.send_json({"type": "error", "id": msg.get("id"), "message": f"unknown message type {kind!r}"})
+
+    async def _open(self, msg: dict) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            source = self.viewer.resolve(msg.get("path"))
+            self.loaded = await loop.run_in_executor(self.viewer.pool, self.viewer._load, source)
+        except VoxrayError as e:
+            await self.send_json({"type": "error", "message": str(e)})
+            return
+        await self.send_json(self.loaded.info)
+
+    async def _scene(self, msg: dict) -> None:
+        try:
+            scene = frames.scene_for(self.loaded, msg.get("scene") or {})
+        except (VoxrayError, TypeError) as e:
+            await self.send_json({"type": "error", "message": str(e)})
+            return
+        await self.send_json({"type": "scene", "scene": scene.to_dict()})
+
+    async def worker(self, kind: str) -> None:
+        loop = asyncio.get_running_loop()
+        while not self.ws.closed:
+            await self.wake[kind].wait()
+            self.wake[kind].clear()
+            msg, self.pending[kind] = self.pending[kind], None
+            if msg is None:
+                continue
+            try:
+                if kind == "render":
+                    meta, data = await loop.run_in_executor(
+                        self.viewer.pool, frames.frame, self.loaded, msg.get("scene") or {},
+                        bool(msg.get("interactive")), self.viewer.threads)
+                    meta["id"] = msg.get("id")
+                    await self.send_pair(meta, data)
+                elif kind.startswith("slice"):
+                    meta, data = await loop.run_in_executor(
+                        self.viewer.pool, lambda: frames.slice_view(
+                            self.loaded, msg.get("axis"), msg.get("index", 0), msg.get("window"), msg.get("level"),
+                            msg.get("colormap"), msg.get("contours") or ()))
+                    meta["id"] = msg.get("id")
+                    await self.send_pair(meta, data)
+                else:
+                    out = await loop.run_in_executor(
+                        self.viewer.pool, frames.pick, self.loaded, msg.get("scene") or {},
+                        float(msg.get("row", -1)), float(msg.get("col", -1)))
+                    out["id"] = msg.get("id")
+                    await self.send_json(out)
+            except (VoxrayError, ValueError, TypeError) as e:
+                await self.send_json({"type": "error", "id": msg.get("id"), "request": kind,
+                                      "message": str(e).splitlines()[0] if str(e) else type(e).__name__})
+
+
+def serve(source: str, root: Path, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
+          threads: int | None = None, token: str | None = None, announce=print) -> None:
+    """Run the viewer until interrupted (Ctrl-C stops it cleanly)."""
+    from aiohttp import web
+
+    viewer = Viewer(source, root, token=token, threads=threads)
+
+    async def main() -> None:
+        runner = web.AppRunner(viewer.app(), handle_signals=True)
+        await runner.setup()
+        site = web.TCPSite(runner, host, port)
+        await site.start()
+        bound = site._server.sockets[0].getsockname()[1]  # the port, when 0 asked for any
+        shown = host if host not in ("0.0.0.0", "::") else "127.0.0.1"
+        url = f"http://{shown}:{bound}/?token={viewer.token}"
+        announce(f"voxray viewer: {url}", flush=True)
+        if open_browser:
+            import webbrowser
+
+            webbrowser.open(url)
+        try:
+            await asyncio.Event().wait()
+        finally:
+            await runner.cleanup()
+
+    try:
+        asyncio.run(main())
+    except (KeyboardInterrupt, web.GracefulExit):  # Ctrl-C or SIGTERM
+        pass
+    announce("voxray viewer: stopped")

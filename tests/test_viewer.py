@@ -1,0 +1,378 @@
+"""The viewer in a real browser (Debian's chromium driven by Playwright) and over raw
+WebSockets: token, frames, drag, controls, slices, picking, downloads, scenes, safety, load."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import voxray
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def _need(condition: bool, why: str) -> None:
+    """Skip where a piece is missing on a developer's machine; in CI it must be there."""
+    if condition:
+        return
+    if os.environ.get("CI"):
+        pytest.fail(f"{why} (CI installs it: see run-tests.sh)")
+    pytest.skip(why)
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    d = tmp_path_factory.mktemp("viewer-root")
+    from voxray.io import save
+
+    save(voxray.phantoms.ellipsoid(32), d / "ellipsoid.nii.gz")
+    (d / "sub").mkdir()
+    return d
+
+
+@pytest.fixture(scope="module")
+def server(root):
+    _need(shutil.which("true") is not None, "a POSIX shell")
+    pytest.importorskip("aiohttp")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "voxray.cli", "view", "sample:ball", "--no-browser", "--port", "0", "--root", str(root),
+         "--threads", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    line = proc.stdout.readline()
+    m = re.search(r"(http://127\.0\.0\.1:(\d+))/\?token=(\S+)", line)
+    if not m:
+        proc.kill()
+        raise AssertionError(f"no URL from the viewer: {line!r} {proc.stderr.read()}")
+    yield {"base": m.group(1), "port": int(m.group(2)), "token": m.group(3), "url": m.group(0), "proc": proc}
+    if proc.poll() is None:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    _need(os.path.exists(CHROMIUM), f"{CHROMIUM} (Debian's chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        _need(False, "playwright for Python")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server):
+    ctx = browser.new_context(viewport={"width": 1300, "height": 800}, accept_downloads=True)
+    pg = ctx.new_page()
+    errors = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    pg.goto(server["url"])
+    pg.wait_for_function("window.voxrayViewer && window.voxrayViewer.stats.frames > 0 && "
+                         "window.voxrayViewer.stats.slices >= 3", timeout=30000)
+    yield pg
+    ctx.close()
+    assert not errors, errors
+
+
+def full_frame(pg, after_id=0):
+    """Wait for the full-quality frame of the latest request; return it as an array."""
+    pg.wait_for_function(
+        f"(s => s.lastFullId === s.lastId && s.lastId > {after_id} && "
+        "document.getElementById('frame').dataset.id == s.lastId && document.getElementById('frame').complete)"
+        "(window.voxrayViewer.stats)", timeout=30000)
+    return shown(pg)
+
+
+def shown(pg):
+    from PIL import Image as PILImage
+
+    data = pg.evaluate("""async () => {
+        const img = document.getElementById('frame');
+        const c = document.createElement('canvas');
+        c.width = img.naturalWidth; c.height = img.naturalHeight;
+        c.getContext('2d').drawImage(img, 0, 0);
+        return c.toDataURL('image/png');
+    }""")
+    import base64
+
+    return np.asarray(PILImage.open(io.BytesIO(base64.b64decode(data.split(",")[1]))).convert("RGB")).astype(int)
+
+
+def last_id(pg):
+    return pg.evaluate("window.voxrayViewer.stats.lastId")
+
+
+# --- HTTP --------------------------------------------------------------------------------------
+
+
+def test_the_token_is_required_and_only_own_files_are_served(server):
+    import urllib.error
+    import urllib.request
+
+    def status(url):
+        try:
+            with urllib.request.urlopen(url) as r:
+                return r.status
+        except urllib.error.HTTPError as e:
+            return e.code
+
+    base, token = server["base"], server["token"]
+    assert status(f"{base}/") == 403
+    assert status(f"{base}/?token=wrong") == 403
+    assert status(f"{base}/static/viewer.js") == 403
+    assert status(f"{base}/?token={token}") == 200
+    assert status(f"{base}/static/viewer.js?token={token}") == 200
+    for bad in ("/static/..%2Fserver.py", "/static/%2e%2e%2f%2e%2e%2fcli.py", "/static/../../cli.py",
+                "/../../../etc/passwd", "/static/%2Fetc%2Fpasswd", "/static/server.py"):
+        assert status(f"{base}{bad}?token={token}") in (400, 403, 404), bad
+
+
+# --- the page ----------------------------------------------------------------------------------
+
+
+def test_the_page_shows_a_rendered_frame(page):
+    img = full_frame(page)
+    assert img.shape == (512, 512, 3)
+    assert img.std() > 10  # not blank: the ball on black
+
+
+def test_a_drag_changes_the_image_and_ends_in_a_full_frame(page):
+    before = full_frame(page)
+    box = page.locator("#frame").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.select_option("#mode", "iso")
+    before = full_frame(page, last_id(page) - 1)
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(12):
+        page.mouse.move(x + 12 * k, y + 5 * k)
+        page.wait_for_timeout(30)
+    page.mouse.up()
+    after = full_frame(page, last_id(page) - 1)
+    stats = page.evaluate("window.voxrayViewer.stats")
+    assert stats["interactiveFrames"] > 0
+    assert stats["lastMeta"]["width"] == 512 and not stats["lastMeta"]["interactive"]
+    assert np.abs(after - before).mean() > 1.0
+
+
+def test_mode_preset_and_iso_level_each_change_the_image(page):
+    mip = full_frame(page)
+    page.select_option("#mode", "dvr")
+    dvr = full_frame(page, last_id(page) - 1)
+    assert np.abs(dvr - mip).mean() > 1.0
+    page.select_option("#preset", "mr")
+    mr = full_frame(page, last_id(page) - 1)
+    assert np.abs(mr - dvr).mean() > 0.5
+    page.select_option("#mode", "iso")
+    iso = full_frame(page, last_id(page) - 1)
+    page.evaluate("""() => { const el = document.getElementById('iso-level'); el.value = 0.95;
+                     el.dispatchEvent(new Event('input')); el.dispatchEvent(new Event('change')); }""")
+    iso2 = full_frame(page, last_id(page) - 1)
+    assert np.abs(iso2 - iso).mean() > 0.2
+
+
+def test_slices_show_the_volume_and_a_click_moves_the_other_crosshairs(page):
+    ball = voxray.phantoms.ball(64)
+    for axis in "zyx":
+        idx = int(page.get_attribute(f".slice[data-axis={axis}] canvas", "data-index"))
+        assert idx == 32
+    # The axial slice's pixels against the volume itself.
+    pix = page.evaluate("""() => { const c = document.querySelector('.slice[data-axis=z] canvas');
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        return [c.width, c.height, Array.from(d.filter((_, i) => i % 4 === 0))]; }""")
+    w, h, red = pix
+    assert (w, h) == (64, 64)
+    grey = np.asarray(red).reshape(h, w)
+    inside = ball.data[32] > 0.5
+    assert grey[inside].mean() > 200 and grey[~inside & (ball.data[32] == 0)].mean() < 60
+    canvas = page.locator(".slice[data-axis=z] canvas")
+    box = canvas.bounding_box()
+    # Click at voxel column 20, row 45 of the axial slice.
+    page.mouse.click(box["x"] + (20.5 / 64) * box["width"], box["y"] + (45.5 / 64) * box["height"])
+    page.wait_for_function("""() => document.querySelector('.slice[data-axis=y] canvas').dataset.index == 45 &&
+                              document.querySelector('.slice[data-axis=x] canvas').dataset.index == 20""",
+                           timeout=20000)
+    assert page.evaluate("window.voxrayViewer.state.cursor") == [32, 45, 20]
+    cross = page.get_attribute(".slice[data-axis=z] canvas", "data-cross")
+    assert [round(float(v)) for v in cross.split(",")] == [20, 45]
+
+
+def test_save_png_and_a_scene_that_renders_the_same_from_the_shell(page, tmp_path):
+    page.select_option("#mode", "dvr")
+    page.check("#shade")
+    frame = full_frame(page, last_id(page) - 1)
+    with page.expect_download() as d:
+        page.click("#save-png")
+    png = tmp_path / "view.png"
+    d.value.save_as(png)
+    from PIL import Image as PILImage
+
+    saved = np.asarray(PILImage.open(png).convert("RGB")).astype(int)
+    assert saved.shape == (512, 512, 3) and np.array_equal(saved, frame)
+    with page.expect_download() as d:
+        page.click("#save-scene")
+    scene = tmp_path / "scene.json"
+    d.value.save_as(scene)
+    assert json.loads(scene.read_text())["mode"] == "dvr"
+    out = tmp_path / "poster.png"
+    r = subprocess.run([sys.executable, "-m", "voxray.cli", "render", "--scene", str(scene), "--size", "512",
+                        "-o", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    shell = np.asarray(PILImage.open(out).convert("RGB")).astype(int)
+    assert np.array_equal(shell, frame)
+
+
+def test_a_click_on_the_ball_moves_the_crosshair_to_its_surface(page):
+    page.select_option("#mode", "iso")
+    full_frame(page, last_id(page) - 1)
+    box = page.locator("#frame").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.6, box["y"] + box["height"] * 0.45)
+    page.wait_for_function("window.voxrayViewer.stats.picks > 0", timeout=20000)
+    pick = page.evaluate("window.voxrayViewer.stats.lastPick")
+    ball = voxray.phantoms.ball(64)
+    r = (3 * (ball.data >= 0.5).sum() / (4 * np.pi)) ** (1 / 3)
+    vox = np.asarray(pick["voxel"])
+    assert abs(np.linalg.norm(vox - 31.5) - r) < 1.0, (vox, r)
+    want = [int(round(v)) for v in vox]
+    page.wait_for_function(f"JSON.stringify(window.voxrayViewer.state.cursor) == '{json.dumps(want, separators=(',', ':'))}'")
+    for axis, i in zip("zyx", want):
+        page.wait_for_function(f"document.querySelector('.slice[data-axis={axis}] canvas').dataset.index == {i}")
+
+
+# --- the WebSocket protocol --------------------------------------------------------------------
+
+
+def run_async(make):
+    """Run a coroutine on its own loop in a thread (Playwright's sync API holds this thread's)."""
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(1) as ex:
+        return ex.submit(lambda: asyncio.run(make())).result()
+
+
+async def _client(server):
+    import aiohttp
+
+    session = aiohttp.ClientSession()
+    ws = await session.ws_connect(f"ws://127.0.0.1:{server['port']}/ws?token={server['token']}", max_msg_size=1 << 26)
+    info = json.loads((await ws.receive()).data)
+    assert info["type"] == "info"
+    return session, ws
+
+
+async def _next(ws, timeout=30):
+    msg = await asyncio.wait_for(ws.receive(), timeout)
+    return json.loads(msg.data) if isinstance(msg.data, str) else msg.data
+
+
+SCENE = {"mode": "mip", "size": [96, 96], "camera": {"azimuth": 20}}
+
+
+def test_malformed_messages_get_errors_and_the_connection_keeps_working(server):
+    async def run():
+        session, ws = await _client(server)
+        try:
+            for bad in ("not json", "[1, 2]", json.dumps({"type": 5}), json.dumps({"type": "teleport"}),
+                        json.dumps({"type": "render", "id": 1, "scene": {"mode": "mpi"}}),
+                        json.dumps({"type": "render", "id": 2, "scene": {"size": [10 ** 6, 4]}}),
+                        json.dumps({"type": "slice", "axis": "w"})):
+                await ws.send_str(bad)
+                reply = await _next(ws)
+                assert reply["type"] == "error" and reply["message"], (bad, reply)
+            await ws.send_str(json.dumps({"type": "render", "id": 3, "scene": SCENE}))
+            meta = await _next(ws)
+            png = await _next(ws)
+            assert meta["type"] == "frame" and meta["id"] == 3 and png[:8] == b"\x89PNG\r\n\x1a\n"
+        finally:
+            await session.close()
+
+    run_async(run)
+
+
+def test_opening_files_stays_under_the_root(server, root):
+    async def run():
+        session, ws = await _client(server)
+        try:
+            for bad in ("../secret.nii.gz", "/etc/passwd", "%2e%2e/x.nii.gz", "sub/../../x", str(root / "ellipsoid.nii.gz"),
+                        "missing.nii.gz", ""):
+                await ws.send_str(json.dumps({"type": "open", "path": bad}))
+                reply = await _next(ws)
+                assert reply["type"] == "error" and "`path`" in reply["message"], (bad, reply)
+            await ws.send_str(json.dumps({"type": "open", "path": "ellipsoid.nii.gz"}))
+            info = await _next(ws)
+            assert info["type"] == "info" and info["shape"] == [32, 32, 32] and info["medical"]
+        finally:
+            await session.close()
+
+    run_async(run)
+
+
+def _rss_kib(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1])
+    return 0
+
+
+def test_four_clients_dragging_each_get_their_last_frame(server):
+    pid = server["proc"].pid
+
+    async def one(k):
+        session, ws = await _client(server)
+        try:
+            for i in range(1, 101):
+                scene = dict(SCENE, camera={"azimuth": 3.6 * i + k, "elevation": 10})
+                await ws.send_str(json.dumps({"type": "render", "id": i, "interactive": i < 100, "scene": scene}))
+                await asyncio.sleep(0.002)
+            got = []
+            while True:
+                meta = await _next(ws, timeout=60)
+                assert meta["type"] == "frame", meta
+                await _next(ws)
+                got.append(meta["id"])
+                if meta["id"] == 100:
+                    break
+            assert not meta["interactive"] and meta["width"] == 96
+            assert got == sorted(got) and len(got) < 100  # coalesced: no queue of stale frames
+        finally:
+            await session.close()
+
+    async def run():
+        await asyncio.gather(*(one(k) for k in range(4)))
+
+    before = _rss_kib(pid)
+    run_async(run)
+    run_async(run)
+    after = _rss_kib(pid)
+    assert after - before < 200 * 1024, (before, after)
+
+
+def test_ctrl_c_stops_the_server_cleanly(root):
+    pytest.importorskip("aiohttp")
+    proc = subprocess.Popen([sys.executable, "-m", "voxray.cli", "view", "sample:ball", "--no-browser", "--root",
+                             str(root)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "token=" in proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    try:
+        out, err = proc.communicate(timeout=15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == 0, err
+    assert "stopped" in out and "Traceback" not in err
