@@ -24,7 +24,7 @@ const state = {
   crop: [0, 1, 0, 1, 0, 1], size: [512, 512], cursor: [0, 0, 0],
   camera: { forward: [0, 0, 1], up: [0, -1, 0], target: [0, 0, 0], zoom: 1 },
 };
-const stats = { frames: 0, interactiveFrames: 0, lastId: 0, lastFullId: 0, lastMeta: null, times: [], errors: [], picks: 0, slices: 0 };
+const stats = { frames: 0, interactiveFrames: 0, lastId: 0, lastFullId: 0, lastMeta: null, times: [], errors: [], picks: 0, slices: 0, latencies: [] };
 let nextId = 1;
 let lastFullBlob = null;
 let frameUrl = null;
@@ -152,6 +152,8 @@ function showFrame(meta, blob) {
   img.dataset.interactive = meta.interactive;
   img.dataset.width = meta.width;
   const latency = t0 === undefined ? NaN : now - t0;
+  if (!isNaN(latency)) stats.latencies.push([meta.interactive, latency, meta.render_ms]);
+  if (stats.latencies.length > 1000) stats.latencies.shift();
   $("status").textContent = `frame ${meta.width}x${meta.height}${meta.interactive ? " (moving)" : ""}: ` +
     `${meta.render_ms.toFixed(0)} ms render, ${isNaN(latency) ? "?" : latency.toFixed(0)} ms to screen, ` +
     `${stats.times.length} fps`;

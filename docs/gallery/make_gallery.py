@@ -1,0 +1,34 @@
+"""Render the README's gallery images of the engine CT (run from the repository root):
+
+    python docs/gallery/make_gallery.py [--data ../shared/data]
+"""
+
+import argparse
+from pathlib import Path
+
+import voxray
+from voxray import Camera, TransferFunction, TransferFunction2D
+
+ap = argparse.ArgumentParser()
+ap.add_argument("--data", default="../shared/data")
+args = ap.parse_args()
+out = Path(__file__).resolve().parent
+engine = voxray.load(Path(args.data) / "engine.nii.gz")
+cam = Camera(azimuth=30, elevation=20)
+metal = TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (160, 0.9, 0.8, 0.7, 0.6),
+                          (255, 1, 1, 1, 0.9)])
+size = 320
+voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=metal, shade=True, box=True).save(
+    out / "engine-dvr-box.png")
+c = tuple(float(v) for v in engine.center)
+voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=metal, shade=True,
+              clip_planes=[(c, (-1, 0, -0.3))]).save(out / "engine-dvr-clipped.png")
+edges = TransferFunction2D([{"value": [60, 255], "gradient": [30, None], "color": [1, 0.85, 0.6], "opacity": 0.25}])
+voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=edges, shade=True).save(
+    out / "engine-dvr-2d.png")
+voxray.render(engine, "mip", camera=cam, size=size).save(out / "engine-mip-inferno.png", colormap="inferno")
+mesh = voxray.isosurface(engine, 150)
+fog = TransferFunction([(0, 0.3, 0.5, 1, 0), (40, 0.3, 0.5, 1, 0), (80, 0.3, 0.5, 1, 0.02), (255, 0.3, 0.5, 1, 0.02)])
+voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=fog, mesh=mesh).save(
+    out / "engine-mesh-in-fog.png")
+print("wrote", ", ".join(p.name for p in sorted(out.glob("engine-*.png"))))
