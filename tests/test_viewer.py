@@ -291,7 +291,8 @@ def test_malformed_messages_get_errors_and_the_connection_keeps_working(server):
             for bad in ("not json", "[1, 2]", json.dumps({"type": 5}), json.dumps({"type": "teleport"}),
                         json.dumps({"type": "render", "id": 1, "scene": {"mode": "mpi"}}),
                         json.dumps({"type": "render", "id": 2, "scene": {"size": [10 ** 6, 4]}}),
-                        json.dumps({"type": "slice", "axis": "w"})):
+                        json.dumps({"type": "slice", "axis": "w"}),
+                        json.dumps({"type": "render", "pad": "x" * (1 << 19)})):
                 await ws.send_str(bad)
                 reply = await _next(ws)
                 assert reply["type"] == "error" and reply["message"], (bad, reply)

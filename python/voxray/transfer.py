@@ -50,7 +50,8 @@ _CT = {
 _RELATIVE = {
     "mr": [(0.0, 0, 0, 0, 0), (0.15, 0.45, 0.25, 0.2, 0), (0.4, 0.85, 0.6, 0.45, 0.08),
            (0.7, 1, 0.85, 0.7, 0.3), (1.0, 1, 1, 0.95, 0.6)],
-    "grey": [(0.0, 0, 0, 0, 0), (1.0, 1, 1, 1, 0.05)],
+    # The lowest tenth stays clear: background noise costs nothing and is skipped.
+    "grey": [(0.0, 0, 0, 0, 0), (0.1, 0, 0, 0, 0), (1.0, 1, 1, 1, 0.05)],
 }
 
 
@@ -365,6 +366,8 @@ def preset(name: str, value_range: tuple[float, float] | None = None) -> Transfe
     -1024.0
     >>> preset("grey", (0, 200)).points[-1]
     (200.0, 1.0, 1.0, 1.0, 0.05)
+    >>> preset("grey", (0, 200)).points[1]
+    (20.0, 0.0, 0.0, 0.0, 0.0)
     """
     if name in _CT:
         return TransferFunction(_CT[name])

@@ -40,9 +40,12 @@ pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use mesh::{isosurface, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading};
+pub use render::brick::front_to_back;
 pub use render::lighting::Lighting;
 pub use render::overlay::{draw_box, over, render_with_mesh, BoxStyle};
-pub use render::shaded::{render_rgba, render_rgba_until, Classify, Dvr, Look, RgbaImage};
+pub use render::shaded::{
+    render_rgba, render_rgba_brick, render_rgba_until, Classify, Dvr, Look, RgbaImage, COLOR_GHOST,
+};
 pub use render::transfer::{Curve, PreIntegrated, Region2D, TransferFunction, TransferFunction2D};
 pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
 pub use resample::{resample, Resampled};

@@ -20,8 +20,10 @@ from voxray._errors import ParameterError, VoxrayError
 from voxray.viewer import frames
 
 STATIC = Path(__file__).with_name("static")
-#: Largest WebSocket message accepted from a client.
-MAX_MESSAGE = 1 << 20
+#: Largest WebSocket message a client may send; larger ones get an error reply. The transport
+#: takes up to TRANSPORT_LIMIT so that the reply can be sent instead of closing the socket.
+MAX_MESSAGE = 1 << 18
+TRANSPORT_LIMIT = 1 << 24
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
 
 
@@ -132,7 +134,7 @@ class Viewer:
     async def websocket(self, request):
         from aiohttp import WSMsgType, web
 
-        ws = web.WebSocketResponse(max_msg_size=MAX_MESSAGE, heartbeat=30)
+        ws = web.WebSocketResponse(max_msg_size=TRANSPORT_LIMIT, heartbeat=30)
         await ws.prepare(request)
         session = Session(self, ws)
         workers = [asyncio.create_task(session.worker(kind)) for kind in Session.KINDS]
@@ -181,6 +183,10 @@ class Session:
                     pass
 
     async def receive(self, text: str) -> None:
+        if len(text) > MAX_MESSAGE:
+            await self.send_json({"type": "error", "message": f"message of {len(text)} bytes is over the limit of "
+                                                              f"{MAX_MESSAGE}"})
+            return
         try:
             msg = json.loads(text)
             if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):

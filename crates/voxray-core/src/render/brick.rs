@@ -48,24 +48,72 @@ impl<'a, T: Voxel> Brick<'a, T> {
     /// The brick must sit inside the global grid and carry one ghost voxel wherever its owned
     /// region does not reach the global edge.
     pub fn validate(&self, global: &GlobalGrid) -> Result<()> {
+        self.validate_ghost(global, 1)
+    }
+
+    /// As [`Self::validate`], with `ghost` voxels.
+    pub fn validate_ghost(&self, global: &GlobalGrid, ghost: usize) -> Result<()> {
         let d = self.grid.dims();
         for a in 0..3 {
             let end = self.offset[a] + d[a];
             let ok = self.lo[a] < self.hi[a]
                 && self.hi[a] <= global.dims[a]
                 && end <= global.dims[a]
-                && self.offset[a] <= self.lo[a].saturating_sub(1)
-                && end >= (self.hi[a] + 1).min(global.dims[a]);
+                && self.offset[a] <= self.lo[a].saturating_sub(ghost)
+                && end >= (self.hi[a] + ghost).min(global.dims[a]);
             if !ok {
                 return Err(Error::Volume(format!(
                     "brick axis {a}: owned [{}, {}) with data [{}, {end}) in a grid of {} \
-                     needs one ghost voxel inside the grid",
+                     needs {ghost} ghost voxel(s) inside the grid",
                     self.lo[a], self.hi[a], self.offset[a], global.dims[a]
                 )));
             }
         }
         Ok(())
     }
+}
+
+/// The order in which the bricks owning `[lo, hi)` voxel ranges lie along the rays of
+/// `camera`, front first, for compositing colour partial images.
+///
+/// Every ray moves monotonically along each index axis, so a brick further along a ray is
+/// never nearer on any axis: the sum over axes of a brick's rank along the ray direction (its
+/// face toward the camera for parallel rays, its distance from the eye's slab for rays from an
+/// eye) orders any two bricks one ray meets. Bricks that tie never share a ray.
+pub fn front_to_back(
+    bricks: &[([usize; 3], [usize; 3])],
+    global: &GlobalGrid,
+    camera: &ResolvedCamera,
+) -> Vec<usize> {
+    let g = &global.geometry;
+    let to_index = g.index_to_world_linear().inverse();
+    let origin = glam::DVec3::from_array(g.origin);
+    let key = |&(lo, hi): &([usize; 3], [usize; 3])| -> f64 {
+        let (lo, hi) = (lo.map(|v| v as f64 - 0.5), hi.map(|v| v as f64 - 0.5));
+        if camera.perspective {
+            let e = to_index * (camera.eye - origin);
+            (0..3)
+                .map(|a| (lo[a] - e[a]).max(e[a] - hi[a]).max(0.0))
+                .sum()
+        } else {
+            let d = to_index * camera.forward;
+            (0..3)
+                .map(|a| {
+                    if d[a] > 0.0 {
+                        lo[a]
+                    } else if d[a] < 0.0 {
+                        -hi[a]
+                    } else {
+                        0.0
+                    }
+                })
+                .sum()
+        }
+    };
+    let keys: Vec<f64> = bricks.iter().map(key).collect();
+    let mut order: Vec<usize> = (0..bricks.len()).collect();
+    order.sort_by(|&a, &b| keys[a].total_cmp(&keys[b]).then(a.cmp(&b)));
+    order
 }
 
 /// A brick's contribution to an image, before the final mapping.

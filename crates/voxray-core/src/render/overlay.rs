@@ -39,6 +39,26 @@ pub fn over(front: &[f32], back: &[f32]) -> Result<Vec<f32>> {
         .collect())
 }
 
+impl RgbaImage {
+    /// Lay `back` (what lies behind, e.g. the partial image of the bricks further along every
+    /// ray) under this image, in place: the over operator. The depth is this image's where it
+    /// has one, else `back`'s.
+    pub fn over(&mut self, back: &RgbaImage) -> Result<()> {
+        ensure_param!(
+            self.depth.len() == back.depth.len() && self.rgba.len() == back.rgba.len(),
+            "partial",
+            "images of different sizes cannot be composited"
+        );
+        self.rgba = over(&self.rgba, &back.rgba)?;
+        for (d, &b) in self.depth.iter_mut().zip(&back.depth) {
+            if d.is_nan() {
+                *d = b;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The volume rendered in front of `mesh` (each ray stops at the mesh's depth), composited
 /// over the mesh: a surface seen through semi-transparent material. The depth is the nearer
 /// of the two.

@@ -37,8 +37,9 @@ use crate::render::transfer::{
     AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
 use crate::render::RenderSettings;
+use crate::render::{Brick, GlobalGrid};
 use crate::sampling::{Interpolation, Sampler};
-use crate::volume::{AnyVolume, Geometry, Grid, Voxel};
+use crate::volume::{AnyVolume, Voxel};
 use crate::with_volume;
 
 /// How DVR classifies a sample.
@@ -169,18 +170,10 @@ pub fn render_rgba_until(
     far: Option<&[f32]>,
 ) -> Result<RgbaImage> {
     settings.validate()?;
-    match look {
-        Look::Dvr(dvr) => dvr.validate()?,
-        Look::Iso {
-            level, lighting, ..
-        } => {
-            ensure_param!(level.is_finite(), "level", "must be finite, got {level}");
-            lighting.validate()?;
-        }
-    }
+    validate_look(look)?;
     let dims = volume.dims();
     let geometry = *volume.geometry();
-    let global = crate::render::GlobalGrid { dims, geometry };
+    let global = GlobalGrid { dims, geometry };
     let step = settings.resolve_step(&global)?;
     let rc = camera.resolve(&geometry.box_corners(dims))?;
     if let Some(far) = far {
@@ -193,9 +186,60 @@ pub fn render_rgba_until(
             rc.height
         );
     }
-    let run =
-        || with_volume!(volume, v => shade_all(&v.grid, &geometry, &rc, settings, look, step, far));
+    let run = || with_volume!(volume, v => shade_brick(&Brick::whole(v.grid), &global, &rc, settings, look, step, far));
     crate::threads::with_threads(settings.threads, run)
+}
+
+/// Ghost voxels a colour brick needs around what it owns (central differences of the
+/// trilinear field read two voxels out).
+pub const COLOR_GHOST: usize = 2;
+
+/// Render one brick of the volume described by `global` in colour, under the global camera:
+/// the premultiplied composite of the samples the brick owns, to be laid over the partial
+/// images of the bricks behind it ([`RgbaImage::over`]) in visibility order.
+///
+/// Early termination is off inside a brick (it would depend on what lies in front), and the
+/// step may be at most one voxel, so that the sample before a brick's first lies in its ghost
+/// layer (iso bisection and pre-integration read it).
+pub fn render_rgba_brick<T: Voxel>(
+    brick: &Brick<'_, T>,
+    global: &GlobalGrid,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+) -> Result<RgbaImage> {
+    settings.validate()?;
+    validate_look(look)?;
+    brick.validate_ghost(global, COLOR_GHOST)?;
+    let step = settings.resolve_step(global)?;
+    ensure_param!(
+        step <= global.geometry.min_spacing() * (1.0 + 1e-9),
+        "step",
+        "of a bricked colour render must be at most one voxel ({}), got {step}",
+        global.geometry.min_spacing()
+    );
+    let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
+    let look = match look {
+        Look::Dvr(d) => Look::Dvr(Dvr {
+            early_stop: 1.0,
+            ..d.clone()
+        }),
+        other => other.clone(),
+    };
+    let run = || shade_brick(brick, global, &rc, settings, &look, step, None);
+    crate::threads::with_threads(settings.threads, run)
+}
+
+fn validate_look(look: &Look) -> Result<()> {
+    match look {
+        Look::Dvr(dvr) => dvr.validate(),
+        Look::Iso {
+            level, lighting, ..
+        } => {
+            ensure_param!(level.is_finite(), "level", "must be finite, got {level}");
+            lighting.validate()
+        }
+    }
 }
 
 /// Per render: reading the field and its gradient.
@@ -229,17 +273,19 @@ fn normal(g: Vec3) -> Vec3 {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn shade_all<T: Voxel>(
-    grid: &Grid<'_, T>,
-    geometry: &Geometry,
+fn shade_brick<T: Voxel>(
+    brick: &Brick<'_, T>,
+    global: &GlobalGrid,
     rc: &ResolvedCamera,
     settings: &RenderSettings,
     look: &Look,
     step: f64,
     far: Option<&[f32]>,
 ) -> RgbaImage {
-    let setup = Setup::whole(geometry, grid.dims(), step, &settings.clipping);
-    let sampler = Sampler::new(grid);
+    let geometry = &global.geometry;
+    let grid = &brick.grid;
+    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping);
+    let sampler = Sampler::with_offset(grid, brick.offset);
     let field = Field {
         sampler: &sampler,
         interpolation: settings.interpolation,
@@ -263,12 +309,9 @@ fn shade_all<T: Voxel>(
                 Classify::ValueGradient(tf) => tf.alpha_range(),
             });
             let pre = match (&dvr.classify, dvr.preintegrated) {
-                (Classify::Value(tf), true) => Some(PreIntegrated::new(
-                    tf,
-                    dvr.reference_step,
-                    step,
-                    value_range(fine.as_ref(), grid),
-                )),
+                (Classify::Value(tf), true) => {
+                    Some(PreIntegrated::new(tf, dvr.reference_step, step))
+                }
                 _ => None,
             };
             // Interior samples all stand for one step: their opacity correction is tabled.
@@ -329,27 +372,6 @@ fn shade_all<T: Voxel>(
         rgba,
         depth,
         camera: *rc,
-    }
-}
-
-/// The values a render can meet: from the brick grid when there is one, else a scan.
-fn value_range<T: Voxel>(fine: Option<&MinMaxGrid>, grid: &Grid<'_, T>) -> (f32, f32) {
-    let ranges: Box<dyn Iterator<Item = (f32, f32)>> = match fine {
-        Some(f) => Box::new(f.ranges.iter().copied()),
-        None => Box::new(grid.data().iter().map(|v| {
-            let v = v.to_f32();
-            (v, v)
-        })),
-    };
-    let (lo, hi) = ranges
-        .filter(|r| r.0.is_finite() && r.1.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), r| {
-            (a.min(r.0), b.max(r.1))
-        });
-    if lo <= hi {
-        (lo, hi)
-    } else {
-        (0.0, 1.0)
     }
 }
 
@@ -497,8 +519,15 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                 }
             }
             Some(pre) => {
-                // Samples [j, end) bound pieces j - 1 ..= end - 1.
-                for k in (j - 1).max(acc.next_piece)..end {
+                // Samples [j, end) bound pieces j - 1 ..= end - 1; piece k is the segment
+                // ending at sample k + 1, so a brick takes pieces [j0 - 1, j1 - 1), and the
+                // last brick the exit piece n - 1 too.
+                let bound = if end == span.j1 && span.j1 < span.n {
+                    end - 1
+                } else {
+                    end
+                };
+                for k in (j - 1).max(acc.next_piece)..bound {
                     acc.next_piece = k + 1;
                     let t = span.t((k + 1).min(span.n - 1));
                     if add(self.piece(pre, span, k), t, acc) {
@@ -598,7 +627,9 @@ fn iso_ray<T: Voxel>(
         [0, 1, 2].map(|a| span.a[a] + (f as f32) * span.delta[a])
     };
     let mut t_hit = span.t(j);
-    if j > span.j0 {
+    // The sample before lies below the level (else it, or a brick in front, would have the
+    // hit); it may belong to the brick in front, whose ghost voxels this brick holds.
+    if j > 0 {
         let (mut lo, mut hi) = (span.t(j - 1), span.t(j));
         for _ in 0..12 {
             let mid = 0.5 * (lo + hi);

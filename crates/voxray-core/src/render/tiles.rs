@@ -61,20 +61,21 @@ pub(crate) struct Setup {
 }
 
 impl Setup {
-    /// The setup for a whole volume of `dims` placed by `g`.
-    pub(crate) fn whole(
-        g: &crate::volume::Geometry,
-        dims: [usize; 3],
+    /// The setup for the brick owning voxels `[lo, hi)` of `global`.
+    pub(crate) fn for_brick(
+        global: &GlobalGrid,
+        lo: [usize; 3],
+        hi: [usize; 3],
         step: f64,
         clipping: &Clipping,
     ) -> Self {
-        let hi = dims.map(|n| n as f64 - 0.5);
+        let g = &global.geometry;
         Setup {
             world_to_index: g.index_to_world_linear().inverse(),
             origin: DVec3::from_array(g.origin),
-            global_hi: hi,
-            brick_lo: [-0.5; 3],
-            brick_hi: hi,
+            global_hi: global.dims.map(|n| n as f64 - 0.5),
+            brick_lo: lo.map(|n| n as f64 - 0.5),
+            brick_hi: hi.map(|n| n as f64 - 0.5),
             step,
             clip: clipping.half_spaces(g),
         }
@@ -162,16 +163,7 @@ pub(crate) fn render_tiles<T: Voxel>(
     settings: &RenderSettings,
     step: f64,
 ) -> Result<Partial> {
-    let g = &global.geometry;
-    let setup = Setup {
-        world_to_index: g.index_to_world_linear().inverse(),
-        origin: DVec3::from_array(g.origin),
-        global_hi: global.dims.map(|n| n as f64 - 0.5),
-        brick_lo: brick.lo.map(|n| n as f64 - 0.5),
-        brick_hi: brick.hi.map(|n| n as f64 - 0.5),
-        step,
-        clip: settings.clipping.half_spaces(g),
-    };
+    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping);
     let run = || {
         let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
         let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));

@@ -16,8 +16,8 @@ use crate::error::{ensure_param, Result};
 /// Entries of a 1D lookup table.
 pub const LUT_SIZE: usize = 65536;
 
-/// Bins per axis of a [`PreIntegrated`] table.
-pub const PREINTEGRATION_BINS: usize = 512;
+/// Entries of a [`PreIntegrated`] running integral.
+pub const PREINTEGRATION_BINS: usize = 8192;
 
 /// Value bins and gradient bins of a [`TransferFunction2D`] table.
 pub const TABLE_2D: [usize; 2] = [512, 256];
@@ -377,66 +377,88 @@ fn extinction(alpha: f32, reference_step: f64) -> f64 {
 }
 
 /// Premultiplied colour and opacity of ray segments of one length between two values.
+///
+/// Kept as running integrals over the value of the extinction and of colour times extinction
+/// (the "integral function" form of pre-integration): a segment's mean extinction is the
+/// difference of two integrals over the difference of its end values. Beyond the transfer
+/// function's ends it is constant, so the integrals continue as straight lines: any value
+/// range is exact, with nothing to know about the volume in advance.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreIntegrated {
     axis: Axis,
-    table: Vec<[f32; 4]>,
+    /// Running integral of the extinction, per value unit, at each entry.
+    tau: Vec<f64>,
+    /// Running integral of colour x extinction.
+    color: Vec<[f64; 3]>,
+    /// Extinction and colour at each entry.
+    at: Vec<(f64, [f64; 3])>,
+    length: f64,
 }
 
 impl PreIntegrated {
-    /// The table of `tf` for segments of world length `length`, opacities given per
-    /// `reference_step`, over values `range` (widened to the function's own points).
+    /// The integrals of `tf` for segments of world length `length`, opacities given per
+    /// `reference_step`.
     ///
     /// The segment's opacity is `1 - exp(-length * mean extinction)` with the extinction
     /// averaged over the values between the two ends; its colour is the extinction-weighted
     /// mean colour (self-attenuation inside one segment is neglected, as is usual).
-    pub fn new(tf: &TransferFunction, reference_step: f64, length: f64, range: (f32, f32)) -> Self {
+    pub fn new(tf: &TransferFunction, reference_step: f64, length: f64) -> Self {
         let n = PREINTEGRATION_BINS;
-        let lo = range.0.min(tf.axis.lo);
-        let hi = range.1.max(tf.axis.value(LUT_SIZE - 1));
-        let axis = Axis::new(lo, hi, n);
-        let samples: Vec<[f32; 4]> = (0..n).map(|k| tf.lookup(axis.value(k))).collect();
-        let tau: Vec<f64> = samples
-            .iter()
-            .map(|c| extinction(c[3], reference_step))
+        let axis = Axis::new(tf.axis.lo, tf.axis.value(LUT_SIZE - 1), n);
+        let at: Vec<(f64, [f64; 3])> = (0..n)
+            .map(|k| {
+                let c = tf.lookup(axis.value(k));
+                (
+                    extinction(c[3], reference_step),
+                    [c[0] as f64, c[1] as f64, c[2] as f64],
+                )
+            })
             .collect();
-        // Trapezoid prefix sums of extinction and of colour x extinction, per bin.
-        let mut p_tau = vec![0f64; n];
-        let mut p_col = vec![[0f64; 3]; n];
+        let width = 1.0 / axis.scale as f64; // value units per entry
+        let mut tau = vec![0f64; n];
+        let mut color = vec![[0f64; 3]; n];
         for k in 1..n {
-            p_tau[k] = p_tau[k - 1] + 0.5 * (tau[k - 1] + tau[k]);
+            let (a, b) = (at[k - 1], at[k]);
+            tau[k] = tau[k - 1] + 0.5 * (a.0 + b.0) * width;
             for c in 0..3 {
-                p_col[k][c] = p_col[k - 1][c]
-                    + 0.5 * (tau[k - 1] * samples[k - 1][c] as f64 + tau[k] * samples[k][c] as f64);
+                color[k][c] = color[k - 1][c] + 0.5 * (a.0 * a.1[c] + b.0 * b.1[c]) * width;
             }
         }
-        let mut table = vec![[0f32; 4]; n * n];
-        for i in 0..n {
-            for j in 0..n {
-                let (mean_tau, col) = if i == j {
-                    let c = samples[i];
-                    (tau[i], [c[0] as f64, c[1] as f64, c[2] as f64])
-                } else {
-                    let (a, b) = (i.min(j), i.max(j));
-                    let w = (b - a) as f64;
-                    let t = (p_tau[b] - p_tau[a]) / w;
-                    let col = if t > 0.0 {
-                        [0, 1, 2].map(|c| (p_col[b][c] - p_col[a][c]) / w / t)
-                    } else {
-                        [0.0; 3]
-                    };
-                    (t, col)
-                };
-                let alpha = 1.0 - (-mean_tau * length).exp();
-                table[i * n + j] = [
-                    (col[0] * alpha) as f32,
-                    (col[1] * alpha) as f32,
-                    (col[2] * alpha) as f32,
-                    alpha as f32,
-                ];
-            }
+        PreIntegrated {
+            axis,
+            tau,
+            color,
+            at,
+            length,
         }
-        PreIntegrated { axis, table }
+    }
+
+    /// The running integrals at value `v`, continued linearly beyond the ends.
+    #[inline]
+    fn integrals(&self, v: f32) -> (f64, [f64; 3]) {
+        let x = ((v - self.axis.lo) * self.axis.scale) as f64;
+        let last = self.axis.n - 1;
+        let width = 1.0 / self.axis.scale as f64;
+        let line = |k: usize, dx: f64| {
+            let (t, c) = self.at[k];
+            (
+                self.tau[k] + t * dx * width,
+                [0, 1, 2].map(|i| self.color[k][i] + t * c[i] * dx * width),
+            )
+        };
+        if x <= 0.0 {
+            return line(0, x);
+        }
+        if x >= last as f64 {
+            return line(last, x - last as f64);
+        }
+        let k = x as usize;
+        let f = x - k as f64;
+        let mix = |a: f64, b: f64| a + (b - a) * f;
+        (
+            mix(self.tau[k], self.tau[k + 1]),
+            [0, 1, 2].map(|i| mix(self.color[k][i], self.color[k + 1][i])),
+        )
     }
 
     /// Premultiplied RGBA of a segment from value `front` to value `back` (NaN: transparent).
@@ -445,7 +467,33 @@ impl PreIntegrated {
         if front.is_nan() || back.is_nan() {
             return [0.0; 4];
         }
-        self.table[self.axis.index(front) * self.axis.n + self.axis.index(back)]
+        let dv = (back - front) as f64;
+        let (mean, col) = if (dv * self.axis.scale as f64).abs() < 1e-3 {
+            // Ends within a thousandth of an entry: the value at the middle.
+            let (t, c) = self.at[self.axis.index(0.5 * (front + back))];
+            (t, c)
+        } else {
+            let (t0, c0) = self.integrals(front);
+            let (t1, c1) = self.integrals(back);
+            let dt = t1 - t0;
+            let mean = dt / dv;
+            let col = if dt.abs() > 0.0 {
+                [0, 1, 2].map(|i| (c1[i] - c0[i]) / dt)
+            } else {
+                [0.0; 3]
+            };
+            (mean, col)
+        };
+        if mean <= 0.0 {
+            return [0.0; 4];
+        }
+        let alpha = 1.0 - (-mean * self.length).exp();
+        [
+            (col[0] * alpha) as f32,
+            (col[1] * alpha) as f32,
+            (col[2] * alpha) as f32,
+            alpha as f32,
+        ]
     }
 }
 
@@ -509,7 +557,7 @@ mod tests {
             (100.0, [1.0, 0.5, 0.0, 0.2]),
         ])
         .unwrap();
-        let p = PreIntegrated::new(&tf, 1.0, 0.5, (0.0, 100.0));
+        let p = PreIntegrated::new(&tf, 1.0, 0.5);
         let c = p.segment(10.0, 90.0);
         let want = 1.0 - 0.8f32.powf(0.5);
         assert!((c[3] - want).abs() < 1e-5, "{} vs {want}", c[3]);
@@ -527,11 +575,18 @@ mod tests {
             (100.0, [0.0; 4]),
         ])
         .unwrap();
-        let p = PreIntegrated::new(&tf, 1.0, 1.0, (0.0, 100.0));
+        let p = PreIntegrated::new(&tf, 1.0, 1.0);
         assert_eq!(tf.lookup(20.0)[3], 0.0);
         assert_eq!(tf.lookup(80.0)[3], 0.0);
         assert!(p.segment(20.0, 80.0)[3] > 0.01);
         assert_eq!(p.segment(20.0, 30.0)[3], 0.0);
+        // Beyond the function's ends the values continue: a segment from -100 to 200 passes
+        // the band once, a third of the way along: mean extinction over 300 units.
+        let spike = p.segment(20.0, 80.0)[3];
+        let wide = p.segment(-100.0, 200.0)[3];
+        let band = -(1.0f64 - 0.9).ln() * 1.0; // ~1 unit wide triangle of peak opacity 0.9
+        assert!(wide > 0.0 && wide < spike, "{wide} {spike} {band}");
+        assert_eq!(p.segment(150.0, 300.0)[3], 0.0);
     }
 
     #[test]
