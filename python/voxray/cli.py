@@ -184,18 +184,12 @@ def _cmd_render(args) -> int:
             if given:
                 raise _UsageError(f"{flag} applies to --mode dvr or iso")
         kw["background"] = _number(args.background, "--background")
-    img = voxray.render(
-        vol,
-        args.mode,
-        **kw,
-        camera=cam,
-        size=_size(args.size),
-        step=args.step,
-        interpolation=args.interpolation,
-        depth=args.depth is not None,
-        jitter=args.jitter,
-        threads=args.threads,
-    )
+    common = dict(camera=cam, size=_size(args.size), step=args.step, interpolation=args.interpolation,
+                  depth=args.depth is not None, jitter=args.jitter, threads=args.threads)
+    if args.dask or args.bricked:
+        img = _render_bricked(args, vol, {**kw, **common})
+    else:
+        img = voxray.render(vol, args.mode, **kw, **common)
     dt = time.perf_counter() - t0
     img.save(out, window=args.window, level=args.level, colormap=args.colormap)
     if args.depth is not None and img.depth is not None:
@@ -208,6 +202,44 @@ def _cmd_render(args) -> int:
         if args.depth is not None:
             print(f"wrote {args.depth} (depth)")
     return 0
+
+
+def _render_bricked(args, vol, kw):
+    from voxray import distributed
+
+    if args.box:
+        raise _UsageError("--box is not available with --dask or --bricked")
+    kw.pop("box", None)
+    client = distributed.parse_dask(args.dask) if args.dask else None
+    bar = _progress_bar("bricks") if not args.quiet and sys.stderr.isatty() else None
+    try:
+        return distributed.render(vol, args.mode, client=client, brick=args.brick, progress=bar, **kw)
+    finally:
+        if bar is not None:
+            bar.close()
+        if client is not None:
+            client.close()
+            if args.dask.startswith("local"):
+                client.cluster.close()
+
+
+class _progress_bar:
+    """``[#####     ] 12/40 bricks`` on stderr, redrawn in place."""
+
+    def __init__(self, what: str) -> None:
+        self.what, self.shown = what, False
+
+    def __call__(self, done: int, total: int) -> None:
+        if done != total and done % max(1, total // 100):
+            return  # at most about a hundred redraws
+        n = int(30 * done / max(total, 1))
+        sys.stderr.write(f"\r[{'#' * n}{' ' * (30 - n)}] {done}/{total} {self.what}")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
 
 
 def _render_scene(args, out: Path) -> int:
@@ -451,6 +483,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="keep the side of the plane through P that N points to (world; up to 6, repeatable)")
     r.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1", help="keep only this world box")
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
+    r.add_argument("--dask", metavar="SPEC",
+                   help="render brick by brick on Dask: local, local:N (N worker processes) or tcp://HOST:PORT")
+    r.add_argument("--bricked", action="store_true",
+                   help="render brick by brick in this process (bounded memory for zarr inputs)")
+    r.add_argument("--brick", type=int, default=128, help="with --dask or --bricked: voxels per brick side (default 128)")
     r.add_argument("--mesh-level", type=float, metavar="LEVEL",
                    help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
     r.add_argument("--size", help="image size N or WxH in pixels (default 512)")

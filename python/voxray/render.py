@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -167,6 +168,80 @@ def render(
     >>> bool(abs(img.values.max() - 2 * 0.4 * 32) < 0.5)  # through the centre: the diameter
     True
     """
+    if mode in MODES and (mesh is not None or box):
+        raise ParameterError("invalid parameter `mesh`: meshes and the box overlay go with dvr and iso")
+    p = prepare(volume, mode, camera=camera, size=size, step=step, interpolation=interpolation, depth=depth,
+                background=background, jitter=jitter, threads=threads, skipping=skipping, clip_planes=clip_planes,
+                crop=crop, transfer_function=transfer_function, shade=shade, light=light, lighting=lighting,
+                preintegrate=preintegrate, level=level, color=color, early_stop=early_stop)
+    camera, width, height, settings = p.camera, p.width, p.height, p.settings
+    from voxray import _core
+
+    if mode in COLOR_MODES:
+        return _render_color(volume, mode, camera, width, height, settings, p.look, p.background, mesh, box)
+    out = _core.render(
+        volume.data,
+        volume.spacing_xyz,
+        volume.origin,
+        [tuple(c) for c in volume.direction.T],
+        camera._core_args(width, height),
+        settings,
+    )
+    return Image(
+        values=out["values"],
+        depth=out["depth"],
+        hit=out["hit"],
+        mode=mode,
+        step=out["step"],
+        camera=out["camera"],
+    )
+
+
+@dataclass
+class Prepared:
+    """A render's arguments, validated and in the form the core takes."""
+
+    camera: Camera
+    width: int
+    height: int
+    settings: dict
+    look: dict | None
+    background: object
+
+
+def prepare(
+    volume: Volume,
+    mode: str,
+    *,
+    camera=None,
+    size=512,
+    step=None,
+    interpolation="trilinear",
+    depth=False,
+    background=0.0,
+    jitter=None,
+    threads=None,
+    skipping=True,
+    clip_planes=(),
+    crop=None,
+    transfer_function=None,
+    shade=False,
+    light=None,
+    lighting=(0.2, 0.7, 0.3, 40.0),
+    preintegrate=False,
+    level=None,
+    color=(0.9, 0.85, 0.75),
+    early_stop=0.99,
+) -> Prepared:
+    """Validate the arguments of :func:`render` (see there) at the API edge.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> from voxray.render import prepare
+    >>> prepare(voxray.phantoms.ball(8), "mip", size=16).settings["mode"]
+    'mip'
+    """
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
     if mode not in MODES + COLOR_MODES:
@@ -195,8 +270,6 @@ def render(
             raise ParameterError(f"invalid parameter `background`: must be a number for {mode}, got {background!r}") from None
         if not np.isfinite(background):
             raise ParameterError(f"invalid parameter `background`: must be finite, got {background}")
-        if mesh is not None or box:
-            raise ParameterError("invalid parameter `mesh`: meshes and the box overlay go with dvr and iso")
     if jitter is not None and not (isinstance(jitter, (int, np.integer)) and 0 <= jitter < 2**64):
         raise ParameterError(f"invalid parameter `jitter`: must be a seed from 0 to 2**64 - 1, got {jitter!r}")
     settings = {
@@ -211,28 +284,11 @@ def render(
         "clip_planes": _clip_planes(clip_planes),
         "crop": _crop(crop),
     }
-    from voxray import _core
-
+    look = None
     if mode in COLOR_MODES:
         look = _look(volume, mode, transfer_function, shade, light, lighting, preintegrate, level, color, early_stop)
-        return _render_color(volume, mode, camera, width, height, settings, look, _color_background(background),
-                             mesh, box)
-    out = _core.render(
-        volume.data,
-        volume.spacing_xyz,
-        volume.origin,
-        [tuple(c) for c in volume.direction.T],
-        camera._core_args(width, height),
-        settings,
-    )
-    return Image(
-        values=out["values"],
-        depth=out["depth"],
-        hit=out["hit"],
-        mode=mode,
-        step=out["step"],
-        camera=out["camera"],
-    )
+        background = _color_background(background)
+    return Prepared(camera, width, height, settings, look, background)
 
 
 def _vector(v, name: str) -> tuple[float, float, float]:
@@ -302,7 +358,8 @@ def _look(volume, mode, tf, shade, light, lighting, preintegrate, level, color, 
     if preintegrate and not isinstance(tf, TransferFunction):
         raise ParameterError("invalid parameter `preintegrate`: needs a 1D transfer function")
     if level is None:
-        lo, hi = volume.value_range()
+        # Only iso needs it (and reading a lazy volume's range would load it whole).
+        lo, hi = volume.value_range() if mode == "iso" else (0.0, 0.0)
         level = 0.5 * (lo + hi)
     level = float(level)
     if not np.isfinite(level):

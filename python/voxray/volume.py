@@ -121,6 +121,23 @@ class Volume:
             self._lazy = None
         return self._data
 
+    def read_block(self, lo: Sequence[int], hi: Sequence[int]) -> np.ndarray:
+        """Voxels ``[lo, hi)`` per axis ``(z, y, x)``, C-contiguous, read without loading the
+        rest of a lazily opened volume (out-of-core renders read brick by brick this way).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from voxray import Volume
+        >>> Volume(np.arange(24, dtype=np.float32).reshape(2, 3, 4)).read_block((1, 0, 2), (2, 2, 4)).tolist()
+        [[[14.0, 15.0], [18.0, 19.0]]]
+        """
+        key = tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
+        if len(key) != 3 or any(not (0 <= k.start < k.stop <= n) for k, n in zip(key, self._shape)):
+            raise VolumeError(f"block {tuple(lo)}..{tuple(hi)} is not inside the volume's shape {self.shape}")
+        src = self._data if self._data is not None else self._lazy
+        return np.ascontiguousarray(_convert(np.asarray(src[key])))
+
     @property
     def is_loaded(self) -> bool:
         """False while a lazily opened volume has not read its voxels yet."""

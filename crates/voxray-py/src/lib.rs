@@ -4,6 +4,7 @@
 //! Argument normalisation and documentation live in the Python package (`python/voxray`); this
 //! crate only converts.
 
+mod bricks;
 mod convert;
 mod errors;
 
@@ -18,7 +19,7 @@ use crate::convert::{CameraArgs, SettingsArgs};
 use crate::errors::{core_error, detach_catching};
 
 /// A resolved camera as the dict the Python package keeps with each image.
-fn camera_dict<'py>(
+pub(crate) fn camera_dict<'py>(
     py: Python<'py>,
     c: &voxray_core::ResolvedCamera,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -33,7 +34,7 @@ fn camera_dict<'py>(
 }
 
 /// Borrowed voxels of one of the supported numpy dtypes.
-enum Voxels<'py> {
+pub(crate) enum Voxels<'py> {
     U8(PyReadonlyArray3<'py, u8>),
     U16(PyReadonlyArray3<'py, u16>),
     I16(PyReadonlyArray3<'py, i16>),
@@ -41,7 +42,7 @@ enum Voxels<'py> {
 }
 
 impl<'py> Voxels<'py> {
-    fn extract(data: &Bound<'py, PyAny>) -> PyResult<Self> {
+    pub(crate) fn extract(data: &Bound<'py, PyAny>) -> PyResult<Self> {
         if let Ok(a) = data.extract::<PyReadonlyArray3<u8>>() {
             return Ok(Voxels::U8(a));
         }
@@ -63,7 +64,7 @@ impl<'py> Voxels<'py> {
 }
 
 /// A typed slice and its `[nx, ny, nz]`, or an error when the array is not C-contiguous.
-fn slice_of<'a, T: numpy::Element>(
+pub(crate) fn slice_of<'a, T: numpy::Element>(
     py: Python<'_>,
     a: &'a PyReadonlyArray3<'_, T>,
 ) -> PyResult<(&'a [T], [usize; 3])> {
@@ -529,6 +530,10 @@ fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(bricks::render_brick, m)?)?;
+    m.add_function(wrap_pyfunction!(bricks::combine_partials, m)?)?;
+    m.add_function(wrap_pyfunction!(bricks::finish_partial, m)?)?;
+    m.add_function(wrap_pyfunction!(bricks::brick_order, m)?)?;
     m.add_function(wrap_pyfunction!(_time_transfer_function, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
     m.add_function(wrap_pyfunction!(resample, m)?)?;

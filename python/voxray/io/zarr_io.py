@@ -88,6 +88,12 @@ class _Lazy:
 
     def __getitem__(self, key):
         try:
+            if isinstance(key, tuple) and len(key) == 3 and all(isinstance(k, slice) for k in key):
+                # A block: read only the chunks it touches, the unit axes of the array at 0.
+                keys = iter(key)
+                full = tuple(0 if n == 1 and self._arr.ndim > 3 else next(keys) for n in self._arr.shape)
+                return np.asarray(self._arr[full]).reshape(tuple(len(range(*k.indices(n)))
+                                                                  for k, n in zip(key, self.shape)))
             return np.asarray(self._arr[...]).reshape(self.shape)[key]
         except Exception as e:
             raise ReadError(f"cannot read {self._name!r}: chunk data is damaged or missing ({e})") from None

@@ -1,0 +1,305 @@
+"""Bricked, out-of-core and distributed rendering, on Dask.
+
+The volume is cut into bricks; each brick (with its ghost voxels) is read on its own, rendered
+by the core under the global camera into a partial image, and the partial images are reduced
+in a tree: sums, maxima and minima for the projections (any order), the over operator in
+visibility order for DVR and iso. Only one brick's voxels are in memory per task, so a volume
+stored as zarr / OME-Zarr renders with bounded memory, on one machine (``client=None``) or on a
+Dask cluster.
+
+Examples
+--------
+>>> import voxray
+>>> from voxray import distributed
+>>> ball = voxray.phantoms.ball(40)
+>>> img = distributed.render(ball, "xray", brick=16, size=32)
+>>> bool(abs(img.values.max() - voxray.render(ball, "xray", size=32).values.max()) < 1e-3)
+True
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from voxray._errors import ParameterError
+from voxray.image import Image
+from voxray.render import COLOR_MODES, MODES, prepare
+from voxray.volume import Volume
+
+__all__ = ["plan", "render", "DASK_MISSING"]
+
+#: The one line shown when Dask is asked for but absent.
+DASK_MISSING = "Dask is not installed: pip install 'voxray[dask]' (dask and distributed)"
+
+#: Ghost voxels around each brick: one for the projections, two for colour (gradients).
+GHOST = {"projection": 1, "colour": 2}
+
+
+def plan(shape: Sequence[int], brick: int | Sequence[int]) -> list[tuple[tuple[int, int, int], tuple[int, int, int]]]:
+    """The bricks of a volume of ``shape`` ``(z, y, x)``: ``(lo, hi)`` owned voxel ranges in
+    ``(x, y, z)`` order, as the core takes them.
+
+    Examples
+    --------
+    >>> from voxray.distributed import plan
+    >>> len(plan((10, 20, 30), 16)), plan((10, 20, 30), 16)[0]
+    (4, ((0, 0, 0), (16, 16, 10)))
+    """
+    size = (brick,) * 3 if isinstance(brick, (int, np.integer)) else tuple(brick)
+    if len(size) != 3 or not all(isinstance(b, (int, np.integer)) and b >= 1 for b in size):
+        raise ParameterError(f"invalid parameter `brick`: must be a positive integer or three, got {brick!r}")
+    nz, ny, nx = (int(n) for n in shape)
+    bz, by, bx = (int(b) for b in size)
+    out = []
+    for z0 in range(0, nz, bz):
+        for y0 in range(0, ny, by):
+            for x0 in range(0, nx, bx):
+                out.append(((x0, y0, z0), (min(x0 + bx, nx), min(y0 + by, ny), min(z0 + bz, nz))))
+    return out
+
+
+def _geometry(volume: Volume) -> tuple:
+    return volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T]
+
+
+def read_block(volume: Volume, lo, hi, kind: str) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """The voxels of the brick owning ``[lo, hi)`` (x, y, z) with its ghost voxels, and the
+    global index of the block's first voxel (x, y, z)."""
+    ghost = GHOST[kind]
+    nz, ny, nx = volume.shape
+    dims = (nx, ny, nz)
+    off = tuple(max(0, lo[a] - ghost) for a in range(3))
+    end = tuple(min(dims[a], hi[a] + ghost) for a in range(3))
+    return volume.read_block(off[::-1], end[::-1]), off
+
+
+def render_block(block: np.ndarray, off, lo, hi, dims, geometry, prepared, kind: str) -> dict:
+    """Render one brick's block under the global camera into a partial image (a dict of
+    arrays, which pickles between processes)."""
+    from voxray import _core
+
+    spacing, origin, direction = geometry
+    # Arrays that crossed a process boundary may arrive unaligned; the core wants C order.
+    block = np.require(block, requirements=["C", "A"])
+    settings = dict(prepared.settings, mode="xray", depth=False) if kind == "colour" else prepared.settings
+    return _core.render_brick(block, tuple(off), tuple(lo), tuple(hi), tuple(dims), spacing, origin, direction,
+                              prepared.camera._core_args(prepared.width, prepared.height), settings,
+                              prepared.look)
+
+
+def render_one(volume: Volume, lo, hi, prepared, kind: str) -> dict:
+    """Read and render the brick owning voxels ``[lo, hi)`` (x, y, z); only its block is read."""
+    block, off = read_block(volume, lo, hi, kind)
+    nz, ny, nx = volume.shape
+    return render_block(block, off, lo, hi, (nx, ny, nz), _geometry(volume), prepared, kind)
+
+
+def combine(front: dict, back: dict) -> dict:
+    """Reduce two partial images: projections fold in any order; colour lays ``back`` (the
+    bricks further along every ray) under ``front``."""
+    from voxray import _core
+
+    if front["kind"] == "projection":
+        return _core.combine_partials(front, back)
+    a = front["rgba"][..., 3:4]
+    rgba = front["rgba"] + (1.0 - a) * back["rgba"]
+    depth = np.where(np.isnan(front["depth"]), back["depth"], front["depth"])
+    return dict(front, rgba=rgba.astype(np.float32), depth=depth.astype(np.float32))
+
+
+def _tree(items: list, merge: Callable) -> object:
+    """Pairwise reduction of neighbours, level by level (keeps the order of ``items``)."""
+    while len(items) > 1:
+        nxt = [merge(items[i], items[i + 1]) for i in range(0, len(items) - 1, 2)]
+        if len(items) % 2:
+            nxt.append(items[-1])
+        items = nxt
+    return items[0]
+
+
+def _order(volume: Volume, bricks, camera: dict) -> list[int]:
+    from voxray import _core
+
+    nz, ny, nx = volume.shape
+    spacing, origin, direction = _geometry(volume)
+    return list(_core.brick_order(bricks, (nx, ny, nz), spacing, origin, direction, camera))
+
+
+def _finish(volume: Volume, mode: str, total: dict, prepared) -> Image:
+    from voxray import _core
+
+    cam = {k: v for k, v in total["camera"].items() if k not in ("width", "height")}
+    if total["kind"] == "projection":
+        values, depth, hit = _core.finish_partial(total, float(prepared.settings["background"]))
+        return Image(values=values, depth=depth, hit=hit, mode=mode, step=total["step"], camera=cam)
+    rgba = total["rgba"]
+    return Image(values=rgba, depth=total["depth"], hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
+                 background=prepared.background)
+
+
+def _client_of(client):
+    if client is None:
+        return None
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ParameterError(f"invalid parameter `client`: {DASK_MISSING}") from None
+    return client
+
+
+def render(
+    volume: Volume,
+    mode: str = "mip",
+    *,
+    client=None,
+    brick: int | Sequence[int] = 128,
+    progress: Callable[[int, int], None] | None = None,
+    **kwargs,
+) -> Image:
+    """Render ``volume`` brick by brick, on a Dask cluster when ``client`` is given.
+
+    Parameters
+    ----------
+    volume : Volume
+        The volume; opened lazily (zarr, OME-Zarr) it is read brick by brick, never whole.
+    mode : str
+        As in :func:`voxray.render`.
+    client : distributed.Client, optional
+        Where the bricks run; without one they run here, one after another, with one brick's
+        voxels in memory at a time.
+    brick : int or (bz, by, bx)
+        Voxels per brick side (owned; ghost voxels are added).
+    progress : callable, optional
+        Called as ``progress(done, total)`` as bricks finish.
+    **kwargs
+        The other arguments of :func:`voxray.render` (not ``mesh`` or ``box``). Inside a brick,
+        DVR rays cannot stop early (what lies in front is another brick's), so the picture
+        equals ``voxray.render(..., early_stop=1.0)``; colour renders need a step of at most
+        one voxel. Give ``transfer_function`` and ``level`` explicitly for volumes larger than
+        memory: their defaults read the whole volume.
+
+    Returns
+    -------
+    Image
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray import distributed
+    >>> ball = voxray.phantoms.ball(24)
+    >>> a = distributed.render(ball, "mip", brick=(5, 24, 7), size=16)
+    >>> bool(np.array_equal(a.values, voxray.render(ball, "mip", size=16).values))
+    True
+    """
+    if not isinstance(volume, Volume):
+        raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
+    if mode not in MODES + COLOR_MODES:
+        raise ParameterError(f"invalid parameter `mode`: must be one of {', '.join(MODES + COLOR_MODES)}, got {mode!r}")
+    for bad in ("mesh", "box"):
+        if kwargs.get(bad):
+            raise ParameterError(f"invalid parameter `{bad}`: not available in bricked renders")
+        kwargs.pop(bad, None)
+    if progress is not None and not callable(progress):
+        raise ParameterError("invalid parameter `progress`: must be a callable progress(done, total)")
+    client = _client_of(client)
+    prepared = prepare(volume, mode, **kwargs)
+    kind = "colour" if mode in COLOR_MODES else "projection"
+    bricks = plan(volume.shape, brick)
+    total = len(bricks)
+    if client is None:
+        return _render_here(volume, mode, bricks, prepared, kind, progress)
+    from distributed import as_completed
+
+    # A lazy volume travels as its store's address and each task reads its own block; an
+    # in-memory one sends each task its block only. Either way every task can be rerun from
+    # what the scheduler holds, should a worker die.
+    if volume.is_loaded:
+        nz, ny, nx = volume.shape
+        geometry = _geometry(volume)
+        futures = []
+        for lo, hi in bricks:
+            block, off = read_block(volume, lo, hi, kind)
+            futures.append(client.submit(render_block, block, off, lo, hi, (nx, ny, nz), geometry, prepared, kind,
+                                         pure=False))
+    else:
+        futures = [client.submit(render_one, volume, lo, hi, prepared, kind, pure=False) for lo, hi in bricks]
+    if kind == "colour":
+        first = futures[0].result()
+        order = _order(volume, bricks, first["camera"])
+        futures = [futures[i] for i in order]
+    if progress is not None:
+        done = 0
+        for _ in as_completed(list(futures)):
+            done += 1
+            progress(done, total)
+    # Every future stays referenced until the end: if a worker dies, the scheduler can then
+    # recompute what it held from the bricks up, instead of cancelling the reduction.
+    keep = list(futures)
+
+    def merge(a, b):
+        f = client.submit(combine, a, b, pure=False)
+        keep.append(f)
+        return f
+
+    out = _tree(futures, merge).result()
+    del keep
+    return _finish(volume, mode, out, prepared)
+
+
+def _render_here(volume, mode, bricks, prepared, kind, progress) -> Image:
+    """One brick at a time, folding as we go: memory for one brick and one partial image."""
+    total = len(bricks)
+    if kind == "projection":
+        acc = None
+        for n, (lo, hi) in enumerate(bricks, 1):
+            part = render_one(volume, lo, hi, prepared, kind)
+            acc = part if acc is None else combine(acc, part)
+            if progress is not None:
+                progress(n, total)
+        return _finish(volume, mode, acc, prepared)
+    first = render_one(volume, *bricks[0], prepared, kind)
+    order = _order(volume, bricks, first["camera"])
+    acc = None
+    for n, i in enumerate(order, 1):
+        part = first if i == 0 else render_one(volume, *bricks[i], prepared, kind)
+        acc = part if acc is None else combine(acc, part)
+        if progress is not None:
+            progress(n, total)
+    return _finish(volume, mode, acc, prepared)
+
+
+def parse_dask(spec: str):
+    """A Dask client for ``local``, ``local:N`` (a LocalCluster of N worker processes) or
+    ``tcp://HOST:PORT`` (an existing scheduler).
+
+    Examples
+    --------
+    >>> from voxray.distributed import parse_dask
+    >>> parse_dask("ftp://x")
+    Traceback (most recent call last):
+    ...
+    voxray._errors.ParameterError: invalid parameter `dask`: must be local, local:N or tcp://HOST:PORT, got 'ftp://x'
+    """
+    ok = spec == "local" or spec.startswith("local:") or spec.startswith("tcp://")
+    if not ok:
+        raise ParameterError(f"invalid parameter `dask`: must be local, local:N or tcp://HOST:PORT, got {spec!r}")
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ParameterError(f"invalid parameter `dask`: {DASK_MISSING}") from None
+    if spec.startswith("tcp://"):
+        return Client(spec, timeout="10s")
+    n = 2
+    if spec.startswith("local:"):
+        try:
+            n = int(spec.split(":", 1)[1])
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 256:
+            raise ParameterError(f"invalid parameter `dask`: local:N needs N from 1 to 256, got {spec!r}")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=max(1, math.floor((__import__('os').cpu_count() or 1) / n)),
+                           processes=True, dashboard_address=None)
+    return Client(cluster)

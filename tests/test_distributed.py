@@ -1,0 +1,173 @@
+"""Bricked, out-of-core and distributed rendering: equal to the single-process render, on a
+LocalCluster of two worker processes, with a worker killed mid-job, within bounded memory on
+a 2 GiB zarr volume, and with Dask hidden."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import voxray
+from voxray import Camera, TransferFunction, distributed
+
+TF = TransferFunction([(0, 0, 0, 0, 0), (0.2, 0, 0, 0, 0), (0.5, 1, 0.6, 0.3, 0.3), (1, 1, 1, 1, 0.8)])
+
+
+def blob(shape=(30, 26, 34)):
+    z, y, x = np.mgrid[: shape[0], : shape[1], : shape[2]].astype(np.float32)
+    r2 = (x - 15) ** 2 + (y - 12) ** 2 + (z - 14) ** 2
+    return voxray.Volume(np.exp(-r2 / 60) + 0.2 * ((x * 7 + y * 3 + z * 5) % 11) / 11, spacing=(1.2, 1.0, 0.9))
+
+
+CAMERAS = [Camera(azimuth=30, elevation=20), Camera(azimuth=-50, elevation=-35, projection="perspective", fov=40)]
+BRICKS = [8, (1, 26, 34), (30, 26, 1), (11, 1, 34)]
+
+
+@pytest.mark.parametrize("mode", ["xray", "mip", "minip", "average"])
+def test_bricked_projections_equal_the_single_render_exactly(mode):
+    vol = blob()
+    for cam in CAMERAS:
+        whole = voxray.render(vol, mode, camera=cam, size=40, depth=mode in ("mip", "minip"))
+        for brick in BRICKS:
+            got = distributed.render(vol, mode, camera=cam, size=40, brick=brick, depth=mode in ("mip", "minip"))
+            if mode == "xray" or mode == "average":
+                assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6), brick
+            else:
+                assert np.array_equal(got.values, whole.values), brick
+                assert np.array_equal(got.depth, whole.depth, equal_nan=True), brick
+            assert np.array_equal(got.hit, whole.hit)
+
+
+@pytest.mark.parametrize("look", [dict(mode="dvr", transfer_function=TF), dict(mode="dvr", transfer_function=TF, shade=True),
+                                  dict(mode="dvr", transfer_function=TF, preintegrate=True),
+                                  dict(mode="iso", level=0.6)])
+def test_bricked_colour_equals_the_single_render(look):
+    vol = blob()
+    for cam in CAMERAS:
+        whole = voxray.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, **look)
+        for brick in BRICKS:
+            got = distributed.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, brick=brick, **look)
+            assert np.abs(got.values - whole.values).max() < 1e-5, (brick, look)
+
+
+def test_progress_and_errors():
+    seen = []
+    distributed.render(blob(), "mip", size=16, brick=16, progress=lambda d, t: seen.append((d, t)))
+    assert seen == [(i, 12) for i in range(1, 13)]  # 2 x 2 x 3 bricks
+    with pytest.raises(voxray.ParameterError, match="`brick`"):
+        distributed.render(blob(), "mip", brick=0)
+    with pytest.raises(voxray.ParameterError, match="`box`"):
+        distributed.render(blob(), "dvr", box=True)
+    with pytest.raises(voxray.ParameterError, match="`step`"):
+        distributed.render(blob(), "dvr", step=2.0, brick=8)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    pytest.importorskip("distributed")
+    from distributed import Client, LocalCluster
+
+    c = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(c)
+    yield client
+    client.close()
+    c.close()
+
+
+def test_on_a_local_cluster_of_two_worker_processes(cluster):
+    vol = blob()
+    cam = CAMERAS[0]
+    assert len(cluster.scheduler_info()["workers"]) == 2
+    for mode in ("mip", "xray"):
+        whole = voxray.render(vol, mode, camera=cam, size=40)
+        got = distributed.render(vol, mode, camera=cam, size=40, brick=(10, 9, 12), client=cluster)
+        assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6)
+    whole = voxray.render(vol, "dvr", camera=cam, size=40, transfer_function=TF, shade=True, early_stop=1.0)
+    got = distributed.render(vol, "dvr", camera=cam, size=40, transfer_function=TF, shade=True, early_stop=1.0,
+                             brick=(10, 9, 12), client=cluster)
+    assert np.abs(got.values - whole.values).max() < 1e-5
+
+
+def test_a_worker_killed_mid_job_is_replaced_and_the_result_is_right(cluster):
+    vol = blob((40, 40, 40))
+    whole = voxray.render(vol, "mip", size=48)
+    killed = []
+    pids = cluster.run(os.getpid)  # worker address -> process id
+
+    def kill_one(done, total):
+        if done == 3 and not killed:
+            victim = sorted(pids)[0]
+            killed.append(victim)
+            os.kill(pids[victim], signal.SIGKILL)
+
+    got = distributed.render(vol, "mip", size=48, brick=5, client=cluster, progress=kill_one)
+    assert killed
+    assert np.array_equal(got.values, whole.values)
+    cluster.wait_for_workers(2, timeout=60)
+
+
+def test_without_dask_the_flag_says_what_to_install(tmp_path):
+    hide = textwrap.dedent("""
+        import sys
+        sys.modules["distributed"] = None   # importing it now raises ImportError
+        sys.modules["dask"] = None
+        from voxray.cli import main
+        sys.exit(main(sys.argv[1:]))
+    """)
+    run = lambda *a: subprocess.run([sys.executable, "-c", hide, *a], capture_output=True, text=True)  # noqa: E731
+    r = run("render", "sample:ball", "--dask", "local:2", "-o", str(tmp_path / "a.png"))
+    assert r.returncode != 0 and r.stderr.strip() == (
+        "voxray: error: invalid parameter `dask`: Dask is not installed: pip install 'voxray[dask]' (dask and distributed)")
+    r = run("render", "sample:ball", "--bricked", "--brick", "16", "-o", str(tmp_path / "b.png"))
+    assert r.returncode == 0, r.stderr
+    r = run("render", "sample:ball", "-o", str(tmp_path / "c.png"))
+    assert r.returncode == 0, r.stderr
+
+
+BIG = textwrap.dedent("""
+    import sys, numpy as np, zarr
+    n, c = int(sys.argv[2]), 256
+    arr = zarr.open_array(sys.argv[1], mode="w", shape=(n, n, n), chunks=(c, c, c), dtype="uint8", zarr_format=2)
+    # Alternate 64-voxel cubes hold 200 plus a ramp; the others the ramp alone (integer maths only).
+    for z in range(0, n, c):
+        zz = np.arange(z, min(z + c, n), dtype=np.int32)[:, None, None]
+        for y in range(0, n, c):
+            yy = np.arange(y, min(y + c, n), dtype=np.int32)[None, :, None]
+            for x in range(0, n, c):
+                xx = np.arange(x, min(x + c, n), dtype=np.int32)[None, None, :]
+                cube = ((zz >> 6) + (yy >> 6) + (xx >> 6)) & 1
+                arr[z:z + c, y:y + c, x:x + c] = (cube * 200 + (xx + yy + zz) % 50).astype(np.uint8)
+""")
+
+RENDER = textwrap.dedent("""
+    import resource, sys, numpy as np, voxray
+    from voxray import distributed
+    vol = voxray.load(sys.argv[1], max_voxels=2**33)
+    assert not vol.is_loaded
+    kw = dict(size=64, brick=256)
+    mip = distributed.render(vol, "mip", step=2.0, **kw)
+    tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (150, 0, 0, 0, 0), (200, 1, 0.8, 0.6, 0.5), (255, 1, 1, 1, 0.5)])
+    dvr = distributed.render(vol, "dvr", step=1.0, transfer_function=tf, **kw)
+    assert not vol.is_loaded
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(peak, float(mip.values.max()), float(dvr.values[..., 3].max()))
+""")
+
+
+def test_a_2_gib_zarr_renders_with_the_client_under_1_gib(tmp_path):
+    n = 1292  # n^3 bytes > 2 GiB
+    path = tmp_path / "big.zarr"
+    w = subprocess.run([sys.executable, "-c", BIG, str(path), str(n)], capture_output=True, text=True)
+    assert w.returncode == 0, w.stderr
+    r = subprocess.run([sys.executable, "-c", RENDER, str(path)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    peak, mip_max, dvr_alpha = (float(v) for v in r.stdout.split())
+    assert n**3 > 2 * 2**30
+    assert peak < 2**30, f"peak resident memory {peak / 2**20:.0f} MiB"
+    assert mip_max >= 200 and dvr_alpha > 0.5
