@@ -94,6 +94,29 @@ def test_on_a_local_cluster_of_two_worker_processes(cluster):
     assert np.abs(got.values - whole.values).max() < 1e-5
 
 
+def test_distributed_meshes_weld_into_the_single_machine_mesh(cluster):
+    ball = voxray.phantoms.ball(40, 14.0)
+    whole = voxray.isosurface(ball, 0.5)
+    for client, brick in ((None, 7), (None, (1, 40, 3)), (cluster, (13, 11, 9))):
+        mesh = distributed.isosurface(ball, 0.5, client=client, brick=brick)
+        st, sw = mesh.stats(), whole.stats()
+        assert st.watertight and st.components == 1 and st.euler_characteristic == 2
+        assert len(mesh.vertices) == len(whole.vertices) and len(mesh.faces) == len(whole.faces)
+        assert abs(st.area - sw.area) < 1e-9 * sw.area
+        key = lambda v: np.unique(np.round(v, 9), axis=0)  # noqa: E731
+        assert np.array_equal(key(mesh.vertices), key(whole.vertices))
+
+
+def test_mesh_from_the_cli_brick_by_brick(tmp_path):
+    from test_errors import run_cli
+
+    r = run_cli("mesh", "sample:ball", "--level", "0.5", "--bricked", "--brick", "20", "-o", str(tmp_path / "b.ply"))
+    assert r.returncode == 0, r.stderr
+    r2 = run_cli("mesh", "sample:ball", "--level", "0.5", "-o", str(tmp_path / "w.ply"))
+    line = lambda out: [x for x in out.splitlines() if "area" in x]  # noqa: E731
+    assert line(r.stdout) == line(r2.stdout)
+
+
 def test_a_worker_killed_mid_job_is_replaced_and_the_result_is_right(cluster):
     vol = blob((40, 40, 40))
     whole = voxray.render(vol, "mip", size=48)

@@ -311,7 +311,24 @@ def _cmd_mesh(args) -> int:
 
     vol = _load(args)
     t0 = time.perf_counter()
-    mesh = voxray.isosurface(vol, args.level, threads=args.threads)
+    if args.dask or args.bricked:
+        from voxray import distributed
+
+        if args.level is None:
+            raise _UsageError("--dask and --bricked need --level (the default reads the whole volume)")
+        client = distributed.parse_dask(args.dask) if args.dask else None
+        bar = _progress_bar("bricks") if not args.quiet and sys.stderr.isatty() else None
+        try:
+            mesh = distributed.isosurface(vol, args.level, client=client, brick=args.brick, progress=bar)
+        finally:
+            if bar is not None:
+                bar.close()
+            if client is not None:
+                client.close()
+                if args.dask.startswith("local"):
+                    client.cluster.close()
+    else:
+        mesh = voxray.isosurface(vol, args.level, threads=args.threads)
     dt = time.perf_counter() - t0
     path = mesh.save(args.output)
     if not args.quiet:
@@ -518,6 +535,9 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", required=True, help="output mesh: .stl, .ply, .obj")
     m.add_argument("--level", type=float, help="iso level (default: the middle of the value range)")
     m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    m.add_argument("--dask", metavar="SPEC", help="mesh brick by brick on Dask: local, local:N or tcp://HOST:PORT")
+    m.add_argument("--bricked", action="store_true", help="mesh brick by brick in this process")
+    m.add_argument("--brick", type=int, default=128, help="with --dask or --bricked: voxels per brick side")
     m.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(m)
     m.set_defaults(func=_cmd_mesh)

@@ -29,7 +29,7 @@ from voxray.image import Image
 from voxray.render import COLOR_MODES, MODES, prepare
 from voxray.volume import Volume
 
-__all__ = ["plan", "render", "DASK_MISSING"]
+__all__ = ["plan", "render", "isosurface", "DASK_MISSING"]
 
 #: The one line shown when Dask is asked for but absent.
 DASK_MISSING = "Dask is not installed: pip install 'voxray[dask]' (dask and distributed)"
@@ -269,6 +269,86 @@ def _render_here(volume, mode, bricks, prepared, kind, progress) -> Image:
         if progress is not None:
             progress(n, total)
     return _finish(volume, mode, acc, prepared)
+
+
+def mesh_block(volume: Volume, lo, hi, level: float):
+    """Marching cubes over the cells of the brick owning ``[lo, hi)`` (x, y, z), from its block
+    (one voxel below, two beyond, for gradients): vertices, normals, faces, global vertex ids."""
+    from voxray import _core
+
+    nz, ny, nx = volume.shape
+    dims = (nx, ny, nz)
+    off = tuple(max(0, lo[a] - 1) for a in range(3))
+    end = tuple(min(dims[a], hi[a] + 2) for a in range(3))
+    block = np.require(volume.read_block(off[::-1], end[::-1]), requirements=["C", "A"])
+    spacing, origin, direction = _geometry(volume)
+    return _core.isosurface_brick(block, off, tuple(lo), tuple(hi), dims, spacing, origin, direction, float(level))
+
+
+def weld(parts: list) -> "Mesh":
+    """Join brick meshes: vertices with the same global id (on shared brick faces) become one,
+    numbered in id order."""
+    from voxray.mesh import Mesh
+
+    parts = [p for p in parts if len(p[0])]
+    if not parts:
+        return Mesh(np.zeros((0, 3)), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint32))
+    starts = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    ids = np.concatenate([p[3] for p in parts])
+    _, first, inverse = np.unique(ids, return_index=True, return_inverse=True)
+    vertices = np.concatenate([p[0] for p in parts])[first]
+    normals = np.concatenate([p[1] for p in parts])[first]
+    faces = np.concatenate([inverse[p[2].astype(np.int64) + s] for p, s in zip(parts, starts)]).astype(np.uint32)
+    return Mesh(vertices, normals, faces)
+
+
+def isosurface(
+    volume: Volume,
+    level: float,
+    *,
+    client=None,
+    brick: int | Sequence[int] = 128,
+    progress: Callable[[int, int], None] | None = None,
+):
+    """Marching cubes brick by brick, on a Dask cluster when ``client`` is given; the brick
+    meshes weld along their shared faces into exactly the mesh :func:`voxray.isosurface` makes
+    (the same vertices, normals and triangles; vertices numbered in another order).
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray import distributed
+    >>> ball = voxray.phantoms.ball(24)
+    >>> a = distributed.isosurface(ball, 0.5, brick=7)
+    >>> b = voxray.isosurface(ball, 0.5)
+    >>> len(a.vertices) == len(b.vertices) and bool(abs(a.stats().area - b.stats().area) < 1e-9)
+    True
+    """
+    if not isinstance(volume, Volume):
+        raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
+    try:
+        level = float(level)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `level`: must be a number, got {level!r}") from None
+    if not math.isfinite(level):
+        raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
+    client = _client_of(client)
+    bricks = plan(volume.shape, brick)
+    total = len(bricks)
+    if client is None:
+        parts = []
+        for n, (lo, hi) in enumerate(bricks, 1):
+            parts.append(mesh_block(volume, lo, hi, level))
+            if progress is not None:
+                progress(n, total)
+        return weld(parts)
+    from distributed import as_completed
+
+    futures = [client.submit(mesh_block, volume, lo, hi, level, pure=False) for lo, hi in bricks]
+    if progress is not None:
+        for done, _ in enumerate(as_completed(list(futures)), 1):
+            progress(done, total)
+    return weld(client.gather(futures))
 
 
 def parse_dask(spec: str):

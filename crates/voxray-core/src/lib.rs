@@ -39,7 +39,9 @@ pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
-pub use mesh::{isosurface, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading};
+pub use mesh::{
+    isosurface, isosurface_brick, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading,
+};
 pub use render::brick::front_to_back;
 pub use render::lighting::Lighting;
 pub use render::overlay::{draw_box, over, render_with_mesh, BoxStyle};

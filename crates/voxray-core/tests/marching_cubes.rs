@@ -236,3 +236,92 @@ fn every_pair_of_neighbouring_cube_configurations_is_crack_free() {
         }
     }
 }
+
+/// Triangles as sorted triples of global vertex ids, rotated to start at the smallest id (so
+/// orientation is kept).
+fn canonical(mesh: &voxray_core::Mesh, ids: &[u64]) -> Vec<[u64; 3]> {
+    let mut out: Vec<[u64; 3]> = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let v = t.map(|i| ids[i as usize]);
+            let r = (0..3).min_by_key(|&i| v[i]).unwrap();
+            [v[r], v[(r + 1) % 3], v[(r + 2) % 3]]
+        })
+        .collect();
+    out.sort_unstable();
+    out
+}
+
+#[test]
+fn bricks_weld_by_global_ids_into_the_whole_mesh() {
+    use voxray_core::isosurface_brick;
+    let d = [23usize, 19, 17];
+    let mut data = Vec::new();
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let (x, y, z) = (i as f32 - 11.0, j as f32 - 9.0, k as f32 - 8.0);
+                data.push(
+                    (x * 0.4).sin()
+                        + (y * 0.5).cos()
+                        + (z * 0.3).sin()
+                        + 0.01 * ((i * 7 + j * 3 + k) % 5) as f32,
+                );
+            }
+        }
+    }
+    let g = Geometry::new(
+        [0.8, 1.0, 1.3],
+        [2.0, 1.0, -3.0],
+        Geometry::default().direction,
+    )
+    .unwrap();
+    let grid = Grid::new(&data, d).unwrap();
+    let s = IsoSettings {
+        level: 0.4,
+        threads: None,
+    };
+    let (whole, whole_ids) = isosurface_brick(&grid, &g, &s, [0; 3], [0; 3], d, d).unwrap();
+    assert_eq!(whole, voxray_core::isosurface(&grid, &g, &s).unwrap());
+    let want = canonical(&whole, &whole_ids);
+    let position: std::collections::HashMap<u64, ([f64; 3], [f32; 3])> = whole_ids
+        .iter()
+        .enumerate()
+        .map(|(n, &id)| (id, (whole.vertices[n], whole.normals[n])))
+        .collect();
+    for size in [[8usize, 7, 6], [1, 19, 17], [23, 2, 1], [5, 5, 5]] {
+        let mut tris = Vec::new();
+        for z0 in (0..d[2]).step_by(size[2]) {
+            for y0 in (0..d[1]).step_by(size[1]) {
+                for x0 in (0..d[0]).step_by(size[0]) {
+                    let lo = [x0, y0, z0];
+                    let hi = [0, 1, 2].map(|a| (lo[a] + size[a]).min(d[a]));
+                    let off = lo.map(|v| v.saturating_sub(1));
+                    let end = [0, 1, 2].map(|a| (hi[a] + 2).min(d[a]));
+                    let bd = [0, 1, 2].map(|a| end[a] - off[a]);
+                    let mut sub = Vec::new();
+                    for k in off[2]..end[2] {
+                        for j in off[1]..end[1] {
+                            let row = (k * d[1] + j) * d[0];
+                            sub.extend_from_slice(&data[row + off[0]..row + end[0]]);
+                        }
+                    }
+                    let bg = Grid::new(&sub, bd).unwrap();
+                    let (m, ids) = isosurface_brick(&bg, &g, &s, off, lo, hi, d).unwrap();
+                    for (n, id) in ids.iter().enumerate() {
+                        let (p, nrm) = position[id];
+                        assert!(
+                            (0..3).all(|a| (p[a] - m.vertices[n][a]).abs() < 1e-9),
+                            "{size:?}"
+                        );
+                        assert_eq!(nrm, m.normals[n]);
+                    }
+                    tris.extend(canonical(&m, &ids));
+                }
+            }
+        }
+        tris.sort_unstable();
+        assert_eq!(tris, want, "bricks {size:?}");
+    }
+}

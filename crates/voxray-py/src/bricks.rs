@@ -309,3 +309,69 @@ pub fn brick_order(
         &rc,
     ))
 }
+
+/// Marching cubes over the cells of voxels `[lo, hi)` of a volume of `global_dims`, from the
+/// block at global index `offset`: (vertices, normals, triangles, global vertex ids).
+#[pyfunction]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+pub fn isosurface_brick<'py>(
+    py: Python<'py>,
+    data: &Bound<'py, PyAny>,
+    offset: [usize; 3],
+    lo: [usize; 3],
+    hi: [usize; 3],
+    global_dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    level: f32,
+) -> PyResult<(
+    Bound<'py, numpy::PyArray2<f64>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, numpy::PyArray2<u32>>,
+    Bound<'py, numpy::PyArray1<u64>>,
+)> {
+    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+    let settings = voxray_core::IsoSettings {
+        level,
+        threads: Some(1),
+    };
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                voxray_core::isosurface_brick(
+                    &grid,
+                    &geometry,
+                    &settings,
+                    offset,
+                    lo,
+                    hi,
+                    global_dims,
+                )
+            })?
+        }};
+    }
+    let (mesh, ids) = match &voxels {
+        Voxels::U8(a) => run!(a),
+        Voxels::U16(a) => run!(a),
+        Voxels::I16(a) => run!(a),
+        Voxels::F32(a) => run!(a),
+    };
+    let (nv, nt) = (mesh.vertices.len(), mesh.triangles.len());
+    let err = |_| errors::internal_error(py, "mesh buffer has the wrong size");
+    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect())
+        .map_err(err)?;
+    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_iter().flatten().collect())
+        .map_err(err)?;
+    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_iter().flatten().collect())
+        .map_err(err)?;
+    Ok((
+        v.into_pyarray(py),
+        n.into_pyarray(py),
+        t.into_pyarray(py),
+        numpy::ndarray::Array1::from(ids).into_pyarray(py),
+    ))
+}

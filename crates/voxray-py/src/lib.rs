@@ -534,6 +534,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bricks::combine_partials, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::finish_partial, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::brick_order, m)?)?;
+    m.add_function(wrap_pyfunction!(bricks::isosurface_brick, m)?)?;
     m.add_function(wrap_pyfunction!(_time_transfer_function, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
     m.add_function(wrap_pyfunction!(resample, m)?)?;

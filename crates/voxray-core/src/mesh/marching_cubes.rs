@@ -84,11 +84,71 @@ pub fn isosurface<T: Voxel>(
     if d.iter().any(|&n| n < 2) {
         return Ok(Mesh::default());
     }
-    let ctx = Ctx::new(grid, geometry, settings.level);
-    let slabs = (d[2] - 1).div_ceil(SLAB);
-    let run = || -> Vec<Part> { (0..slabs).into_par_iter().map(|s| ctx.slab(s)).collect() };
-    let parts = crate::threads::with_threads(settings.threads, run)?;
-    Ok(weld(parts))
+    let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
+    let ctx = Ctx::new(grid, geometry, settings.level, [0; 3], d, cells);
+    Ok(ctx.run(settings.threads)?.0)
+}
+
+/// The surface in the cells of voxels `[lo, hi)` (global index; the cell of voxel `i` spans
+/// voxels `i` and `i + 1`) of a volume of `global_dims`, from `grid`, whose voxel `(0, 0, 0)`
+/// is global voxel `offset`. Returns the mesh and, per vertex, its global id (the grid edge
+/// it lies on, or its cell for a loop centre): bricks' meshes weld by these ids into the
+/// whole volume's mesh. Vertices on a brick face carry the same position and normal in both
+/// bricks, which needs `grid` to hold one voxel below `lo` and two beyond `hi` (where the
+/// volume has them), for the gradients.
+pub fn isosurface_brick<T: Voxel>(
+    grid: &Grid<'_, T>,
+    geometry: &Geometry,
+    settings: &IsoSettings,
+    offset: [usize; 3],
+    lo: [usize; 3],
+    hi: [usize; 3],
+    global_dims: [usize; 3],
+) -> Result<(Mesh, Vec<u64>)> {
+    ensure_param!(
+        settings.level.is_finite(),
+        "level",
+        "must be finite, got {}",
+        settings.level
+    );
+    let d = grid.dims();
+    for a in 0..3 {
+        let end = offset[a] + d[a];
+        let ok = lo[a] < hi[a]
+            && hi[a] <= global_dims[a]
+            && end <= global_dims[a]
+            && offset[a] <= lo[a].saturating_sub(1)
+            && end >= (hi[a] + 2).min(global_dims[a]);
+        ensure_param!(
+            ok,
+            "brick",
+            "axis {a}: cells of voxels [{}, {}) need data [{}, {}) within {}, got [{}, {end})",
+            lo[a],
+            hi[a],
+            lo[a].saturating_sub(1),
+            (hi[a] + 2).min(global_dims[a]),
+            global_dims[a],
+            offset[a]
+        );
+    }
+    if global_dims.iter().any(|&n| n < 2) {
+        return Ok((Mesh::default(), Vec::new()));
+    }
+    // Owned cells, local: the last global cell is n - 2.
+    let c_lo = [0, 1, 2].map(|a| lo[a] - offset[a]);
+    let c_hi = [0, 1, 2].map(|a| hi[a].min(global_dims[a] - 1) - offset[a]);
+    if (0..3).any(|a| c_lo[a] >= c_hi[a]) {
+        return Ok((Mesh::default(), Vec::new()));
+    }
+    let ctx = Ctx::new(
+        grid,
+        geometry,
+        settings.level,
+        offset,
+        global_dims,
+        (c_lo, c_hi),
+    );
+    ctx.run(settings.threads)
 }
 
 /// Along one grid row: `first` is the first index on the other side than index 0 (`nx` if
@@ -137,9 +197,11 @@ struct Part {
     triangles: Vec<[u32; 3]>,
 }
 
-/// Join slab meshes, giving a vertex on a shared plane the number of its first appearance.
-fn weld(parts: Vec<Part>) -> Mesh {
+/// Join slab meshes, giving a vertex on a shared plane the number of its first appearance;
+/// also the global id of every vertex.
+fn weld(parts: Vec<Part>) -> (Mesh, Vec<u64>) {
     let mut mesh = Mesh::default();
+    let mut ids = Vec::new();
     let mut index: HashMap<u64, u32> = HashMap::new();
     for part in parts {
         let mut local = Vec::with_capacity(part.edges.len());
@@ -148,6 +210,7 @@ fn weld(parts: Vec<Part>) -> Mesh {
             let id = *index.entry(e).or_insert_with(|| {
                 mesh.vertices.push(part.vertices[n]);
                 mesh.normals.push(part.normals[n]);
+                ids.push(e);
                 next
             });
             local.push(id);
@@ -155,13 +218,18 @@ fn weld(parts: Vec<Part>) -> Mesh {
         mesh.triangles
             .extend(part.triangles.iter().map(|t| t.map(|v| local[v as usize])));
     }
-    mesh
+    (mesh, ids)
 }
 
 struct Ctx<'g, 'a, T> {
     grid: &'g Grid<'a, T>,
     level: f32,
     dims: [usize; 3],
+    /// Global index of the grid's voxel `(0, 0, 0)`, and the global grid size (for ids).
+    offset: [usize; 3],
+    global: [usize; 3],
+    /// The cells to mesh, local `[lo, hi)` per axis.
+    cells: ([usize; 3], [usize; 3]),
     to_world: DMat3,
     origin: DVec3,
     /// Gradient in index units to world units: direction * diag(1 / spacing).
@@ -169,17 +237,34 @@ struct Ctx<'g, 'a, T> {
 }
 
 impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
-    fn new(grid: &'g Grid<'a, T>, g: &Geometry, level: f32) -> Self {
+    fn new(
+        grid: &'g Grid<'a, T>,
+        g: &Geometry,
+        level: f32,
+        offset: [usize; 3],
+        global: [usize; 3],
+        cells: ([usize; 3], [usize; 3]),
+    ) -> Self {
         let dir = DMat3::from_cols_array_2d(&g.direction);
         let inv_s = DMat3::from_diagonal(DVec3::from_array(g.spacing).recip());
         Ctx {
             grid,
             level,
             dims: grid.dims(),
+            offset,
+            global,
+            cells,
             to_world: g.index_to_world_linear(),
             origin: DVec3::from_array(g.origin),
             grad_to_world: dir * inv_s,
         }
+    }
+
+    /// Mesh the cells in slabs along z, in parallel; weld the slabs.
+    fn run(&self, threads: Option<usize>) -> Result<(Mesh, Vec<u64>)> {
+        let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
+        let run = || -> Vec<Part> { (0..slabs).into_par_iter().map(|s| self.slab(s)).collect() };
+        Ok(weld(crate::threads::with_threads(threads, run)?))
     }
 
     #[inline]
@@ -212,7 +297,12 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         q[axis] += 1;
         let (a, b) = (self.value(p) as f64, self.value(q) as f64);
         let t = ((self.level as f64 - a) / (b - a)).clamp(0.0, 1.0);
-        let mut idx = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let o = self.offset;
+        let mut idx = DVec3::new(
+            (p[0] + o[0]) as f64,
+            (p[1] + o[1]) as f64,
+            (p[2] + o[2]) as f64,
+        );
         idx[axis] += t;
         let pos = self.origin + self.to_world * idx;
         let g = self.gradient(p) * (1.0 - t) + self.gradient(q) * t;
@@ -243,17 +333,25 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     }
 
     /// An id for the centre vertex of loop `n` of a cell, apart from every edge id.
-    fn centre_id(&self, cell: usize, n: usize) -> u64 {
-        let edges = (self.dims[0] * self.dims[1] * self.dims[2] * 3) as u64;
-        edges + cell as u64 * 16 + n as u64
+    /// An id for the centre vertex of loop `n` of local cell `c`, apart from every edge id.
+    fn centre_id(&self, c: [usize; 3], n: usize) -> u64 {
+        let g = self.global;
+        let edges = (g[0] * g[1] * g[2] * 3) as u64;
+        let p = [0, 1, 2].map(|a| (c[a] + self.offset[a]) as u64);
+        let cell = (p[2] * g[1] as u64 + p[1]) * g[0] as u64 + p[0];
+        edges + cell * 16 + n as u64
     }
 
+    /// The global id of the edge from local grid point `p` along `axis`.
     fn edge_id(&self, p: [usize; 3], axis: usize) -> u64 {
-        (((p[2] * self.dims[1] + p[1]) * self.dims[0] + p[0]) * 3 + axis) as u64
+        let g = self.global;
+        let q = [0, 1, 2].map(|a| (p[a] + self.offset[a]) as u64);
+        ((q[2] * g[1] as u64 + q[1]) * g[0] as u64 + q[0]) * 3 + axis as u64
     }
 
     fn slab(&self, s: usize) -> Part {
-        let [nx, ny, nz] = self.dims;
+        let [nx, ny, _] = self.dims;
+        let (c0, c1) = self.cells;
         let mut part = Part {
             edges: vec![],
             vertices: vec![],
@@ -263,20 +361,21 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut local: HashMap<u64, u32> = HashMap::new();
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
         let mut face_masks: Vec<u8> = Vec::with_capacity(12);
-        let k_end = ((s + 1) * SLAB).min(nz - 1);
+        let k_start = c0[2] + s * SLAB;
+        let k_end = (k_start + SLAB).min(c1[2]);
         // Per grid row of this slab: where the above/below side first and last changes.
-        let rows: Vec<RowSpan> = (s * SLAB..=k_end)
+        let rows: Vec<RowSpan> = (k_start..=k_end)
             .flat_map(|k| (0..ny).map(move |j| (j, k)))
             .map(|(j, k)| self.row_span(j, k))
             .collect();
-        let row = |j: usize, k: usize| rows[(k - s * SLAB) * ny + j];
-        for k in s * SLAB..k_end {
-            for j in 0..ny - 1 {
+        let row = |j: usize, k: usize| rows[(k - k_start) * ny + j];
+        for k in k_start..k_end {
+            for j in c0[1]..c1[1] {
                 // Cells where none of the four rows around them changes side, and all four
                 // are on the same side, hold no surface: trim them from both ends.
                 let quad = [row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)];
                 let (i0, i1) = trim(&quad, nx);
-                for i in i0..i1 {
+                for i in i0.max(c0[0])..i1.min(c1[0]) {
                     let mut v = [0f32; 8];
                     let mut case = 0u8;
                     for (c, off) in CORNER.iter().enumerate() {
@@ -339,7 +438,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     }
                     // Chain the segments into loops and fan them into triangles.
                     let mut used = [false; 64];
-                    let cell = (k * ny + j) * nx + i;
+                    let cell = [i, j, k];
                     for (loop_no, &start) in starts.iter().enumerate() {
                         if used[key(start.0, start.1)] {
                             continue;
