@@ -377,3 +377,51 @@ def test_ctrl_c_stops_the_server_cleanly(root):
         raise
     assert proc.returncode == 0, err
     assert "stopped" in out and "Traceback" not in err
+
+
+def test_interactive_frames_of_a_multiscale_zarr_use_the_coarser_level(tmp_path):
+    pytest.importorskip("aiohttp")
+    import zarr
+
+    ball = voxray.phantoms.ball(64).data
+    root = zarr.open_group(str(tmp_path / "ms.zarr"), mode="w", zarr_format=2)
+    root.create_array("0", shape=ball.shape, dtype=ball.dtype, chunks=(32, 32, 32))[...] = ball
+    half = ball.reshape(32, 2, 32, 2, 32, 2).mean(axis=(1, 3, 5)).astype(ball.dtype)
+    root.create_array("1", shape=half.shape, dtype=half.dtype, chunks=(32, 32, 32))[...] = half
+    root.attrs["multiscales"] = [{
+        "version": "0.4", "axes": [{"name": a, "type": "space"} for a in "zyx"],
+        "datasets": [{"path": "0", "coordinateTransformations": [{"type": "scale", "scale": [1, 1, 1]}]},
+                     {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [2, 2, 2]},
+                                                                 {"type": "translation", "translation": [0.5] * 3}]}],
+    }]
+    proc = subprocess.Popen([sys.executable, "-m", "voxray.cli", "view", str(tmp_path / "ms.zarr"), "--no-browser"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        m = re.search(r"127\.0\.0\.1:(\d+)/\?token=(\S+)", proc.stdout.readline())
+        server = {"port": int(m.group(1)), "token": m.group(2)}
+
+        async def run():
+            from PIL import Image as PILImage
+
+            session, ws = await _client(server)
+            try:
+                out = {}
+                for interactive in (True, False):
+                    await ws.send_str(json.dumps({"type": "render", "id": 1, "interactive": interactive,
+                                                  "scene": {"mode": "mip", "size": [64, 64]}}))
+                    meta = await _next(ws)
+                    png = await _next(ws)
+                    out[interactive] = (meta, np.asarray(PILImage.open(io.BytesIO(png))))
+                return out
+            finally:
+                await session.close()
+
+        out = run_async(run)
+    finally:
+        proc.kill()
+    assert out[True][0]["level"] == 1 and out[False][0]["level"] == 0
+    coarse, fine = out[True][1].astype(float), out[False][1].astype(float)
+    assert coarse.shape == (32, 32) and fine.shape == (64, 64)
+    # The same ball in the same place at both levels.
+    fine_small = fine.reshape(32, 2, 32, 2).mean(axis=(1, 3))
+    assert np.abs(coarse - fine_small).mean() < 20

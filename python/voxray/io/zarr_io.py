@@ -34,6 +34,34 @@ def _multiscales(attrs) -> list | None:
     return None
 
 
+def zarr_levels(path: Path) -> list[tuple[int, int, int]]:
+    """The (z, y, x) shapes of an OME-Zarr image's levels, finest first; one entry for a plain
+    zarr array; empty if the store cannot be read.
+
+    Examples
+    --------
+    >>> import os, tempfile, voxray
+    >>> from voxray.io.zarr_io import zarr_levels
+    >>> p = os.path.join(tempfile.mkdtemp(), "b.zarr")
+    >>> voxray.io.save(voxray.phantoms.ball(16), p)
+    >>> zarr_levels(p)
+    [(16, 16, 16)]
+    """
+    import zarr
+
+    try:
+        node = zarr.open(str(path), mode="r")
+        if isinstance(node, zarr.Group):
+            ms = _multiscales(dict(node.attrs)) or []
+            datasets = ms[0].get("datasets", []) if ms else []
+            shapes = [tuple(int(n) for n in node[d["path"]].shape) for d in datasets]
+        else:
+            shapes = [tuple(int(n) for n in node.shape)]
+    except Exception:
+        return []
+    return [tuple(n for n in s if n != 1)[-3:] for s in shapes]  # type: ignore[misc]
+
+
 def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
     """Read a 3D zarr array, or one level of an OME-Zarr image."""
     import zarr

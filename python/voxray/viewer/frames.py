@@ -17,6 +17,8 @@ from voxray.scene import Scene
 #: Frames while the mouse moves: this fraction of the size per side, and the step times this.
 INTERACTIVE_SCALE = 0.5
 INTERACTIVE_STEP = 2.0
+#: Interactive frames of a multiscale volume use the finest level at most this big per side.
+COARSE_SIDE = 256
 #: Largest frame side a client may ask for.
 MAX_SIDE = 4096
 
@@ -32,6 +34,9 @@ class Loaded:
     volume: object
     medical: bool
     info: dict
+    #: A coarser multiscale level for interactive frames (OME-Zarr), and its index.
+    coarse: object = None
+    coarse_level: int = 0
 
 
 def png_bytes(pixels: np.ndarray) -> bytes:
@@ -100,7 +105,21 @@ def load(key: str, path_for_load) -> Loaded:
         "medical": kind in _MEDICAL,
         "orientation": vol.orientation_code(),
     }
-    return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info)
+    coarse, coarse_level = None, 0
+    if kind == "zarr":
+        from voxray.io.zarr_io import zarr_levels
+
+        levels = zarr_levels(path_for_load)
+        # The finest level at most COARSE_SIDE voxels on a side (else the coarsest there is).
+        for k, shape in enumerate(levels[1:], 1):
+            coarse_level = k
+            if max(shape) <= COARSE_SIDE:
+                break
+        if coarse_level:
+            coarse = voxray.load(path_for_load, level=coarse_level)
+            info["levels"] = [list(s) for s in levels]
+    return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info, coarse=coarse,
+                  coarse_level=coarse_level)
 
 
 def scene_for(loaded: Loaded, request: dict) -> Scene:
@@ -127,11 +146,15 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
     t0 = time.perf_counter()
     size = _size(scene.size, INTERACTIVE_SCALE if interactive else 1.0)
     overrides = {"threads": threads}
-    if interactive:
-        vol = loaded.volume
-        base = scene.step if scene.step is not None else 0.5 * min(vol.spacing)
+    volume, level = loaded.volume, 0
+    if interactive and loaded.coarse is not None:
+        # Level of detail: the coarser level, at its own default step.
+        volume, level = loaded.coarse, loaded.coarse_level
+        overrides["step"] = scene.step if scene.step is not None else 0.5 * min(volume.spacing)
+    elif interactive:
+        base = scene.step if scene.step is not None else 0.5 * min(volume.spacing)
         overrides["step"] = base * INTERACTIVE_STEP
-    img = scene.render(volume=loaded.volume, size=size, **overrides)
+    img = scene.render(volume=volume, size=size, **overrides)
     pixels = img.to_uint8(**scene.png_args())
     render_ms = (time.perf_counter() - t0) * 1e3
     data = png_bytes(pixels)
@@ -141,6 +164,7 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
         "width": size[0],
         "height": size[1],
         "interactive": interactive,
+        "level": level,
         "render_ms": render_ms,
         "total_ms": (time.perf_counter() - t0) * 1e3,
         "pixel": cam["pixel"] * (scene.size[0] / size[0]),
