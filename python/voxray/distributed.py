@@ -20,6 +20,7 @@ True
 from __future__ import annotations
 
 import math
+import time
 from typing import Callable, Sequence
 
 import numpy as np
@@ -85,16 +86,24 @@ def render_block(block: np.ndarray, off, lo, hi, dims, geometry, prepared, kind:
     # Arrays that crossed a process boundary may arrive unaligned; the core wants C order.
     block = np.require(block, requirements=["C", "A"])
     settings = dict(prepared.settings, mode="xray", depth=False) if kind == "colour" else prepared.settings
-    return _core.render_brick(block, tuple(off), tuple(lo), tuple(hi), tuple(dims), spacing, origin, direction,
-                              prepared.camera._core_args(prepared.width, prepared.height), settings,
-                              prepared.look)
+    t0 = time.perf_counter()
+    out = _core.render_brick(block, tuple(off), tuple(lo), tuple(hi), tuple(dims), spacing, origin, direction,
+                             prepared.camera._core_args(prepared.width, prepared.height), settings,
+                             prepared.look)
+    # Where the time goes (seconds, summed over bricks as partial images fold).
+    out["timing"] = {"read": 0.0, "render": time.perf_counter() - t0, "composite": 0.0}
+    return out
 
 
 def render_one(volume: Volume, lo, hi, prepared, kind: str) -> dict:
     """Read and render the brick owning voxels ``[lo, hi)`` (x, y, z); only its block is read."""
+    t0 = time.perf_counter()
     block, off = read_block(volume, lo, hi, kind)
+    t_read = time.perf_counter() - t0
     nz, ny, nx = volume.shape
-    return render_block(block, off, lo, hi, (nx, ny, nz), _geometry(volume), prepared, kind)
+    out = render_block(block, off, lo, hi, (nx, ny, nz), _geometry(volume), prepared, kind)
+    out["timing"]["read"] = t_read
+    return out
 
 
 def combine(front: dict, back: dict) -> dict:
@@ -102,12 +111,19 @@ def combine(front: dict, back: dict) -> dict:
     bricks further along every ray) under ``front``."""
     from voxray import _core
 
+    t0 = time.perf_counter()
     if front["kind"] == "projection":
-        return _core.combine_partials(front, back)
-    a = front["rgba"][..., 3:4]
-    rgba = front["rgba"] + (1.0 - a) * back["rgba"]
-    depth = np.where(np.isnan(front["depth"]), back["depth"], front["depth"])
-    return dict(front, rgba=rgba.astype(np.float32), depth=depth.astype(np.float32))
+        out = _core.combine_partials(front, back)
+    else:
+        a = front["rgba"][..., 3:4]
+        rgba = front["rgba"] + (1.0 - a) * back["rgba"]
+        depth = np.where(np.isnan(front["depth"]), back["depth"], front["depth"])
+        out = dict(front, rgba=rgba.astype(np.float32), depth=depth.astype(np.float32))
+    ta, tb = front.get("timing", {}), back.get("timing", {})
+    timing = {k: ta.get(k, 0.0) + tb.get(k, 0.0) for k in ("read", "render", "composite")}
+    timing["composite"] += time.perf_counter() - t0
+    out["timing"] = timing
+    return out
 
 
 def _tree(items: list, merge: Callable) -> object:
@@ -134,10 +150,14 @@ def _finish(volume: Volume, mode: str, total: dict, prepared) -> Image:
     cam = {k: v for k, v in total["camera"].items() if k not in ("width", "height")}
     if total["kind"] == "projection":
         values, depth, hit = _core.finish_partial(total, float(prepared.settings["background"]))
-        return Image(values=values, depth=depth, hit=hit, mode=mode, step=total["step"], camera=cam)
+        img = Image(values=values, depth=depth, hit=hit, mode=mode, step=total["step"], camera=cam)
+        img.timing = total.get("timing")  # seconds spent reading, rendering, compositing
+        return img
     rgba = total["rgba"]
-    return Image(values=rgba, depth=total["depth"], hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
-                 background=prepared.background)
+    img = Image(values=rgba, depth=total["depth"], hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
+                background=prepared.background)
+    img.timing = total.get("timing")
+    return img
 
 
 def _client_of(client):
