@@ -40,7 +40,8 @@ WRITE = textwrap.dedent("""
                 xx = np.arange(x, min(x + c, n), dtype=np.int64)[None, None, :] - n // 2
                 inside = (xx * xx + yy * yy + zz * zz) < R2
                 shells = ((xx + yy + zz) & 127) < 16
-                arr[z:z + c, y:y + c, x:x + c] = (inside * (150 + 80 * shells) + ((xx - yy) & 31)).astype(np.uint8)
+                # Inside 150..241 (never below the iso level 100), outside 0..31: one surface.
+                arr[z:z + c, y:y + c, x:x + c] = (inside * (150 + 60 * shells) + ((xx - yy) & 31)).astype(np.uint8)
 """)
 
 RUN = textwrap.dedent("""
@@ -99,31 +100,48 @@ def main(argv=None):
             shutil.rmtree(path, ignore_errors=True)
     lines = ["## Bricked and distributed rendering", "",
              "Produced by `python benchmarks/bench_distributed.py` (see its docstring for the setup).", "",
-             "| volume | job | where | wall (s) | peak memory (MiB) | read (s) | render (s) | composite (s) |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| volume | job | where | wall (s) | peak memory (MiB) | read (s) | render (s) | composite (s) | triangles |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for n, what, workers, m, _ in rows:
         t = m["timing"] or {}
         where = "one process" if not workers else f"LocalCluster, {workers} workers (client memory)"
         cells = [f"{t[k]:.1f}" if k in t else "-" for k in ("read", "render", "composite")]
-        lines.append(f"| {n}^3 | {what} | {where} | {m['wall']:.1f} | {m['peak'] / 2**20:.0f} | " + " | ".join(cells) + " |")
-    # Model: T(N) = (read + render) / N + composite, with composite = (bricks - 1) * pixels * c in
-    # total over the tree (its depth, log2(bricks), runs in sequence on one worker at the root).
-    lines += ["", "Read, render and composite are CPU seconds summed over bricks (tasks overlap, so they exceed "
-              "the wall time on two workers).", "",
-              "Model of N machines: `T(N) = (read + render) / N + c * pixels * log2(bricks) + overhead`, where the "
-              "reduction tree composites `bricks - 1` pairs but only its `log2(bricks)` levels run one after "
-              "another. Fitted on the one-process runs, predicted against the two-worker runs:", "",
-              "| volume | job | c (ns per pixel per composite) | predicted 2 workers (s) | measured (s) |",
-              "| --- | --- | --- | --- | --- |"]
+        faces = f"{m['faces']}" if what == "mesh" else "-"
+        lines.append(f"| {n}^3 | {what} | {where} | {m['wall']:.1f} | {m['peak'] / 2**20:.0f} | " + " | ".join(cells)
+                     + f" | {faces} |")
+    # Model of N machines of this one's kind: the bricks' reading and rendering divide among
+    # them; the reduction tree moves and composites partial images, of which only its log2(bricks)
+    # levels run one after another.
+    lines += ["", "Read, render and composite are seconds summed over bricks (on two workers the tasks overlap and "
+              "contend for the same two cores, so the sums exceed the wall time).", "",
+              "Model for N machines like this one: `T(N) = (read + render) / N + log2(bricks) * (c * pixels + "
+              "partial bytes / bandwidth)`, with `c` the compositing cost per pixel fitted on the one-process run "
+              "(`bricks - 1` composites) and a partial image of 512 x 512 pixels at 12 bytes (projections) or 20 "
+              "bytes (RGBA + depth) moving at 1 GB/s between machines.", "",
+              "| volume | job | bricks | c (ns/pixel) | T(1) model (s) | T(1) measured (s) | T(2) model (s) | T(8) model (s) | "
+              "2 workers on this one machine, measured (s) |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for n, what, workers, m, bricks in points:
         if workers:
             continue
         t = m["timing"]
-        c = t["composite"] / max(bricks - 1, 1) / (512 * 512)
-        overhead = m["wall"] - (t["read"] + t["render"] + t["composite"])
-        pred = (t["read"] + t["render"]) / 2 + c * 512 * 512 * math.log2(max(bricks, 2)) + max(overhead, 0)
+        px = 512 * 512
+        c = t["composite"] / max(bricks - 1, 1) / px
+        move = px * (12 if what != "dvr" else 20) / 1e9
+
+        def model(machines):
+            depth = math.log2(max(bricks, 2)) if machines > 1 else (bricks - 1)
+            return (t["read"] + t["render"]) / machines + depth * (c * px + (move if machines > 1 else 0))
+
         meas = next((p[3]["wall"] for p in points if p[0] == n and p[1] == what and p[2] == 2), float("nan"))
-        lines.append(f"| {n}^3 | {what} | {c * 1e9:.2f} | {pred:.1f} | {meas:.1f} |")
+        lines.append(f"| {n}^3 | {what} | {bricks} | {c * 1e9:.2f} | {model(1):.1f} | {m['wall']:.1f} | "
+                     f"{model(2):.1f} | {model(8):.1f} | {meas:.1f} |")
+    lines += ["", "The one-process model matches its measurement to within the untimed overhead (opening the store, "
+              "planning). Two workers on this one 2-core machine cannot follow the N-machine model: they share the "
+              "two cores that one process already uses (each brick render runs on all cores), and every partial "
+              "image crosses a process boundary; the measured column shows that cost. The model's compute term "
+              "is the part that scales with machines; compositing stays a few percent of the total up to "
+              "thousands of bricks at this image size."]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_distributed", text)
     print(text)

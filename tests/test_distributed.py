@@ -82,16 +82,21 @@ def cluster():
 
 def test_on_a_local_cluster_of_two_worker_processes(cluster):
     vol = blob()
-    cam = CAMERAS[0]
     assert len(cluster.scheduler_info()["workers"]) == 2
-    for mode in ("mip", "xray"):
-        whole = voxray.render(vol, mode, camera=cam, size=40)
-        got = distributed.render(vol, mode, camera=cam, size=40, brick=(10, 9, 12), client=cluster)
-        assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6)
-    whole = voxray.render(vol, "dvr", camera=cam, size=40, transfer_function=TF, shade=True, early_stop=1.0)
-    got = distributed.render(vol, "dvr", camera=cam, size=40, transfer_function=TF, shade=True, early_stop=1.0,
-                             brick=(10, 9, 12), client=cluster)
-    assert np.abs(got.values - whole.values).max() < 1e-5
+    for cam in CAMERAS:
+        for brick in [(10, 9, 12)] + BRICKS[1:]:
+            for mode in ("mip", "xray"):
+                whole = voxray.render(vol, mode, camera=cam, size=40)
+                got = distributed.render(vol, mode, camera=cam, size=40, brick=brick, client=cluster)
+                if mode == "mip":
+                    assert np.array_equal(got.values, whole.values), brick
+                else:
+                    assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6), brick
+            for look in (dict(mode="dvr", transfer_function=TF, shade=True), dict(mode="iso", level=0.6)):
+                whole = voxray.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, **look)
+                got = distributed.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, brick=brick,
+                                         client=cluster, **look)
+                assert np.abs(got.values - whole.values).max() < 1e-5, (brick, look)
 
 
 def test_distributed_meshes_weld_into_the_single_machine_mesh(cluster):
@@ -157,15 +162,16 @@ BIG = textwrap.dedent("""
     import sys, numpy as np, zarr
     n, c = int(sys.argv[2]), 256
     arr = zarr.open_array(sys.argv[1], mode="w", shape=(n, n, n), chunks=(c, c, c), dtype="uint8", zarr_format=2)
-    # Alternate 64-voxel cubes hold 200 plus a ramp; the others the ramp alone (integer maths only).
+    # A ball of 200 (radius 0.15 n) in low-valued noise; integer maths only.
+    R2 = int((0.15 * n) ** 2)
     for z in range(0, n, c):
-        zz = np.arange(z, min(z + c, n), dtype=np.int32)[:, None, None]
+        zz = np.arange(z, min(z + c, n), dtype=np.int64)[:, None, None] - n // 2
         for y in range(0, n, c):
-            yy = np.arange(y, min(y + c, n), dtype=np.int32)[None, :, None]
+            yy = np.arange(y, min(y + c, n), dtype=np.int64)[None, :, None] - n // 2
             for x in range(0, n, c):
-                xx = np.arange(x, min(x + c, n), dtype=np.int32)[None, None, :]
-                cube = ((zz >> 6) + (yy >> 6) + (xx >> 6)) & 1
-                arr[z:z + c, y:y + c, x:x + c] = (cube * 200 + (xx + yy + zz) % 50).astype(np.uint8)
+                xx = np.arange(x, min(x + c, n), dtype=np.int64)[None, None, :] - n // 2
+                inside = (xx * xx + yy * yy + zz * zz) < R2
+                arr[z:z + c, y:y + c, x:x + c] = (inside * 200 + ((xx - yy + zz) & 31)).astype(np.uint8)
 """)
 
 RENDER = textwrap.dedent("""
@@ -177,9 +183,12 @@ RENDER = textwrap.dedent("""
     mip = distributed.render(vol, "mip", step=2.0, **kw)
     tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (150, 0, 0, 0, 0), (200, 1, 0.8, 0.6, 0.5), (255, 1, 1, 1, 0.5)])
     dvr = distributed.render(vol, "dvr", step=1.0, transfer_function=tf, **kw)
+    mesh = distributed.isosurface(vol, 100, brick=256)
     assert not vol.is_loaded
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-    print(peak, float(mip.values.max()), float(dvr.values[..., 3].max()))
+    st = mesh.stats()
+    r = 0.15 * int(sys.argv[2])
+    print(peak, float(mip.values.max()), float(dvr.values[..., 3].max()), st.watertight, st.area / (4 * np.pi * r * r))
 """)
 
 
@@ -188,9 +197,11 @@ def test_a_2_gib_zarr_renders_with_the_client_under_1_gib(tmp_path):
     path = tmp_path / "big.zarr"
     w = subprocess.run([sys.executable, "-c", BIG, str(path), str(n)], capture_output=True, text=True)
     assert w.returncode == 0, w.stderr
-    r = subprocess.run([sys.executable, "-c", RENDER, str(path)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-c", RENDER, str(path), str(n)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    peak, mip_max, dvr_alpha = (float(v) for v in r.stdout.split())
+    peak, mip_max, dvr_alpha, watertight, area_ratio = r.stdout.split()
     assert n**3 > 2 * 2**30
-    assert peak < 2**30, f"peak resident memory {peak / 2**20:.0f} MiB"
-    assert mip_max >= 200 and dvr_alpha > 0.5
+    assert float(peak) < 2**30, f"peak resident memory {float(peak) / 2**20:.0f} MiB"
+    assert float(mip_max) >= 200 and float(dvr_alpha) > 0.5
+    # The ball's surface, whole and closed; a voxelised ball's staircase adds about 8 % of area.
+    assert watertight == "True" and 0.98 < float(area_ratio) < 1.15, area_ratio

@@ -291,7 +291,7 @@ def _render_here(volume, mode, bricks, prepared, kind, progress) -> Image:
     return _finish(volume, mode, acc, prepared)
 
 
-def mesh_block(volume: Volume, lo, hi, level: float):
+def mesh_block(volume: Volume, lo, hi, level: float, threads: int | None = 1):
     """Marching cubes over the cells of the brick owning ``[lo, hi)`` (x, y, z), from its block
     (one voxel below, two beyond, for gradients): vertices, normals, faces, global vertex ids."""
     from voxray import _core
@@ -302,7 +302,8 @@ def mesh_block(volume: Volume, lo, hi, level: float):
     end = tuple(min(dims[a], hi[a] + 2) for a in range(3))
     block = np.require(volume.read_block(off[::-1], end[::-1]), requirements=["C", "A"])
     spacing, origin, direction = _geometry(volume)
-    return _core.isosurface_brick(block, off, tuple(lo), tuple(hi), dims, spacing, origin, direction, float(level))
+    return _core.isosurface_brick(block, off, tuple(lo), tuple(hi), dims, spacing, origin, direction, float(level),
+                                  threads)
 
 
 def weld(parts: list) -> "Mesh":
@@ -358,7 +359,7 @@ def isosurface(
     if client is None:
         parts = []
         for n, (lo, hi) in enumerate(bricks, 1):
-            parts.append(mesh_block(volume, lo, hi, level))
+            parts.append(mesh_block(volume, lo, hi, level, threads=None))  # all cores here
             if progress is not None:
                 progress(n, total)
         return weld(parts)

@@ -325,6 +325,7 @@ pub fn isosurface_brick<'py>(
     origin: [f64; 3],
     direction: [[f64; 3]; 3],
     level: f32,
+    threads: Option<usize>,
 ) -> PyResult<(
     Bound<'py, numpy::PyArray2<f64>>,
     Bound<'py, numpy::PyArray2<f32>>,
@@ -332,10 +333,7 @@ pub fn isosurface_brick<'py>(
     Bound<'py, numpy::PyArray1<u64>>,
 )> {
     let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
-    let settings = voxray_core::IsoSettings {
-        level,
-        threads: Some(1),
-    };
+    let settings = voxray_core::IsoSettings { level, threads };
     let voxels = Voxels::extract(data)?;
     macro_rules! run {
         ($arr:expr) => {{
