@@ -27,7 +27,7 @@ import numpy as np
 
 from voxray._errors import ParameterError
 from voxray.image import Image
-from voxray.render import COLOR_MODES, MODES, prepare
+from voxray.render import COLOR_MODES, MODES, Prepared, prepare
 from voxray.volume import Volume
 
 __all__ = ["plan", "render", "isosurface", "DASK_MISSING"]
@@ -231,6 +231,9 @@ def render(
     total = len(bricks)
     if client is None:
         return _render_here(volume, mode, bricks, prepared, kind, progress)
+    if prepared.settings["threads"] is None:
+        # Dask runs one task per worker thread: a task renders on one thread, not on all cores.
+        prepared = Prepared(**{**prepared.__dict__, "settings": dict(prepared.settings, threads=1)})
     from distributed import as_completed
 
     # A lazy volume travels as its store's address and each task reads its own block; an
@@ -269,25 +272,60 @@ def render(
     return _finish(volume, mode, out, prepared)
 
 
+def _prefetched(volume: Volume, bricks: list, read):
+    """Yield ``(brick, read(brick), seconds)`` in order, reading the next brick on a
+    background thread while the caller works on this one (zarr decompression and the core
+    both release the GIL): reading and rendering overlap, and two blocks are in memory."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def timed(b):
+        t = time.perf_counter()
+        return b, read(b), time.perf_counter() - t
+
+    if not bricks:
+        return
+    with ThreadPoolExecutor(1, thread_name_prefix="voxray-read") as ex:
+        nxt = ex.submit(timed, bricks[0])
+        for i in range(len(bricks)):
+            item = nxt.result()
+            if i + 1 < len(bricks):
+                nxt = ex.submit(timed, bricks[i + 1])
+            yield item
+
+
 def _render_here(volume, mode, bricks, prepared, kind, progress) -> Image:
-    """One brick at a time, folding as we go: memory for one brick and one partial image."""
+    """One brick at a time, folding as we go: memory for two bricks and one partial image."""
     total = len(bricks)
-    if kind == "projection":
-        acc = None
-        for n, (lo, hi) in enumerate(bricks, 1):
-            part = render_one(volume, lo, hi, prepared, kind)
+    nz, ny, nx = volume.shape
+    dims, geometry = (nx, ny, nz), _geometry(volume)
+    acc, done = None, 0
+    if kind == "colour":
+        # Visibility order needs the resolved camera, which the first partial carries.
+        acc = render_one(volume, *bricks[0], prepared, kind)
+        order = _order(volume, bricks, acc["camera"])
+        first_at = order.index(0)
+        todo = [bricks[i] for i in order]
+        done = 1
+    else:
+        todo, first_at = bricks, None
+    parts_in_front = []
+    for n, ((lo, hi), (block, off), t_read) in enumerate(
+            _prefetched(volume, [b for k, b in enumerate(todo) if k != first_at],
+                        lambda b: read_block(volume, b[0], b[1], kind))):
+        part = render_block(block, off, lo, hi, dims, geometry, prepared, kind)
+        part["timing"]["read"] = t_read
+        if kind == "colour" and n < first_at:
+            parts_in_front.append(part)  # in front of the first brick: folded below
+        else:
             acc = part if acc is None else combine(acc, part)
-            if progress is not None:
-                progress(n, total)
-        return _finish(volume, mode, acc, prepared)
-    first = render_one(volume, *bricks[0], prepared, kind)
-    order = _order(volume, bricks, first["camera"])
-    acc = None
-    for n, i in enumerate(order, 1):
-        part = first if i == 0 else render_one(volume, *bricks[i], prepared, kind)
-        acc = part if acc is None else combine(acc, part)
+        done += 1
         if progress is not None:
-            progress(n, total)
+            progress(done, total)
+    if parts_in_front:
+        front = parts_in_front[0]
+        for part in parts_in_front[1:]:
+            front = combine(front, part)
+        acc = combine(front, acc)
     return _finish(volume, mode, acc, prepared)
 
 
@@ -358,8 +396,9 @@ def isosurface(
     total = len(bricks)
     if client is None:
         parts = []
-        for n, (lo, hi) in enumerate(bricks, 1):
-            parts.append(mesh_block(volume, lo, hi, level, threads=None))  # all cores here
+        for n, (_, part, _) in enumerate(
+                _prefetched(volume, bricks, lambda b: mesh_block(volume, b[0], b[1], level, threads=None)), 1):
+            parts.append(part)
             if progress is not None:
                 progress(n, total)
         return weld(parts)
