@@ -114,8 +114,9 @@ def main(argv=None):
     # levels run one after another.
     lines += ["", "Read, render and composite are seconds summed over bricks (on two workers the tasks overlap and "
               "contend for the same two cores, so the sums exceed the wall time).", "",
-              "Model for N machines like this one: `T(N) = (read + render) / N + log2(bricks) * (c * pixels + "
-              "partial bytes / bandwidth)`, with `c` the compositing cost per pixel fitted on the one-process run "
+              "Model for N machines like this one: `T(N) = max(read, render) / N + log2(bricks) * (c * pixels + "
+              "partial bytes / bandwidth)` (reading the next brick overlaps rendering this one, so the slower of "
+              "the two sets the pace), with `c` the compositing cost per pixel fitted on the one-process run "
               "(`bricks - 1` composites) and a partial image of 512 x 512 pixels at 12 bytes (projections) or 20 "
               "bytes (RGBA + depth) moving at 1 GB/s between machines.", "",
               "| volume | job | bricks | c (ns/pixel) | T(1) model (s) | T(1) measured (s) | T(2) model (s) | T(8) model (s) | "
@@ -131,16 +132,16 @@ def main(argv=None):
 
         def model(machines):
             depth = math.log2(max(bricks, 2)) if machines > 1 else (bricks - 1)
-            return (t["read"] + t["render"]) / machines + depth * (c * px + (move if machines > 1 else 0))
+            return max(t["read"], t["render"]) / machines + depth * (c * px + (move if machines > 1 else 0))
 
         meas = next((p[3]["wall"] for p in points if p[0] == n and p[1] == what and p[2] == 2), float("nan"))
         lines.append(f"| {n}^3 | {what} | {bricks} | {c * 1e9:.2f} | {model(1):.1f} | {m['wall']:.1f} | "
                      f"{model(2):.1f} | {model(8):.1f} | {meas:.1f} |")
-    lines += ["", "The one-process model matches its measurement to within the untimed overhead (opening the store, "
-              "planning). Two workers on this one 2-core machine cannot follow the N-machine model: they share the "
-              "two cores that one process already uses (each brick render runs on all cores), and every partial "
-              "image crosses a process boundary; the measured column shows that cost. The model's compute term "
-              "is the part that scales with machines; compositing stays a few percent of the total up to "
+    lines += ["", "The model's T(1) is checked against the one-process measurement in the table. Two workers on this "
+              "one 2-core machine are not two machines: they share the two cores that one process already keeps "
+              "busy (rendering on both while reading ahead), and every partial image (about 3 MB here) crosses a "
+              "process boundary through the scheduler; the last column shows what that costs. The model's compute "
+              "term is the part that divides among machines; compositing stays a few percent of the total up to "
               "thousands of bricks at this image size."]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_distributed", text)
