@@ -108,6 +108,18 @@ def test_a_projection_png_through_a_colormap(tmp_path):
     assert (img[0, 0] == table[0]).all() and (img[16, 16] == table[255]).all()
 
 
+def test_a_slice_png_through_a_colormap(tmp_path):
+    from PIL import Image as PILImage
+
+    r = run_cli("slice", "sample:ball", "--axis", "z", "--index", "32", "--colormap", "viridis", "--window", "1",
+                "--level", "0.5", "-o", str(tmp_path / "s.png"))
+    assert r.returncode == 0, r.stderr
+    img = np.asarray(PILImage.open(tmp_path / "s.png"))
+    table = voxray.colormaps.colormap_table("viridis")
+    assert img.shape == (64, 64, 3)
+    assert (img[0, 0] == table[0]).all() and (img[32, 32] == table[255]).all()
+
+
 # --- clipping -----------------------------------------------------------------------------
 
 

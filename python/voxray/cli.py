@@ -352,7 +352,7 @@ def _cmd_slice(args) -> int:
         s = voxray.slice(vol, point=_floats(args.point, 3, "--point"), normal=_floats(args.normal, 3, "--normal"),
                          up=_floats(args.up, 3, "--up") if args.up else None, pixel_size=args.pixel_size,
                          size=_size(args.size) if args.size else None, **kw)
-    path = s.save(args.output, window=args.window, level=args.level)
+    path = s.save(args.output, window=args.window, level=args.level, colormap=args.colormap)
     if not args.quiet:
         h, w = s.values.shape
         print(f"wrote {path} ({w}x{h}, pixel {s.pixel_size[0]:g} x {s.pixel_size[1]:g})")
@@ -561,6 +561,7 @@ def _parser() -> argparse.ArgumentParser:
     sl.add_argument("--slab", default="max", choices=("max", "min", "mean"), help="slab reduction (default max)")
     sl.add_argument("--window", type=float, help="PNG window width (with --level)")
     sl.add_argument("--level", type=float, help="PNG window centre (with --window)")
+    sl.add_argument("--colormap", choices=COLORMAPS, help="PNG colormap (default grey)")
     sl.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(sl)
     sl.set_defaults(func=_cmd_slice)

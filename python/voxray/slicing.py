@@ -53,14 +53,28 @@ class Slice:
         return (self.centre + (col + 0.5 - w / 2) * self.pixel_size[0] * self.right
                 - (row + 0.5 - h / 2) * self.pixel_size[1] * self.up)
 
-    def to_uint8(self, window: float | None = None, level: float | None = None) -> np.ndarray:
-        """8-bit image by window/level or the finite values' range."""
+    def to_uint8(
+        self, window: float | None = None, level: float | None = None, colormap: str | None = None
+    ) -> np.ndarray:
+        """8-bit image by window/level or the finite values' range, in grey or through a
+        named colormap (see :mod:`voxray.colormaps`)."""
+        if colormap is not None:
+            from voxray.colormaps import apply_colormap
+
+            return apply_colormap(self.values, colormap, window, level, mask=np.isfinite(self.values))
         from voxray.image import to_uint8
 
         return to_uint8(self.values, window, level, mask=np.isfinite(self.values))
 
-    def save(self, path: str | os.PathLike, window: float | None = None, level: float | None = None) -> Path:
-        """``.png`` (8 bits), ``.npy`` or ``.tif`` (raw float32), written atomically.
+    def save(
+        self,
+        path: str | os.PathLike,
+        window: float | None = None,
+        level: float | None = None,
+        colormap: str | None = None,
+    ) -> Path:
+        """``.png`` (8 bits, grey or through ``colormap``), ``.npy`` or ``.tif`` (raw float32),
+        written atomically.
 
         Examples
         --------
@@ -71,7 +85,7 @@ class Slice:
         """
         from voxray.image import save_array
 
-        return save_array(path, self.values, self.to_uint8(window, level))
+        return save_array(path, self.values, self.to_uint8(window, level, colormap))
 
     def _repr_png_(self) -> bytes:
         import io
