@@ -250,9 +250,9 @@ def main(argv=None):
     rebuild = voxray._core._time_transfer_function(OPAQUE._core_look()["points"], 21)
     lines += [
         "",
-        f"Rebuilding after a transfer function change (the 65536-entry lookup table and the range-maximum "
-        f"table the skipping reads): {rebuild * 1e3:.2f} ms (median of 21). The per-volume min/max bricks do not "
-        "depend on the transfer function.",
+        f"Rebuilding after a transfer function change (the 65536-entry lookup table, the compact interpolated "
+        f"tables a render reads and the range-maximum tables the skipping reads): {rebuild * 1e3:.2f} ms (median "
+        "of 21). The per-volume min/max bricks do not depend on the transfer function.",
     ]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_dvr", text)

@@ -295,3 +295,42 @@ def test_iso_level_from_the_cli_and_flag_errors(tmp_path):
     r = run_cli("render", "sample:ball", "--mode", "dvr", "--preset", "ct-soft", "--preintegrate", "--shade",
                 "--size", "24", "-o", str(tmp_path / "p.png"))
     assert r.returncode == 0, r.stderr
+
+
+# --- the vector kernels -------------------------------------------------------------------
+
+_VECTOR_SCRIPT = """
+import sys, numpy as np, voxray
+from voxray import Camera, TransferFunction, Volume
+vol = voxray.phantoms.marschner_lobb(41)
+tf = TransferFunction([(0, 0, 0, 0, 0), (0.3, 0.9, 0.5, 0.2, 0.05), (0.7, 0.2, 0.6, 1.0, 0.6), (1, 1, 1, 1, 0.9)])
+out = {}
+for dtype, scale in (("float32", 1.0), ("uint8", 255.0), ("uint16", 60000.0), ("int16", 30000.0)):
+    data = (vol.data * scale).astype(dtype)
+    v = Volume(data, spacing=(1.0, 1.0, 1.6))
+    t = TransferFunction([(p[0] * scale, *p[1:]) for p in tf.points])
+    for shade in (False, True):
+        img = voxray.render(v, "dvr", camera=Camera(azimuth=33, elevation=21), size=96, transfer_function=t,
+                            shade=shade, threads=2)
+        out[f"{dtype}-{shade}"] = img.values
+np.savez(sys.argv[1], **out)
+"""
+
+
+def test_vector_kernels_give_the_scalar_picture(tmp_path):
+    """DVR with the AVX2 chunk kernels equals DVR sample by sample (``VOXRAY_SIMD=0``), for each
+    voxel type, shaded and not; on a CPU without AVX2 both runs take the scalar path."""
+    import os
+    import subprocess
+    import sys
+
+    results = {}
+    for name, flag in (("vector", "1"), ("scalar", "0")):
+        path = tmp_path / f"{name}.npz"
+        env = dict(os.environ, VOXRAY_SIMD=flag)
+        subprocess.run([sys.executable, "-c", _VECTOR_SCRIPT, str(path)], check=True, env=env)
+        results[name] = np.load(path)
+    for key in results["scalar"].files:
+        a, b = results["vector"][key], results["scalar"][key]
+        assert a[..., 3].max() > 0.3, key  # the picture is not empty
+        np.testing.assert_allclose(a, b, atol=2e-6, rtol=0, err_msg=key)

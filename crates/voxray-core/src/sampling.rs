@@ -2,6 +2,9 @@
 
 use crate::volume::{Grid, Voxel};
 
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx2;
+
 /// Nearest-centre or trilinear interpolation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Interpolation {

@@ -17,14 +17,30 @@ pub const MAX_AXIS_VOXELS: usize = 1 << 20;
 pub trait Voxel: Copy + PartialOrd + Send + Sync + 'static {
     /// The numpy-style name of the type.
     const NAME: &'static str;
+    /// Which of the supported types this is (the vector kernels read each type their way).
+    const KIND: VoxelKind;
     /// The value as `f32` (exact for every supported integer type).
     fn to_f32(self) -> f32;
 }
 
+/// The voxel types voxray renders.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VoxelKind {
+    /// `u8`.
+    U8,
+    /// `u16`.
+    U16,
+    /// `i16`.
+    I16,
+    /// `f32`.
+    F32,
+}
+
 macro_rules! impl_voxel {
-    ($t:ty, $name:expr) => {
+    ($t:ty, $name:expr, $kind:ident) => {
         impl Voxel for $t {
             const NAME: &'static str = $name;
+            const KIND: VoxelKind = VoxelKind::$kind;
             #[inline(always)]
             fn to_f32(self) -> f32 {
                 self as f32
@@ -32,10 +48,10 @@ macro_rules! impl_voxel {
         }
     };
 }
-impl_voxel!(u8, "uint8");
-impl_voxel!(u16, "uint16");
-impl_voxel!(i16, "int16");
-impl_voxel!(f32, "float32");
+impl_voxel!(u8, "uint8", U8);
+impl_voxel!(u16, "uint16", U16);
+impl_voxel!(i16, "int16", I16);
+impl_voxel!(f32, "float32", F32);
 
 /// A borrowed 3D grid of voxels, `data[(k * ny + j) * nx + i]`.
 #[derive(Debug, Clone, Copy)]

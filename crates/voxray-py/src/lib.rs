@@ -498,6 +498,7 @@ fn _time_transfer_function(
             let t = std::time::Instant::now();
             let tf = voxray_core::TransferFunction::from_points(&points)?;
             std::hint::black_box(tf.alpha_range().max_alpha(0.0, 1.0));
+            std::hint::black_box(tf.build_render_tables(0.5));
             times.push(t.elapsed().as_secs_f64());
         }
         times.sort_by(f64::total_cmp);

@@ -68,17 +68,18 @@ impl Lighting {
 }
 
 /// Entries of the table of `x^shininess` over `[0, 1]`.
-const SPECULAR_ENTRIES: usize = 4096;
+pub(crate) const SPECULAR_ENTRIES: usize = 4096;
 
 /// Lighting fixed for one render: unit vectors toward the viewer, the light and halfway, and
 /// `x^shininess` tabled (a power per sample costs more than the rest of the shading).
 #[derive(Debug, Clone)]
 pub(crate) struct Lights {
-    lighting: Lighting,
-    view: Vec3,
-    light: Vec3,
-    half: Vec3,
-    specular: Vec<f32>,
+    pub(crate) lighting: Lighting,
+    pub(crate) view: Vec3,
+    pub(crate) light: Vec3,
+    pub(crate) half: Vec3,
+    /// `SPECULAR_ENTRIES + 2` entries: the last repeats 1 so an interpolation at 1 stays in.
+    pub(crate) specular: Vec<f32>,
 }
 
 impl Lights {

@@ -17,6 +17,8 @@ pub mod projection;
 pub mod shaded;
 pub mod tiles;
 pub mod transfer;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod vector;
 
 use crate::camera::{Camera, ResolvedCamera};
 use crate::clip::Clipping;

@@ -100,6 +100,21 @@ impl Walk {
     }
 }
 
+/// Which grid of the two-level walk a brick belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Level {
+    Fine,
+    Coarse,
+}
+
+/// A brick the walk is about to enter: its grid, its index there (x fastest) and its range.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BrickRef {
+    pub level: Level,
+    pub id: usize,
+    pub range: (f32, f32),
+}
+
 /// `ceil(t)` as a sample index, clamped into `[0, j1]`.
 #[inline(always)]
 fn ceil_to(t: f32, j1: i64) -> i64 {
@@ -166,7 +181,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     }
 
     /// Walk the bricks of `mm` that the samples `[j0, j1)` pass through, in order (a 3D DDA),
-    /// calling `visit(j, end)` on the runs of samples in bricks that `keep(range, j)` accepts;
+    /// calling `visit(j, end)` on the runs of samples in bricks that `keep(brick, j)` accepts;
     /// `go_on(j)` false stops.
     ///
     /// Brick faces are crossed at sample parameters computed afresh at each step (no drift),
@@ -181,7 +196,8 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         span: &Span,
         walk: &Walk,
         (j0, j1): (i64, i64),
-        keep: &impl Fn((f32, f32), i64) -> bool,
+        level: Level,
+        keep: &impl Fn(BrickRef, i64) -> bool,
         visit: &mut impl FnMut(i64, i64),
         go_on: &impl Fn(i64) -> bool,
     ) {
@@ -214,7 +230,12 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             };
             let t_exit = tn[a];
             let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
-            let kept = keep(mm.ranges[id], j);
+            let brick = BrickRef {
+                level,
+                id,
+                range: mm.ranges[id],
+            };
+            let kept = keep(brick, j);
             let end = if t_exit.is_finite() {
                 ceil_to(
                     if kept {
@@ -252,19 +273,29 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         &self,
         (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
         span: &Span,
-        keep: impl Fn((f32, f32), i64) -> bool,
+        keep: impl Fn(BrickRef, i64) -> bool,
         mut visit: impl FnMut(i64, i64),
         go_on: impl Fn(i64) -> bool,
     ) {
         let walk = Walk::new(span, self.sampler.offset());
         let mut inner = |j: i64, end: i64| {
-            self.walk_bricks(fine, span, &walk, (j, end), &keep, &mut visit, &go_on);
+            self.walk_bricks(
+                fine,
+                span,
+                &walk,
+                (j, end),
+                Level::Fine,
+                &keep,
+                &mut visit,
+                &go_on,
+            );
         };
         self.walk_bricks(
             coarse,
             span,
             &walk,
             (span.j0, span.j1),
+            Level::Coarse,
             &keep,
             &mut inner,
             &go_on,
@@ -300,7 +331,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 self.walk(
                     grids,
                     span,
-                    |r, _| r != (0.0, 0.0),
+                    |b, _| b.range != (0.0, 0.0),
                     |j, end| sum += self.sum_range(span, j, end),
                     |_| true,
                 );
@@ -397,9 +428,9 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                     grids,
                     span,
                     // Something here could be strictly better, or as good and earlier.
-                    |r, j| {
+                    |brick, j| {
                         let (b, bj) = best.get();
-                        let edge = if MAX { r.1 } else { r.0 };
+                        let edge = if MAX { brick.range.1 } else { brick.range.0 };
                         better(edge, b) || (edge == b && j < bj)
                     },
                     |j, end| {

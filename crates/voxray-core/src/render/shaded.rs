@@ -31,13 +31,17 @@ use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
 use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
 use crate::render::lighting::{Lighting, Lights};
-use crate::render::projection::{Context, Span};
+use crate::render::projection::{BrickRef, Context, Level, Span};
 use crate::render::tiles::{sample_offset, Setup};
 use crate::render::transfer::{
     AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
+#[cfg(target_arch = "x86_64")]
+use crate::render::vector;
 use crate::render::RenderSettings;
 use crate::render::{Brick, GlobalGrid};
+#[cfg(target_arch = "x86_64")]
+use crate::sampling::avx2;
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{AnyVolume, Voxel};
 use crate::with_volume;
@@ -263,6 +267,19 @@ impl<T: Voxel> Field<'_, '_, T> {
     }
 }
 
+/// Whether the vector kernels take the interior samples of this render.
+fn vector_kernels<T: Voxel>(sampler: &Sampler<'_, T>, interpolation: Interpolation) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        interpolation == Interpolation::Trilinear && avx2::available() && sampler.gatherable()
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (sampler, interpolation);
+        false
+    }
+}
+
 /// One ray's colour and depth, from its span.
 type RayShader<'a> = Box<dyn Fn(&Span) -> ([f32; 4], f32) + Sync + 'a>;
 
@@ -304,32 +321,42 @@ fn shade_brick<T: Voxel>(
     let ctx = Context::new(&sampler, grids, None, settings);
     let ray_shader: RayShader<'_> = match look {
         Look::Dvr(dvr) => {
-            let alpha = grids.map(|_| match &dvr.classify {
-                Classify::Value(tf) => tf.alpha_range(),
-                Classify::ValueGradient(tf) => tf.alpha_range(),
-            });
             let pre = match (&dvr.classify, dvr.preintegrated) {
                 (Classify::Value(tf), true) => {
                     Some(PreIntegrated::new(tf, dvr.reference_step, step))
                 }
                 _ => None,
             };
-            // Interior samples all stand for one step: their opacity correction is tabled.
-            let interior = match (&dvr.classify, &dvr.gradient_opacity) {
-                (Classify::Value(tf), None) => {
-                    Some(tf.for_step((step / dvr.reference_step) as f32, dvr.lighting.is_none()))
+            // A 1D function read sample by sample: compact interpolated tables, the interior
+            // samples' (all one step long) with the opacity correction built in.
+            let tables = match (&dvr.classify, &dvr.gradient_opacity, &pre) {
+                (Classify::Value(tf), None, None) => {
+                    let ratio = (step / dvr.reference_step) as f32;
+                    Some(Tables {
+                        interior: tf.for_step(ratio, dvr.lighting.is_none()),
+                        base: tf.for_step(1.0, false),
+                    })
                 }
                 _ => None,
             };
+            let visible = grids.map(|grids| {
+                let alpha = match (&tables, &dvr.classify) {
+                    (Some(t), _) => t.base.alpha_range(),
+                    (None, Classify::Value(tf)) => tf.alpha_range(),
+                    (None, Classify::ValueGradient(tf)) => tf.alpha_range(),
+                };
+                Visible::new(grids, &alpha)
+            });
             let ray = DvrRay {
                 dvr,
                 field: &field,
                 lights: dvr.lighting.map(|l| Lights::new(&l, rc.forward)),
                 pre,
-                interior,
+                tables,
+                vector: vector_kernels(&sampler, settings.interpolation),
             };
-            Box::new(move |span: &Span| match (grids, &alpha) {
-                (Some(grids), Some(alpha)) => ray.skipping(&ctx, grids, alpha, span),
+            Box::new(move |span: &Span| match (grids, &visible) {
+                (Some(grids), Some(visible)) => ray.skipping(&ctx, grids, visible, span),
                 _ => ray.plain(span),
             })
         }
@@ -375,6 +402,36 @@ fn shade_brick<T: Voxel>(
     }
 }
 
+/// Per render, which bricks of the two skipping grids the transfer function leaves visible:
+/// one table lookup per brick up front instead of a range query at every brick a ray enters.
+struct Visible {
+    fine: Vec<bool>,
+    coarse: Vec<bool>,
+}
+
+impl Visible {
+    fn new((fine, coarse): (&MinMaxGrid, &MinMaxGrid), alpha: &AlphaRange) -> Self {
+        let flags = |g: &MinMaxGrid| {
+            g.ranges
+                .iter()
+                .map(|r| alpha.max_alpha(r.0, r.1) > 0.0)
+                .collect()
+        };
+        Visible {
+            fine: flags(fine),
+            coarse: flags(coarse),
+        }
+    }
+
+    #[inline(always)]
+    fn get(&self, b: BrickRef) -> bool {
+        match b.level {
+            Level::Fine => self.fine[b.id],
+            Level::Coarse => self.coarse[b.id],
+        }
+    }
+}
+
 /// The running state of one DVR ray.
 #[derive(Clone, Copy)]
 struct Accum {
@@ -391,8 +448,18 @@ struct DvrRay<'r, 's, 'a, T> {
     field: &'r Field<'s, 'a, T>,
     lights: Option<Lights>,
     pre: Option<PreIntegrated>,
-    /// 1D functions without gradient opacity: the corrected table of interior samples.
-    interior: Option<StepTable>,
+    /// 1D functions without gradient opacity or pre-integration.
+    tables: Option<Tables>,
+    /// Interior samples go through the vector kernels (trilinear, and the CPU has them).
+    vector: bool,
+}
+
+/// The tables of a 1D function for one render.
+struct Tables {
+    /// Interior samples: opacity corrected for one step, colour premultiplied when unshaded.
+    interior: StepTable,
+    /// The function itself, for the end samples (whose lengths differ).
+    base: StepTable,
 }
 
 impl<T: Voxel> DvrRay<'_, '_, '_, T> {
@@ -428,20 +495,31 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     #[inline(always)]
     fn sample(&self, span: &Span, j: i64) -> [f32; 4] {
         let p = span.pos(j);
-        if let Some(table) = &self.interior {
-            if j > 0 && j < span.n - 1 {
-                let c = table.lookup(self.field.value(p));
-                if c[3] <= 0.0 {
-                    return [0.0; 4];
-                }
-                return match &self.lights {
-                    None => c,
-                    Some(l) => {
-                        let rgb = l.color([c[0], c[1], c[2]], normal(self.field.gradient(p)));
-                        [rgb[0] * c[3], rgb[1] * c[3], rgb[2] * c[3], c[3]]
-                    }
-                };
+        if let Some(tables) = &self.tables {
+            let interior = j > 0 && j < span.n - 1;
+            let v = self.field.value(p);
+            let c = if interior {
+                tables.interior.lookup(v)
+            } else {
+                tables.base.lookup(v)
+            };
+            if c[3] <= 0.0 {
+                return [0.0; 4];
             }
+            let (rgb, a) = if interior {
+                match &self.lights {
+                    None => return c,
+                    Some(_) => ([c[0], c[1], c[2]], c[3]),
+                }
+            } else {
+                let ratio = span.weight(j) / self.dvr.reference_step;
+                ([c[0], c[1], c[2]], 1.0 - (1.0 - c[3]).powf(ratio as f32))
+            };
+            let rgb = match &self.lights {
+                Some(l) => l.color(rgb, normal(self.field.gradient(p))),
+                None => rgb,
+            };
+            return [rgb[0] * a, rgb[1] * a, rgb[2] * a, a];
         }
         let (c, g) = self.classify(p, self.field.value(p));
         if c[3] <= 0.0 {
@@ -499,26 +577,16 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// Front to back over samples `[j, end)` (or the pieces they bound).
     #[inline]
     fn composite(&self, span: &Span, j: i64, end: i64, acc: &mut Accum) {
-        let add = |c: [f32; 4], t: f64, acc: &mut Accum| -> bool {
-            let keep = 1.0 - acc.px[3];
-            for k in 0..4 {
-                acc.px[k] += keep * c[k];
-            }
-            if acc.depth.is_nan() && acc.px[3] >= 0.5 {
-                acc.depth = t as f32;
-            }
-            acc.px[3] >= self.dvr.early_stop
-        };
-        match &self.pre {
-            None => {
+        match (&self.pre, &self.tables) {
+            (None, Some(tables)) => self.composite_tabled(tables, span, j, end, acc),
+            (None, None) => {
                 for j in j..end {
-                    if add(self.sample(span, j), span.t(j), acc) {
-                        acc.done = true;
+                    if self.add(self.sample(span, j), span.t(j), acc) {
                         return;
                     }
                 }
             }
-            Some(pre) => {
+            (Some(pre), _) => {
                 // Samples [j, end) bound pieces j - 1 ..= end - 1; piece k is the segment
                 // ending at sample k + 1, so a brick takes pieces [j0 - 1, j1 - 1), and the
                 // last brick the exit piece n - 1 too.
@@ -530,13 +598,111 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                 for k in (j - 1).max(acc.next_piece)..bound {
                     acc.next_piece = k + 1;
                     let t = span.t((k + 1).min(span.n - 1));
-                    if add(self.piece(pre, span, k), t, acc) {
-                        acc.done = true;
+                    if self.add(self.piece(pre, span, k), t, acc) {
                         return;
                     }
                 }
             }
         }
+    }
+
+    /// Lay premultiplied `c` (at ray parameter `t`) under what `acc` holds; true (and `done`
+    /// set) once the ray is opaque enough to stop.
+    #[inline(always)]
+    fn add(&self, c: [f32; 4], t: f64, acc: &mut Accum) -> bool {
+        let keep = 1.0 - acc.px[3];
+        for k in 0..4 {
+            acc.px[k] += keep * c[k];
+        }
+        if acc.depth.is_nan() && acc.px[3] >= 0.5 {
+            acc.depth = t as f32;
+        }
+        acc.done = acc.px[3] >= self.dvr.early_stop;
+        acc.done
+    }
+
+    /// [`Self::composite`] for a 1D function read from its tables: the end samples one by
+    /// one, the interior in chunks of eight through the vector kernels where they run.
+    fn composite_tabled(&self, tables: &Tables, span: &Span, j: i64, end: i64, acc: &mut Accum) {
+        let mut j = j;
+        while j < end {
+            if j == 0 || j == span.n - 1 {
+                if self.add(self.sample(span, j), span.t(j), acc) {
+                    return;
+                }
+                j += 1;
+                continue;
+            }
+            // Interior samples [j, stop).
+            let stop = end.min(span.n - 1);
+            #[cfg(target_arch = "x86_64")]
+            if self.vector {
+                while j < stop {
+                    let m = (stop - j).min(avx2::LANES as i64);
+                    if self.chunk(tables, span, j, stop - 1, m as usize, acc) {
+                        return;
+                    }
+                    j += m;
+                }
+                continue;
+            }
+            for k in j..stop {
+                if self.add(self.sample(span, k), span.t(k), acc) {
+                    return;
+                }
+            }
+            j = stop;
+        }
+    }
+
+    /// Interior samples `j .. j + m` (`m <= 8`, none beyond `last`) through the vector
+    /// kernels; true when the ray stopped. Lanes are composited in order, so the result is
+    /// that of the scalar loop.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    fn chunk(
+        &self,
+        tables: &Tables,
+        span: &Span,
+        j: i64,
+        last: i64,
+        m: usize,
+        acc: &mut Accum,
+    ) -> bool {
+        let s = self.field.sampler;
+        let mut v = [0f32; avx2::LANES];
+        // SAFETY: `vector` is only set where `avx2::available()` and `gatherable()` hold.
+        if !unsafe { s.trilinear8(span.a, span.delta, j, last, &mut v) } {
+            for (lane, x) in v.iter_mut().enumerate().take(m) {
+                *x = s.trilinear(span.pos(j + lane as i64));
+            }
+        }
+        // SAFETY: as above (AVX2 is available).
+        let mut c = unsafe { vector::lookup8(&tables.interior, &v) };
+        if !c[3].iter().take(m).any(|&a| a > 0.0) {
+            return false;
+        }
+        if let Some(lights) = &self.lights {
+            let mut d = [[0f32; avx2::LANES]; 3];
+            // SAFETY: as above.
+            if !unsafe { s.central_difference8(span.a, span.delta, j, last, &mut d) } {
+                for lane in 0..m {
+                    let g = s.central_difference(span.pos(j + lane as i64));
+                    for k in 0..3 {
+                        d[k][lane] = g[k];
+                    }
+                }
+            }
+            // SAFETY: as above.
+            unsafe { vector::light8(lights, &self.field.to_world, &d, &mut c) };
+        }
+        for lane in 0..m {
+            let px = [c[0][lane], c[1][lane], c[2][lane], c[3][lane]];
+            if px[3] > 0.0 && self.add(px, span.t(j + lane as i64), acc) {
+                return true;
+            }
+        }
+        false
     }
 
     fn start() -> Accum {
@@ -569,22 +735,41 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         &self,
         ctx: &Context<'_, '_, T>,
         grids: (&MinMaxGrid, &MinMaxGrid),
-        alpha: &AlphaRange,
+        visible: &Visible,
         span: &Span,
     ) -> ([f32; 4], f32) {
-        let state = Cell::new(Self::start());
+        // Runs of consecutive visible bricks are joined (up to `JOIN` samples) before they are
+        // composited, so the vector kernels see whole chunks rather than a brick's dozen
+        // samples; the order of the samples, and so the picture, is the same.
+        const JOIN: i64 = 32;
+        let state = Cell::new((Self::start(), (0i64, 0i64)));
+        let flush = |acc: &mut Accum, (j, end): (i64, i64)| {
+            if end > j && !acc.done {
+                self.composite(span, j, end, acc);
+            }
+        };
         ctx.walk(
             grids,
             span,
-            |r, _| alpha.max_alpha(r.0, r.1) > 0.0,
+            |b, _| visible.get(b),
             |j, end| {
-                let mut acc = state.get();
-                self.composite(span, j, end, &mut acc);
-                state.set(acc);
+                let (mut acc, mut run) = state.get();
+                if run.1 == j {
+                    run.1 = end;
+                } else {
+                    flush(&mut acc, run);
+                    run = (j, end);
+                }
+                if run.1 - run.0 >= JOIN {
+                    flush(&mut acc, run);
+                    run = (end, end);
+                }
+                state.set((acc, run));
             },
-            |_| !state.get().done,
+            |_| !state.get().0.done,
         );
-        let acc = state.get();
+        let (mut acc, run) = state.get();
+        flush(&mut acc, run);
         (acc.px, acc.depth)
     }
 }
@@ -606,7 +791,7 @@ fn iso_ray<T: Voxel>(
             ctx.walk(
                 grids,
                 span,
-                |r, _| r.1 >= level,
+                |b, _| b.range.1 >= level,
                 |j, end| {
                     if found.get().is_none() {
                         found.set(first(j, end));

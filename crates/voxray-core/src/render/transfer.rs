@@ -45,6 +45,20 @@ impl Axis {
         self.lo + k as f32 / self.scale
     }
 
+    /// The entry at or below `v` and the fraction to the next, clamped into the table (the
+    /// last entry reads as entry `n - 2` at fraction 1); NaN maps to entry 0.
+    #[inline(always)]
+    pub(crate) fn bracket(&self, v: f32) -> (usize, f32) {
+        let last = (self.n - 1) as f32;
+        let x = (v - self.lo) * self.scale;
+        let x = if x > 0.0 { x } else { 0.0 };
+        let x = if x < last { x } else { last };
+        // SAFETY: x is in [0, n - 1] (a NaN failed `x > 0` and became 0), n <= LUT_SIZE.
+        let k = unsafe { x.to_int_unchecked::<i32>() } as usize;
+        let k = k.min(self.n.saturating_sub(2));
+        (k, x - k as f32)
+    }
+
     /// The entry nearest `v`, clamped at the ends; monotone in `v`. NaN maps to entry 0.
     #[inline(always)]
     pub(crate) fn index(&self, v: f32) -> usize {
@@ -99,6 +113,7 @@ fn check_points<const N: usize>(points: &[(f32, [f32; N])], name: &'static str) 
 /// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TransferFunction {
+    points: Vec<(f32, [f32; 4])>,
     axis: Axis,
     lut: Vec<[f32; 4]>,
 }
@@ -115,7 +130,11 @@ impl TransferFunction {
         let lut = (0..LUT_SIZE)
             .map(|k| interpolate(points, axis.value(k)))
             .collect();
-        Ok(TransferFunction { axis, lut })
+        Ok(TransferFunction {
+            points: points.to_vec(),
+            axis,
+            lut,
+        })
     }
 
     /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
@@ -130,22 +149,7 @@ impl TransferFunction {
     /// The table for samples that stand for `ratio` reference steps: opacity corrected to
     /// `1 - (1 - a)^ratio`, colour premultiplied by it when `premultiply`.
     pub(crate) fn for_step(&self, ratio: f32, premultiply: bool) -> StepTable {
-        let lut = self
-            .lut
-            .iter()
-            .map(|c| {
-                if c[3] <= 0.0 {
-                    return [0.0; 4];
-                }
-                let a = 1.0 - (1.0 - c[3]).powf(ratio);
-                let k = if premultiply { a } else { 1.0 };
-                [c[0] * k, c[1] * k, c[2] * k, a]
-            })
-            .collect();
-        StepTable {
-            axis: self.axis,
-            lut,
-        }
+        StepTable::new(&self.points, ratio, premultiply)
     }
 
     /// The skipping structure: the largest opacity over any value range. Rebuilt on every
@@ -153,22 +157,83 @@ impl TransferFunction {
     pub fn alpha_range(&self) -> AlphaRange {
         AlphaRange::new(self.axis, self.lut.iter().map(|c| c[3]).collect())
     }
+
+    /// Build what a render of this function builds for samples `ratio` reference steps long
+    /// (the two compact tables and the skipping structure over them), for timing.
+    #[doc(hidden)]
+    pub fn build_render_tables(&self, ratio: f32) -> f32 {
+        let base = self.for_step(1.0, false);
+        let interior = self.for_step(ratio, true);
+        base.alpha_range().max_alpha(0.0, 1.0) + interior.lookup(0.5)[3]
+    }
 }
 
-/// A transfer function's table with opacities corrected for one sample length.
+/// Entries a [`StepTable`] gives the narrowest piece of its function, at least.
+const STEP_TABLE_PER_PIECE: f32 = 64.0;
+
+/// A transfer function's table for one sample length, read by linear interpolation.
+///
+/// The big nearest-entry table ([`LUT_SIZE`] entries, a megabyte) is too large to stay in
+/// cache, and a ray reads it at random; this one has as few entries as keep the narrowest
+/// linear piece of the function [`STEP_TABLE_PER_PIECE`] entries wide (at least 1024, at
+/// most [`LUT_SIZE`]), so it usually fits the first cache levels, and interpolation makes it
+/// exact on every piece except in the entry that holds a control point.
 pub(crate) struct StepTable {
     axis: Axis,
-    lut: Vec<[f32; 4]>,
+    lut: Vec<glam::Vec4>,
 }
 
 impl StepTable {
-    /// The entry of `v` (NaN is transparent).
+    fn new(points: &[(f32, [f32; 4])], ratio: f32, premultiply: bool) -> Self {
+        let (lo, hi) = (points[0].0, points[points.len() - 1].0);
+        let narrowest = points
+            .windows(2)
+            .map(|w| w[1].0 - w[0].0)
+            .filter(|&g| g > 0.0)
+            .fold(f32::INFINITY, f32::min);
+        let span = hi - lo;
+        // A function of one point (or none of positive width) is constant: two equal entries.
+        let n = if span > 0.0 && narrowest.is_finite() {
+            ((span / narrowest * STEP_TABLE_PER_PIECE).ceil() as usize + 1).clamp(1024, LUT_SIZE)
+        } else {
+            2
+        };
+        let axis = Axis::new(lo, hi, n);
+        let lut = (0..n)
+            .map(|k| {
+                let c = interpolate(points, axis.value(k));
+                if c[3] <= 0.0 {
+                    return glam::Vec4::ZERO;
+                }
+                let a = 1.0 - (1.0 - c[3]).powf(ratio);
+                let m = if premultiply { a } else { 1.0 };
+                glam::Vec4::new(c[0] * m, c[1] * m, c[2] * m, a)
+            })
+            .collect();
+        StepTable { axis, lut }
+    }
+
+    /// The table's first value, entries per value unit, and entries (for the vector lookup).
+    #[inline]
+    pub(crate) fn layout(&self) -> (f32, f32, &[glam::Vec4]) {
+        (self.axis.lo, self.axis.scale, &self.lut)
+    }
+
+    /// The entry of `v`, interpolated (NaN is transparent).
     #[inline(always)]
     pub(crate) fn lookup(&self, v: f32) -> [f32; 4] {
         if v.is_nan() {
             return [0.0; 4];
         }
-        self.lut[self.axis.index(v)]
+        let (k, f) = self.axis.bracket(v);
+        let (a, b) = (self.lut[k], self.lut[k + 1]);
+        (a + (b - a) * f).to_array()
+    }
+
+    /// The skipping structure of this table: the largest opacity [`Self::lookup`] gives any
+    /// value range (the maximum over the entries that bound it).
+    pub(crate) fn alpha_range(&self) -> AlphaRange {
+        AlphaRange::new_interpolated(self.axis, self.lut.iter().map(|c| c.w).collect())
     }
 }
 
@@ -339,9 +404,18 @@ impl TransferFunction2D {
 pub struct AlphaRange {
     axis: Axis,
     levels: Vec<Vec<f32>>,
+    /// The table is read by interpolation: a range reaches the entries on both sides of it.
+    interpolated: bool,
 }
 
 impl AlphaRange {
+    fn new_interpolated(axis: Axis, alphas: Vec<f32>) -> Self {
+        AlphaRange {
+            interpolated: true,
+            ..Self::new(axis, alphas)
+        }
+    }
+
     fn new(axis: Axis, alphas: Vec<f32>) -> Self {
         let n = alphas.len();
         let mut levels = vec![alphas];
@@ -354,7 +428,11 @@ impl AlphaRange {
             levels.push(next);
             width *= 2;
         }
-        AlphaRange { axis, levels }
+        AlphaRange {
+            axis,
+            levels,
+            interpolated: false,
+        }
     }
 
     /// The largest opacity the table gives any value in `[lo, hi]`.
@@ -363,7 +441,13 @@ impl AlphaRange {
         if lo > hi {
             return 0.0; // an empty range: a brick of NaNs only, which look up transparent
         }
-        let (a, b) = (self.axis.index(lo), self.axis.index(hi));
+        let (a, b) = if self.interpolated {
+            let (a, _) = self.axis.bracket(lo);
+            let (b, f) = self.axis.bracket(hi);
+            (a, if f > 0.0 { b + 1 } else { b })
+        } else {
+            (self.axis.index(lo), self.axis.index(hi))
+        };
         let level = (usize::BITS - 1 - (b - a + 1).leading_zeros()) as usize;
         let row = &self.levels[level];
         row[a].max(row[b + 1 - (1 << level)])

@@ -1,0 +1,235 @@
+//! The AVX2 half of a DVR chunk: the table entries and the lighting of eight interior samples
+//! at once (their values and gradients come from [`crate::sampling::avx2`]), lane by lane the
+//! operations of [`StepTable::lookup`] and [`Lights::color`] in the same order.
+
+use std::arch::x86_64::*;
+
+use glam::Mat3;
+
+use crate::render::lighting::{Lights, SPECULAR_ENTRIES};
+use crate::render::transfer::StepTable;
+use crate::sampling::avx2::LANES;
+
+/// Eight lanes per channel: `[r, g, b, a][lane]`.
+pub(crate) type Rgba8 = [[f32; LANES]; 4];
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
+    _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), t))
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn load(x: &[f32; LANES]) -> __m256 {
+    // SAFETY: `x` holds eight f32.
+    unsafe { _mm256_loadu_ps(x.as_ptr()) }
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn store(v: __m256, x: &mut [f32; LANES]) {
+    // SAFETY: `x` holds eight f32.
+    unsafe { _mm256_storeu_ps(x.as_mut_ptr(), v) }
+}
+
+/// [`StepTable::lookup`] of eight values; a NaN is transparent.
+///
+/// # Safety
+/// AVX2 must be available.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 {
+    let (lo, scale, lut) = table.layout();
+    let v = load(values);
+    let x = _mm256_mul_ps(_mm256_sub_ps(v, _mm256_set1_ps(lo)), _mm256_set1_ps(scale));
+    let x = _mm256_max_ps(x, _mm256_setzero_ps());
+    let x = _mm256_min_ps(x, _mm256_set1_ps((lut.len() - 1) as f32));
+    let k = _mm256_cvttps_epi32(x);
+    let k = _mm256_min_epi32(k, _mm256_set1_epi32(lut.len().saturating_sub(2) as i32));
+    let f = _mm256_sub_ps(x, _mm256_cvtepi32_ps(k));
+    let nan = _mm256_cmp_ps::<_CMP_UNORD_Q>(v, v);
+    let base = _mm256_slli_epi32::<2>(k);
+    let p = lut.as_ptr() as *const f32;
+    let mut out = [[0f32; LANES]; 4];
+    for (c, lane) in out.iter_mut().enumerate() {
+        let i = _mm256_add_epi32(base, _mm256_set1_epi32(c as i32));
+        // SAFETY: k <= len - 2, so entries k and k + 1 (four f32 each) lie inside `lut`.
+        let (a, b) = unsafe {
+            (
+                _mm256_i32gather_ps::<4>(p, i),
+                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(i, _mm256_set1_epi32(4))),
+            )
+        };
+        store(_mm256_andnot_ps(nan, lerp(a, b, f)), lane);
+    }
+    out
+}
+
+/// Light eight samples: `rgba` holds straight colour and opacity, `gradient` the index-space
+/// central differences per axis; on return `rgba` holds the lit colour premultiplied by the
+/// opacity, as [`Lights::color`] of the normal toward lower values and then times alpha.
+///
+/// # Safety
+/// AVX2 must be available.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn light8(
+    lights: &Lights,
+    to_world: &Mat3,
+    gradient: &[[f32; LANES]; 3],
+    rgba: &mut Rgba8,
+) {
+    let s = _mm256_set1_ps;
+    let d = gradient.each_ref().map(|g| load(g));
+    let m = to_world.to_cols_array();
+    // World gradient, as `Mat3 * Vec3` (column by column).
+    let g = [0, 1, 2].map(|r| {
+        let acc = _mm256_mul_ps(s(m[r]), d[0]);
+        let acc = _mm256_add_ps(acc, _mm256_mul_ps(s(m[3 + r]), d[1]));
+        _mm256_add_ps(acc, _mm256_mul_ps(s(m[6 + r]), d[2]))
+    });
+    // The unit normal toward lower values, zero where the gradient is.
+    let len2 = _mm256_add_ps(
+        _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
+        _mm256_mul_ps(g[2], g[2]),
+    );
+    let rcp = _mm256_div_ps(s(1.0), _mm256_sqrt_ps(len2));
+    let ok = _mm256_and_ps(
+        _mm256_cmp_ps::<_CMP_GT_OQ>(rcp, _mm256_setzero_ps()),
+        _mm256_cmp_ps::<_CMP_LT_OQ>(rcp, s(f32::INFINITY)),
+    );
+    let neg = s(-0.0);
+    let mut n = g.map(|c| _mm256_and_ps(ok, _mm256_mul_ps(_mm256_xor_ps(c, neg), rcp)));
+    let dot = |n: &[__m256; 3], v: glam::Vec3| {
+        _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(n[0], s(v.x)), _mm256_mul_ps(n[1], s(v.y))),
+            _mm256_mul_ps(n[2], s(v.z)),
+        )
+    };
+    // Two-sided: the normal turned toward the viewer.
+    let back = _mm256_cmp_ps::<_CMP_LT_OQ>(dot(&n, lights.view), _mm256_setzero_ps());
+    n = n.map(|c| _mm256_xor_ps(c, _mm256_and_ps(back, neg)));
+    let ndl = _mm256_max_ps(dot(&n, lights.light), _mm256_setzero_ps());
+    let ndh = _mm256_max_ps(dot(&n, lights.half), _mm256_setzero_ps());
+    let f = _mm256_mul_ps(
+        _mm256_min_ps(_mm256_max_ps(ndh, _mm256_setzero_ps()), s(1.0)),
+        s(SPECULAR_ENTRIES as f32),
+    );
+    let i = _mm256_cvttps_epi32(f);
+    let t = _mm256_sub_ps(f, _mm256_cvtepi32_ps(i));
+    let table = lights.specular.as_ptr();
+    debug_assert_eq!(lights.specular.len(), SPECULAR_ENTRIES + 2);
+    // SAFETY: f is in [0, SPECULAR_ENTRIES], so i + 1 <= SPECULAR_ENTRIES + 1, the last entry.
+    let (p0, p1) = unsafe {
+        (
+            _mm256_i32gather_ps::<4>(table, i),
+            _mm256_i32gather_ps::<4>(table, _mm256_add_epi32(i, _mm256_set1_epi32(1))),
+        )
+    };
+    let spec = _mm256_and_ps(
+        _mm256_cmp_ps::<_CMP_GT_OQ>(ndl, _mm256_setzero_ps()),
+        lerp(p0, p1, t),
+    );
+    let l = &lights.lighting;
+    let k = _mm256_add_ps(s(l.ambient), _mm256_mul_ps(s(l.diffuse), ndl));
+    let sp = _mm256_mul_ps(s(l.specular), spec);
+    let a = load(&rgba[3]);
+    for c in rgba.iter_mut().take(3) {
+        let lit = _mm256_min_ps(_mm256_add_ps(_mm256_mul_ps(load(c), k), sp), s(1.0));
+        store(_mm256_mul_ps(lit, a), c);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::lighting::Lighting;
+    use crate::render::transfer::TransferFunction;
+    use crate::sampling::avx2::available;
+    use glam::{DVec3, Vec3};
+
+    fn rnd(seed: &mut u64) -> f32 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    #[test]
+    fn lookup8_equals_the_scalar_lookup() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let tf = TransferFunction::from_points(&[
+            (-10.0, [0.0; 4]),
+            (20.0, [0.2, 0.4, 0.6, 0.0]),
+            (21.5, [1.0, 0.5, 0.0, 0.7]),
+            (90.0, [0.1, 0.9, 0.3, 0.2]),
+        ])
+        .unwrap();
+        let mut seed = 3;
+        for premultiply in [false, true] {
+            let table = tf.for_step(0.7, premultiply);
+            for _ in 0..2000 {
+                let mut v = [0f32; LANES].map(|_| rnd(&mut seed) * 130.0 - 20.0);
+                v[3] = f32::NAN;
+                v[5] = 21.5;
+                // SAFETY: AVX2 was checked above.
+                let got = unsafe { lookup8(&table, &v) };
+                for lane in 0..LANES {
+                    let want = table.lookup(v[lane]);
+                    for c in 0..4 {
+                        assert_eq!(got[c][lane].to_bits(), want[c].to_bits(), "{}", v[lane]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn light8_equals_the_scalar_lighting() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let lighting = Lighting {
+            direction: Some([0.3, -0.5, 0.8]),
+            ..Default::default()
+        };
+        let lights = Lights::new(&lighting, DVec3::new(0.2, 0.1, 1.0).normalize());
+        let to_world = Mat3::from_diagonal(Vec3::new(1.0, 0.5, 1.0 / 3.0));
+        let mut seed = 11;
+        for _ in 0..2000 {
+            let mut grad = [[0f32; LANES]; 3];
+            for axis in grad.iter_mut() {
+                *axis = [0f32; LANES].map(|_| rnd(&mut seed) * 40.0 - 20.0);
+            }
+            for axis in grad.iter_mut() {
+                axis[2] = 0.0; // a flat field: ambient only
+            }
+            let mut rgba = [[0f32; LANES]; 4];
+            for c in rgba.iter_mut() {
+                *c = [0f32; LANES].map(|_| rnd(&mut seed));
+            }
+            let before = rgba;
+            // SAFETY: AVX2 was checked above.
+            unsafe { light8(&lights, &to_world, &grad, &mut rgba) };
+            for lane in 0..LANES {
+                let g = to_world * Vec3::new(grad[0][lane], grad[1][lane], grad[2][lane]);
+                let n = (-g).normalize_or_zero();
+                let c = [0, 1, 2].map(|k| before[k][lane]);
+                let lit = lights.color(c, n);
+                let a = before[3][lane];
+                for k in 0..3 {
+                    let want = lit[k] * a;
+                    assert!(
+                        (rgba[k][lane] - want).abs() <= 1e-6,
+                        "{} vs {want}",
+                        rgba[k][lane]
+                    );
+                }
+                assert_eq!(rgba[3][lane], a);
+            }
+        }
+    }
+}

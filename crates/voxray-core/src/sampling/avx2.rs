@@ -1,0 +1,338 @@
+//! Eight samples of one ray at once, with AVX2 gathers: the trilinear value and the central
+//! differences of [`Sampler`], computed lane by lane with the same operations in the same order
+//! as the scalar methods (no fused multiply-adds), so a vector sample equals the scalar one to
+//! the bit and the picture does not depend on which path took a sample.
+//!
+//! A gather reads four bytes at each voxel's address, so the last few voxels of the data would
+//! read past its end: a chunk whose reads come that close is refused (the caller samples it one
+//! by one), which happens only in the last row of the last slice.
+
+use std::arch::x86_64::*;
+use std::sync::atomic::{AtomicU8, Ordering};
+
+use super::Sampler;
+use crate::volume::{Voxel, VoxelKind};
+
+/// Samples per chunk.
+pub(crate) const LANES: usize = 8;
+
+/// Whether the vector kernels run here: the CPU has AVX2 and `VOXRAY_SIMD` is not `0`
+/// (checked once per process).
+pub(crate) fn available() -> bool {
+    static STATE: AtomicU8 = AtomicU8::new(0);
+    match STATE.load(Ordering::Relaxed) {
+        1 => false,
+        2 => true,
+        _ => {
+            let off = std::env::var("VOXRAY_SIMD").is_ok_and(|v| v.trim() == "0");
+            let yes = !off && is_x86_feature_detected!("avx2");
+            STATE.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
+            yes
+        }
+    }
+}
+
+/// Elements a four-byte gather at an element's address reads beyond it.
+const fn overread(kind: VoxelKind) -> usize {
+    match kind {
+        VoxelKind::U8 => 3,
+        VoxelKind::U16 | VoxelKind::I16 => 1,
+        VoxelKind::F32 => 0,
+    }
+}
+
+impl<T: Voxel> Sampler<'_, T> {
+    /// Whether the vector kernels can index this grid: element offsets, and the largest
+    /// offset plus two strides, must fit an `i32` lane.
+    pub(crate) fn gatherable(&self) -> bool {
+        self.data.len() < (i32::MAX as usize) / 4
+    }
+}
+
+/// The gathered elements at `idx` (element indices) as `f32`.
+///
+/// # Safety
+/// AVX2 must be available, and for every lane `idx + overread(T::KIND) < data.len()`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn load<T: Voxel>(data: &[T], idx: __m256i) -> __m256 {
+    debug_assert!(data.len() < i32::MAX as usize / 4);
+    let p = data.as_ptr();
+    // SAFETY: the caller keeps every lane's four-byte read inside `data` (see `refuse`).
+    unsafe {
+        match T::KIND {
+            VoxelKind::U8 => {
+                let w = _mm256_i32gather_epi32::<1>(p as *const i32, idx);
+                _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFF)))
+            }
+            VoxelKind::U16 => {
+                let w = _mm256_i32gather_epi32::<2>(p as *const i32, idx);
+                _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF)))
+            }
+            VoxelKind::I16 => {
+                let w = _mm256_i32gather_epi32::<2>(p as *const i32, idx);
+                _mm256_cvtepi32_ps(_mm256_srai_epi32::<16>(_mm256_slli_epi32::<16>(w)))
+            }
+            VoxelKind::F32 => _mm256_i32gather_ps::<4>(p as *const f32, idx),
+        }
+    }
+}
+
+/// True when some lane of `top` (the largest element index a lane will read) would make a
+/// gather read past the end of `len` elements.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn refuse(top: __m256i, len: usize, kind: VoxelKind) -> bool {
+    let m = _mm256_max_epi32(top, _mm256_permute2x128_si256::<1>(top, top));
+    let m = _mm256_max_epi32(m, _mm256_shuffle_epi32::<0b0100_1110>(m));
+    let m = _mm256_max_epi32(m, _mm256_shuffle_epi32::<0b1011_0001>(m));
+    let top = _mm256_cvtsi256_si32(m);
+    top < 0 || top as usize + overread(kind) >= len
+}
+
+#[inline]
+#[target_feature(enable = "avx2")]
+fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
+    _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), t))
+}
+
+/// Positions of samples `j0 .. j0 + 8` at `a + j * delta` (lanes past `last` take `last`).
+#[inline]
+#[target_feature(enable = "avx2")]
+fn positions(a: [f32; 3], delta: [f32; 3], j0: i64, last: i64) -> [__m256; 3] {
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let j = _mm256_add_epi32(_mm256_set1_epi32(j0 as i32), lanes);
+    let j = _mm256_cvtepi32_ps(_mm256_min_epi32(j, _mm256_set1_epi32(last as i32)));
+    [0, 1, 2].map(|k| {
+        _mm256_add_ps(
+            _mm256_set1_ps(a[k]),
+            _mm256_mul_ps(j, _mm256_set1_ps(delta[k])),
+        )
+    })
+}
+
+impl<T: Voxel> Sampler<'_, T> {
+    /// [`Sampler::axis`] on eight lanes.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn axis8(&self, a: usize, x: __m256) -> (__m256i, __m256) {
+        let q = _mm256_sub_ps(x, _mm256_set1_ps(self.offset[a]));
+        // maxps/minps return the second operand unless the comparison holds: exactly
+        // `if q > 0 { q } else { 0 }` (a NaN lands on 0) and `if q < hi { q } else { hi }`.
+        let q = _mm256_max_ps(q, _mm256_setzero_ps());
+        let q = _mm256_min_ps(q, _mm256_set1_ps(self.hi[a]));
+        let c = _mm256_cvttps_epi32(q);
+        let c = _mm256_min_epi32(c, _mm256_set1_epi32(self.max_cell_i[a] as i32));
+        (c, _mm256_sub_ps(q, _mm256_cvtepi32_ps(c)))
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn index8(&self, c: [__m256i; 3]) -> __m256i {
+        let sy = _mm256_set1_epi32(self.stride[1] as i32);
+        let sz = _mm256_set1_epi32(self.stride[2] as i32);
+        _mm256_add_epi32(
+            _mm256_add_epi32(c[0], _mm256_mullo_epi32(c[1], sy)),
+            _mm256_mullo_epi32(c[2], sz),
+        )
+    }
+
+    /// Trilinear values of samples `j0 .. j0 + 8` of the ray `a + j * delta` (lanes past
+    /// `last` repeat sample `last`) into `out`, equal to [`Sampler::trilinear`] lane by lane;
+    /// `false` (and `out` untouched) when the chunk reads too close to the end of the data.
+    ///
+    /// # Safety
+    /// AVX2 must be available ([`available`]) and [`Sampler::gatherable`] true.
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn trilinear8(
+        &self,
+        a: [f32; 3],
+        delta: [f32; 3],
+        j0: i64,
+        last: i64,
+        out: &mut [f32; LANES],
+    ) -> bool {
+        let p = positions(a, delta, j0, last);
+        let (cx, fx) = self.axis8(0, p[0]);
+        let (cy, fy) = self.axis8(1, p[1]);
+        let (cz, fz) = self.axis8(2, p[2]);
+        let base = self.index8([cx, cy, cz]);
+        let [nx, ny, nz] = self.next.map(|n| n as i32);
+        if refuse(
+            _mm256_add_epi32(base, _mm256_set1_epi32(nx + ny + nz)),
+            self.data.len(),
+            T::KIND,
+        ) {
+            return false;
+        }
+        // SAFETY: every read is `base + o` with `o <= nx + ny + nz`, and `refuse` checked
+        // that this plus the gather's overread stays below the length.
+        let at = |o: i32| unsafe { load(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o))) };
+        let x00 = lerp(at(0), at(nx), fx);
+        let x10 = lerp(at(ny), at(nx + ny), fx);
+        let x01 = lerp(at(nz), at(nx + nz), fx);
+        let x11 = lerp(at(ny + nz), at(nx + ny + nz), fx);
+        let v = lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz);
+        // SAFETY: `out` holds eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+        true
+    }
+
+    /// [`Sampler::central_difference`] of the same samples as [`Self::trilinear8`], per axis
+    /// (`out[axis][lane]`), when every lane lies in the interior where the scalar method
+    /// shares reads between the two samples of an axis; `false` otherwise (or near the end
+    /// of the data), leaving `out` untouched.
+    ///
+    /// # Safety
+    /// As for [`Self::trilinear8`].
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn central_difference8(
+        &self,
+        a: [f32; 3],
+        delta: [f32; 3],
+        j0: i64,
+        last: i64,
+        out: &mut [[f32; LANES]; 3],
+    ) -> bool {
+        let p = positions(a, delta, j0, last);
+        let q = [0, 1, 2].map(|k| _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k])));
+        let mut interior = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+        for k in 0..3 {
+            let ge = _mm256_cmp_ps::<_CMP_GE_OQ>(q[k], _mm256_set1_ps(0.5));
+            let lt = _mm256_cmp_ps::<_CMP_LT_OQ>(q[k], _mm256_set1_ps(self.hi[k] - 0.5));
+            interior = _mm256_and_ps(interior, _mm256_and_ps(ge, lt));
+        }
+        if _mm256_movemask_ps(interior) != 0xFF {
+            return false;
+        }
+        let cells = [0, 1, 2].map(|k| self.axis8(k, p[k]));
+        let mut top = _mm256_setzero_si256();
+        let mut lines = [(_mm256_setzero_si256(), _mm256_setzero_ps()); 3];
+        for (k, line) in lines.iter_mut().enumerate() {
+            let (u, v) = ((k + 1) % 3, (k + 2) % 3);
+            let lo = _mm256_sub_ps(q[k], _mm256_set1_ps(0.5));
+            let c = _mm256_cvttps_epi32(lo);
+            let t = _mm256_sub_ps(lo, _mm256_cvtepi32_ps(c));
+            let mut corner = [c; 3];
+            corner[u] = cells[u].0;
+            corner[v] = cells[v].0;
+            let base = self.index8(corner);
+            let reach = 2 * self.stride[k] + self.next[u] + self.next[v];
+            top = _mm256_max_epi32(top, _mm256_add_epi32(base, _mm256_set1_epi32(reach as i32)));
+            *line = (base, t);
+        }
+        if refuse(top, self.data.len(), T::KIND) {
+            return false;
+        }
+        for (k, &(base, t)) in lines.iter().enumerate() {
+            let (u, v) = ((k + 1) % 3, (k + 2) % 3);
+            let (sa, nu, nv) = (
+                self.stride[k] as i32,
+                self.next[u] as i32,
+                self.next[v] as i32,
+            );
+            // SAFETY: every read is `base + o` with `o <= 2 sa + nu + nv`, checked above.
+            let at =
+                |o: i32| unsafe { load(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o))) };
+            let diff = |b: i32| {
+                let (v0, v1, v2) = (at(b), at(b + sa), at(b + 2 * sa));
+                lerp(_mm256_sub_ps(v1, v0), _mm256_sub_ps(v2, v1), t)
+            };
+            let (d00, d10) = (diff(0), diff(nu));
+            let (d01, d11) = (diff(nv), diff(nu + nv));
+            let (fu, fv) = (cells[u].1, cells[v].1);
+            let d = lerp(lerp(d00, d10, fu), lerp(d01, d11, fu), fv);
+            // SAFETY: `out[k]` holds eight f32.
+            unsafe { _mm256_storeu_ps(out[k].as_mut_ptr(), d) };
+        }
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::Grid;
+
+    fn rnd(seed: &mut u64) -> f32 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Every lane equals the scalar method to the bit, for each voxel type, on random rays
+    /// that run through the faces and the last voxels (where chunks are refused).
+    fn lanes_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let dims = [9usize, 7, 6];
+        let data: Vec<T> = (0..dims.iter().product::<usize>())
+            .map(|i| make(i as u64))
+            .collect();
+        let g = Grid::new(&data, dims).unwrap();
+        let mut seed = 7u64;
+        let (mut vec_values, mut vec_diffs) = (0, 0);
+        for offset in [[0usize; 3], [3, 2, 5]] {
+            let s = Sampler::with_offset(&g, offset);
+            for _ in 0..3000 {
+                let a = [0, 1, 2]
+                    .map(|k| offset[k] as f32 + rnd(&mut seed) * (dims[k] + 2) as f32 - 1.5);
+                let delta = [0, 1, 2].map(|_| (rnd(&mut seed) - 0.5) * 0.8);
+                let j0 = (rnd(&mut seed) * 4.0) as i64;
+                let last = j0 + (rnd(&mut seed) * 9.0) as i64;
+                let mut v = [f32::NAN; LANES];
+                let mut d = [[f32::NAN; LANES]; 3];
+                // SAFETY: AVX2 was checked above; the grid is tiny.
+                let (ok_v, ok_d) = unsafe {
+                    (
+                        s.trilinear8(a, delta, j0, last, &mut v),
+                        s.central_difference8(a, delta, j0, last, &mut d),
+                    )
+                };
+                for lane in 0..LANES {
+                    let j = (j0 + lane as i64).min(last) as f32;
+                    let p = [0, 1, 2].map(|k| a[k] + j * delta[k]);
+                    if ok_v {
+                        assert_eq!(v[lane].to_bits(), s.trilinear(p).to_bits(), "{p:?}");
+                    }
+                    if ok_d {
+                        let want = s.central_difference(p);
+                        for k in 0..3 {
+                            assert_eq!(d[k][lane].to_bits(), want[k].to_bits(), "{p:?} {k}");
+                        }
+                    }
+                }
+                vec_values += ok_v as usize;
+                vec_diffs += ok_d as usize;
+            }
+        }
+        // Most chunks take the vector path; some (near the end of the data) are refused,
+        // except for f32, whose gathers read nothing beyond the voxel.
+        assert!(vec_values > 4000, "{vec_values}");
+        assert_eq!(vec_values < 6000, overread(T::KIND) > 0, "{vec_values}");
+        assert!(vec_diffs > 100, "{vec_diffs}");
+    }
+
+    #[test]
+    fn u8_lanes_equal_scalar() {
+        lanes_equal_scalar(|i| ((i * 37 + 11) % 251) as u8);
+    }
+
+    #[test]
+    fn u16_lanes_equal_scalar() {
+        lanes_equal_scalar(|i| ((i * 7919 + 3) % 65521) as u16);
+    }
+
+    #[test]
+    fn i16_lanes_equal_scalar() {
+        lanes_equal_scalar(|i| (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3));
+    }
+
+    #[test]
+    fn f32_lanes_equal_scalar() {
+        lanes_equal_scalar(|i| ((i * 37 % 101) as f32 - 50.0) * 0.37);
+    }
+}
