@@ -313,13 +313,20 @@ for dtype, scale in (("float32", 1.0), ("uint8", 255.0), ("uint16", 60000.0), ("
         img = voxray.render(v, "dvr", camera=Camera(azimuth=33, elevation=21), size=96, transfer_function=t,
                             shade=shade, threads=2)
         out[f"{dtype}-{shade}"] = img.values
+    for mode in ("mip", "minip", "xray", "average"):
+        img = voxray.render(v, mode, camera=Camera(azimuth=33, elevation=21), size=96,
+                            depth=mode in ("mip", "minip"), threads=2)
+        out[f"{dtype}-{mode}"] = img.values
+        if img.depth is not None:
+            out[f"{dtype}-{mode}-depth"] = img.depth
 np.savez(sys.argv[1], **out)
 """
 
 
 def test_vector_kernels_give_the_scalar_picture(tmp_path):
-    """DVR with the AVX2 chunk kernels equals DVR sample by sample (``VOXRAY_SIMD=0``), for each
-    voxel type, shaded and not; on a CPU without AVX2 both runs take the scalar path."""
+    """Renders with the AVX2 chunk kernels equal renders sample by sample (``VOXRAY_SIMD=0``), for
+    each voxel type: the projections (and MIP / MinIP depths) exactly, DVR (shaded and not) within
+    2e-6; on a CPU without AVX2 both runs take the scalar path."""
     import os
     import subprocess
     import sys
@@ -332,5 +339,9 @@ def test_vector_kernels_give_the_scalar_picture(tmp_path):
         results[name] = np.load(path)
     for key in results["scalar"].files:
         a, b = results["vector"][key], results["scalar"][key]
-        assert a[..., 3].max() > 0.3, key  # the picture is not empty
-        np.testing.assert_allclose(a, b, atol=2e-6, rtol=0, err_msg=key)
+        if key.endswith(("True", "False")):
+            assert a[..., 3].max() > 0.3, key  # the picture is not empty
+            np.testing.assert_allclose(a, b, atol=2e-6, rtol=0, err_msg=key)
+        else:
+            assert np.nanmax(np.abs(a)) > 0, key
+            np.testing.assert_array_equal(a, b, err_msg=key)

@@ -280,6 +280,20 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         self.at(idx)
     }
 
+    /// Whether renders with `interpolation` may take samples through the vector kernels
+    /// (trilinear, on a CPU that has them, over a grid they can index).
+    pub(crate) fn vector_kernels(&self, interpolation: Interpolation) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            interpolation == Interpolation::Trilinear && avx2::available() && self.gatherable()
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = interpolation;
+            false
+        }
+    }
+
     /// Value at `p` by `interpolation`.
     #[inline(always)]
     pub fn sample(&self, p: [f32; 3], interpolation: Interpolation) -> f32 {

@@ -8,6 +8,8 @@
 
 use crate::minmax::{CellBounds, MinMaxGrid};
 use crate::render::{Mode, RenderSettings};
+#[cfg(target_arch = "x86_64")]
+use crate::sampling::avx2;
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::Voxel;
 
@@ -141,6 +143,8 @@ pub(crate) struct Context<'s, 'a, T> {
     mode: Mode,
     interpolation: Interpolation,
     extreme: (f32, f32),
+    /// Samples go through the vector kernels in chunks of eight.
+    vector: bool,
 }
 
 impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
@@ -164,6 +168,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             mode: settings.mode,
             interpolation: settings.interpolation,
             extreme,
+            vector: sampler.vector_kernels(settings.interpolation),
         }
     }
 
@@ -307,6 +312,29 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     fn sum_range(&self, span: &Span, j: i64, end: i64) -> f64 {
         let mut sum = 0.0f64;
         match self.interpolation {
+            #[cfg(target_arch = "x86_64")]
+            Interpolation::Trilinear if self.vector => {
+                let mut j = j;
+                let mut v = [0f32; avx2::LANES];
+                while j < end {
+                    let m = (end - j).min(avx2::LANES as i64);
+                    // SAFETY: `vector` holds only where the kernels run on this grid.
+                    if unsafe {
+                        self.sampler
+                            .trilinear8(span.a, span.delta, j, end - 1, &mut v)
+                    } {
+                        // In sample order, as the scalar loop adds them.
+                        for &x in v.iter().take(m as usize) {
+                            sum += x as f64;
+                        }
+                    } else {
+                        for k in j..j + m {
+                            sum += self.sampler.trilinear(span.pos(k)) as f64;
+                        }
+                    }
+                    j += m;
+                }
+            }
             Interpolation::Trilinear => {
                 for j in j..end {
                     sum += self.sampler.trilinear(span.pos(j)) as f64;
@@ -358,19 +386,49 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         match self.interpolation {
             Interpolation::Trilinear if self.cells.is_some() => {
                 let cb = self.cells.unwrap_or_else(|| unreachable!());
-                for j in j..end {
+                let scan = |j: i64, best: &mut (f32, i64)| {
                     let ties = j < best.1;
                     let (c, f, base) = self.sampler.locate(span.pos(j));
                     // One read says whether anything in this cell can beat the holder.
                     let bound = cb.values[(c[2] * cb.dims[1] + c[1]) * cb.dims[0] + c[0]].to_f32();
                     let beyond = if MAX { bound > best.0 } else { bound < best.0 };
                     if !(beyond || ties && bound == best.0) {
-                        continue;
+                        return;
                     }
                     let v = self.sampler.trilinear_in(base, f);
                     if better(v, best.0) || (ties && v == best.0) {
                         *best = (v, j);
                     }
+                };
+                #[cfg(target_arch = "x86_64")]
+                if self.vector {
+                    // Eight cell bounds at once; only the lanes that could win are scanned.
+                    let mut j = j;
+                    while j < end {
+                        let m = (end - j).min(avx2::LANES as i64);
+                        let ray = (span.a, span.delta);
+                        // SAFETY: `vector` holds only where the kernels run on this grid, and
+                        // the cell bounds are no longer than the grid.
+                        let lanes = unsafe {
+                            self.sampler.beyond8::<MAX>(
+                                &cb.values, cb.dims, ray, j, m as usize, best.0, best.1,
+                            )
+                        };
+                        match lanes {
+                            Some(mut bits) => {
+                                while bits != 0 {
+                                    scan(j + bits.trailing_zeros() as i64, best);
+                                    bits &= bits - 1;
+                                }
+                            }
+                            None => (j..j + m).for_each(|k| scan(k, best)),
+                        }
+                        j += m;
+                    }
+                    return;
+                }
+                for j in j..end {
+                    scan(j, best);
                 }
             }
             Interpolation::Trilinear => {

@@ -267,19 +267,6 @@ impl<T: Voxel> Field<'_, '_, T> {
     }
 }
 
-/// Whether the vector kernels take the interior samples of this render.
-fn vector_kernels<T: Voxel>(sampler: &Sampler<'_, T>, interpolation: Interpolation) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        interpolation == Interpolation::Trilinear && avx2::available() && sampler.gatherable()
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (sampler, interpolation);
-        false
-    }
-}
-
 /// One ray's colour and depth, from its span.
 type RayShader<'a> = Box<dyn Fn(&Span) -> ([f32; 4], f32) + Sync + 'a>;
 
@@ -353,7 +340,7 @@ fn shade_brick<T: Voxel>(
                 lights: dvr.lighting.map(|l| Lights::new(&l, rc.forward)),
                 pre,
                 tables,
-                vector: vector_kernels(&sampler, settings.interpolation),
+                vector: sampler.vector_kernels(settings.interpolation),
             };
             Box::new(move |span: &Span| match (grids, &visible) {
                 (Some(grids), Some(visible)) => ray.skipping(&ctx, grids, visible, span),

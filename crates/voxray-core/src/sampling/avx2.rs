@@ -44,7 +44,7 @@ const fn overread(kind: VoxelKind) -> usize {
 impl<T: Voxel> Sampler<'_, T> {
     /// Whether the vector kernels can index this grid: element offsets, and the largest
     /// offset plus two strides, must fit an `i32` lane.
-    pub(crate) fn gatherable(&self) -> bool {
+    pub(super) fn gatherable(&self) -> bool {
         self.data.len() < (i32::MAX as usize) / 4
     }
 }
@@ -249,6 +249,64 @@ impl<T: Voxel> Sampler<'_, T> {
     }
 }
 
+impl<T: Voxel> Sampler<'_, T> {
+    /// For MIP (`MAX`) and MinIP: the lanes, of samples `j0 .. j0 + m` (`m <= 8`), whose cell
+    /// bound can beat `best`: strictly, or by a tie at a sample before `best_j`. `bounds` holds
+    /// one value per cell (the extreme of its eight corners), `dims` cells per axis, x fastest,
+    /// indexed by the cells [`Sampler::locate`] finds. `None` when a gather would read too
+    /// close to the end of `bounds`.
+    ///
+    /// The mask is taken against the holder at the start of the chunk; the holder only gets
+    /// better along the chunk, so the lanes a sample-by-sample scan would test are among those
+    /// returned.
+    ///
+    /// # Safety
+    /// As for [`Self::trilinear8`]; `bounds.len()` must be below `i32::MAX / 4`.
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn beyond8<const MAX: bool>(
+        &self,
+        bounds: &[T],
+        dims: [usize; 3],
+        (a, delta): ([f32; 3], [f32; 3]),
+        j0: i64,
+        m: usize,
+        best: f32,
+        best_j: i64,
+    ) -> Option<u32> {
+        debug_assert!((1..=LANES).contains(&m) && bounds.len() < i32::MAX as usize / 4);
+        let p = positions(a, delta, j0, j0 + m as i64 - 1);
+        let c = [0, 1, 2].map(|k| self.axis8(k, p[k]).0);
+        let idx = _mm256_add_epi32(
+            _mm256_mullo_epi32(
+                _mm256_add_epi32(
+                    _mm256_mullo_epi32(c[2], _mm256_set1_epi32(dims[1] as i32)),
+                    c[1],
+                ),
+                _mm256_set1_epi32(dims[0] as i32),
+            ),
+            c[0],
+        );
+        if refuse(idx, bounds.len(), T::KIND) {
+            return None;
+        }
+        // SAFETY: the cells are clamped into the grid of `dims` cells, and `refuse` checked
+        // the gather's overread against the length.
+        let bound = unsafe { load(bounds, idx) };
+        let b = _mm256_set1_ps(best);
+        let strict = if MAX {
+            _mm256_cmp_ps::<_CMP_GT_OQ>(bound, b)
+        } else {
+            _mm256_cmp_ps::<_CMP_LT_OQ>(bound, b)
+        };
+        let tie = _mm256_cmp_ps::<_CMP_EQ_OQ>(bound, b);
+        let earlier = (best_j - j0).clamp(0, LANES as i64) as u32;
+        let tie_lanes = (1u32 << earlier) - 1;
+        let mask = _mm256_movemask_ps(strict) as u32 | (_mm256_movemask_ps(tie) as u32 & tie_lanes);
+        Some(mask & ((1u32 << m) - 1))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -314,6 +372,68 @@ mod tests {
         assert!(vec_values > 4000, "{vec_values}");
         assert_eq!(vec_values < 6000, overread(T::KIND) > 0, "{vec_values}");
         assert!(vec_diffs > 100, "{vec_diffs}");
+    }
+
+    /// The lanes `beyond8` returns are exactly those whose cell bound beats the holder.
+    fn beyond_matches_the_cell_bounds<T: Voxel>(make: impl Fn(u64) -> T) {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let dims = [9usize, 7, 6];
+        let data: Vec<T> = (0..dims.iter().product::<usize>())
+            .map(|i| make(i as u64))
+            .collect();
+        let g = Grid::new(&data, dims).unwrap();
+        let s = Sampler::new(&g);
+        let mut seed = 5u64;
+        let mut seen = 0;
+        for max in [true, false] {
+            let cb = crate::minmax::CellBounds::build(&g, max);
+            for _ in 0..3000 {
+                let a = [0, 1, 2].map(|k| rnd(&mut seed) * (dims[k] + 2) as f32 - 1.5);
+                let delta = [0, 1, 2].map(|_| (rnd(&mut seed) - 0.5) * 0.8);
+                let j0 = (rnd(&mut seed) * 4.0) as i64;
+                let m = 1 + (rnd(&mut seed) * 8.0) as usize % LANES;
+                let lane = (rnd(&mut seed) * 8.0) as usize % LANES;
+                let j = (j0 + lane as i64).min(j0 + m as i64 - 1) as f32;
+                let best = s.trilinear([0, 1, 2].map(|k| a[k] + j * delta[k]));
+                let best_j = j0 + (rnd(&mut seed) * 10.0) as i64 - 1;
+                let ray = (a, delta);
+                // SAFETY: AVX2 was checked above; the grid is tiny.
+                let got = unsafe {
+                    if max {
+                        s.beyond8::<true>(&cb.values, cb.dims, ray, j0, m, best, best_j)
+                    } else {
+                        s.beyond8::<false>(&cb.values, cb.dims, ray, j0, m, best, best_j)
+                    }
+                };
+                let Some(mask) = got else { continue };
+                seen += 1;
+                for lane in 0..LANES {
+                    let j = j0 + lane as i64;
+                    let want = lane < m && {
+                        let p = [0, 1, 2].map(|k| a[k] + j as f32 * delta[k]);
+                        let c = s.cell(p);
+                        let bound =
+                            cb.values[(c[2] * cb.dims[1] + c[1]) * cb.dims[0] + c[0]].to_f32();
+                        let strict = if max { bound > best } else { bound < best };
+                        strict || (bound == best && j < best_j)
+                    };
+                    assert_eq!(mask >> lane & 1 == 1, want, "lane {lane} of {m}");
+                }
+            }
+        }
+        assert!(seen > 4000, "{seen}");
+    }
+
+    #[test]
+    fn beyond8_matches_the_cell_bounds() {
+        beyond_matches_the_cell_bounds(|i| ((i * 37 + 11) % 251) as u8);
+        beyond_matches_the_cell_bounds(|i| {
+            (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3)
+        });
+        beyond_matches_the_cell_bounds(|i| ((i * 37 % 101) as f32 - 50.0) * 0.37);
     }
 
     #[test]
