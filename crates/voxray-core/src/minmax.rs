@@ -7,7 +7,7 @@
 
 use rayon::prelude::*;
 
-use crate::volume::{Grid, Voxel};
+use crate::volume::{Grid, Voxel, VoxelKind};
 
 /// How many fine bricks (per axis, as a shift) make one coarse brick of the two-level walk.
 pub const COARSE_SHIFT: u32 = 2;
@@ -36,6 +36,44 @@ impl MinMaxGrid {
         let d = grid.dims();
         let nb = d.map(|n| n.div_ceil(BRICK));
         let data = grid.data();
+        // Integer voxels: fold the rows of a brick row elementwise in the voxel type (this
+        // vectorizes), then each brick's stretch of the folded row.
+        let folded = |bz: usize| {
+            let mut out = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1]];
+            let ks = bz * BRICK..=((bz + 1) * BRICK).min(d[2] - 1);
+            let (mut lo, mut hi) = (vec![data[0]; d[0]], vec![data[0]; d[0]]);
+            for by in 0..nb[1] {
+                let js = by * BRICK..=((by + 1) * BRICK).min(d[1] - 1);
+                let mut first = true;
+                for k in ks.clone() {
+                    for j in js.clone() {
+                        let row = &data[(k * d[1] + j) * d[0]..][..d[0]];
+                        if first {
+                            lo.copy_from_slice(row);
+                            hi.copy_from_slice(row);
+                            first = false;
+                            continue;
+                        }
+                        for ((l, h), &v) in lo.iter_mut().zip(hi.iter_mut()).zip(row) {
+                            *l = if v < *l { v } else { *l };
+                            *h = if v > *h { v } else { *h };
+                        }
+                    }
+                }
+                for bx in 0..nb[0] {
+                    let is = bx * BRICK..=((bx + 1) * BRICK).min(d[0] - 1);
+                    let l = lo[is.clone()]
+                        .iter()
+                        .fold(lo[bx * BRICK], |m, &v| if v < m { v } else { m });
+                    let h = hi[is]
+                        .iter()
+                        .fold(hi[bx * BRICK], |m, &v| if v > m { v } else { m });
+                    out[by * nb[0] + bx] = (l.to_f32(), h.to_f32());
+                }
+            }
+            out
+        };
+        // Floats: one voxel at a time, so that a NaN can make its bricks unbounded.
         let slab = |bz: usize| {
             let mut out = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1]];
             let k1 = ((bz + 1) * BRICK).min(d[2] - 1);
@@ -70,7 +108,11 @@ impl MinMaxGrid {
             }
             out
         };
-        let ranges = (0..nb[2]).into_par_iter().flat_map_iter(slab).collect();
+        let ranges = if T::KIND == VoxelKind::F32 {
+            (0..nb[2]).into_par_iter().flat_map_iter(slab).collect()
+        } else {
+            (0..nb[2]).into_par_iter().flat_map_iter(folded).collect()
+        };
         let last = d.map(|n| n.saturating_sub(2) >> BRICK_SHIFT);
         MinMaxGrid {
             shift: BRICK_SHIFT,
@@ -120,36 +162,53 @@ pub struct CellBounds<T> {
 }
 
 impl<T: Voxel> CellBounds<T> {
-    /// Build the bounds of `grid`: maxima when `max`, else minima (three separable passes).
+    /// Build the bounds of `grid`: maxima when `max`, else minima (parallel over slices of
+    /// cells; the result does not depend on the thread count).
     pub fn build(grid: &Grid<'_, T>, max: bool) -> Self {
-        let d = grid.dims();
-        let c = d.map(|n| n.saturating_sub(1).max(1));
-        let pick = |a: T, b: T| if (a > b) == max { a } else { b };
-        let data = grid.data();
-        // Along x, then y, then z: each pass folds a voxel with its +1 neighbour.
-        let mut a: Vec<T> = Vec::with_capacity(c[0] * d[1] * d[2]);
-        for row in data.chunks_exact(d[0]) {
-            if d[0] == 1 {
-                a.push(row[0]);
+        if max {
+            Self::build_as::<true>(grid)
+        } else {
+            Self::build_as::<false>(grid)
+        }
+    }
+
+    fn build_as<const MAX: bool>(grid: &Grid<'_, T>) -> Self {
+        #[inline(always)]
+        fn pick<T: Voxel, const MAX: bool>(a: T, b: T) -> T {
+            if (a > b) == MAX {
+                a
             } else {
-                a.extend(row.windows(2).map(|w| pick(w[0], w[1])));
+                b
             }
         }
-        let fold = |src: &[T], n_slow: usize, n_axis: usize, inner: usize| -> Vec<T> {
-            let cells = n_axis.saturating_sub(1).max(1);
-            let mut out = Vec::with_capacity(n_slow * cells * inner);
-            for s in 0..n_slow {
-                let block = &src[s * n_axis * inner..(s + 1) * n_axis * inner];
-                for k in 0..cells {
-                    let lo = &block[k * inner..(k + 1) * inner];
-                    let hi = &block[(k + 1).min(n_axis - 1) * inner..][..inner];
-                    out.extend(lo.iter().zip(hi).map(|(&x, &y)| pick(x, y)));
+        let d = grid.dims();
+        let c = d.map(|n| n.saturating_sub(1).max(1));
+        let data = grid.data();
+        let row = |z: usize, y: usize| &data[(z * d[1] + y) * d[0]..][..d[0]];
+        let mut values = vec![data[0]; c[0] * c[1] * c[2]];
+        values
+            .par_chunks_mut(c[0] * c[1])
+            .enumerate()
+            .for_each(|(k, out)| {
+                let (z0, z1) = (k, (k + 1).min(d[2] - 1));
+                let mut folded = vec![data[0]; d[0]];
+                for j in 0..c[1] {
+                    let (y0, y1) = (j, (j + 1).min(d[1] - 1));
+                    let (a, b, e, f) = (row(z0, y0), row(z0, y1), row(z1, y0), row(z1, y1));
+                    // The four rows of the cell's corners folded, then neighbours along x.
+                    for (i, v) in folded.iter_mut().enumerate() {
+                        *v = pick::<T, MAX>(pick::<T, MAX>(a[i], b[i]), pick::<T, MAX>(e[i], f[i]));
+                    }
+                    let o = &mut out[j * c[0]..][..c[0]];
+                    if d[0] == 1 {
+                        o[0] = folded[0];
+                    } else {
+                        for (i, v) in o.iter_mut().enumerate() {
+                            *v = pick::<T, MAX>(folded[i], folded[i + 1]);
+                        }
+                    }
                 }
-            }
-            out
-        };
-        let b = fold(&a, d[2], d[1], c[0]);
-        let values = fold(&b, 1, d[2], c[0] * c[1]);
+            });
         CellBounds { dims: c, values }
     }
 }
@@ -189,6 +248,44 @@ mod tests {
         let one = [7u8, 9];
         let cb = CellBounds::build(&Grid::new(&one, [1, 1, 2]).unwrap(), true);
         assert_eq!((cb.dims, cb.values), ([1, 1, 1], vec![9]));
+    }
+
+    /// Integer grids take the row-folding path: each brick's range is the extreme of the
+    /// voxels `[b B, min((b + 1) B, n - 1)]` on every axis, by a direct scan.
+    #[test]
+    fn integer_ranges_equal_a_direct_scan() {
+        fn check<T: Voxel + Ord>(data: &[T], d: [usize; 3]) {
+            let g = Grid::new(data, d).unwrap();
+            let mm = MinMaxGrid::build(&g);
+            for bz in 0..mm.bricks[2] {
+                for by in 0..mm.bricks[1] {
+                    for bx in 0..mm.bricks[0] {
+                        let b = [bx, by, bz];
+                        let r = |a: usize| b[a] * BRICK..=((b[a] + 1) * BRICK).min(d[a] - 1);
+                        let mut vals = Vec::new();
+                        for k in r(2) {
+                            for j in r(1) {
+                                for i in r(0) {
+                                    vals.push(g.get(i, j, k));
+                                }
+                            }
+                        }
+                        let want = (
+                            vals.iter().min().unwrap().to_f32(),
+                            vals.iter().max().unwrap().to_f32(),
+                        );
+                        assert_eq!(mm.range(b), want, "{b:?}");
+                    }
+                }
+            }
+        }
+        let d = [19usize, 10, 9];
+        let n = d[0] * d[1] * d[2];
+        let u: Vec<u8> = (0..n).map(|i| ((i * 7919) % 251) as u8).collect();
+        let s: Vec<i16> = (0..n).map(|i| ((i * 7919) % 6007) as i16 - 3000).collect();
+        check(&u, d);
+        check(&s, d);
+        check(&u[..8], [8, 1, 1]);
     }
 
     #[test]

@@ -226,13 +226,10 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         let mut tn = [face(0, b[0]), face(1, b[1]), face(2, b[2])];
         let mut j = j0;
         loop {
-            let a = if tn[0] <= tn[1] && tn[0] <= tn[2] {
-                0
-            } else if tn[1] <= tn[2] {
-                1
-            } else {
-                2
-            };
+            // The axis of the nearest face, ties to the lower axis; written to compile to
+            // conditional moves (which face comes next is unpredictable).
+            let a01 = (tn[1] < tn[0]) as usize;
+            let a = if tn[2] < tn[a01] { 2 } else { a01 };
             let t_exit = tn[a];
             let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
             let brick = BrickRef {
@@ -404,6 +401,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 if self.vector {
                     // Eight cell bounds at once; only the lanes that could win are scanned.
                     let mut j = j;
+                    let mut values = [0f32; avx2::LANES];
                     while j < end {
                         let m = (end - j).min(avx2::LANES as i64);
                         let ray = (span.a, span.delta);
@@ -415,6 +413,32 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                             )
                         };
                         match lanes {
+                            // Many lanes could win: all eight values at once, folded in order
+                            // (equal to the one-by-one scan: a value never exceeds its bound).
+                            Some(bits)
+                                if bits.count_ones() >= 3
+                                    && unsafe {
+                                        // SAFETY: as above.
+                                        self.sampler.trilinear8(
+                                            span.a,
+                                            span.delta,
+                                            j,
+                                            j + m - 1,
+                                            &mut values,
+                                        )
+                                    } =>
+                            {
+                                let mut bits = bits;
+                                while bits != 0 {
+                                    let lane = bits.trailing_zeros() as usize;
+                                    let (v, k) = (values[lane], j + lane as i64);
+                                    let ties = k < best.1;
+                                    if better(v, best.0) || (ties && v == best.0) {
+                                        *best = (v, k);
+                                    }
+                                    bits &= bits - 1;
+                                }
+                            }
                             Some(mut bits) => {
                                 while bits != 0 {
                                     scan(j + bits.trailing_zeros() as i64, best);
