@@ -11,6 +11,8 @@ use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
+#[cfg(target_arch = "x86_64")]
+use crate::sampling::avx2;
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{Geometry, Grid, Voxel};
 
@@ -158,7 +160,43 @@ pub fn slice<T: Voxel>(
         Some(sampler.sample(q.as_vec3().to_array(), interpolation))
     };
     let mut out = vec![fill; w * h];
+    let thin = offsets.len() == 1 && offsets[0] == 0.0;
+    let vector = thin && sampler.vector_kernels(interpolation);
     out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
+        #[cfg(target_arch = "x86_64")]
+        if vector {
+            // Eight pixels at once; positions as the scalar path computes them (in f64, then
+            // rounded), values through the vector kernel, which equals the scalar sample.
+            for (chunk, cols) in line.chunks_mut(avx2::LANES).enumerate() {
+                let mut q = [[0f32; avx2::LANES]; 3];
+                let mut inside = [false; avx2::LANES];
+                for lane in 0..cols.len() {
+                    let p = to_index * (pixel_world(row, chunk * avx2::LANES + lane) - origin);
+                    inside[lane] = !(p.cmplt(DVec3::splat(-0.5)).any() || p.cmpgt(hi).any());
+                    let p = p.as_vec3();
+                    (q[0][lane], q[1][lane], q[2][lane]) = (p.x, p.y, p.z);
+                }
+                if !inside.contains(&true) {
+                    continue;
+                }
+                for lane in cols.len()..avx2::LANES {
+                    (q[0][lane], q[1][lane], q[2][lane]) = (q[0][0], q[1][0], q[2][0]);
+                }
+                let mut values = [0f32; avx2::LANES];
+                // SAFETY: `vector` holds only where the kernels run on this grid.
+                if !unsafe { sampler.trilinear_at8(&q, &mut values) } {
+                    for (lane, v) in values.iter_mut().enumerate().take(cols.len()) {
+                        *v = sampler.trilinear([q[0][lane], q[1][lane], q[2][lane]]);
+                    }
+                }
+                for (lane, v) in cols.iter_mut().enumerate() {
+                    if inside[lane] {
+                        *v = values[lane];
+                    }
+                }
+            }
+            return;
+        }
         for (col, v) in line.iter_mut().enumerate() {
             let p = pixel_world(row, col);
             let mut acc: Option<f64> = None;

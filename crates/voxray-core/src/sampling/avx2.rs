@@ -153,6 +153,33 @@ impl<T: Voxel> Sampler<'_, T> {
         out: &mut [f32; LANES],
     ) -> bool {
         let p = positions(a, delta, j0, last);
+        // SAFETY: the caller's contract is this function's.
+        unsafe { self.trilinear_lanes(p, out) }
+    }
+
+    /// Trilinear values at eight given positions (`p[axis][lane]`), equal to
+    /// [`Sampler::trilinear`] lane by lane; `false` (and `out` untouched) when a read would
+    /// come too close to the end of the data.
+    ///
+    /// # Safety
+    /// As for [`Self::trilinear8`].
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn trilinear_at8(
+        &self,
+        p: &[[f32; LANES]; 3],
+        out: &mut [f32; LANES],
+    ) -> bool {
+        // SAFETY: each row holds eight f32.
+        let p = p.each_ref().map(|x| unsafe { _mm256_loadu_ps(x.as_ptr()) });
+        // SAFETY: the caller's contract is this function's.
+        unsafe { self.trilinear_lanes(p, out) }
+    }
+
+    /// # Safety
+    /// As for [`Self::trilinear8`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn trilinear_lanes(&self, p: [__m256; 3], out: &mut [f32; LANES]) -> bool {
         let (cx, fx) = self.axis8(0, p[0]);
         let (cy, fy) = self.axis8(1, p[1]);
         let (cz, fz) = self.axis8(2, p[2]);
