@@ -1,8 +1,10 @@
 //! Marching cubes with the asymptotic decider on faces, built so that the surface is watertight.
 //!
-//! Per cell, the surface is assembled from its faces rather than looked up in a case table: on
-//! each of the six faces the level's crossings are joined by segments, and the segments chain
-//! into closed loops that are triangulated as fans. A face with four crossings (two diagonal
+//! A cell's surface is assembled from its faces rather than taken from a hand-written case
+//! table: on each of the six faces the level's crossings are joined by segments, and the
+//! segments chain into closed loops that are triangulated as fans. The assembly depends only
+//! on the corners' signs and the decider's verdicts on the ambiguous faces, so it runs once per
+//! such combination, into a table built on first use ([`cell_loops`]), and cells look it up. A face with four crossings (two diagonal
 //! corners above the level) is resolved by the asymptotic decider: the bilinear interpolant's
 //! saddle value says whether the above-level corners connect across the face. The decision
 //! depends on the face's four values only, so the two cells sharing a face draw the same
@@ -16,8 +18,10 @@
 //! Neighbouring cells walk a shared face in opposite senses, so the whole mesh is consistently
 //! oriented; triangles face the side of lower values, where the normals point too.
 //!
-//! Parallel over slabs of cells along z; vertices are numbered by slab, then by their first use
-//! within the slab, so the mesh does not depend on the thread count.
+//! Parallel over slabs of cells along z (rayon's dynamic scheduling); vertices are numbered by
+//! slab, then by their first use within the slab, so the mesh does not depend on the thread
+//! count. Within a slab an edge finds its vertex in a flat per-thread array; only vertices on
+//! the planes between slabs are welded through a hash map.
 
 use std::collections::HashMap;
 
@@ -192,33 +196,221 @@ fn trim(quad: &[RowSpan; 4], nx: usize) -> (usize, usize) {
 /// One slab's mesh with vertices keyed by their global edge id.
 struct Part {
     edges: Vec<u64>,
+    /// Per vertex: it lies on the slab's first or last grid plane, where the neighbouring
+    /// slab may have it too.
+    shared: Vec<bool>,
     vertices: Vec<[f64; 3]>,
     normals: Vec<[f32; 3]>,
     triangles: Vec<[u32; 3]>,
 }
 
 /// Join slab meshes, giving a vertex on a shared plane the number of its first appearance;
-/// also the global id of every vertex.
+/// also the global id of every vertex. Only the vertices on shared planes are looked up.
 fn weld(parts: Vec<Part>) -> (Mesh, Vec<u64>) {
-    let mut mesh = Mesh::default();
-    let mut ids = Vec::new();
+    let total: usize = parts.iter().map(|p| p.edges.len()).sum();
+    let mut mesh = Mesh {
+        vertices: Vec::with_capacity(total),
+        normals: Vec::with_capacity(total),
+        triangles: Vec::with_capacity(parts.iter().map(|p| p.triangles.len()).sum()),
+    };
+    let mut ids = Vec::with_capacity(total);
     let mut index: HashMap<u64, u32> = HashMap::new();
     for part in parts {
         let mut local = Vec::with_capacity(part.edges.len());
         for (n, &e) in part.edges.iter().enumerate() {
             let next = mesh.vertices.len() as u32;
-            let id = *index.entry(e).or_insert_with(|| {
+            let mut add = || {
                 mesh.vertices.push(part.vertices[n]);
                 mesh.normals.push(part.normals[n]);
                 ids.push(e);
                 next
-            });
+            };
+            let id = if part.shared[n] {
+                *index.entry(e).or_insert_with(add)
+            } else {
+                add()
+            };
             local.push(id);
         }
         mesh.triangles
             .extend(part.triangles.iter().map(|t| t.map(|v| local[v as usize])));
     }
     (mesh, ids)
+}
+
+/// Per thread, the vertex of each edge of a slab's grid points (`u32::MAX`: none yet), reset
+/// after each slab by the list of edges it set.
+struct EdgeMap {
+    index: Vec<u32>,
+    set: Vec<usize>,
+}
+
+impl EdgeMap {
+    fn new(len: usize) -> Self {
+        EdgeMap {
+            index: vec![u32::MAX; len],
+            set: Vec::new(),
+        }
+    }
+
+    fn clear(&mut self) {
+        for &k in &self.set {
+            self.index[k] = u32::MAX;
+        }
+        self.set.clear();
+    }
+}
+
+/// One loop of a cell's surface: its crossing edges in order, each as (lower corner, axis),
+/// and how it is triangulated: a fan from loop vertex `apex`, or (`None`) around a centre
+/// vertex of its own, numbered `id` among the cell's loops.
+#[derive(Debug, Clone, Copy)]
+struct CellLoop {
+    edges: [(u8, u8); 12],
+    n: u8,
+    apex: Option<u8>,
+    id: u8,
+}
+
+/// Per case, the faces with four crossings, where the asymptotic decider chooses.
+const AMBIGUOUS: [u8; 256] = {
+    let mut out = [0u8; 256];
+    let mut case = 0;
+    while case < 256 {
+        let mut f = 0;
+        while f < 6 {
+            let mut changes = 0;
+            let mut e = 0;
+            while e < 4 {
+                let a = (case >> FACES[f][e]) & 1;
+                let b = (case >> FACES[f][(e + 1) % 4]) & 1;
+                changes += (a != b) as u32;
+                e += 1;
+            }
+            if changes == 4 {
+                out[case] |= 1 << f;
+            }
+            f += 1;
+        }
+        case += 1;
+    }
+    out
+};
+
+/// The loops of a cell of corner signs `case` whose ambiguous faces join their above-level
+/// corners where `joined` has the face's bit, from a table built on first use.
+fn cell_loops(case: u8, joined: u8) -> &'static [CellLoop] {
+    static TABLE: std::sync::OnceLock<Vec<Vec<CellLoop>>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let mut t = vec![Vec::new(); 256 * 64];
+        for case in 0..256usize {
+            let amb = AMBIGUOUS[case];
+            // Every subset of the ambiguous faces.
+            let mut sub = amb;
+            loop {
+                t[case * 64 + sub as usize] = assemble(case as u8, sub);
+                if sub == 0 {
+                    break;
+                }
+                sub = (sub - 1) & amb;
+            }
+        }
+        t
+    });
+    &table[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+}
+
+/// The surface of one cell, assembled from its faces (see the module comment): on each face
+/// the crossings are joined by directed segments (by `joined` where a face has four), the
+/// segments chain into loops, and each loop gets a fan apex whose chords avoid the cell's
+/// faces, or a centre vertex.
+fn assemble(case: u8, joined: u8) -> Vec<CellLoop> {
+    const NONE: (u8, u8) = (u8::MAX, u8::MAX);
+    let key = |a: usize, b: usize| a.min(b) * 8 + a.max(b);
+    let mut next = [NONE; 64];
+    let mut starts: Vec<(usize, usize)> = Vec::new();
+    for (f, face) in FACES.iter().enumerate() {
+        let above = face.map(|c| case & (1 << c) != 0);
+        // Crossings in counterclockwise order: (edge, entering the above side).
+        let mut cross: [(usize, usize, bool); 4] = [(0, 0, false); 4];
+        let mut n = 0;
+        for e in 0..4 {
+            let (a, b) = (face[e], face[(e + 1) % 4]);
+            if above[e] != above[(e + 1) % 4] {
+                cross[n] = (a, b, above[(e + 1) % 4]);
+                n += 1;
+            }
+        }
+        let mut link = |from: (usize, usize), to: (usize, usize)| {
+            next[key(from.0, from.1)] = (to.0 as u8, to.1 as u8);
+            starts.push(from);
+        };
+        match n {
+            2 => {
+                let (inn, out) = if cross[0].2 { (0, 1) } else { (1, 0) };
+                link((cross[out].0, cross[out].1), (cross[inn].0, cross[inn].1));
+            }
+            4 => {
+                // Each Out pairs with the In before it (separate) or after it (joined).
+                let first_in = if cross[0].2 { 0 } else { 1 };
+                for m in 0..2 {
+                    let inn = (first_in + 2 * m) % 4;
+                    let out = (inn + 1) % 4;
+                    let target = if joined & (1 << f) != 0 {
+                        (inn + 2) % 4
+                    } else {
+                        inn
+                    };
+                    link(
+                        (cross[out].0, cross[out].1),
+                        (cross[target].0, cross[target].1),
+                    );
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut loops = Vec::new();
+    let mut used = [false; 64];
+    for (loop_no, &start) in starts.iter().enumerate() {
+        if used[key(start.0, start.1)] {
+            continue;
+        }
+        let mut lp = CellLoop {
+            edges: [(0, 0); 12],
+            n: 0,
+            apex: None,
+            id: loop_no as u8,
+        };
+        let mut face_masks = [0u8; 12];
+        let mut e = start;
+        while !used[key(e.0, e.1)] {
+            used[key(e.0, e.1)] = true;
+            let (lo, hi) = (e.0.min(e.1), e.0.max(e.1));
+            let axis = (hi ^ lo).trailing_zeros() as usize;
+            // The two cell faces this edge lies on (face 2b + side of axis b).
+            let mut mask = 0u8;
+            for b in (0..3).filter(|&b| b != axis) {
+                mask |= 1 << (2 * b + (lo >> b & 1));
+            }
+            face_masks[lp.n as usize] = mask;
+            lp.edges[lp.n as usize] = (lo as u8, axis as u8);
+            lp.n += 1;
+            match next[key(e.0, e.1)] {
+                NONE => break,
+                (a, b) => e = (a as usize, b as usize),
+            }
+        }
+        let n = lp.n as usize;
+        // A fan from one loop vertex draws chords from it; a chord between two vertices on
+        // one face could be drawn by the neighbouring cell too. Fan from the first vertex
+        // whose chords all avoid that, else give the loop a centre vertex of its own.
+        lp.apex = (0..n)
+            .find(|&a| (2..n - 1).all(|o| face_masks[a] & face_masks[(a + o) % n] == 0))
+            .map(|a| a as u8);
+        loops.push(lp);
+    }
+    loops
 }
 
 struct Ctx<'g, 'a, T> {
@@ -263,7 +455,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// Mesh the cells in slabs along z, in parallel; weld the slabs.
     fn run(&self, threads: Option<usize>) -> Result<(Mesh, Vec<u64>)> {
         let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
-        let run = || -> Vec<Part> { (0..slabs).into_par_iter().map(|s| self.slab(s)).collect() };
+        let len = (SLAB + 1) * self.dims[1] * self.dims[0] * 3;
+        let run = || -> Vec<Part> {
+            (0..slabs)
+                .into_par_iter()
+                .map_init(|| EdgeMap::new(len), |map, s| self.slab(s, map))
+                .collect()
+        };
         Ok(weld(crate::threads::with_threads(threads, run)?))
     }
 
@@ -316,13 +514,18 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
     /// Where row `(j, k)` first and last changes side of the level, and its end sides.
     fn row_span(&self, j: usize, k: usize) -> RowSpan {
-        let nx = self.dims[0];
-        let above = |i: usize| self.value([i, j, k]) > self.level;
-        let (a0, a1) = (above(0), above(nx - 1));
-        let first = (1..nx).find(|&i| above(i) != a0).unwrap_or(nx);
-        let last = (0..nx - 1)
-            .rev()
-            .find(|&i| above(i) != a1)
+        let [nx, ny, _] = self.dims;
+        let row = &self.grid.data()[(k * ny + j) * nx..][..nx];
+        let level = self.level;
+        let above = |v: &T| v.to_f32() > level;
+        let (a0, a1) = (above(&row[0]), above(&row[nx - 1]));
+        let first = row[1..]
+            .iter()
+            .position(|v| above(v) != a0)
+            .map_or(nx, |i| i + 1);
+        let last = row[..nx - 1]
+            .iter()
+            .rposition(|v| above(v) != a1)
             .map_or(0, |i| i + 1);
         RowSpan {
             first,
@@ -332,7 +535,6 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         }
     }
 
-    /// An id for the centre vertex of loop `n` of a cell, apart from every edge id.
     /// An id for the centre vertex of loop `n` of local cell `c`, apart from every edge id.
     fn centre_id(&self, c: [usize; 3], n: usize) -> u64 {
         let g = self.global;
@@ -349,18 +551,19 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         ((q[2] * g[1] as u64 + q[1]) * g[0] as u64 + q[0]) * 3 + axis as u64
     }
 
-    fn slab(&self, s: usize) -> Part {
+    fn slab(&self, s: usize, map: &mut EdgeMap) -> Part {
         let [nx, ny, _] = self.dims;
         let (c0, c1) = self.cells;
         let mut part = Part {
             edges: vec![],
+            shared: vec![],
             vertices: vec![],
             normals: vec![],
             triangles: vec![],
         };
-        let mut local: HashMap<u64, u32> = HashMap::new();
+        map.clear();
+        let data = self.grid.data();
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
-        let mut face_masks: Vec<u8> = Vec::with_capacity(12);
         let k_start = c0[2] + s * SLAB;
         let k_end = (k_start + SLAB).min(c1[2]);
         // Per grid row of this slab: where the above/below side first and last changes.
@@ -375,112 +578,62 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 // are on the same side, hold no surface: trim them from both ends.
                 let quad = [row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)];
                 let (i0, i1) = trim(&quad, nx);
+                // The four rows of voxels around this row of cells (bit 1: +y, bit 2: +z).
+                let rows4 = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)]
+                    .map(|(y, z)| &data[(z * ny + y) * nx..][..nx]);
                 for i in i0.max(c0[0])..i1.min(c1[0]) {
                     let mut v = [0f32; 8];
                     let mut case = 0u8;
-                    for (c, off) in CORNER.iter().enumerate() {
-                        v[c] = self.value([i + off[0], j + off[1], k + off[2]]);
-                        if v[c] > self.level {
+                    for (c, x) in v.iter_mut().enumerate() {
+                        *x = rows4[c >> 1][i + (c & 1)].to_f32();
+                        if *x > self.level {
                             case |= 1 << c;
                         }
                     }
                     if case == 0 || case == 255 {
                         continue;
                     }
-                    // Directed segments between crossing edges, as (from, to) corner pairs.
-                    let mut next: [Option<(usize, usize)>; 64] = [None; 64];
-                    let key = |a: usize, b: usize| a.min(b) * 8 + a.max(b);
-                    let mut starts: Vec<(usize, usize)> = Vec::with_capacity(12);
-                    for face in &FACES {
-                        let above = face.map(|c| case & (1 << c) != 0);
-                        // Crossings in counterclockwise order: (edge, entering the above side).
-                        let mut cross: [(usize, usize, bool); 4] = [(0, 0, false); 4];
-                        let mut n = 0;
-                        for e in 0..4 {
-                            let (a, b) = (face[e], face[(e + 1) % 4]);
-                            if above[e] != above[(e + 1) % 4] {
-                                cross[n] = (a, b, above[(e + 1) % 4]);
-                                n += 1;
+                    // The asymptotic decider on the faces with four crossings.
+                    let mut joined = 0u8;
+                    let ambiguous = AMBIGUOUS[case as usize];
+                    for (f, face) in FACES.iter().enumerate() {
+                        if ambiguous & (1 << f) != 0 {
+                            // The two cells of a face list its corners in opposite senses (b
+                            // and d swap); both forms below are symmetric in b and d, so they
+                            // decide alike to the last bit.
+                            let [a, b, c, d] = face.map(|c| v[c] as f64);
+                            let denom = (a + c) - (b + d);
+                            if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
+                                joined |= 1 << f;
                             }
-                        }
-                        let mut link = |from: (usize, usize), to: (usize, usize)| {
-                            next[key(from.0, from.1)] = Some(to);
-                            starts.push(from);
-                        };
-                        match n {
-                            2 => {
-                                let (inn, out) = if cross[0].2 { (0, 1) } else { (1, 0) };
-                                link((cross[out].0, cross[out].1), (cross[inn].0, cross[inn].1));
-                            }
-                            4 => {
-                                // Asymptotic decider: do the above corners connect over the face?
-                                // The two cells of a face list its corners in opposite senses
-                                // (b and d swap); both forms below are symmetric in b and d, so
-                                // they decide alike to the last bit.
-                                let [a, b, c, d] = face.map(|c| v[c] as f64);
-                                let denom = (a + c) - (b + d);
-                                let joined =
-                                    denom != 0.0 && (a * c - b * d) / denom > self.level as f64;
-                                // Each Out pairs with the In before it (separate) or after it.
-                                let first_in = if cross[0].2 { 0 } else { 1 };
-                                for m in 0..2 {
-                                    let inn = (first_in + 2 * m) % 4;
-                                    let out = (inn + 1) % 4;
-                                    let target = if joined { (inn + 2) % 4 } else { inn };
-                                    link(
-                                        (cross[out].0, cross[out].1),
-                                        (cross[target].0, cross[target].1),
-                                    );
-                                }
-                            }
-                            _ => {}
                         }
                     }
-                    // Chain the segments into loops and fan them into triangles.
-                    let mut used = [false; 64];
                     let cell = [i, j, k];
-                    for (loop_no, &start) in starts.iter().enumerate() {
-                        if used[key(start.0, start.1)] {
-                            continue;
-                        }
+                    for lp in cell_loops(case, joined) {
                         loop_buf.clear();
-                        face_masks.clear();
-                        let mut e = start;
-                        while !used[key(e.0, e.1)] {
-                            used[key(e.0, e.1)] = true;
-                            let (lo, hi) = (e.0.min(e.1), e.0.max(e.1));
-                            let off = CORNER[lo];
+                        for &(lo, axis) in &lp.edges[..lp.n as usize] {
+                            let off = CORNER[lo as usize];
                             let p = [i + off[0], j + off[1], k + off[2]];
-                            let axis = (hi ^ lo).trailing_zeros() as usize;
-                            let id = self.edge_id(p, axis);
-                            let vi = *local.entry(id).or_insert_with(|| {
+                            let axis = axis as usize;
+                            let slot = (((p[2] - k_start) * ny + p[1]) * nx + p[0]) * 3 + axis;
+                            let mut vi = map.index[slot];
+                            if vi == u32::MAX {
                                 let (pos, nrm) = self.vertex(p, axis);
-                                part.edges.push(id);
+                                vi = part.edges.len() as u32;
+                                part.edges.push(self.edge_id(p, axis));
+                                // x and y edges on the slab's end planes meet the next slab.
+                                part.shared
+                                    .push(axis != 2 && (p[2] == k_start || p[2] == k_end));
                                 part.vertices.push(pos);
                                 part.normals.push(nrm);
-                                (part.edges.len() - 1) as u32
-                            });
+                                map.index[slot] = vi;
+                                map.set.push(slot);
+                            }
                             loop_buf.push(vi);
-                            // The two cell faces this edge lies on (face 2b + side of axis b).
-                            let mut mask = 0u8;
-                            for b in (0..3).filter(|&b| b != axis) {
-                                mask |= 1 << (2 * b + (lo >> b & 1));
-                            }
-                            face_masks.push(mask);
-                            match next[key(e.0, e.1)] {
-                                Some(to) => e = to,
-                                None => break,
-                            }
                         }
                         let n = loop_buf.len();
-                        // A fan from one loop vertex draws chords from it; a chord between two
-                        // vertices on one face could be drawn by the neighbouring cell too.
-                        // Fan from the first vertex whose chords all avoid that, else give the
-                        // loop a centre vertex of its own.
-                        let apex = (0..n).find(|&a| {
-                            (2..n - 1).all(|o| face_masks[a] & face_masks[(a + o) % n] == 0)
-                        });
-                        if let Some(a) = apex {
+                        if let Some(a) = lp.apex {
+                            let a = a as usize;
                             for t in 1..n - 1 {
                                 let (p, q) = ((a + t) % n, (a + t + 1) % n);
                                 part.triangles.push([loop_buf[a], loop_buf[q], loop_buf[p]]);
@@ -493,7 +646,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                             nrm += DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
                         }
                         let centre = part.edges.len() as u32;
-                        part.edges.push(self.centre_id(cell, loop_no));
+                        part.edges.push(self.centre_id(cell, lp.id as usize));
+                        part.shared.push(false);
                         part.vertices.push((pos / n as f64).to_array());
                         part.normals
                             .push(nrm.normalize_or_zero().as_vec3().to_array());
