@@ -65,6 +65,22 @@ def rounds(contenders):
     return {k: statistics.median(v) for k, v in times.items()}
 
 
+def schedules(times: list[float], workers: int = 2) -> dict:
+    """The share of worker time spent waiting for the slowest, for slabs of measured cost
+    ``times`` (in slab order) split among ``workers``: contiguous static blocks, interleaved
+    slabs, and dynamic scheduling (each slab, in order, to the first worker that is free: what
+    rayon's work stealing approximates)."""
+    n, total = len(times), sum(times)
+    block = -(-n // workers)
+    static = [sum(times[w * block:(w + 1) * block]) for w in range(workers)]
+    interleaved = [sum(times[w::workers]) for w in range(workers)]
+    dynamic = [0.0] * workers
+    for t in times:
+        dynamic[dynamic.index(min(dynamic))] += t
+    return {name: 1 - total / (workers * max(loads))
+            for name, loads in (("static", static), ("interleaved", interleaved), ("dynamic", dynamic))}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
@@ -81,6 +97,7 @@ def main(argv=None):
              "| volume | level | voxray 1 thr (ms) | voxray 2 thr (ms) | Flying Edges 2 thr (ms) | vtkMarchingCubes (ms) "
              "| skimage (ms) | FE / voxray | skimage / voxray | voxray triangles | FE triangles |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    ratios = []
     for name, level in CASES:
         path = Path(args.data) / name
         if not path.exists():
@@ -101,6 +118,7 @@ def main(argv=None):
         t = rounds(c)
         ntri = len(voxray.isosurface(vol, level).faces)
         nfe = c["fe"]()
+        ratios.append((t['fe'] / t['v2'], t['sk'] / t['v2'], t['v1'] / t['v2']))
         lines.append(f"| {name} | {level:g} | {t['v1'] * 1e3:.0f} | {t['v2'] * 1e3:.0f} | {t['fe'] * 1e3:.0f} | "
                      f"{t['mc'] * 1e3:.0f} | {t['sk'] * 1e3:.0f} | {t['fe'] / t['v2']:.2f}x | {t['sk'] / t['v2']:.1f}x | "
                      f"{ntri} | {nfe} |")
@@ -120,12 +138,30 @@ def main(argv=None):
         "v1": lambda: voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512),
         "mc": lambda: map_coordinates(data64, coords, order=1, mode="nearest"),
     })
-    lines += ["", "Targets (issue: meshes and slices): at least 2x faster than Flying Edges with 2 threads, "
-              "20x faster than scikit-image, 1 -> 2 threads at least 1.8x: not met yet (see the ratios above).",
+    fe = min(r[0] for r in ratios)
+    sk = min(r[1] for r in ratios)
+    sc = min(r[2] for r in ratios)
+    verdict = lambda ok: "met" if ok else "not met"  # noqa: E731
+    lines += ["", f"Thread scaling 1 -> 2 threads: {', '.join(f'{r[2]:.2f}x' for r in ratios)}.", "",
+              "Targets (issue: meshes and slices): at least 2x faster than Flying Edges with 2 threads "
+              f"(worst {fe:.2f}x: {verdict(fe >= 2)}), 20x faster than scikit-image (worst {sk:.1f}x: "
+              f"{verdict(sk >= 20)}), 1 -> 2 threads at least 1.8x (worst {sc:.2f}x: {verdict(sc >= 1.8)}).",
               "", "## Slices", "",
               f"512 x 512 oblique trilinear slice of engine.nii.gz: voxray {t['v1'] * 1e3:.1f} ms, "
               f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x "
               f"(target 5x: {'met' if t['mc'] / t['v1'] >= 5 else 'not met yet'}).", ""]
+    # Load balance of the slab partitions, from each slab's measured cost (median of 3).
+    runs = [voxray._core._mc_slab_times(vol.data, 100.0) for _ in range(3)]
+    slab_times = [statistics.median(r[i] for r in runs) for i in range(len(runs[0]))]
+    share = schedules(slab_times)
+    lines += ["## Load balance of marching cubes", "",
+              f"engine.nii.gz at level 100: {len(slab_times)} slabs of cells along z, each timed alone "
+              f"(median of 3; {min(slab_times) * 1e3:.2f} to {max(slab_times) * 1e3:.2f} ms), scheduled on 2 "
+              "workers. The share of worker time spent waiting for the slowest:", "",
+              "| partition | waiting |", "| --- | --- |",
+              f"| static (two contiguous halves) | {share['static'] * 100:.1f} % |",
+              f"| interleaved slabs | {share['interleaved'] * 100:.1f} % |",
+              f"| dynamic (voxray's: rayon, slab by slab) | {share['dynamic'] * 100:.1f} % |", ""]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_geometry", text)
     print(text)

@@ -40,7 +40,8 @@ pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use mesh::{
-    isosurface, isosurface_brick, render_mesh, IsoSettings, Mesh, MeshImage, MeshStats, Shading,
+    isosurface, isosurface_brick, isosurface_slab_times, render_mesh, IsoSettings, Mesh, MeshImage,
+    MeshStats, Shading,
 };
 pub use render::brick::front_to_back;
 pub use render::lighting::Lighting;

@@ -506,6 +506,27 @@ fn _time_transfer_function(
     })
 }
 
+/// Seconds per marching-cubes slab when each runs alone (for the load-balance benchmark).
+#[pyfunction]
+fn _mc_slab_times(py: Python<'_>, data: &Bound<'_, PyAny>, level: f32) -> PyResult<Vec<f64>> {
+    let voxels = Voxels::extract(data)?;
+    macro_rules! run {
+        ($arr:expr) => {{
+            let (slice, dims) = slice_of(py, $arr)?;
+            detach_catching(py, move || {
+                let grid = Grid::new(slice, dims)?;
+                Ok(voxray_core::isosurface_slab_times(&grid, level))
+            })?
+        }};
+    }
+    Ok(match &voxels {
+        Voxels::U8(a) => run!(a),
+        Voxels::U16(a) => run!(a),
+        Voxels::I16(a) => run!(a),
+        Voxels::F32(a) => run!(a),
+    })
+}
+
 /// Check a geometry without rendering (raises the same errors `render` would).
 #[pyfunction]
 fn check_geometry(
@@ -537,6 +558,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bricks::brick_order, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::isosurface_brick, m)?)?;
     m.add_function(wrap_pyfunction!(_time_transfer_function, m)?)?;
+    m.add_function(wrap_pyfunction!(_mc_slab_times, m)?)?;
     m.add_function(wrap_pyfunction!(check_geometry, m)?)?;
     m.add_function(wrap_pyfunction!(resample, m)?)?;
     m.add_function(wrap_pyfunction!(isosurface, m)?)?;

@@ -4,7 +4,7 @@
 //! table: on each of the six faces the level's crossings are joined by segments, and the
 //! segments chain into closed loops that are triangulated as fans. The assembly depends only
 //! on the corners' signs and the decider's verdicts on the ambiguous faces, so it runs once per
-//! such combination, into a table built on first use ([`cell_loops`]), and cells look it up. A face with four crossings (two diagonal
+//! such combination, into a table built on first use, and cells look it up. A face with four crossings (two diagonal
 //! corners above the level) is resolved by the asymptotic decider: the bilinear interpolant's
 //! saddle value says whether the above-level corners connect across the face. The decision
 //! depends on the face's four values only, so the two cells sharing a face draw the same
@@ -20,10 +20,8 @@
 //!
 //! Parallel over slabs of cells along z (rayon's dynamic scheduling); vertices are numbered by
 //! slab, then by their first use within the slab, so the mesh does not depend on the thread
-//! count. Within a slab an edge finds its vertex in a flat per-thread array; only vertices on
-//! the planes between slabs are welded through a hash map.
-
-use std::collections::HashMap;
+//! count. Within a slab an edge finds its vertex in a flat per-thread array; vertices on the
+//! planes between slabs are matched through one flat array per plane when the slabs are joined.
 
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -63,7 +61,7 @@ const FACES: [[usize; 4]; 6] = [
     [4, 5, 7, 6], // +z
 ];
 
-const SLAB: usize = 4;
+const SLAB: usize = 8;
 
 /// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
 pub fn isosurface<T: Voxel>(
@@ -91,6 +89,18 @@ pub fn isosurface<T: Voxel>(
     let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
     let ctx = Ctx::new(grid, geometry, settings.level, [0; 3], d, cells);
     Ok(ctx.run(settings.threads)?.0)
+}
+
+/// Seconds each of [`isosurface`]'s slabs of cells takes when run alone, in slab order, on
+/// the calling thread: what the benchmark's load-balance report schedules.
+#[doc(hidden)]
+pub fn isosurface_slab_times<T: Voxel>(grid: &Grid<'_, T>, level: f32) -> Vec<f64> {
+    let d = grid.dims();
+    if d.iter().any(|&n| n < 2) || !level.is_finite() {
+        return Vec::new();
+    }
+    let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
+    Ctx::new(grid, &Geometry::default(), level, [0; 3], d, cells).slab_times()
 }
 
 /// The surface in the cells of voxels `[lo, hi)` (global index; the cell of voxel `i` spans
@@ -196,46 +206,112 @@ fn trim(quad: &[RowSpan; 4], nx: usize) -> (usize, usize) {
 /// One slab's mesh with vertices keyed by their global edge id.
 struct Part {
     edges: Vec<u64>,
-    /// Per vertex: it lies on the slab's first or last grid plane, where the neighbouring
-    /// slab may have it too.
-    shared: Vec<bool>,
+    /// Per vertex: where it lies on the slab's first or last grid plane (the only places the
+    /// neighbouring slab may have it too), else [`NOT_SHARED`].
+    shared: Vec<u32>,
     vertices: Vec<[f64; 3]>,
     normals: Vec<[f32; 3]>,
     triangles: Vec<[u32; 3]>,
 }
 
+/// A vertex inside its slab.
+const NOT_SHARED: u32 = u32::MAX;
+/// Flag of a [`Part::shared`] entry on the slab's last plane (else its first); the rest is the
+/// x or y edge's slot in the plane, `(y * nx + x) * 2 + axis`.
+const LAST_PLANE: u32 = 1 << 31;
+
 /// Join slab meshes, giving a vertex on a shared plane the number of its first appearance;
-/// also the global id of every vertex. Only the vertices on shared planes are looked up.
-fn weld(parts: Vec<Part>) -> (Mesh, Vec<u64>) {
-    let total: usize = parts.iter().map(|p| p.edges.len()).sum();
-    let mut mesh = Mesh {
-        vertices: Vec::with_capacity(total),
-        normals: Vec::with_capacity(total),
-        triangles: Vec::with_capacity(parts.iter().map(|p| p.triangles.len()).sum()),
-    };
-    let mut ids = Vec::with_capacity(total);
-    let mut index: HashMap<u64, u32> = HashMap::new();
-    for part in parts {
+/// also the global id of every vertex.
+///
+/// Numbering is sequential and cheap (a vertex on a slab's first plane takes the number the
+/// slab before gave it on its last plane, through one flat array per plane); the copying and
+/// the renumbering of triangles then run in parallel, slab by slab.
+fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
+    // Numbers: per part, its vertices' final numbers and where its new vertices start.
+    let mut before = vec![u32::MAX; plane];
+    let mut after = vec![u32::MAX; plane];
+    let mut next = 0u32;
+    let mut locals = Vec::with_capacity(parts.len());
+    let mut firsts = Vec::with_capacity(parts.len());
+    for (s, part) in parts.iter().enumerate() {
+        firsts.push(next);
         let mut local = Vec::with_capacity(part.edges.len());
-        for (n, &e) in part.edges.iter().enumerate() {
-            let next = mesh.vertices.len() as u32;
-            let mut add = || {
-                mesh.vertices.push(part.vertices[n]);
-                mesh.normals.push(part.normals[n]);
-                ids.push(e);
-                next
-            };
-            let id = if part.shared[n] {
-                *index.entry(e).or_insert_with(add)
+        for &sh in &part.shared {
+            let id = if sh != NOT_SHARED && sh & LAST_PLANE == 0 {
+                let slot = sh as usize;
+                if before[slot] != u32::MAX {
+                    before[slot]
+                } else {
+                    next += 1;
+                    next - 1
+                }
             } else {
-                add()
+                next += 1;
+                next - 1
             };
+            if sh != NOT_SHARED && sh & LAST_PLANE != 0 {
+                after[(sh & !LAST_PLANE) as usize] = id;
+            }
             local.push(id);
         }
-        mesh.triangles
-            .extend(part.triangles.iter().map(|t| t.map(|v| local[v as usize])));
+        // `before` held the last plane of the slab before; the next slab's first plane is
+        // this one's last.
+        if s > 0 {
+            for &sh in &parts[s - 1].shared {
+                if sh != NOT_SHARED && sh & LAST_PLANE != 0 {
+                    before[(sh & !LAST_PLANE) as usize] = u32::MAX;
+                }
+            }
+        }
+        std::mem::swap(&mut before, &mut after);
+        locals.push(local);
     }
+    let total = next as usize;
+    let mut mesh = Mesh {
+        vertices: vec![[0.0; 3]; total],
+        normals: vec![[0.0; 3]; total],
+        triangles: vec![[0; 3]; parts.iter().map(|p| p.triangles.len()).sum()],
+    };
+    let mut ids = vec![0u64; total];
+    // Each part's new vertices and its triangles are contiguous in the output.
+    let counts: Vec<usize> = firsts
+        .iter()
+        .enumerate()
+        .map(|(s, &f)| firsts.get(s + 1).map_or(next, |&n| n) as usize - f as usize)
+        .collect();
+    let tri_counts: Vec<usize> = parts.iter().map(|p| p.triangles.len()).collect();
+    let vs = split_by(&mut mesh.vertices, &counts);
+    let ns = split_by(&mut mesh.normals, &counts);
+    let is = split_by(&mut ids, &counts);
+    let ts = split_by(&mut mesh.triangles, &tri_counts);
+    parts
+        .par_iter()
+        .zip(locals.par_iter())
+        .zip(firsts.par_iter())
+        .zip(vs.into_par_iter().zip(ns).zip(is).zip(ts))
+        .for_each(|(((part, local), &first), (((v, n), i), t))| {
+            for (k, &id) in local.iter().enumerate() {
+                if id >= first {
+                    let o = (id - first) as usize;
+                    (v[o], n[o], i[o]) = (part.vertices[k], part.normals[k], part.edges[k]);
+                }
+            }
+            for (out, tri) in t.iter_mut().zip(&part.triangles) {
+                *out = tri.map(|x| local[x as usize]);
+            }
+        });
     (mesh, ids)
+}
+
+/// `data` cut into consecutive pieces of the given lengths.
+fn split_by<'a, T>(mut data: &'a mut [T], lengths: &[usize]) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(lengths.len());
+    for &n in lengths {
+        let (head, tail) = std::mem::take(&mut data).split_at_mut(n);
+        out.push(head);
+        data = tail;
+    }
+    out
 }
 
 /// Per thread, the vertex of each edge of a slab's grid points (`u32::MAX`: none yet), reset
@@ -462,7 +538,21 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 .map_init(|| EdgeMap::new(len), |map, s| self.slab(s, map))
                 .collect()
         };
-        Ok(weld(crate::threads::with_threads(threads, run)?))
+        let plane = self.dims[0] * self.dims[1] * 2;
+        crate::threads::with_threads(threads, || weld(run(), plane))
+    }
+
+    /// Seconds each slab takes on its own, in order (for the load-balance report).
+    fn slab_times(&self) -> Vec<f64> {
+        let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
+        let mut map = EdgeMap::new((SLAB + 1) * self.dims[1] * self.dims[0] * 3);
+        (0..slabs)
+            .map(|s| {
+                let t = std::time::Instant::now();
+                std::hint::black_box(self.slab(s, &mut map));
+                t.elapsed().as_secs_f64()
+            })
+            .collect()
     }
 
     #[inline]
@@ -472,18 +562,20 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
     /// Central-difference gradient at a grid point, one-sided at the border.
     fn gradient(&self, p: [usize; 3]) -> DVec3 {
+        let data = self.grid.data();
+        let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
+        let at = p[0] + p[1] * stride[1] + p[2] * stride[2];
         let mut g = [0.0f64; 3];
         for a in 0..3 {
-            let (mut lo, mut hi) = (p, p);
-            if p[a] > 0 {
-                lo[a] -= 1;
-            }
-            if p[a] + 1 < self.dims[a] {
-                hi[a] += 1;
-            }
-            let span = (hi[a] - lo[a]) as f64;
-            if span > 0.0 {
-                g[a] = (self.value(hi) as f64 - self.value(lo) as f64) / span;
+            let lo = if p[a] > 0 { at - stride[a] } else { at };
+            let hi = if p[a] + 1 < self.dims[a] {
+                at + stride[a]
+            } else {
+                at
+            };
+            let span = (p[a] + 1).min(self.dims[a] - 1) - p[a].saturating_sub(1);
+            if span > 0 {
+                g[a] = (data[hi].to_f32() as f64 - data[lo].to_f32() as f64) / span as f64;
             }
         }
         self.grad_to_world * DVec3::from_array(g)
@@ -519,14 +611,35 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let level = self.level;
         let above = |v: &T| v.to_f32() > level;
         let (a0, a1) = (above(&row[0]), above(&row[nx - 1]));
-        let first = row[1..]
-            .iter()
-            .position(|v| above(v) != a0)
-            .map_or(nx, |i| i + 1);
-        let last = row[..nx - 1]
-            .iter()
-            .rposition(|v| above(v) != a1)
-            .map_or(0, |i| i + 1);
+        // Chunks first (a fold over a chunk vectorizes), then the element within the chunk.
+        const CHUNK: usize = 32;
+        let differs = |v: &T, side: bool| above(v) != side;
+        let first = {
+            let tail = &row[1..];
+            let hit = tail
+                .chunks(CHUNK)
+                .position(|c| c.iter().fold(false, |m, v| m | differs(v, a0)));
+            hit.map_or(nx, |b| {
+                let c = &tail[b * CHUNK..];
+                b * CHUNK + c.iter().position(|v| differs(v, a0)).unwrap_or(0) + 1
+            })
+        };
+        let last = {
+            let head = &row[..nx - 1];
+            let n = head.len();
+            // Chunks from the end: chunk `b` covers [n - (b + 1) C, n - b C).
+            let hit = (0..n.div_ceil(CHUNK)).find(|&b| {
+                let lo = n.saturating_sub((b + 1) * CHUNK);
+                head[lo..n - b * CHUNK]
+                    .iter()
+                    .fold(false, |m, v| m | differs(v, a1))
+            });
+            hit.map_or(0, |b| {
+                let lo = n.saturating_sub((b + 1) * CHUNK);
+                let c = &head[lo..n - b * CHUNK];
+                lo + c.iter().rposition(|v| differs(v, a1)).unwrap_or(0) + 1
+            })
+        };
         RowSpan {
             first,
             last,
@@ -622,8 +735,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                                 vi = part.edges.len() as u32;
                                 part.edges.push(self.edge_id(p, axis));
                                 // x and y edges on the slab's end planes meet the next slab.
-                                part.shared
-                                    .push(axis != 2 && (p[2] == k_start || p[2] == k_end));
+                                let in_plane = ((p[1] * nx + p[0]) * 2 + axis) as u32;
+                                part.shared.push(match (axis, p[2]) {
+                                    (2, _) => NOT_SHARED,
+                                    (_, z) if z == k_start => in_plane,
+                                    (_, z) if z == k_end => in_plane | LAST_PLANE,
+                                    _ => NOT_SHARED,
+                                });
                                 part.vertices.push(pos);
                                 part.normals.push(nrm);
                                 map.index[slot] = vi;
@@ -647,7 +765,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                         }
                         let centre = part.edges.len() as u32;
                         part.edges.push(self.centre_id(cell, lp.id as usize));
-                        part.shared.push(false);
+                        part.shared.push(NOT_SHARED);
                         part.vertices.push((pos / n as f64).to_array());
                         part.normals
                             .push(nrm.normalize_or_zero().as_vec3().to_array());

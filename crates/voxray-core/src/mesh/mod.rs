@@ -4,7 +4,7 @@ pub mod marching_cubes;
 pub mod raster;
 mod stats;
 
-pub use marching_cubes::{isosurface, isosurface_brick, IsoSettings};
+pub use marching_cubes::{isosurface, isosurface_brick, isosurface_slab_times, IsoSettings};
 pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 
