@@ -314,26 +314,40 @@ fn split_by<'a, T>(mut data: &'a mut [T], lengths: &[usize]) -> Vec<&'a mut [T]>
     out
 }
 
-/// Per thread, the vertex of each edge of a slab's grid points (`u32::MAX`: none yet), reset
-/// after each slab by the list of edges it set.
+/// Per thread, the vertex of each edge from the grid points of two planes (`u32::MAX`: none
+/// yet): a layer of cells reads the plane below and above it, and a plane is reset, by the
+/// list of edges set in it, once the layer above it is done. Kept per thread and reused, so
+/// the memory (two planes of edges) is touched once, not once per slab.
 struct EdgeMap {
     index: Vec<u32>,
-    set: Vec<usize>,
+    set: [Vec<usize>; 2],
 }
 
 impl EdgeMap {
-    fn new(len: usize) -> Self {
-        EdgeMap {
-            index: vec![u32::MAX; len],
-            set: Vec::new(),
+    /// Run `f` with this thread's map, sized for planes of `plane` grid points.
+    fn with<R>(plane: usize, f: impl FnOnce(&mut EdgeMap) -> R) -> R {
+        thread_local! {
+            static MAP: std::cell::RefCell<EdgeMap> = const {
+                std::cell::RefCell::new(EdgeMap { index: Vec::new(), set: [Vec::new(), Vec::new()] })
+            };
         }
+        MAP.with(|m| {
+            let mut m = m.borrow_mut();
+            if m.index.len() < 2 * plane * 3 {
+                m.index = vec![u32::MAX; 2 * plane * 3];
+            }
+            m.clear(0);
+            m.clear(1);
+            f(&mut m)
+        })
     }
 
-    fn clear(&mut self) {
-        for &k in &self.set {
+    /// Forget the vertices of plane parity `z`.
+    fn clear(&mut self, z: usize) {
+        for &k in &self.set[z] {
             self.index[k] = u32::MAX;
         }
-        self.set.clear();
+        self.set[z].clear();
     }
 }
 
@@ -531,11 +545,11 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// Mesh the cells in slabs along z, in parallel; weld the slabs.
     fn run(&self, threads: Option<usize>) -> Result<(Mesh, Vec<u64>)> {
         let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
-        let len = (SLAB + 1) * self.dims[1] * self.dims[0] * 3;
+        let plane = self.dims[1] * self.dims[0];
         let run = || -> Vec<Part> {
             (0..slabs)
                 .into_par_iter()
-                .map_init(|| EdgeMap::new(len), |map, s| self.slab(s, map))
+                .map(|s| EdgeMap::with(plane, |map| self.slab(s, map)))
                 .collect()
         };
         let plane = self.dims[0] * self.dims[1] * 2;
@@ -545,11 +559,11 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// Seconds each slab takes on its own, in order (for the load-balance report).
     fn slab_times(&self) -> Vec<f64> {
         let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
-        let mut map = EdgeMap::new((SLAB + 1) * self.dims[1] * self.dims[0] * 3);
+        let plane = self.dims[1] * self.dims[0];
         (0..slabs)
             .map(|s| {
                 let t = std::time::Instant::now();
-                std::hint::black_box(self.slab(s, &mut map));
+                std::hint::black_box(EdgeMap::with(plane, |map| self.slab(s, map)));
                 t.elapsed().as_secs_f64()
             })
             .collect()
@@ -674,7 +688,6 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             normals: vec![],
             triangles: vec![],
         };
-        map.clear();
         let data = self.grid.data();
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
         let k_start = c0[2] + s * SLAB;
@@ -728,7 +741,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                             let off = CORNER[lo as usize];
                             let p = [i + off[0], j + off[1], k + off[2]];
                             let axis = axis as usize;
-                            let slot = (((p[2] - k_start) * ny + p[1]) * nx + p[0]) * 3 + axis;
+                            let slot = (((p[2] & 1) * ny + p[1]) * nx + p[0]) * 3 + axis;
                             let mut vi = map.index[slot];
                             if vi == u32::MAX {
                                 let (pos, nrm) = self.vertex(p, axis);
@@ -745,7 +758,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                                 part.vertices.push(pos);
                                 part.normals.push(nrm);
                                 map.index[slot] = vi;
-                                map.set.push(slot);
+                                map.set[p[2] & 1].push(slot);
                             }
                             loop_buf.push(vi);
                         }
@@ -776,6 +789,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     }
                 }
             }
+            // Plane k is not read again: the next layer of cells reads k + 1 and k + 2.
+            map.clear(k & 1);
         }
         part
     }
