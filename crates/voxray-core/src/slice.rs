@@ -152,6 +152,14 @@ pub fn slice<T: Voxel>(
         centre + right * ((col as f64 + 0.5 - w as f64 / 2.0) * plane.pixel[0])
             - up * ((row as f64 + 0.5 - h as f64 / 2.0) * plane.pixel[1])
     };
+    // Thin slices: the index position of a pixel, affine in the column (the same formula
+    // on both paths, so they sample the same points).
+    let col_step = to_index * (right * plane.pixel[0]);
+    let row_start = |row: usize| {
+        to_index * (centre - up * ((row as f64 + 0.5 - h as f64 / 2.0) * plane.pixel[1]) - origin)
+    };
+    let index_at =
+        |start: DVec3, col: usize| start + col_step * (col as f64 + 0.5 - w as f64 / 2.0);
     let sample_at = |p: DVec3, m: &DMat3| -> Option<f32> {
         let q = *m * (p - origin);
         if q.cmplt(DVec3::splat(-0.5)).any() || q.cmpgt(hi).any() {
@@ -163,6 +171,7 @@ pub fn slice<T: Voxel>(
     let thin = offsets.len() == 1 && offsets[0] == 0.0;
     let vector = thin && sampler.vector_kernels(interpolation);
     out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
+        let start = row_start(row);
         #[cfg(target_arch = "x86_64")]
         if vector {
             // Eight pixels at once; positions as the scalar path computes them (in f64, then
@@ -171,7 +180,7 @@ pub fn slice<T: Voxel>(
                 let mut q = [[0f32; avx2::LANES]; 3];
                 let mut inside = [false; avx2::LANES];
                 for lane in 0..cols.len() {
-                    let p = to_index * (pixel_world(row, chunk * avx2::LANES + lane) - origin);
+                    let p = index_at(start, chunk * avx2::LANES + lane);
                     inside[lane] = !(p.cmplt(DVec3::splat(-0.5)).any() || p.cmpgt(hi).any());
                     let p = p.as_vec3();
                     (q[0][lane], q[1][lane], q[2][lane]) = (p.x, p.y, p.z);
@@ -193,6 +202,15 @@ pub fn slice<T: Voxel>(
                     if inside[lane] {
                         *v = values[lane];
                     }
+                }
+            }
+            return;
+        }
+        if thin {
+            for (col, v) in line.iter_mut().enumerate() {
+                let q = index_at(start, col);
+                if !(q.cmplt(DVec3::splat(-0.5)).any() || q.cmpgt(hi).any()) {
+                    *v = sampler.sample(q.as_vec3().to_array(), interpolation);
                 }
             }
             return;
