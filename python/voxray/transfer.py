@@ -336,8 +336,11 @@ def robust_range(data: np.ndarray) -> tuple[float, float]:
     """
     a = np.asarray(data)
     stride = max(1, round((a.size / 2e6) ** (1 / max(a.ndim, 1))))
-    sub = a[(slice(None, None, stride),) * a.ndim].astype(np.float64, copy=False).ravel()
-    sub = sub[np.isfinite(sub)]
+    sub = a[(slice(None, None, stride),) * a.ndim].ravel()
+    if not np.issubdtype(sub.dtype, np.integer):
+        # Integers are all finite, and their percentiles come out the same without a copy.
+        sub = sub.astype(np.float64, copy=False)
+        sub = sub[np.isfinite(sub)]
     if sub.size == 0:
         return 0.0, 1.0
     lo, hi = np.percentile(sub, [1.0, 99.5])

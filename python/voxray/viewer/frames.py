@@ -154,6 +154,13 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
     elif interactive:
         base = scene.step if scene.step is not None else 0.5 * min(volume.spacing)
         overrides["step"] = base * INTERACTIVE_STEP
+    name = scene.transfer_function.get("preset")
+    if scene.mode in ("dvr", "iso") and name in ("mr", "grey"):
+        # The presets over the volume's percentiles: taken once at load, not on every frame
+        # (the coarse level of detail then keeps the full volume's window, too).
+        from voxray.transfer import preset
+
+        overrides["transfer_function"] = preset(name, tuple(loaded.info["robust_range"]))
     img = scene.render(volume=volume, size=size, **overrides)
     pixels = img.to_uint8(**scene.png_args())
     render_ms = (time.perf_counter() - t0) * 1e3
