@@ -360,12 +360,9 @@ pub fn isosurface_brick<'py>(
     };
     let (nv, nt) = (mesh.vertices.len(), mesh.triangles.len());
     let err = |_| errors::internal_error(py, "mesh buffer has the wrong size");
-    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect())
-        .map_err(err)?;
-    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_iter().flatten().collect())
-        .map_err(err)?;
-    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_iter().flatten().collect())
-        .map_err(err)?;
+    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_flattened()).map_err(err)?;
+    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_flattened()).map_err(err)?;
+    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_flattened()).map_err(err)?;
     Ok((
         v.into_pyarray(py),
         n.into_pyarray(py),

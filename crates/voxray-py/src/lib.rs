@@ -210,12 +210,9 @@ fn isosurface<'py>(
     let nv = mesh.vertices.len();
     let nt = mesh.triangles.len();
     let err = |_| errors::internal_error(py, "mesh buffer has the wrong size");
-    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_iter().flatten().collect())
-        .map_err(err)?;
-    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_iter().flatten().collect())
-        .map_err(err)?;
-    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_iter().flatten().collect())
-        .map_err(err)?;
+    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_flattened()).map_err(err)?;
+    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_flattened()).map_err(err)?;
+    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_flattened()).map_err(err)?;
     Ok((v.into_pyarray(py), n.into_pyarray(py), t.into_pyarray(py)))
 }
 
@@ -328,7 +325,7 @@ fn contours<'py>(
     let mut out = Vec::with_capacity(lines.len());
     for l in lines {
         let n = l.points.len();
-        let arr = Array2::from_shape_vec((n, 2), l.points.into_iter().flatten().collect())
+        let arr = Array2::from_shape_vec((n, 2), l.points.into_flattened())
             .map_err(|_| errors::internal_error(py, "contour buffer has the wrong size"))?;
         out.push((arr.into_pyarray(py), l.closed));
     }

@@ -61,7 +61,7 @@ const FACES: [[usize; 4]; 6] = [
     [4, 5, 7, 6], // +z
 ];
 
-const SLAB: usize = 8;
+const SLAB: usize = 4;
 
 /// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
 pub fn isosurface<T: Voxel>(
@@ -547,8 +547,12 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
         let plane = self.dims[1] * self.dims[0];
         let run = || -> Vec<Part> {
+            // One task per slab: rayon otherwise hands each worker a contiguous half and
+            // splits further only when a worker runs dry, which leaves a dense block of slabs
+            // (bonsai's lowest eighth holds most of its surface) to one worker.
             (0..slabs)
                 .into_par_iter()
+                .with_max_len(1)
                 .map(|s| EdgeMap::with(plane, |map| self.slab(s, map)))
                 .collect()
         };
