@@ -267,39 +267,65 @@ fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
         locals.push(local);
     }
     let total = next as usize;
-    let mut mesh = Mesh {
-        vertices: vec![[0.0; 3]; total],
-        normals: vec![[0.0; 3]; total],
-        triangles: vec![[0; 3]; parts.iter().map(|p| p.triangles.len()).sum()],
-    };
-    let mut ids = vec![0u64; total];
-    // Each part's new vertices and its triangles are contiguous in the output.
+    let n_tri: usize = parts.iter().map(|p| p.triangles.len()).sum();
+    // Each part's new vertices and its triangles are contiguous in the output. The output is
+    // written once, in parallel, into uninitialised memory: zeroing it first would be a serial
+    // pass as long as the copy (the allocator reuses freed memory, which must then be cleared).
     let counts: Vec<usize> = firsts
         .iter()
         .enumerate()
         .map(|(s, &f)| firsts.get(s + 1).map_or(next, |&n| n) as usize - f as usize)
         .collect();
     let tri_counts: Vec<usize> = parts.iter().map(|p| p.triangles.len()).collect();
-    let vs = split_by(&mut mesh.vertices, &counts);
-    let ns = split_by(&mut mesh.normals, &counts);
-    let is = split_by(&mut ids, &counts);
-    let ts = split_by(&mut mesh.triangles, &tri_counts);
-    parts
+    let mut vertices: Vec<[f64; 3]> = Vec::with_capacity(total);
+    let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
+    let mut ids: Vec<u64> = Vec::with_capacity(total);
+    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(n_tri);
+    let vs = split_by(&mut vertices.spare_capacity_mut()[..total], &counts);
+    let ns = split_by(&mut normals.spare_capacity_mut()[..total], &counts);
+    let is = split_by(&mut ids.spare_capacity_mut()[..total], &counts);
+    let ts = split_by(&mut triangles.spare_capacity_mut()[..n_tri], &tri_counts);
+    let written: usize = parts
         .par_iter()
         .zip(locals.par_iter())
         .zip(firsts.par_iter())
         .zip(vs.into_par_iter().zip(ns).zip(is).zip(ts))
-        .for_each(|(((part, local), &first), (((v, n), i), t))| {
+        .map(|(((part, local), &first), (((v, n), i), t))| {
+            let mut count = 0;
             for (k, &id) in local.iter().enumerate() {
                 if id >= first {
                     let o = (id - first) as usize;
-                    (v[o], n[o], i[o]) = (part.vertices[k], part.normals[k], part.edges[k]);
+                    v[o].write(part.vertices[k]);
+                    n[o].write(part.normals[k]);
+                    i[o].write(part.edges[k]);
+                    count += 1;
                 }
             }
+            assert_eq!(count, v.len(), "every new vertex of a slab is written once");
             for (out, tri) in t.iter_mut().zip(&part.triangles) {
-                *out = tri.map(|x| local[x as usize]);
+                out.write(tri.map(|x| local[x as usize]));
             }
-        });
+            count
+        })
+        .sum();
+    assert_eq!(written, total);
+    // SAFETY: the numbering gives part s's new vertices the numbers first_s .. first_s +
+    // count_s, one each, so slot o = id - first_s of its piece is written exactly once for
+    // each o < count_s, and the assertions above checked that every piece was filled; every
+    // triangle slot is written by the zip over the part's triangles (the pieces have their
+    // lengths). So all `total` vertices, normals and ids and all `n_tri` triangles are
+    // initialised. Exercised by every marching-cubes test.
+    unsafe {
+        vertices.set_len(total);
+        normals.set_len(total);
+        ids.set_len(total);
+        triangles.set_len(n_tri);
+    }
+    let mesh = Mesh {
+        vertices,
+        normals,
+        triangles,
+    };
     (mesh, ids)
 }
 
