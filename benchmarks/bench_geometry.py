@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import voxray  # noqa: E402
 from common import write_section  # noqa: E402
 
-ROUNDS = 3
+ROUNDS = 5
 CASES = [("engine.nii.gz", 100.0), ("bonsai.nii.gz", None), ("heptane.nii.gz", None)]
 
 
