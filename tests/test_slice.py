@@ -67,6 +67,18 @@ def test_thick_slab_reductions():
         np.testing.assert_allclose(s.values, fn(vol.data[3:8], axis=0), rtol=1e-6)
 
 
+def test_slices_do_not_depend_on_the_thread_count():
+    vol = Volume(RNG.random((40, 37, 33)).astype(np.float32), spacing=(1.5, 1.0, 0.8))
+    for kw in ({}, {"thickness": 3.0, "slab": "mean"}):
+        got = [voxray.slice(vol, point=vol.center, normal=(0.3, -0.5, 0.81), pixel_size=0.7, size=(61, 47),
+                            threads=t, **kw).values for t in (1, 2, 4)]
+        assert np.isfinite(got[0]).sum() > 1000
+        for g in got[1:]:
+            np.testing.assert_array_equal(g, got[0])
+    with pytest.raises(voxray.ParameterError, match="`threads`"):
+        voxray.slice(vol, axis="z", index=1, threads=0)
+
+
 def test_slice_errors():
     vol = voxray.phantoms.ball(8)
     with pytest.raises(voxray.ParameterError, match="`index`: must be 0 to 7"):
@@ -80,7 +92,8 @@ def test_slice_errors():
 
 
 def test_slice_cli(tmp_path):
-    r = run_cli("slice", "sample:shepp-logan", "--axis", "z", "--index", "60", "-o", str(tmp_path / "s.npy"))
+    r = run_cli("slice", "sample:shepp-logan", "--axis", "z", "--index", "60", "--threads", "2",
+                "-o", str(tmp_path / "s.npy"))
     assert r.returncode == 0, r.stderr
     want = voxray.slice(voxray.load("sample:shepp-logan"), axis="z", index=60)
     np.testing.assert_array_equal(np.load(tmp_path / "s.npy"), want.values)

@@ -341,7 +341,7 @@ def _cmd_slice(args) -> int:
     import voxray
 
     vol = _load(args)
-    kw = dict(interpolation=args.interpolation, thickness=args.thickness, slab=args.slab)
+    kw = dict(interpolation=args.interpolation, thickness=args.thickness, slab=args.slab, threads=args.threads)
     if args.axis:
         if args.point or args.normal:
             raise _UsageError("give --axis with --index/--position, or --point with --normal")
@@ -562,6 +562,7 @@ def _parser() -> argparse.ArgumentParser:
     sl.add_argument("--window", type=float, help="PNG window width (with --level)")
     sl.add_argument("--level", type=float, help="PNG window centre (with --window)")
     sl.add_argument("--colormap", choices=COLORMAPS, help="PNG colormap (default grey)")
+    sl.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
     sl.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(sl)
     sl.set_defaults(func=_cmd_slice)

@@ -123,6 +123,7 @@ def slice_volume(
     slab: str = "max",
     step: float | None = None,
     fill: float = float("nan"),
+    threads: int | None = None,
 ) -> Slice:
     """Sample ``volume`` on a plane.
 
@@ -144,6 +145,9 @@ def slice_volume(
         (``"max"``, ``"min"``, ``"mean"``) over samples ``step`` apart along the normal.
     fill : float
         Value outside the volume's box.
+    threads : int, optional
+        Worker threads; default ``$VOXRAY_THREADS`` or all cores. The slice does not depend on
+        it.
 
     Returns
     -------
@@ -157,7 +161,7 @@ def slice_volume(
     True
     """
     from voxray import _core
-    from voxray.render import INTERPOLATIONS
+    from voxray.render import INTERPOLATIONS, resolve_threads
 
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
@@ -220,7 +224,7 @@ def slice_volume(
     values = _core.slice(
         volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in d.T],
         (tuple(centre), tuple(nrm), tuple(upv), pix[0], pix[1], shape[0], shape[1]),
-        interpolation, slab_arg, float(fill),
+        interpolation, slab_arg, float(fill), resolve_threads(threads),
     )
     n = np.asarray(nrm, float) / np.linalg.norm(nrm)
     u = np.asarray(upv, float) - n * np.dot(upv, n)

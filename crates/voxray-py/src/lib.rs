@@ -269,6 +269,7 @@ fn slice<'py>(
     interpolation: &str,
     slab: Option<(f64, String, Option<f64>)>,
     fill: f32,
+    threads: Option<usize>,
 ) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
     let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
     let (centre, normal, up, pu, pv, w, h) = plane;
@@ -294,7 +295,9 @@ fn slice<'py>(
             let (sl, dims) = slice_of(py, $arr)?;
             detach_catching(py, move || {
                 let grid = Grid::new(sl, dims)?;
-                voxray_core::slice(&grid, &geometry, &plane, interpolation, slab, fill)
+                voxray_core::threads::with_threads(threads, || {
+                    voxray_core::slice(&grid, &geometry, &plane, interpolation, slab, fill)
+                })?
             })?
         }};
     }
