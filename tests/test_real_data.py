@@ -79,3 +79,46 @@ def test_engine_dvr_skipping_changes_no_pixel(engine):
     a = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True)
     b = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True, skipping=False)
     assert np.array_equal(a.values, b.values) and a.values[..., 3].max() > 0.5
+
+
+_WALK_SCRIPT = """
+import sys, numpy as np, voxray
+from voxray import Camera
+engine = voxray.load(sys.argv[1])
+out = {}
+for mode in ("mip", "minip"):
+    for az, el in ((30, 20), (0, 0), (-120, -35)):
+        img = voxray.render(engine, mode, camera=Camera(azimuth=az, elevation=el), size=80, depth=True)
+        out[f"{mode}{az}{el}"] = img.values
+        out[f"{mode}{az}{el}depth"] = img.depth
+np.savez(sys.argv[2], **out)
+"""
+
+
+def test_engine_extremes_by_ray_walk_and_by_brick_order_agree(engine, shared_data, tmp_path):
+    """Orthographic MIP and MinIP take the bricks best first; ``VOXRAY_OBJECT_ORDER=0`` walks each
+    ray through them instead (the path perspective cameras take). Both must be the plain loop's
+    picture, depth included."""
+    import os
+    import subprocess
+    import sys
+
+    path = tmp_path / "walk.npz"
+    env = dict(os.environ, VOXRAY_OBJECT_ORDER="0")
+    source = str(data_file(shared_data, "engine.nii.gz"))
+    subprocess.run([sys.executable, "-c", _WALK_SCRIPT, source, str(path)], check=True, env=env)
+    walked = np.load(path)
+    for mode in ("mip", "minip"):
+        for az, el in ((30, 20), (0, 0), (-120, -35)):
+            cam = Camera(azimuth=az, elevation=el)
+            plain = voxray.render(engine, mode, camera=cam, size=80, depth=True, skipping=False)
+            ordered = voxray.render(engine, mode, camera=cam, size=80, depth=True)
+            for got in (ordered.values, walked[f"{mode}{az}{el}"]):
+                assert np.array_equal(got, plain.values), (mode, az, el)
+            for got in (ordered.depth, walked[f"{mode}{az}{el}depth"]):
+                assert np.array_equal(got, plain.depth, equal_nan=True), (mode, az, el)
+    # Perspective rays always walk.
+    cam = Camera(azimuth=40, elevation=25, projection="perspective", fov=35)
+    a = voxray.render(engine, "mip", camera=cam, size=80, depth=True)
+    b = voxray.render(engine, "mip", camera=cam, size=80, depth=True, skipping=False)
+    assert np.array_equal(a.values, b.values) and np.array_equal(a.depth, b.depth, equal_nan=True)

@@ -395,3 +395,170 @@ fn bad_settings_are_named() {
         .to_string()
         .contains("xray, mip, minip, average"));
 }
+
+/// A small deterministic generator for the randomized scenes below.
+struct Lcg(u64);
+
+impl Lcg {
+    fn unit(&mut self) -> f64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.unit()
+    }
+}
+
+/// MIP and MinIP under parallel rays go brick by brick in order of the bricks' bounds; the
+/// answer, depth included, must be the plain loop's for any scene: rotated and anisotropic
+/// grids, axis-aligned views (rays parallel to faces), clip planes, jitter, NaN, plateaus of
+/// tied values and bricks of a larger volume with their own offsets.
+#[test]
+fn brick_order_extremes_equal_the_plain_loop_on_random_scenes() {
+    use voxray_core::{ClipPlane, Clipping};
+    let mut rng = Lcg(0x5eed);
+    for scene in 0..24 {
+        let d = [
+            rng.range(9.0, 40.0) as usize,
+            rng.range(2.0, 30.0) as usize,
+            rng.range(5.0, 35.0) as usize,
+        ];
+        let n = d[0] * d[1] * d[2];
+        // Smooth hills plus plateaus: the top values tie often.
+        let centre = [0, 1, 2].map(|a| rng.range(0.0, d[a] as f64));
+        let values: Vec<f32> = (0..n)
+            .map(|p| {
+                let (i, j, k) = (p % d[0], (p / d[0]) % d[1], p / (d[0] * d[1]));
+                let r2 = (i as f64 - centre[0]).powi(2)
+                    + (j as f64 - centre[1]).powi(2)
+                    + (k as f64 - centre[2]).powi(2);
+                let hill = 200.0 * (-r2 / 40.0).exp();
+                let v = if rng.unit() < 0.05 {
+                    0.0
+                } else {
+                    hill + 20.0 * rng.unit()
+                };
+                (v.min(150.0) as f32).floor()
+            })
+            .collect();
+        let c = [(0.5f64).cos(), (0.5f64).sin()];
+        let geometry = Geometry {
+            spacing: [
+                rng.range(0.5, 2.0),
+                rng.range(0.5, 2.0),
+                rng.range(0.5, 2.0),
+            ],
+            origin: [rng.range(-5.0, 5.0), 0.0, 3.0],
+            direction: if scene % 3 == 0 {
+                [[c[0], c[1], 0.0], [-c[1], c[0], 0.0], [0.0, 0.0, 1.0]]
+            } else {
+                Geometry::default().direction
+            },
+        };
+        let views: [(f64, f64); 3] = if scene % 4 == 0 {
+            [(0.0, 0.0), (90.0, 0.0), (0.0, 90.0)]
+        } else {
+            [
+                (rng.range(-180.0, 180.0), rng.range(-89.0, 89.0)),
+                (rng.range(-180.0, 180.0), rng.range(-89.0, 89.0)),
+                (rng.range(-180.0, 180.0), rng.range(-89.0, 89.0)),
+            ]
+        };
+        let mut clipping = Clipping::default();
+        if scene % 5 == 1 {
+            let box_ = geometry.box_corners(d);
+            let mid = [0, 1, 2].map(|a| box_.iter().map(|p| p[a]).sum::<f64>() / 8.0);
+            clipping.planes[0] = Some(ClipPlane {
+                point: mid,
+                normal: [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), 0.3],
+            });
+        }
+        let u8s: Vec<u8> = values.iter().map(|&v| v as u8).collect();
+        let i16s: Vec<i16> = values.iter().map(|&v| v as i16 - 60).collect();
+        let mut f32s = values.clone();
+        if scene % 6 == 2 {
+            f32s[n / 2] = f32::NAN;
+        }
+        let volumes = [
+            AnyVolume::U8(Volume::new(Grid::new(&u8s, d).unwrap(), geometry)),
+            AnyVolume::I16(Volume::new(Grid::new(&i16s, d).unwrap(), geometry)),
+            AnyVolume::F32(Volume::new(Grid::new(&f32s, d).unwrap(), geometry)),
+        ];
+        for (which, v) in volumes.iter().enumerate() {
+            for &(az, el) in &views {
+                let cam = Camera {
+                    zoom: rng.range(0.7, 1.6),
+                    ..Camera::orbit(az, el, 37, 29)
+                };
+                for mode in [Mode::Mip, Mode::Minip] {
+                    for interp in [Interpolation::Trilinear, Interpolation::Nearest] {
+                        let on = RenderSettings {
+                            interpolation: interp,
+                            jitter_seed: (scene % 2 == 1).then_some(scene as u64),
+                            clipping,
+                            ..settings(mode)
+                        };
+                        let off = RenderSettings {
+                            skipping: false,
+                            ..on
+                        };
+                        let (a, b) = (
+                            render(v, &cam, &on).unwrap(),
+                            render(v, &cam, &off).unwrap(),
+                        );
+                        let what =
+                            format!("scene {scene} volume {which} {mode:?} {interp:?} {az} {el}");
+                        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&a.values), bits(&b.values), "{what}");
+                        assert_eq!(depth_bits(&a), depth_bits(&b), "depth {what}");
+                    }
+                }
+            }
+        }
+        // A brick of the volume (with its ghost layer) under the global camera.
+        let global = GlobalGrid { dims: d, geometry };
+        let lo = [d[0] / 3, 0, d[2] / 2];
+        let hi = [d[0], d[1], d[2]];
+        let offset = [lo[0] - 1, 0, lo[2] - 1];
+        let size = [hi[0] - offset[0], d[1], hi[2] - offset[2]];
+        let piece: Vec<u8> = (0..size[0] * size[1] * size[2])
+            .map(|p| {
+                let (i, j, k) = (
+                    p % size[0],
+                    (p / size[0]) % size[1],
+                    p / (size[0] * size[1]),
+                );
+                u8s[((k + offset[2]) * d[1] + j + offset[1]) * d[0] + i + offset[0]]
+            })
+            .collect();
+        let brick = Brick {
+            grid: Grid::new(&piece, size).unwrap(),
+            offset,
+            lo,
+            hi,
+        };
+        let cam = Camera::orbit(rng.range(-180.0, 180.0), rng.range(-80.0, 80.0), 31, 27);
+        for mode in [Mode::Mip, Mode::Minip] {
+            let on = settings(mode);
+            let off = RenderSettings {
+                skipping: false,
+                ..on
+            };
+            let a = render_brick(&brick, &global, &cam, &on).unwrap();
+            let b = render_brick(&brick, &global, &cam, &off).unwrap();
+            assert_eq!(a.value, b.value, "brick scene {scene} {mode:?}");
+            let bits = |x: &Option<Vec<f32>>| {
+                x.as_ref()
+                    .map(|d| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>())
+            };
+            assert_eq!(
+                bits(&a.depth),
+                bits(&b.depth),
+                "brick depth scene {scene} {mode:?}"
+            );
+        }
+    }
+}

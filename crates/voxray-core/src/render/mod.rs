@@ -11,6 +11,7 @@
 //! would.
 
 pub mod brick;
+pub(crate) mod footprint;
 pub mod lighting;
 pub mod overlay;
 pub mod projection;

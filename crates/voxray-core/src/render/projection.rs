@@ -77,7 +77,7 @@ pub(crate) struct Walk {
 
 impl Walk {
     #[inline]
-    fn new(span: &Span, offset: [f32; 3]) -> Self {
+    pub(crate) fn new(span: &Span, offset: [f32; 3]) -> Self {
         let inv = |d: f32| if d != 0.0 { 1.0 / d } else { 0.0 };
         let inv_delta = [inv(span.delta[0]), inv(span.delta[1]), inv(span.delta[2])];
         let steepest = inv_delta.iter().fold(0.0f32, |m, v| m.max(v.abs()));
@@ -99,6 +99,42 @@ impl Walk {
             ],
             eps,
         }
+    }
+
+    /// The samples of `span` whose cells lie in the box `[lo, hi)` (index space relative to
+    /// the walk's offset), give or take the samples within `eps` of its faces: the run the
+    /// walk would visit if it kept that brick. Empty when `start >= end`.
+    #[inline]
+    pub(crate) fn samples_in(&self, span: &Span, lo: [f32; 3], hi: [f32; 3]) -> (i64, i64) {
+        let (mut t0, mut t1) = (f32::NEG_INFINITY, f32::INFINITY);
+        for a in 0..3 {
+            let s = self.start[a];
+            if span.delta[a] == 0.0 {
+                // Every sample sits at `start` on this axis, exactly.
+                if !(s >= lo[a] && s < hi[a]) {
+                    return (0, 0);
+                }
+                continue;
+            }
+            let (ta, tb) = (
+                (lo[a] - s) * self.inv_delta[a],
+                (hi[a] - s) * self.inv_delta[a],
+            );
+            let (near, far) = if self.forward[a] { (ta, tb) } else { (tb, ta) };
+            t0 = t0.max(near);
+            t1 = t1.min(far);
+        }
+        let start = if t0 == f32::NEG_INFINITY {
+            span.j0
+        } else {
+            ceil_to(t0 - self.eps, span.j1).max(span.j0)
+        };
+        let end = if t1 == f32::INFINITY {
+            span.j1
+        } else {
+            ceil_to(t1 + self.eps, span.j1)
+        };
+        (start, end)
     }
 }
 
@@ -170,6 +206,18 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             extreme,
             vector: sampler.vector_kernels(settings.interpolation),
         }
+    }
+
+    /// Where the sampler's grid starts in the index space of positions.
+    #[inline]
+    pub(crate) fn offset(&self) -> [f32; 3] {
+        self.sampler.offset()
+    }
+
+    /// Sample `j` of `span`, as the integration takes it.
+    #[inline]
+    pub(crate) fn probe(&self, span: &Span, j: i64) -> f32 {
+        self.sampler.sample(span.pos(j), self.interpolation)
     }
 
     /// The ray's value (sum, or extreme) and the ray parameter of the extreme (NaN if none).
@@ -378,7 +426,13 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     /// Fold samples `[j, end)` into `(best, best_j)`: a sample wins if it is strictly better,
     /// or equal and earlier (the probe may have set `best` from a later sample).
     #[inline(always)]
-    fn extreme_range<const MAX: bool>(&self, span: &Span, j: i64, end: i64, best: &mut (f32, i64)) {
+    pub(crate) fn extreme_range<const MAX: bool>(
+        &self,
+        span: &Span,
+        j: i64,
+        end: i64,
+        best: &mut (f32, i64),
+    ) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
         match self.interpolation {
             Interpolation::Trilinear if self.cells.is_some() => {

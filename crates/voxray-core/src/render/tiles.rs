@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::ray::intersect_box;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
+use crate::render::footprint::Footprints;
 use crate::render::projection::{self, Span};
 use crate::render::{Mode, RenderSettings};
 use crate::sampling::Interpolation;
@@ -176,11 +177,53 @@ pub(crate) fn render_tiles<T: Voxel>(
         let ctx = projection::Context::new(&sampler, mm, cells.as_ref(), settings);
         let (w, h) = (camera.width, camera.height);
         let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
+        // MIP and MinIP under parallel rays go brick by brick (see `footprint`).
+        let footprints = match (fine.as_ref(), settings.mode) {
+            (Some(fine), Mode::Mip | Mode::Minip) if !camera.perspective && object_order() => {
+                let build = if settings.mode == Mode::Mip {
+                    Footprints::build::<true>
+                } else {
+                    Footprints::build::<false>
+                };
+                Some(build(
+                    fine,
+                    brick.offset,
+                    global.dims,
+                    &global.geometry,
+                    camera,
+                    TILE,
+                    tx,
+                    ty,
+                ))
+            }
+            _ => None,
+        };
         let tiles: Vec<Vec<(f64, f32, f32)>> = (0..tx * ty)
             .into_par_iter()
             .map(|t| {
                 let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
                 let mut out = Vec::with_capacity(TILE * TILE);
+                if let Some(fp) = footprints.as_ref() {
+                    let cols = (c0 + TILE).min(w) - c0;
+                    let mut spans = Vec::with_capacity(TILE * TILE);
+                    let mut chords = Vec::with_capacity(TILE * TILE);
+                    for row in r0..(r0 + TILE).min(h) {
+                        for col in c0..c0 + cols {
+                            let s = sample_offset(settings.jitter_seed, row * w + col);
+                            let hit = setup.span(camera, row, col, s, f64::INFINITY);
+                            chords.push(hit.map_or(0.0, |(_, c)| c as f32));
+                            spans.push(hit.map(|(span, _)| span));
+                        }
+                    }
+                    let mut vd = Vec::with_capacity(TILE * TILE);
+                    if settings.mode == Mode::Mip {
+                        fp.tile::<true, T>(&ctx, t, (r0, c0), cols, &spans, &mut vd);
+                    } else {
+                        fp.tile::<false, T>(&ctx, t, (r0, c0), cols, &spans, &mut vd);
+                    }
+                    out.extend(vd.iter().zip(&chords).map(|(&(v, d), &c)| (v, d, c)));
+                    return out;
+                }
                 // The depths of the pixels to the left and above: hints where this one's
                 // extreme lies. They come from the tile's own order, so they cannot make the
                 // image depend on threads.
@@ -227,4 +270,10 @@ pub(crate) fn render_tiles<T: Voxel>(
         }
     };
     crate::threads::with_threads(settings.threads, run)
+}
+
+/// Object-order MIP unless `VOXRAY_OBJECT_ORDER=0` (read once), for comparing the two paths.
+fn object_order() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("VOXRAY_OBJECT_ORDER").map_or(true, |v| v != "0"))
 }

@@ -1,0 +1,257 @@
+//! MIP and MinIP in object order, for parallel rays: bricks best first, each visited only on
+//! the pixels its footprint covers.
+//!
+//! The ray-order walk ([`crate::render::projection`]) pays a DDA step for every brick a ray
+//! crosses, kept or not. Here a tile of pixels goes through the bricks whose image footprint
+//! meets it, in order of decreasing maximum (increasing minimum for MinIP): a brick costs one
+//! comparison on each pixel whose running extreme it cannot beat, and the tile stops as soon
+//! as no remaining brick can beat any of its pixels.
+//!
+//! The answer is the one the ray-order walk and the plain loop give, depth included, whatever
+//! the order: a sample is skipped only when its brick's bound is worse than the running
+//! extreme, or equal to it and the sample no earlier than the holder, and the running extreme
+//! only grows (shrinks) toward the ray's true extreme, so no skipped sample could have been it.
+//! Samples near a brick face are assigned to a brick with the walk's tolerance
+//! ([`Walk::samples_in`]), so each is visited with a brick that holds it.
+
+use glam::{DMat3, DVec3};
+
+use crate::camera::ResolvedCamera;
+use crate::minmax::MinMaxGrid;
+use crate::render::projection::{Context, Span, Walk};
+use crate::volume::Geometry;
+
+/// One brick as the object-order pass sees it.
+#[derive(Debug, Clone, Copy)]
+struct Piece {
+    /// The brick's bound: its maximum (MIP) or minimum (MinIP).
+    edge: f32,
+    /// The positions it answers for, in the sampler's index space (relative to its offset);
+    /// bricks on the grid's faces reach to infinity, as the clamped cells do.
+    lo: [f32; 3],
+    hi: [f32; 3],
+    /// Pixels whose rays can meet it: columns `c0..=c1`, rows `r0..=r1`.
+    rect: [usize; 4],
+}
+
+/// Per tile, the bricks that can matter to it, best first.
+pub(crate) struct Footprints {
+    pieces: Vec<Piece>,
+    /// For tile `t`, indices into `pieces`.
+    lists: Vec<Vec<u32>>,
+}
+
+impl Footprints {
+    /// The lists for an image of `tiles_x` tiles of `tile` pixels across, for the fine bricks
+    /// `mm` of a brick whose voxel `(0, 0, 0)` is global voxel `offset`, in a volume of
+    /// `global_dims` voxels placed by `geometry`. `camera` must be orthographic.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn build<const MAX: bool>(
+        mm: &MinMaxGrid,
+        offset: [usize; 3],
+        global_dims: [usize; 3],
+        geometry: &Geometry,
+        camera: &ResolvedCamera,
+        tile: usize,
+        tiles_x: usize,
+        tiles_y: usize,
+    ) -> Self {
+        debug_assert!(!camera.perspective);
+        // The volume's least (MIP) or greatest (MinIP) value. A brick bounded by it holds that
+        // value only, and can only matter on a ray whose every sample equals it; that ray's
+        // first sample, which each pixel probes before any brick, already holds it.
+        let floor = mm.ranges.iter().fold(
+            if MAX {
+                f32::INFINITY
+            } else {
+                f32::NEG_INFINITY
+            },
+            |m, r| if MAX { m.min(r.0) } else { m.max(r.1) },
+        );
+        let to_world = geometry.index_to_world_linear();
+        let origin = DVec3::from_array(geometry.origin);
+        // World point -> (u, v, depth) in the camera frame; exact for any non-degenerate frame.
+        let frame = DMat3::from_cols(camera.right, camera.up, camera.forward).inverse();
+        let (w, h) = (camera.width as f64, camera.height as f64);
+        let pixel_of = |i: DVec3| -> (f64, f64) {
+            let q = frame * (origin + to_world * i - camera.eye);
+            (
+                q.x / camera.pixel + w / 2.0 - 0.5,
+                h / 2.0 - 0.5 - q.y / camera.pixel,
+            )
+        };
+        let sh = mm.shift;
+        let nb = mm.bricks;
+        let mut order: Vec<(f32, i64, u32)> = Vec::new();
+        let mut pieces = Vec::new();
+        // The rays' direction in index space: along it a brick's rank orders bricks front to
+        // back.
+        let dir = to_world.inverse() * camera.forward;
+        for bz in 0..nb[2] {
+            for by in 0..nb[1] {
+                for bx in 0..nb[0] {
+                    let b = [bx, by, bz];
+                    let r = mm.ranges[(bz * nb[1] + by) * nb[0] + bx];
+                    let edge = if MAX { r.1 } else { r.0 };
+                    if r.0 > r.1 || edge == floor {
+                        continue;
+                    }
+                    let mut lo = [0f32; 3];
+                    let mut hi = [0f32; 3];
+                    let mut flo = [0f64; 3];
+                    let mut fhi = [0f64; 3];
+                    for a in 0..3 {
+                        lo[a] = if b[a] == 0 {
+                            f32::NEG_INFINITY
+                        } else {
+                            (b[a] << sh) as f32
+                        };
+                        hi[a] = if b[a] >= mm.last[a] {
+                            f32::INFINITY
+                        } else {
+                            ((b[a] + 1) << sh) as f32
+                        };
+                        // Samples lie inside the global box: clamp the footprint to it.
+                        let o = offset[a] as f64;
+                        flo[a] = (lo[a] as f64 + o).max(-0.5);
+                        fhi[a] = (hi[a] as f64 + o).min(global_dims[a] as f64 - 0.5);
+                    }
+                    let (mut c0, mut c1, mut r0, mut r1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+                    for corner in 0..8 {
+                        let i = DVec3::new(
+                            if corner & 1 == 0 { flo[0] } else { fhi[0] },
+                            if corner & 2 == 0 { flo[1] } else { fhi[1] },
+                            if corner & 4 == 0 { flo[2] } else { fhi[2] },
+                        );
+                        let (c, r) = pixel_of(i);
+                        (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
+                    }
+                    // A pixel's ray meets the box only if its centre lies in the projection;
+                    // a pixel of margin covers the rounding of positions.
+                    let (c0, c1) = ((c0 - 1.0).floor().max(0.0), (c1 + 1.0).ceil().min(w - 1.0));
+                    let (r0, r1) = ((r0 - 1.0).floor().max(0.0), (r1 + 1.0).ceil().min(h - 1.0));
+                    if c0 > c1 || r0 > r1 {
+                        continue;
+                    }
+                    // Front to back along the rays (see `brick::front_to_back`): among equal
+                    // bounds, the nearer brick first, so that ties settle early.
+                    let rank: f64 = (0..3)
+                        .map(|a| (b[a] as f64) * dir[a].signum() * (dir[a] != 0.0) as u8 as f64)
+                        .sum();
+                    let key = if MAX { -edge } else { edge };
+                    order.push((key, rank as i64, pieces.len() as u32));
+                    pieces.push(Piece {
+                        edge,
+                        lo,
+                        hi,
+                        rect: [c0 as usize, c1 as usize, r0 as usize, r1 as usize],
+                    });
+                }
+            }
+        }
+        // NaN bricks have the bound +-inf, so the key is never NaN.
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut lists = vec![Vec::new(); tiles_x * tiles_y];
+        for &(_, _, p) in &order {
+            let [c0, c1, r0, r1] = pieces[p as usize].rect;
+            for ty in r0 / tile..=r1 / tile {
+                for tx in c0 / tile..=c1 / tile {
+                    lists[ty * tiles_x + tx].push(p);
+                }
+            }
+        }
+        Footprints { pieces, lists }
+    }
+
+    /// The extreme and its depth for the pixels of tile `t` (rows `rows`, columns `cols`),
+    /// whose spans are `spans` (row-major over the tile, `None` for a miss).
+    pub(crate) fn tile<const MAX: bool, T: crate::volume::Voxel>(
+        &self,
+        ctx: &Context<'_, '_, T>,
+        t: usize,
+        (r0, c0): (usize, usize),
+        cols: usize,
+        spans: &[Option<Span>],
+        out: &mut Vec<(f64, f32)>,
+    ) {
+        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
+        let none = if MAX {
+            f32::NEG_INFINITY
+        } else {
+            f32::INFINITY
+        };
+        let walks: Vec<Option<Walk>> = spans
+            .iter()
+            .map(|s| s.as_ref().map(|s| Walk::new(s, ctx.offset())))
+            .collect();
+        // Each pixel starts from its first sample: a real sample, so a bound to beat, and
+        // nothing can tie it earlier. A NaN there (it never wins) bounds nothing: such a
+        // pixel takes the ray-order walk instead.
+        let mut walked = vec![false; spans.len()];
+        let mut best: Vec<(f32, i64)> = spans
+            .iter()
+            .zip(walked.iter_mut())
+            .map(|(s, walked)| match s {
+                Some(s) if s.j1 > s.j0 => {
+                    let v = ctx.probe(s, s.j0);
+                    if v.is_nan() {
+                        *walked = true;
+                        (none, s.j1)
+                    } else {
+                        (v, s.j0)
+                    }
+                }
+                Some(s) => (none, s.j1),
+                None => (none, 0),
+            })
+            .collect();
+        // Settled against `edge`: nothing bounded by it (or worse) can change the pixel.
+        let settled = |b: &(f32, i64), s: &Option<Span>, walked: bool, edge: f32| match s {
+            Some(s) if s.j1 > s.j0 && !walked => better(b.0, edge) || (b.0 == edge && b.1 == s.j0),
+            _ => true,
+        };
+        let rows = spans.len() / cols.max(1);
+        for (k, &p) in self.lists[t].iter().enumerate() {
+            let piece = &self.pieces[p as usize];
+            let edge = piece.edge;
+            if k % 8 == 0
+                && (best.iter().zip(spans).zip(&walked)).all(|((b, s), &w)| settled(b, s, w, edge))
+            {
+                break;
+            }
+            let [pc0, pc1, pr0, pr1] = piece.rect;
+            let (ra, rb) = (pr0.max(r0), (pr1 + 1).min(r0 + rows));
+            let (ca, cb) = (pc0.max(c0), (pc1 + 1).min(c0 + cols));
+            for row in ra..rb {
+                for col in ca..cb {
+                    let i = (row - r0) * cols + (col - c0);
+                    let b = best[i];
+                    let (Some(span), Some(walk)) = (&spans[i], &walks[i]) else {
+                        continue;
+                    };
+                    if walked[i] {
+                        continue;
+                    }
+                    if !(better(edge, b.0) || (edge == b.0 && b.1 > span.j0)) {
+                        continue;
+                    }
+                    let (ja, jb) = walk.samples_in(span, piece.lo, piece.hi);
+                    if ja >= jb || !(better(edge, b.0) || ja < b.1) {
+                        continue;
+                    }
+                    ctx.extreme_range::<MAX>(span, ja, jb, &mut best[i]);
+                }
+            }
+        }
+        out.extend(
+            best.iter()
+                .zip(spans)
+                .zip(&walked)
+                .map(|((&(v, j), s), &w)| match s {
+                    Some(s) if w => ctx.integrate(s, [f32::NAN; 2]),
+                    Some(s) if j < s.j1 => (v as f64, s.t(j) as f32),
+                    _ => (none as f64, f32::NAN),
+                }),
+        );
+    }
+}
