@@ -91,14 +91,21 @@ for mode in ("mip", "minip"):
         img = voxray.render(engine, mode, camera=Camera(azimuth=az, elevation=el), size=80, depth=True)
         out[f"{mode}{az}{el}"] = img.values
         out[f"{mode}{az}{el}depth"] = img.depth
+tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
+for az, el in ((30, 20), (90, 0)):
+    for shade in (False, True):
+        img = voxray.render(engine, "dvr", camera=Camera(azimuth=az, elevation=el), size=80,
+                            transfer_function=tf, shade=shade)
+        out[f"dvr{az}{el}{shade}"] = img.values
 np.savez(sys.argv[2], **out)
 """
 
 
-def test_engine_extremes_by_ray_walk_and_by_brick_order_agree(engine, shared_data, tmp_path):
-    """Orthographic MIP and MinIP take the bricks best first; ``VOXRAY_OBJECT_ORDER=0`` walks each
-    ray through them instead (the path perspective cameras take). Both must be the plain loop's
-    picture, depth included."""
+def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine, shared_data, tmp_path):
+    """Orthographic MIP and MinIP take the bricks best first, and DVR rays start at the first
+    visible brick found from the bricks' footprints; ``VOXRAY_OBJECT_ORDER=0`` walks each ray
+    through the bricks instead (the path perspective cameras take). MIP and MinIP must be the
+    plain loop's picture, depth included; DVR the walk's picture exactly."""
     import os
     import subprocess
     import sys
@@ -117,6 +124,17 @@ def test_engine_extremes_by_ray_walk_and_by_brick_order_agree(engine, shared_dat
                 assert np.array_equal(got, plain.values), (mode, az, el)
             for got in (ordered.depth, walked[f"{mode}{az}{el}depth"]):
                 assert np.array_equal(got, plain.depth, equal_nan=True), (mode, az, el)
+    # DVR rays start at their first visible brick: the same samples, so the same picture.
+    tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
+    for az, el in ((30, 20), (90, 0)):
+        for shade in (False, True):
+            cam = Camera(azimuth=az, elevation=el)
+            kw = dict(camera=cam, size=80, transfer_function=tf, shade=shade)
+            ordered = voxray.render(engine, "dvr", **kw).values
+            assert ordered[..., 3].max() > 0.5
+            assert np.array_equal(ordered, walked[f"dvr{az}{el}{shade}"]), (az, el, shade)
+            plain = voxray.render(engine, "dvr", skipping=False, **kw).values
+            assert np.abs(ordered - plain).max() < 1e-5
     # Perspective rays always walk.
     cam = Camera(azimuth=40, elevation=25, projection="perspective", fov=35)
     a = voxray.render(engine, "mip", camera=cam, size=80, depth=True)

@@ -26,6 +26,22 @@ pub fn intersect_box(
     t_min: f64,
     t_max: f64,
 ) -> Option<(f64, f64)> {
+    let inv = dir.map(|d| if d == 0.0 { 0.0 } else { 1.0 / d });
+    intersect_box_inv(origin, dir, inv, lo, hi, t_min, t_max)
+}
+
+/// [`intersect_box`] with the reciprocals of `dir`'s components given (any value where a
+/// component is zero): parallel rays share them.
+#[inline]
+pub fn intersect_box_inv(
+    origin: [f64; 3],
+    dir: [f64; 3],
+    inv: [f64; 3],
+    lo: [f64; 3],
+    hi: [f64; 3],
+    t_min: f64,
+    t_max: f64,
+) -> Option<(f64, f64)> {
     let mut t0 = t_min;
     let mut t1 = t_max;
     for a in 0..3 {
@@ -35,9 +51,8 @@ pub fn intersect_box(
             }
             continue;
         }
-        let inv = 1.0 / dir[a];
-        let ta = (lo[a] - origin[a]) * inv;
-        let tb = (hi[a] - origin[a]) * inv;
+        let ta = (lo[a] - origin[a]) * inv[a];
+        let tb = (hi[a] - origin[a]) * inv[a];
         let (near, far) = if ta <= tb { (ta, tb) } else { (tb, ta) };
         t0 = t0.max(near);
         t1 = t1.min(far);

@@ -41,26 +41,31 @@ pub(crate) struct Footprints {
     lists: Vec<Vec<u32>>,
 }
 
+/// Where the footprints are drawn: the fine bricks of a brick of the volume, and the image's
+/// tiles.
+pub(crate) struct Layout<'g> {
+    /// The brick's fine min/max grid.
+    pub mm: &'g MinMaxGrid,
+    /// Global index of the brick grid's voxel `(0, 0, 0)`.
+    pub offset: [usize; 3],
+    /// `[nx, ny, nz]` of the whole volume.
+    pub global_dims: [usize; 3],
+    /// Placement of the whole volume.
+    pub geometry: &'g Geometry,
+    /// Tile side in pixels, and tiles across and down.
+    pub tile: usize,
+    pub tiles: [usize; 2],
+}
+
 impl Footprints {
-    /// The lists for an image of `tiles_x` tiles of `tile` pixels across, for the fine bricks
-    /// `mm` of a brick whose voxel `(0, 0, 0)` is global voxel `offset`, in a volume of
-    /// `global_dims` voxels placed by `geometry`. `camera` must be orthographic.
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn build<const MAX: bool>(
-        mm: &MinMaxGrid,
-        offset: [usize; 3],
-        global_dims: [usize; 3],
-        geometry: &Geometry,
-        camera: &ResolvedCamera,
-        tile: usize,
-        tiles_x: usize,
-        tiles_y: usize,
-    ) -> Self {
-        debug_assert!(!camera.perspective);
+    /// The lists for MIP (`MAX`) or MinIP: every brick but those bounded by the volume's least
+    /// (greatest) value, best bound first, nearer first among equals. `camera` must be
+    /// orthographic.
+    pub(crate) fn extremes<const MAX: bool>(layout: &Layout<'_>, camera: &ResolvedCamera) -> Self {
         // The volume's least (MIP) or greatest (MinIP) value. A brick bounded by it holds that
         // value only, and can only matter on a ray whose every sample equals it; that ray's
         // first sample, which each pixel probes before any brick, already holds it.
-        let floor = mm.ranges.iter().fold(
+        let floor = layout.mm.ranges.iter().fold(
             if MAX {
                 f32::INFINITY
             } else {
@@ -68,6 +73,38 @@ impl Footprints {
             },
             |m, r| if MAX { m.min(r.0) } else { m.max(r.1) },
         );
+        Self::build(layout, camera, |_, r| {
+            let edge = if MAX { r.1 } else { r.0 };
+            // NaN bricks have the bound +-inf, so the key is never NaN.
+            (edge != floor).then_some((edge, if MAX { -edge } else { edge }))
+        })
+    }
+
+    /// The lists for first hits: the bricks `visible(id)` accepts, front to back.
+    pub(crate) fn visible(
+        layout: &Layout<'_>,
+        camera: &ResolvedCamera,
+        visible: impl Fn(usize) -> bool,
+    ) -> Self {
+        Self::build(layout, camera, |id, _| visible(id).then_some((0.0, 0.0)))
+    }
+
+    /// Per tile, the bricks `select(id, range)` gives an `(edge, key)`, ordered by key, then
+    /// front to back along the rays, then by id.
+    fn build(
+        layout: &Layout<'_>,
+        camera: &ResolvedCamera,
+        select: impl Fn(usize, (f32, f32)) -> Option<(f32, f32)>,
+    ) -> Self {
+        debug_assert!(!camera.perspective);
+        let &Layout {
+            mm,
+            offset,
+            global_dims,
+            geometry,
+            tile,
+            tiles: [tiles_x, tiles_y],
+        } = layout;
         let to_world = geometry.index_to_world_linear();
         let origin = DVec3::from_array(geometry.origin);
         // World point -> (u, v, depth) in the camera frame; exact for any non-degenerate frame.
@@ -91,11 +128,11 @@ impl Footprints {
             for by in 0..nb[1] {
                 for bx in 0..nb[0] {
                     let b = [bx, by, bz];
-                    let r = mm.ranges[(bz * nb[1] + by) * nb[0] + bx];
-                    let edge = if MAX { r.1 } else { r.0 };
-                    if r.0 > r.1 || edge == floor {
+                    let id = (bz * nb[1] + by) * nb[0] + bx;
+                    let r = mm.ranges[id];
+                    let Some((edge, key)) = select(id, r).filter(|_| r.0 <= r.1) else {
                         continue;
-                    }
+                    };
                     let mut lo = [0f32; 3];
                     let mut hi = [0f32; 3];
                     let mut flo = [0f64; 3];
@@ -138,7 +175,6 @@ impl Footprints {
                     let rank: f64 = (0..3)
                         .map(|a| (b[a] as f64) * dir[a].signum() * (dir[a] != 0.0) as u8 as f64)
                         .sum();
-                    let key = if MAX { -edge } else { edge };
                     order.push((key, rank as i64, pieces.len() as u32));
                     pieces.push(Piece {
                         edge,
@@ -149,7 +185,6 @@ impl Footprints {
                 }
             }
         }
-        // NaN bricks have the bound +-inf, so the key is never NaN.
         order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         let mut lists = vec![Vec::new(); tiles_x * tiles_y];
         for &(_, _, p) in &order {
@@ -253,5 +288,55 @@ impl Footprints {
                     _ => (none as f64, f32::NAN),
                 }),
         );
+    }
+
+    /// For each pixel of tile `t` (rows from `r0`, columns `c0..c0 + cols`, spans row-major,
+    /// `None` for a miss), the first sample that lies in a listed brick, or the span's `j1`
+    /// when none does. The lists run front to back, and a ray meets bricks in that order, so
+    /// the first listed brick that holds samples of a ray holds its first such sample.
+    pub(crate) fn first_hits(
+        &self,
+        t: usize,
+        (r0, c0): (usize, usize),
+        cols: usize,
+        spans: &[Option<Span>],
+        offset: [f32; 3],
+    ) -> Vec<i64> {
+        let mut first: Vec<i64> = spans.iter().map(|s| s.map_or(0, |s| s.j1)).collect();
+        let walks: Vec<Option<Walk>> = spans
+            .iter()
+            .map(|s| s.as_ref().map(|s| Walk::new(s, offset)))
+            .collect();
+        let mut open: Vec<bool> = spans
+            .iter()
+            .map(|s| s.is_some_and(|s| s.j1 > s.j0))
+            .collect();
+        let mut left = open.iter().filter(|&&o| o).count();
+        let rows = spans.len() / cols.max(1);
+        for &p in &self.lists[t] {
+            if left == 0 {
+                break;
+            }
+            let piece = &self.pieces[p as usize];
+            let [pc0, pc1, pr0, pr1] = piece.rect;
+            for row in pr0.max(r0)..(pr1 + 1).min(r0 + rows) {
+                for col in pc0.max(c0)..(pc1 + 1).min(c0 + cols) {
+                    let i = (row - r0) * cols + (col - c0);
+                    if !open[i] {
+                        continue;
+                    }
+                    let (Some(span), Some(walk)) = (&spans[i], &walks[i]) else {
+                        continue;
+                    };
+                    let (ja, jb) = walk.samples_in(span, piece.lo, piece.hi);
+                    if ja < jb {
+                        first[i] = ja;
+                        open[i] = false;
+                        left -= 1;
+                    }
+                }
+            }
+        }
+        first
     }
 }

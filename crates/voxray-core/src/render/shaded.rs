@@ -30,9 +30,10 @@ use rayon::prelude::*;
 use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
 use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::render::footprint::{Footprints, Layout};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{BrickRef, Context, Level, Span};
-use crate::render::tiles::{sample_offset, Setup};
+use crate::render::tiles::{object_order, sample_offset, Setup, TILE};
 use crate::render::transfer::{
     AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
@@ -288,7 +289,7 @@ fn shade_brick<T: Voxel>(
 ) -> RgbaImage {
     let geometry = &global.geometry;
     let grid = &brick.grid;
-    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping);
+    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, rc);
     let sampler = Sampler::with_offset(grid, brick.offset);
     let field = Field {
         sampler: &sampler,
@@ -306,6 +307,10 @@ fn shade_brick<T: Voxel>(
     let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
     let grids = fine.as_ref().zip(coarse.as_ref());
     let ctx = Context::new(&sampler, grids, None, settings);
+    let (w, h) = (rc.width, rc.height);
+    let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
+    // Under parallel rays, DVR rays start at their first visible brick (see `footprint`).
+    let mut first_hits = None;
     let ray_shader: RayShader<'_> = match look {
         Look::Dvr(dvr) => {
             let pre = match (&dvr.classify, dvr.preintegrated) {
@@ -334,6 +339,19 @@ fn shade_brick<T: Voxel>(
                 };
                 Visible::new(grids, &alpha)
             });
+            if let (Some(v), Some((fine, _)), false, true) =
+                (&visible, grids, rc.perspective, object_order())
+            {
+                let layout = Layout {
+                    mm: fine,
+                    offset: brick.offset,
+                    global_dims: global.dims,
+                    geometry,
+                    tile: TILE,
+                    tiles: [tiles_x, tiles_y],
+                };
+                first_hits = Some(Footprints::visible(&layout, rc, |id| v.fine[id]));
+            }
             let ray = DvrRay {
                 dvr,
                 field: &field,
@@ -357,31 +375,73 @@ fn shade_brick<T: Voxel>(
             Box::new(move |span: &Span| iso_ray(field, ctx, grids, span, *level, *color, &lights))
         }
     };
-    let (w, h) = (rc.width, rc.height);
     let mut rgba = vec![0f32; w * h * 4];
     let mut depth = vec![f32::NAN; w * h];
-    rgba.par_chunks_mut(w * 4)
-        .zip(depth.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(row, (line, dline))| {
-            for col in 0..w {
-                let s = sample_offset(settings.jitter_seed, row * w + col);
-                let t_max = far.map_or(f64::INFINITY, |f| {
-                    let t = f[row * w + col];
-                    if t.is_nan() {
-                        f64::INFINITY
-                    } else {
-                        t as f64
-                    }
-                });
-                let Some((span, _)) = setup.span(rc, row, col, s, t_max) else {
-                    continue;
-                };
-                let (px, d) = ray_shader(&span);
-                line[col * 4..col * 4 + 4].copy_from_slice(&px);
-                dline[col] = d;
+    let t_max = |row: usize, col: usize| {
+        far.map_or(f64::INFINITY, |f| {
+            let t = f[row * w + col];
+            if t.is_nan() {
+                f64::INFINITY
+            } else {
+                t as f64
             }
-        });
+        })
+    };
+    if let Some(fp) = &first_hits {
+        let tiles: Vec<Vec<([f32; 4], f32)>> = (0..tiles_x * tiles_y)
+            .into_par_iter()
+            .map(|t| {
+                let (r0, c0) = ((t / tiles_x) * TILE, (t % tiles_x) * TILE);
+                let cols = (c0 + TILE).min(w) - c0;
+                let mut spans = Vec::with_capacity(TILE * TILE);
+                for row in r0..(r0 + TILE).min(h) {
+                    for col in c0..c0 + cols {
+                        let s = sample_offset(settings.jitter_seed, row * w + col);
+                        let hit = setup.span(rc, row, col, s, t_max(row, col));
+                        spans.push(hit.map(|(span, _)| span));
+                    }
+                }
+                let first = fp.first_hits(t, (r0, c0), cols, &spans, sampler.offset());
+                // Samples before the first hit lie in bricks the transfer function leaves
+                // transparent: the walk would skip them anyway.
+                spans
+                    .iter()
+                    .zip(first)
+                    .map(|(span, first)| match span {
+                        Some(span) if first < span.j1 => ray_shader(&Span {
+                            j0: first.max(span.j0),
+                            ..*span
+                        }),
+                        _ => ([0.0; 4], f32::NAN),
+                    })
+                    .collect()
+            })
+            .collect();
+        for (t, tile) in tiles.iter().enumerate() {
+            let (r0, c0) = ((t / tiles_x) * TILE, (t % tiles_x) * TILE);
+            let cols = (c0 + TILE).min(w) - c0;
+            for (n, (px, d)) in tile.iter().enumerate() {
+                let p = (r0 + n / cols) * w + c0 + n % cols;
+                rgba[p * 4..p * 4 + 4].copy_from_slice(px);
+                depth[p] = *d;
+            }
+        }
+    } else {
+        rgba.par_chunks_mut(w * 4)
+            .zip(depth.par_chunks_mut(w))
+            .enumerate()
+            .for_each(|(row, (line, dline))| {
+                for col in 0..w {
+                    let s = sample_offset(settings.jitter_seed, row * w + col);
+                    let Some((span, _)) = setup.span(rc, row, col, s, t_max(row, col)) else {
+                        continue;
+                    };
+                    let (px, d) = ray_shader(&span);
+                    line[col * 4..col * 4 + 4].copy_from_slice(&px);
+                    dline[col] = d;
+                }
+            });
+    }
     RgbaImage {
         rgba,
         depth,

@@ -10,16 +10,17 @@ use crate::camera::ResolvedCamera;
 use crate::clip::{clip_interval, Clipping};
 use crate::error::Result;
 use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
-use crate::ray::intersect_box;
+use crate::ray::intersect_box_inv;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
-use crate::render::footprint::Footprints;
+use crate::render::footprint::{Footprints, Layout};
 use crate::render::projection::{self, Span};
 use crate::render::{Mode, RenderSettings};
 use crate::sampling::Interpolation;
 use crate::sampling::Sampler;
 use crate::volume::Voxel;
 
-const TILE: usize = 16;
+/// Tile side in pixels.
+pub(crate) const TILE: usize = 16;
 
 /// The per-pixel offset of samples within a step: 0.5, or a seeded hash in `[0, 1)`.
 #[inline]
@@ -59,6 +60,19 @@ pub(crate) struct Setup {
     step: f64,
     /// Clip half-spaces in index space (see [`crate::clip`]).
     clip: Vec<[f64; 4]>,
+    /// Parallel rays, in index space: the same direction for every pixel, and origins
+    /// affine in the pixel.
+    parallel: Option<Parallel>,
+}
+
+/// The index-space rays of an orthographic camera: through pixel `(row, col)`,
+/// `base + col * per_col + row * per_row + t * dir`.
+struct Parallel {
+    base: DVec3,
+    per_col: DVec3,
+    per_row: DVec3,
+    dir: [f64; 3],
+    inv: [f64; 3],
 }
 
 impl Setup {
@@ -69,11 +83,32 @@ impl Setup {
         hi: [usize; 3],
         step: f64,
         clipping: &Clipping,
+        camera: &ResolvedCamera,
     ) -> Self {
         let g = &global.geometry;
+        let world_to_index = g.index_to_world_linear().inverse();
+        let origin = DVec3::from_array(g.origin);
+        let parallel = (!camera.perspective).then(|| {
+            // As `ResolvedCamera::ray`: u = (col + 0.5 - w / 2) pixel, v = (h / 2 - row - 0.5)
+            // pixel, origin = eye + u right + v up.
+            let right = world_to_index * (camera.right * camera.pixel);
+            let up = world_to_index * (camera.up * camera.pixel);
+            let (w, h) = (camera.width as f64, camera.height as f64);
+            let dir = (world_to_index * camera.forward).to_array();
+            Parallel {
+                base: world_to_index * (camera.eye - origin)
+                    + right * (0.5 - w / 2.0)
+                    + up * (h / 2.0 - 0.5),
+                per_col: right,
+                per_row: -up,
+                dir,
+                inv: dir.map(|d| if d == 0.0 { 0.0 } else { 1.0 / d }),
+            }
+        });
         Setup {
-            world_to_index: g.index_to_world_linear().inverse(),
-            origin: DVec3::from_array(g.origin),
+            world_to_index,
+            origin,
+            parallel,
             global_hi: global.dims.map(|n| n as f64 - 0.5),
             brick_lo: lo.map(|n| n as f64 - 0.5),
             brick_hi: hi.map(|n| n as f64 - 0.5),
@@ -93,11 +128,23 @@ impl Setup {
         s: f64,
         t_max: f64,
     ) -> Option<(Span, f64)> {
-        let ray = camera.ray(row as f64, col as f64);
-        let o = self.world_to_index * (ray.origin - self.origin);
-        let d = self.world_to_index * ray.dir;
-        let (o, d) = (o.to_array(), d.to_array());
-        let (t_in, t_out) = intersect_box(o, d, [-0.5; 3], self.global_hi, 0.0, t_max)?;
+        let (o, d, inv) = match &self.parallel {
+            Some(p) => {
+                let o = p.base + p.per_col * col as f64 + p.per_row * row as f64;
+                (o.to_array(), p.dir, p.inv)
+            }
+            None => {
+                let ray = camera.ray(row as f64, col as f64);
+                let o = self.world_to_index * (ray.origin - self.origin);
+                let d = (self.world_to_index * ray.dir).to_array();
+                (
+                    o.to_array(),
+                    d,
+                    d.map(|d| if d == 0.0 { 0.0 } else { 1.0 / d }),
+                )
+            }
+        };
+        let (t_in, t_out) = intersect_box_inv(o, d, inv, [-0.5; 3], self.global_hi, 0.0, t_max)?;
         let (t_in, t_out) = clip_interval(&self.clip, o, d, t_in, t_out)?;
         if t_out <= t_in {
             return None;
@@ -116,7 +163,7 @@ impl Setup {
         let owned = if whole {
             Some((t_in, t_out))
         } else {
-            intersect_box(o, d, self.brick_lo, self.brick_hi, t_in, t_out)
+            intersect_box_inv(o, d, inv, self.brick_lo, self.brick_hi, t_in, t_out)
         };
         let (j0, j1) = match owned {
             None => (0, 0),
@@ -164,7 +211,7 @@ pub(crate) fn render_tiles<T: Voxel>(
     settings: &RenderSettings,
     step: f64,
 ) -> Result<Partial> {
-    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping);
+    let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, camera);
     let run = || {
         let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
         let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
@@ -180,21 +227,19 @@ pub(crate) fn render_tiles<T: Voxel>(
         // MIP and MinIP under parallel rays go brick by brick (see `footprint`).
         let footprints = match (fine.as_ref(), settings.mode) {
             (Some(fine), Mode::Mip | Mode::Minip) if !camera.perspective && object_order() => {
-                let build = if settings.mode == Mode::Mip {
-                    Footprints::build::<true>
-                } else {
-                    Footprints::build::<false>
+                let layout = Layout {
+                    mm: fine,
+                    offset: brick.offset,
+                    global_dims: global.dims,
+                    geometry: &global.geometry,
+                    tile: TILE,
+                    tiles: [tx, ty],
                 };
-                Some(build(
-                    fine,
-                    brick.offset,
-                    global.dims,
-                    &global.geometry,
-                    camera,
-                    TILE,
-                    tx,
-                    ty,
-                ))
+                Some(if settings.mode == Mode::Mip {
+                    Footprints::extremes::<true>(&layout, camera)
+                } else {
+                    Footprints::extremes::<false>(&layout, camera)
+                })
             }
             _ => None,
         };
@@ -272,8 +317,9 @@ pub(crate) fn render_tiles<T: Voxel>(
     crate::threads::with_threads(settings.threads, run)
 }
 
-/// Object-order MIP unless `VOXRAY_OBJECT_ORDER=0` (read once), for comparing the two paths.
-fn object_order() -> bool {
+/// Whether orthographic renders use brick footprints (object-order MIP and MinIP, DVR first
+/// hits): yes unless `VOXRAY_OBJECT_ORDER=0` (read once), for comparing the two paths.
+pub(crate) fn object_order() -> bool {
     static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ON.get_or_init(|| std::env::var("VOXRAY_OBJECT_ORDER").map_or(true, |v| v != "0"))
 }

@@ -78,6 +78,78 @@ unsafe fn load<T: Voxel>(data: &[T], idx: __m256i) -> __m256 {
     }
 }
 
+/// The gathered elements at `idx` and at `idx + 1` as `f32`: one gather for the two voxels of
+/// an x pair (two for `f32`).
+///
+/// # Safety
+/// AVX2 must be available, and for every lane `idx + max(1, overread(T::KIND)) < data.len()`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn load_pair<T: Voxel>(data: &[T], idx: __m256i) -> (__m256, __m256) {
+    let p = data.as_ptr();
+    // SAFETY: the caller keeps every lane's four-byte read, and the next element, inside
+    // `data`.
+    unsafe {
+        match T::KIND {
+            VoxelKind::U8 => {
+                let w = _mm256_i32gather_epi32::<1>(p as *const i32, idx);
+                let byte = _mm256_set1_epi32(0xFF);
+                (
+                    _mm256_cvtepi32_ps(_mm256_and_si256(w, byte)),
+                    _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32::<8>(w), byte)),
+                )
+            }
+            VoxelKind::U16 => {
+                let w = _mm256_i32gather_epi32::<2>(p as *const i32, idx);
+                (
+                    _mm256_cvtepi32_ps(_mm256_and_si256(w, _mm256_set1_epi32(0xFFFF))),
+                    _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(w)),
+                )
+            }
+            VoxelKind::I16 => {
+                let w = _mm256_i32gather_epi32::<2>(p as *const i32, idx);
+                (
+                    _mm256_cvtepi32_ps(_mm256_srai_epi32::<16>(_mm256_slli_epi32::<16>(w))),
+                    _mm256_cvtepi32_ps(_mm256_srai_epi32::<16>(w)),
+                )
+            }
+            VoxelKind::F32 => (
+                _mm256_i32gather_ps::<4>(p as *const f32, idx),
+                _mm256_i32gather_ps::<4>(p.add(1) as *const f32, idx),
+            ),
+        }
+    }
+}
+
+/// The gathered elements at `idx`, `idx + 1` and `idx + 2` as `f32` (one gather for `u8`).
+///
+/// # Safety
+/// AVX2 must be available, and for every lane `idx + 2 + overread(T::KIND) < data.len()`.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn load_triple<T: Voxel>(data: &[T], idx: __m256i) -> (__m256, __m256, __m256) {
+    // SAFETY: the caller's bound covers every read below: the u8 gather reads `idx .. idx + 3`,
+    // the pair `idx .. idx + 1` and the last load `idx + 2` plus its overread.
+    unsafe {
+        if T::KIND == VoxelKind::U8 {
+            let w = _mm256_i32gather_epi32::<1>(data.as_ptr() as *const i32, idx);
+            let byte = _mm256_set1_epi32(0xFF);
+            let b = |w: __m256i| _mm256_cvtepi32_ps(_mm256_and_si256(w, byte));
+            return (
+                b(w),
+                b(_mm256_srli_epi32::<8>(w)),
+                b(_mm256_srli_epi32::<16>(w)),
+            );
+        }
+        let (v0, v1) = load_pair(data, idx);
+        (
+            v0,
+            v1,
+            load(data, _mm256_add_epi32(idx, _mm256_set1_epi32(2))),
+        )
+    }
+}
+
 /// True when some lane of `top` (the largest element index a lane will read) would make a
 /// gather read past the end of `len` elements.
 #[inline]
@@ -195,11 +267,27 @@ impl<T: Voxel> Sampler<'_, T> {
         // SAFETY: every read is `base + o` with `o <= nx + ny + nz`, and `refuse` checked
         // that this plus the gather's overread stays below the length.
         let at = |o: i32| unsafe { load(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o))) };
-        let x00 = lerp(at(0), at(nx), fx);
-        let x10 = lerp(at(ny), at(nx + ny), fx);
-        let x01 = lerp(at(nz), at(nx + nz), fx);
-        let x11 = lerp(at(ny + nz), at(nx + ny + nz), fx);
-        let v = lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz);
+        let v = if nx == 1 {
+            // The x neighbours are adjacent: one gather per pair. The reads end at
+            // `base + ny + nz + 1 + overread`, within what `refuse` checked.
+            // SAFETY: as for `at`.
+            let pair = |o: i32| unsafe {
+                load_pair(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o)))
+            };
+            let ((v000, v100), (v010, v110)) = (pair(0), pair(ny));
+            let ((v001, v101), (v011, v111)) = (pair(nz), pair(ny + nz));
+            let x00 = lerp(v000, v100, fx);
+            let x10 = lerp(v010, v110, fx);
+            let x01 = lerp(v001, v101, fx);
+            let x11 = lerp(v011, v111, fx);
+            lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
+        } else {
+            let x00 = lerp(at(0), at(nx), fx);
+            let x10 = lerp(at(ny), at(nx + ny), fx);
+            let x01 = lerp(at(nz), at(nx + nz), fx);
+            let x11 = lerp(at(ny + nz), at(nx + ny + nz), fx);
+            lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
+        };
         // SAFETY: `out` holds eight f32.
         unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
         true
@@ -251,6 +339,7 @@ impl<T: Voxel> Sampler<'_, T> {
         if refuse(top, self.data.len(), T::KIND) {
             return false;
         }
+        let adjacent = self.next[0] == 1;
         for (k, &(base, t)) in lines.iter().enumerate() {
             let (u, v) = ((k + 1) % 3, (k + 2) % 3);
             let (sa, nu, nv) = (
@@ -258,15 +347,44 @@ impl<T: Voxel> Sampler<'_, T> {
                 self.next[u] as i32,
                 self.next[v] as i32,
             );
-            // SAFETY: every read is `base + o` with `o <= 2 sa + nu + nv`, checked above.
-            let at =
-                |o: i32| unsafe { load(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o))) };
+            let off = |o: i32| _mm256_add_epi32(base, _mm256_set1_epi32(o));
+            // SAFETY (all reads below): every read is `base + o` with `o <= 2 sa + nu + nv`
+            // plus the gather's overread, checked above; the pair and triple loads read no
+            // further than the single loads they replace, plus that overread.
+            let at = |o: i32| unsafe { load(self.data, off(o)) };
             let diff = |b: i32| {
                 let (v0, v1, v2) = (at(b), at(b + sa), at(b + 2 * sa));
                 lerp(_mm256_sub_ps(v1, v0), _mm256_sub_ps(v2, v1), t)
             };
-            let (d00, d10) = (diff(0), diff(nu));
-            let (d01, d11) = (diff(nv), diff(nu + nv));
+            // The differences at `b` and at its x neighbour `b + 1`, from pairs.
+            let diff_pair = |b: i32| {
+                let pair = |o: i32| unsafe { load_pair(self.data, off(o)) };
+                let ((a0, b0), (a1, b1), (a2, b2)) = (pair(b), pair(b + sa), pair(b + 2 * sa));
+                (
+                    lerp(_mm256_sub_ps(a1, a0), _mm256_sub_ps(a2, a1), t),
+                    lerp(_mm256_sub_ps(b1, b0), _mm256_sub_ps(b2, b1), t),
+                )
+            };
+            let ((d00, d10), (d01, d11)) = match (adjacent, k) {
+                (true, 0) => {
+                    // Along x the three reads of a line are adjacent.
+                    let line = |b: i32| {
+                        let (v0, v1, v2) = unsafe { load_triple(self.data, off(b)) };
+                        lerp(_mm256_sub_ps(v1, v0), _mm256_sub_ps(v2, v1), t)
+                    };
+                    ((line(0), line(nu)), (line(nv), line(nu + nv)))
+                }
+                (true, 1) => {
+                    // v is x: the lines at 0 and nv (and nu, nu + nv) are neighbours.
+                    let ((d00, d01), (d10, d11)) = (diff_pair(0), diff_pair(nu));
+                    ((d00, d10), (d01, d11))
+                }
+                (true, _) => {
+                    // u is x: the lines at 0 and nu (and nv, nu + nv) are neighbours.
+                    (diff_pair(0), diff_pair(nv))
+                }
+                (false, _) => ((diff(0), diff(nu)), (diff(nv), diff(nu + nv))),
+            };
             let (fu, fv) = (cells[u].1, cells[v].1);
             let d = lerp(lerp(d00, d10, fu), lerp(d01, d11, fu), fv);
             // SAFETY: `out[k]` holds eight f32.
@@ -461,6 +579,40 @@ mod tests {
             (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3)
         });
         beyond_matches_the_cell_bounds(|i| ((i * 37 % 101) as f32 - 50.0) * 0.37);
+    }
+
+    /// A grid one voxel wide in x has no x neighbour to pair with: the one-voxel gathers run,
+    /// and still equal the scalar method.
+    #[test]
+    fn single_column_grids_take_the_unpaired_gathers() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let dims = [1usize, 9, 7];
+        let data: Vec<u16> = (0..63).map(|i| (i * 7919 % 6553) as u16).collect();
+        let g = Grid::new(&data, dims).unwrap();
+        let s = Sampler::new(&g);
+        let mut seed = 11u64;
+        let mut taken = 0;
+        for _ in 0..500 {
+            let a = [0.0, rnd(&mut seed) * 6.0, rnd(&mut seed) * 4.0];
+            let delta = [
+                0.0,
+                (rnd(&mut seed) - 0.5) * 0.6,
+                (rnd(&mut seed) - 0.5) * 0.6,
+            ];
+            let mut v = [f32::NAN; LANES];
+            // SAFETY: AVX2 was checked above; the grid is tiny.
+            if unsafe { s.trilinear8(a, delta, 0, 7, &mut v) } {
+                taken += 1;
+                for (lane, &got) in v.iter().enumerate() {
+                    let p = [0, 1, 2].map(|k| a[k] + lane as f32 * delta[k]);
+                    assert_eq!(got.to_bits(), s.trilinear(p).to_bits(), "{p:?}");
+                }
+            }
+        }
+        assert!(taken > 100, "{taken}");
     }
 
     #[test]
