@@ -33,7 +33,7 @@ use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
 use crate::render::footprint::{Footprints, Layout};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{BrickRef, Context, Level, Span};
-use crate::render::tiles::{object_order, sample_offset, Setup, TILE};
+use crate::render::tiles::{object_order, sample_offset, untile, Setup, TILE};
 use crate::render::transfer::{
     AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
@@ -417,15 +417,14 @@ fn shade_brick<T: Voxel>(
                     .collect()
             })
             .collect();
-        for (t, tile) in tiles.iter().enumerate() {
-            let (r0, c0) = ((t / tiles_x) * TILE, (t % tiles_x) * TILE);
-            let cols = (c0 + TILE).min(w) - c0;
-            for (n, (px, d)) in tile.iter().enumerate() {
-                let p = (r0 + n / cols) * w + c0 + n % cols;
-                rgba[p * 4..p * 4 + 4].copy_from_slice(px);
-                depth[p] = *d;
-            }
-        }
+        let pixels = untile(&tiles, w, h);
+        rgba.par_chunks_mut(4)
+            .zip(depth.par_iter_mut())
+            .zip(pixels.par_iter())
+            .for_each(|((px, d), p)| {
+                px.copy_from_slice(&p.0);
+                *d = p.1;
+            });
     } else {
         rgba.par_chunks_mut(w * 4)
             .zip(depth.par_chunks_mut(w))

@@ -293,17 +293,10 @@ pub(crate) fn render_tiles<T: Voxel>(
                 out
             })
             .collect();
-        let mut value = vec![0.0; w * h];
-        let mut depth = vec![f32::NAN; w * h];
-        let mut chord = vec![0.0f32; w * h];
-        for (t, tile) in tiles.iter().enumerate() {
-            let (r0, c0) = ((t / tx) * TILE, (t % tx) * TILE);
-            let cols = (c0 + TILE).min(w) - c0;
-            for (n, &(v, d, c)) in tile.iter().enumerate() {
-                let p = (r0 + n / cols) * w + c0 + n % cols;
-                (value[p], depth[p], chord[p]) = (v, d, c);
-            }
-        }
+        let pixels = untile(&tiles, w, h);
+        let value = pixels.par_iter().map(|p| p.0).collect();
+        let depth = pixels.par_iter().map(|p| p.1).collect();
+        let chord = pixels.par_iter().map(|p| p.2).collect();
         let want_depth = settings.depth && matches!(settings.mode, Mode::Mip | Mode::Minip);
         Partial {
             mode: settings.mode,
@@ -315,6 +308,29 @@ pub(crate) fn render_tiles<T: Voxel>(
         }
     };
     crate::threads::with_threads(settings.threads, run)
+}
+
+/// The pixels of `tiles` (each row-major over its tile, tiles row-major over the image) in
+/// image order, row-major over `w x h`; in parallel over rows of tiles.
+pub(crate) fn untile<P: Copy + Default + Send + Sync>(
+    tiles: &[Vec<P>],
+    w: usize,
+    h: usize,
+) -> Vec<P> {
+    let tx = w.div_ceil(TILE);
+    let mut out = vec![P::default(); w * h];
+    out.par_chunks_mut(w * TILE)
+        .enumerate()
+        .for_each(|(tr, band)| {
+            for (tc, tile) in tiles[tr * tx..(tr + 1) * tx].iter().enumerate() {
+                let c0 = tc * TILE;
+                let cols = (c0 + TILE).min(w) - c0;
+                for (r, row) in tile.chunks(cols).enumerate() {
+                    band[r * w + c0..r * w + c0 + cols].copy_from_slice(row);
+                }
+            }
+        });
+    out
 }
 
 /// Whether orthographic renders use brick footprints (object-order MIP and MinIP, DVR first
