@@ -87,7 +87,10 @@ pub fn isosurface<T: Voxel>(
         return Ok(Mesh::default());
     }
     let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
-    let ctx = Ctx::new(grid, geometry, settings.level, [0; 3], d, cells);
+    let ctx = Ctx {
+        want_ids: false,
+        ..Ctx::new(grid, geometry, settings.level, [0; 3], d, cells)
+    };
     Ok(ctx.run(settings.threads)?.0)
 }
 
@@ -204,6 +207,7 @@ fn trim(quad: &[RowSpan; 4], nx: usize) -> (usize, usize) {
 }
 
 /// One slab's mesh with vertices keyed by their global edge id.
+#[derive(Default)]
 struct Part {
     edges: Vec<u64>,
     /// Per vertex: where it lies on the slab's first or last grid plane (the only places the
@@ -214,6 +218,48 @@ struct Part {
     triangles: Vec<[u32; 3]>,
 }
 
+/// Parts of earlier runs, emptied but with their memory: fresh memory costs a page fault per
+/// 4 KiB on first touch, about a fifth of a run on engine. At most [`SPARE_BYTES`] are kept.
+static SPARE_PARTS: std::sync::Mutex<Vec<Part>> = std::sync::Mutex::new(Vec::new());
+const SPARE_BYTES: usize = 64 << 20;
+
+impl Part {
+    /// An empty part, with the memory of an earlier one when there is one.
+    fn take() -> Part {
+        let spare = SPARE_PARTS.lock().ok().and_then(|mut v| v.pop());
+        let mut part = spare.unwrap_or_default();
+        part.edges.clear();
+        part.shared.clear();
+        part.vertices.clear();
+        part.normals.clear();
+        part.triangles.clear();
+        part
+    }
+
+    fn bytes(&self) -> usize {
+        self.edges.capacity() * 8
+            + self.shared.capacity() * 4
+            + self.vertices.capacity() * 24
+            + self.normals.capacity() * 12
+            + self.triangles.capacity() * 12
+    }
+
+    /// Keep `parts` for later runs, up to [`SPARE_BYTES`] in all.
+    fn give_back(parts: Vec<Part>) {
+        let Ok(mut spare) = SPARE_PARTS.lock() else {
+            return;
+        };
+        let mut held: usize = spare.iter().map(Part::bytes).sum();
+        for part in parts {
+            let b = part.bytes();
+            if held + b <= SPARE_BYTES {
+                held += b;
+                spare.push(part);
+            }
+        }
+    }
+}
+
 /// A vertex inside its slab.
 const NOT_SHARED: u32 = u32::MAX;
 /// Flag of a [`Part::shared`] entry on the slab's last plane (else its first); the rest is the
@@ -221,12 +267,12 @@ const NOT_SHARED: u32 = u32::MAX;
 const LAST_PLANE: u32 = 1 << 31;
 
 /// Join slab meshes, giving a vertex on a shared plane the number of its first appearance;
-/// also the global id of every vertex.
+/// also the global id of every vertex when `want_ids` (else no ids).
 ///
 /// Numbering is sequential and cheap (a vertex on a slab's first plane takes the number the
 /// slab before gave it on its last plane, through one flat array per plane); the copying and
 /// the renumbering of triangles then run in parallel, slab by slab.
-fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
+fn weld(parts: Vec<Part>, plane: usize, want_ids: bool) -> (Mesh, Vec<u64>) {
     // Numbers: per part, its vertices' final numbers and where its new vertices start.
     let mut before = vec![u32::MAX; plane];
     let mut after = vec![u32::MAX; plane];
@@ -235,7 +281,7 @@ fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
     let mut firsts = Vec::with_capacity(parts.len());
     for (s, part) in parts.iter().enumerate() {
         firsts.push(next);
-        let mut local = Vec::with_capacity(part.edges.len());
+        let mut local = Vec::with_capacity(part.shared.len());
         for &sh in &part.shared {
             let id = if sh != NOT_SHARED && sh & LAST_PLANE == 0 {
                 let slot = sh as usize;
@@ -279,11 +325,16 @@ fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
     let tri_counts: Vec<usize> = parts.iter().map(|p| p.triangles.len()).collect();
     let mut vertices: Vec<[f64; 3]> = Vec::with_capacity(total);
     let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
-    let mut ids: Vec<u64> = Vec::with_capacity(total);
+    let mut ids: Vec<u64> = Vec::with_capacity(if want_ids { total } else { 0 });
     let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(n_tri);
     let vs = split_by(&mut vertices.spare_capacity_mut()[..total], &counts);
     let ns = split_by(&mut normals.spare_capacity_mut()[..total], &counts);
-    let is = split_by(&mut ids.spare_capacity_mut()[..total], &counts);
+    let id_counts: Vec<usize> = if want_ids {
+        counts.clone()
+    } else {
+        vec![0; counts.len()]
+    };
+    let is = split_by(&mut ids.spare_capacity_mut()[..], &id_counts);
     let ts = split_by(&mut triangles.spare_capacity_mut()[..n_tri], &tri_counts);
     let written: usize = parts
         .par_iter()
@@ -297,11 +348,14 @@ fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
                     let o = (id - first) as usize;
                     v[o].write(part.vertices[k]);
                     n[o].write(part.normals[k]);
-                    i[o].write(part.edges[k]);
+                    if let Some(slot) = i.get_mut(o) {
+                        slot.write(part.edges[k]);
+                    }
                     count += 1;
                 }
             }
             assert_eq!(count, v.len(), "every new vertex of a slab is written once");
+            assert!(i.is_empty() || i.len() == count, "ids for all or none");
             for (out, tri) in t.iter_mut().zip(&part.triangles) {
                 out.write(tri.map(|x| local[x as usize]));
             }
@@ -313,14 +367,15 @@ fn weld(parts: Vec<Part>, plane: usize) -> (Mesh, Vec<u64>) {
     // count_s, one each, so slot o = id - first_s of its piece is written exactly once for
     // each o < count_s, and the assertions above checked that every piece was filled; every
     // triangle slot is written by the zip over the part's triangles (the pieces have their
-    // lengths). So all `total` vertices, normals and ids and all `n_tri` triangles are
-    // initialised. Exercised by every marching-cubes test.
+    // lengths). So all `total` vertices and normals, the ids when wanted (each piece then as
+    // long as the vertices', asserted above), and all `n_tri` triangles are initialised. Exercised by every marching-cubes test.
     unsafe {
         vertices.set_len(total);
         normals.set_len(total);
-        ids.set_len(total);
+        ids.set_len(if want_ids { total } else { 0 });
         triangles.set_len(n_tri);
     }
+    Part::give_back(parts);
     let mesh = Mesh {
         vertices,
         normals,
@@ -542,6 +597,8 @@ struct Ctx<'g, 'a, T> {
     origin: DVec3,
     /// Gradient in index units to world units: direction * diag(1 / spacing).
     grad_to_world: DMat3,
+    /// Whether the caller wants each vertex's global id (bricks weld by them).
+    want_ids: bool,
 }
 
 impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
@@ -565,6 +622,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             to_world: g.index_to_world_linear(),
             origin: DVec3::from_array(g.origin),
             grad_to_world: dir * inv_s,
+            want_ids: true,
         }
     }
 
@@ -583,7 +641,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 .collect()
         };
         let plane = self.dims[0] * self.dims[1] * 2;
-        crate::threads::with_threads(threads, || weld(run(), plane))
+        crate::threads::with_threads(threads, || weld(run(), plane, self.want_ids))
     }
 
     /// Seconds each slab takes on its own, in order (for the load-balance report).
@@ -605,11 +663,21 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     }
 
     /// Central-difference gradient at a grid point, one-sided at the border.
+    #[inline]
     fn gradient(&self, p: [usize; 3]) -> DVec3 {
         let data = self.grid.data();
         let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
         let at = p[0] + p[1] * stride[1] + p[2] * stride[2];
+        let inside = (0..3).all(|a| p[a] > 0 && p[a] + 1 < self.dims[a]);
         let mut g = [0.0f64; 3];
+        if inside {
+            // Both neighbours on every axis: (hi - lo) / 2, as below with a span of 2.
+            for a in 0..3 {
+                let (lo, hi) = (data[at - stride[a]], data[at + stride[a]]);
+                g[a] = (hi.to_f32() as f64 - lo.to_f32() as f64) / 2.0;
+            }
+            return self.grad_to_world * DVec3::from_array(g);
+        }
         for a in 0..3 {
             let lo = if p[a] > 0 { at - stride[a] } else { at };
             let hi = if p[a] + 1 < self.dims[a] {
@@ -711,13 +779,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     fn slab(&self, s: usize, map: &mut EdgeMap) -> Part {
         let [nx, ny, _] = self.dims;
         let (c0, c1) = self.cells;
-        let mut part = Part {
-            edges: vec![],
-            shared: vec![],
-            vertices: vec![],
-            normals: vec![],
-            triangles: vec![],
-        };
+        let mut part = Part::take();
         let data = self.grid.data();
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
         let k_start = c0[2] + s * SLAB;
@@ -728,6 +790,26 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             .map(|(j, k)| self.row_span(j, k))
             .collect();
         let row = |j: usize, k: usize| rows[(k - k_start) * ny + j];
+        // Room for about one vertex per cell the row spans leave in play, so the part's
+        // vectors rarely grow (reserved but untouched memory costs nothing).
+        let in_play: usize = (k_start..k_end)
+            .flat_map(|k| (c0[1]..c1[1]).map(move |j| (j, k)))
+            .map(|(j, k)| {
+                let (i0, i1) = trim(
+                    &[row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)],
+                    nx,
+                );
+                i1.min(c1[0]).saturating_sub(i0.max(c0[0]))
+            })
+            .sum();
+        let guess = in_play / 2 + 64;
+        part.shared.reserve(guess);
+        part.vertices.reserve(guess);
+        part.normals.reserve(guess);
+        part.triangles.reserve(2 * guess);
+        if self.want_ids {
+            part.edges.reserve(guess);
+        }
         for k in k_start..k_end {
             for j in c0[1]..c1[1] {
                 // Cells where none of the four rows around them changes side, and all four
@@ -775,8 +857,10 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                             let mut vi = map.index[slot];
                             if vi == u32::MAX {
                                 let (pos, nrm) = self.vertex(p, axis);
-                                vi = part.edges.len() as u32;
-                                part.edges.push(self.edge_id(p, axis));
+                                vi = part.vertices.len() as u32;
+                                if self.want_ids {
+                                    part.edges.push(self.edge_id(p, axis));
+                                }
                                 // x and y edges on the slab's end planes meet the next slab.
                                 let in_plane = ((p[1] * nx + p[0]) * 2 + axis) as u32;
                                 part.shared.push(match (axis, p[2]) {
@@ -806,8 +890,10 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                             pos += DVec3::from_array(part.vertices[vi as usize]);
                             nrm += DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
                         }
-                        let centre = part.edges.len() as u32;
-                        part.edges.push(self.centre_id(cell, lp.id as usize));
+                        let centre = part.vertices.len() as u32;
+                        if self.want_ids {
+                            part.edges.push(self.centre_id(cell, lp.id as usize));
+                        }
                         part.shared.push(NOT_SHARED);
                         part.vertices.push((pos / n as f64).to_array());
                         part.normals
