@@ -790,8 +790,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             .map(|(j, k)| self.row_span(j, k))
             .collect();
         let row = |j: usize, k: usize| rows[(k - k_start) * ny + j];
-        // Room for about one vertex per cell the row spans leave in play, so the part's
-        // vectors rarely grow (reserved but untouched memory costs nothing).
+        // Room for a vertex per four cells the row spans leave in play (about one in five or
+        // six of them holds one on engine and heptane), so the part's vectors rarely grow.
         let in_play: usize = (k_start..k_end)
             .flat_map(|k| (c0[1]..c1[1]).map(move |j| (j, k)))
             .map(|(j, k)| {
@@ -802,7 +802,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 i1.min(c1[0]).saturating_sub(i0.max(c0[0]))
             })
             .sum();
-        let guess = in_play / 2 + 64;
+        let guess = in_play / 4 + 64;
         part.shared.reserve(guess);
         part.vertices.reserve(guess);
         part.normals.reserve(guess);
