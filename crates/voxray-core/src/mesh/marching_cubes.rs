@@ -168,42 +168,23 @@ pub fn isosurface_brick<T: Voxel>(
     ctx.run(settings.threads)
 }
 
-/// Along one grid row: `first` is the first index on the other side than index 0 (`nx` if
-/// none), `last` one past the last index on the other side than the row's end (0 if none).
-#[derive(Debug, Clone, Copy)]
-struct RowSpan {
-    first: usize,
-    last: usize,
-    start_above: bool,
-    end_above: bool,
-}
+/// Bit `i` of a row mask: voxel `i` of the row lies above the level (a NaN does not).
+type Mask = Vec<u64>;
 
-/// The range of cell indices along x that may hold surface, given the four rows around them.
-fn trim(quad: &[RowSpan; 4], nx: usize) -> (usize, usize) {
-    let cells = nx - 1;
-    let same_start = quad.iter().all(|r| r.start_above == quad[0].start_above);
-    let same_end = quad.iter().all(|r| r.end_above == quad[0].end_above);
-    // Cell i spans points i and i + 1: uniform while i + 1 < first for every row.
-    let i0 = if same_start {
-        quad.iter()
-            .map(|r| r.first)
-            .min()
-            .unwrap_or(0)
-            .saturating_sub(1)
-    } else {
-        0
-    };
-    // ... and from the right while i >= last for every row.
-    let i1 = if same_end {
-        quad.iter()
-            .map(|r| r.last)
-            .max()
-            .unwrap_or(cells)
-            .min(cells)
-    } else {
-        cells
-    };
-    (i0.min(cells), i1.max(i0.min(cells)))
+/// The cells `x` of a row of cells whose eight corners are not all on one side, as a bit
+/// mask, from the masks of the four voxel rows around it: a cell is uniform when voxel
+/// columns `x` and `x + 1` are both above in all four rows, or both below in all four.
+fn mixed_cells(rows: [&[u64]; 4], words: usize, out: &mut [u64]) {
+    for w in 0..words {
+        let word = |r: &[u64], w: usize| r.get(w).copied().unwrap_or(0);
+        let all = |w: usize| rows.iter().fold(!0u64, |m, r| m & word(r, w));
+        let any = |w: usize| rows.iter().fold(0u64, |m, r| m | word(r, w));
+        let (up, up_next) = (all(w), all(w + 1));
+        let (down, down_next) = (!any(w), !any(w + 1));
+        // Bit i of `next(x)`: bit i + 1 of the row (the top bit from the next word).
+        let next = |x: u64, nx: u64| (x >> 1) | (nx << 63);
+        out[w] = !((up & next(up, up_next)) | (down & next(down, down_next)));
+    }
 }
 
 /// One slab's mesh with vertices keyed by their global edge id.
@@ -716,47 +697,24 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         (pos.to_array(), n.as_vec3().to_array())
     }
 
-    /// Where row `(j, k)` first and last changes side of the level, and its end sides.
-    fn row_span(&self, j: usize, k: usize) -> RowSpan {
+    /// The above-level mask of grid row `(j, k)` into `out` (`nx.div_ceil(64)` words), with
+    /// `flags` as scratch.
+    fn row_mask(&self, j: usize, k: usize, flags: &mut Vec<u8>, out: &mut [u64]) {
         let [nx, ny, _] = self.dims;
         let row = &self.grid.data()[(k * ny + j) * nx..][..nx];
         let level = self.level;
-        let above = |v: &T| v.to_f32() > level;
-        let (a0, a1) = (above(&row[0]), above(&row[nx - 1]));
-        // Chunks first (a fold over a chunk vectorizes), then the element within the chunk.
-        const CHUNK: usize = 32;
-        let differs = |v: &T, side: bool| above(v) != side;
-        let first = {
-            let tail = &row[1..];
-            let hit = tail
-                .chunks(CHUNK)
-                .position(|c| c.iter().fold(false, |m, v| m | differs(v, a0)));
-            hit.map_or(nx, |b| {
-                let c = &tail[b * CHUNK..];
-                b * CHUNK + c.iter().position(|v| differs(v, a0)).unwrap_or(0) + 1
-            })
-        };
-        let last = {
-            let head = &row[..nx - 1];
-            let n = head.len();
-            // Chunks from the end: chunk `b` covers [n - (b + 1) C, n - b C).
-            let hit = (0..n.div_ceil(CHUNK)).find(|&b| {
-                let lo = n.saturating_sub((b + 1) * CHUNK);
-                head[lo..n - b * CHUNK]
-                    .iter()
-                    .fold(false, |m, v| m | differs(v, a1))
-            });
-            hit.map_or(0, |b| {
-                let lo = n.saturating_sub((b + 1) * CHUNK);
-                let c = &head[lo..n - b * CHUNK];
-                lo + c.iter().rposition(|v| differs(v, a1)).unwrap_or(0) + 1
-            })
-        };
-        RowSpan {
-            first,
-            last,
-            start_above: a0,
-            end_above: a1,
+        // A 0/1 byte per voxel (this loop vectorizes), padded to whole words of eight...
+        flags.clear();
+        flags.extend(row.iter().map(|v| (v.to_f32() > level) as u8));
+        flags.resize(nx.next_multiple_of(64), 0);
+        // ... then eight bytes become eight bits by one multiplication.
+        for (word, bytes) in out.iter_mut().zip(flags.chunks_exact(64)) {
+            let mut bits = 0u64;
+            for (b, eight) in bytes.chunks_exact(8).enumerate() {
+                let e = u64::from_le_bytes(eight.try_into().unwrap_or([0; 8]));
+                bits |= (e.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * b);
+            }
+            *word = bits;
         }
     }
 
@@ -784,25 +742,54 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
         let k_start = c0[2] + s * SLAB;
         let k_end = (k_start + SLAB).min(c1[2]);
-        // Per grid row of this slab: where the above/below side first and last changes.
-        let rows: Vec<RowSpan> = (k_start..=k_end)
-            .flat_map(|k| (0..ny).map(move |j| (j, k)))
-            .map(|(j, k)| self.row_span(j, k))
-            .collect();
-        let row = |j: usize, k: usize| rows[(k - k_start) * ny + j];
-        // Room for a vertex per four cells the row spans leave in play (about one in five or
-        // six of them holds one on engine and heptane), so the part's vectors rarely grow.
-        let in_play: usize = (k_start..k_end)
-            .flat_map(|k| (c0[1]..c1[1]).map(move |j| (j, k)))
-            .map(|(j, k)| {
-                let (i0, i1) = trim(
-                    &[row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)],
-                    nx,
-                );
-                i1.min(c1[0]).saturating_sub(i0.max(c0[0]))
+        // Per grid row of this slab, which voxels lie above the level; per row of cells,
+        // which cells have corners on both sides (the only ones that hold surface).
+        let words = nx.div_ceil(64);
+        let mut masks: Mask = vec![0; (k_end + 1 - k_start) * ny * words];
+        let mut flags = Vec::with_capacity(nx.next_multiple_of(64));
+        for (r, out) in masks.chunks_mut(words).enumerate() {
+            self.row_mask(r % ny, k_start + r / ny, &mut flags, out);
+        }
+        let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
+        let cell_rows = (k_end - k_start) * (c1[1] - c0[1]);
+        let mut mixed: Mask = vec![0; cell_rows * words];
+        // Cells x in [c0[0], c1[0]) only.
+        let keep: Mask = (0..words)
+            .map(|w| {
+                let bit = |x: usize| -> u64 {
+                    let (lo, hi) = (64 * w, 64 * w + 64);
+                    if x <= lo {
+                        0
+                    } else if x >= hi {
+                        !0
+                    } else {
+                        (1u64 << (x - lo)) - 1
+                    }
+                };
+                bit(c1[0]) & !bit(c0[0])
             })
-            .sum();
-        let guess = in_play / 4 + 64;
+            .collect();
+        let mut count = 0usize;
+        for (n, out) in mixed.chunks_mut(words).enumerate() {
+            let (k, j) = (k_start + n / (c1[1] - c0[1]), c0[1] + n % (c1[1] - c0[1]));
+            mixed_cells(
+                [
+                    mask(j, k),
+                    mask(j + 1, k),
+                    mask(j, k + 1),
+                    mask(j + 1, k + 1),
+                ],
+                words,
+                out,
+            );
+            for (o, &kp) in out.iter_mut().zip(&keep) {
+                *o &= kp;
+                count += o.count_ones() as usize;
+            }
+        }
+        // About one new vertex and two triangles per mixed cell: reserve so that the part's
+        // vectors rarely grow.
+        let guess = count + 64;
         part.shared.reserve(guess);
         part.vertices.reserve(guess);
         part.normals.reserve(guess);
@@ -812,95 +799,104 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         }
         for k in k_start..k_end {
             for j in c0[1]..c1[1] {
-                // Cells where none of the four rows around them changes side, and all four
-                // are on the same side, hold no surface: trim them from both ends.
-                let quad = [row(j, k), row(j + 1, k), row(j, k + 1), row(j + 1, k + 1)];
-                let (i0, i1) = trim(&quad, nx);
+                let n = (k - k_start) * (c1[1] - c0[1]) + (j - c0[1]);
+                let cells = &mixed[n * words..][..words];
+                let quad = [
+                    mask(j, k),
+                    mask(j + 1, k),
+                    mask(j, k + 1),
+                    mask(j + 1, k + 1),
+                ];
                 // The four rows of voxels around this row of cells (bit 1: +y, bit 2: +z).
                 let rows4 = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)]
                     .map(|(y, z)| &data[(z * ny + y) * nx..][..nx]);
-                for i in i0.max(c0[0])..i1.min(c1[0]) {
-                    let mut v = [0f32; 8];
-                    let mut case = 0u8;
-                    for (c, x) in v.iter_mut().enumerate() {
-                        *x = rows4[c >> 1][i + (c & 1)].to_f32();
-                        if *x > self.level {
-                            case |= 1 << c;
+                for (w, &word) in cells.iter().enumerate() {
+                    let mut bits = word;
+                    while bits != 0 {
+                        let i = 64 * w + bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        let side = |r: usize, x: usize| (quad[r][x / 64] >> (x % 64)) & 1;
+                        let mut case = 0u8;
+                        for c in 0..8 {
+                            case |= (side(c >> 1, i + (c & 1)) as u8) << c;
                         }
-                    }
-                    if case == 0 || case == 255 {
-                        continue;
-                    }
-                    // The asymptotic decider on the faces with four crossings.
-                    let mut joined = 0u8;
-                    let ambiguous = AMBIGUOUS[case as usize];
-                    for (f, face) in FACES.iter().enumerate() {
-                        if ambiguous & (1 << f) != 0 {
-                            // The two cells of a face list its corners in opposite senses (b
-                            // and d swap); both forms below are symmetric in b and d, so they
-                            // decide alike to the last bit.
-                            let [a, b, c, d] = face.map(|c| v[c] as f64);
-                            let denom = (a + c) - (b + d);
-                            if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
-                                joined |= 1 << f;
-                            }
-                        }
-                    }
-                    let cell = [i, j, k];
-                    for lp in cell_loops(case, joined) {
-                        loop_buf.clear();
-                        for &(lo, axis) in &lp.edges[..lp.n as usize] {
-                            let off = CORNER[lo as usize];
-                            let p = [i + off[0], j + off[1], k + off[2]];
-                            let axis = axis as usize;
-                            let slot = (((p[2] & 1) * ny + p[1]) * nx + p[0]) * 3 + axis;
-                            let mut vi = map.index[slot];
-                            if vi == u32::MAX {
-                                let (pos, nrm) = self.vertex(p, axis);
-                                vi = part.vertices.len() as u32;
-                                if self.want_ids {
-                                    part.edges.push(self.edge_id(p, axis));
+                        // The asymptotic decider on the faces with four crossings.
+                        let mut joined = 0u8;
+                        let ambiguous = AMBIGUOUS[case as usize];
+                        let v: [f32; 8] = if ambiguous != 0 {
+                            std::array::from_fn(|c| rows4[c >> 1][i + (c & 1)].to_f32())
+                        } else {
+                            [0.0; 8]
+                        };
+                        for (f, face) in FACES.iter().enumerate() {
+                            if ambiguous & (1 << f) != 0 {
+                                // The two cells of a face list its corners in opposite senses (b
+                                // and d swap); both forms below are symmetric in b and d, so they
+                                // decide alike to the last bit.
+                                let [a, b, c, d] = face.map(|c| v[c] as f64);
+                                let denom = (a + c) - (b + d);
+                                if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
+                                    joined |= 1 << f;
                                 }
-                                // x and y edges on the slab's end planes meet the next slab.
-                                let in_plane = ((p[1] * nx + p[0]) * 2 + axis) as u32;
-                                part.shared.push(match (axis, p[2]) {
-                                    (2, _) => NOT_SHARED,
-                                    (_, z) if z == k_start => in_plane,
-                                    (_, z) if z == k_end => in_plane | LAST_PLANE,
-                                    _ => NOT_SHARED,
-                                });
-                                part.vertices.push(pos);
-                                part.normals.push(nrm);
-                                map.index[slot] = vi;
-                                map.set[p[2] & 1].push(slot);
                             }
-                            loop_buf.push(vi);
                         }
-                        let n = loop_buf.len();
-                        if let Some(a) = lp.apex {
-                            let a = a as usize;
-                            for t in 1..n - 1 {
-                                let (p, q) = ((a + t) % n, (a + t + 1) % n);
-                                part.triangles.push([loop_buf[a], loop_buf[q], loop_buf[p]]);
+                        let cell = [i, j, k];
+                        for lp in cell_loops(case, joined) {
+                            loop_buf.clear();
+                            for &(lo, axis) in &lp.edges[..lp.n as usize] {
+                                let off = CORNER[lo as usize];
+                                let p = [i + off[0], j + off[1], k + off[2]];
+                                let axis = axis as usize;
+                                let slot = (((p[2] & 1) * ny + p[1]) * nx + p[0]) * 3 + axis;
+                                let mut vi = map.index[slot];
+                                if vi == u32::MAX {
+                                    let (pos, nrm) = self.vertex(p, axis);
+                                    vi = part.vertices.len() as u32;
+                                    if self.want_ids {
+                                        part.edges.push(self.edge_id(p, axis));
+                                    }
+                                    // x and y edges on the slab's end planes meet the next slab.
+                                    let in_plane = ((p[1] * nx + p[0]) * 2 + axis) as u32;
+                                    part.shared.push(match (axis, p[2]) {
+                                        (2, _) => NOT_SHARED,
+                                        (_, z) if z == k_start => in_plane,
+                                        (_, z) if z == k_end => in_plane | LAST_PLANE,
+                                        _ => NOT_SHARED,
+                                    });
+                                    part.vertices.push(pos);
+                                    part.normals.push(nrm);
+                                    map.index[slot] = vi;
+                                    map.set[p[2] & 1].push(slot);
+                                }
+                                loop_buf.push(vi);
                             }
-                            continue;
-                        }
-                        let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
-                        for &vi in &loop_buf {
-                            pos += DVec3::from_array(part.vertices[vi as usize]);
-                            nrm += DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
-                        }
-                        let centre = part.vertices.len() as u32;
-                        if self.want_ids {
-                            part.edges.push(self.centre_id(cell, lp.id as usize));
-                        }
-                        part.shared.push(NOT_SHARED);
-                        part.vertices.push((pos / n as f64).to_array());
-                        part.normals
-                            .push(nrm.normalize_or_zero().as_vec3().to_array());
-                        for t in 0..n {
-                            part.triangles
-                                .push([centre, loop_buf[(t + 1) % n], loop_buf[t]]);
+                            let n = loop_buf.len();
+                            if let Some(a) = lp.apex {
+                                let a = a as usize;
+                                for t in 1..n - 1 {
+                                    let (p, q) = ((a + t) % n, (a + t + 1) % n);
+                                    part.triangles.push([loop_buf[a], loop_buf[q], loop_buf[p]]);
+                                }
+                                continue;
+                            }
+                            let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
+                            for &vi in &loop_buf {
+                                pos += DVec3::from_array(part.vertices[vi as usize]);
+                                nrm +=
+                                    DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
+                            }
+                            let centre = part.vertices.len() as u32;
+                            if self.want_ids {
+                                part.edges.push(self.centre_id(cell, lp.id as usize));
+                            }
+                            part.shared.push(NOT_SHARED);
+                            part.vertices.push((pos / n as f64).to_array());
+                            part.normals
+                                .push(nrm.normalize_or_zero().as_vec3().to_array());
+                            for t in 0..n {
+                                part.triangles
+                                    .push([centre, loop_buf[(t + 1) % n], loop_buf[t]]);
+                            }
                         }
                     }
                 }
