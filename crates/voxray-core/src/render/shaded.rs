@@ -731,9 +731,21 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         if let Some(lights) = &self.lights {
             let mut d = [[0f32; avx2::LANES]; 3];
             // SAFETY: as above.
-            if !unsafe { s.central_difference8(span.a, span.delta, j, last, &mut d) } {
-                for lane in 0..m {
-                    let g = s.central_difference(span.pos(j + lane as i64));
+            let done = unsafe { s.central_difference8(span.a, span.delta, j, last, &mut d) };
+            let all = (1u32 << m) - 1;
+            if done & all != all {
+                // Lanes near a face take the difference of values half a voxel apart, eight
+                // at once (or one by one near the end of the data).
+                let mut apart = [[0f32; avx2::LANES]; 3];
+                // SAFETY: as above.
+                let vector =
+                    unsafe { s.central_difference_apart8(span.a, span.delta, j, last, &mut apart) };
+                for lane in (0..m).filter(|&lane| done & (1 << lane) == 0) {
+                    let g = if vector {
+                        [apart[0][lane], apart[1][lane], apart[2][lane]]
+                    } else {
+                        s.central_difference(span.pos(j + lane as i64))
+                    };
                     for k in 0..3 {
                         d[k][lane] = g[k];
                     }

@@ -293,10 +293,49 @@ impl<T: Voxel> Sampler<'_, T> {
         true
     }
 
+    /// The form [`Sampler::central_difference`] takes near a face, on the samples of
+    /// [`Self::trilinear8`]: per axis, the trilinear value half a voxel beyond minus half a
+    /// voxel before, equal to the scalar method lane by lane wherever a lane is not interior;
+    /// `false` (and `out` untouched) when a read would come too close to the end of the data.
+    ///
+    /// # Safety
+    /// As for [`Self::trilinear8`].
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn central_difference_apart8(
+        &self,
+        a: [f32; 3],
+        delta: [f32; 3],
+        j0: i64,
+        last: i64,
+        out: &mut [[f32; LANES]; 3],
+    ) -> bool {
+        let p = positions(a, delta, j0, last);
+        let half = _mm256_set1_ps(0.5);
+        let mut diff = [[0f32; LANES]; 3];
+        for (k, d) in diff.iter_mut().enumerate() {
+            let (mut lo, mut hi) = (p, p);
+            lo[k] = _mm256_sub_ps(p[k], half);
+            hi[k] = _mm256_add_ps(p[k], half);
+            let (mut below, mut above) = ([0f32; LANES], [0f32; LANES]);
+            // SAFETY: the caller's contract is this function's.
+            if !unsafe {
+                self.trilinear_lanes(hi, &mut above) && self.trilinear_lanes(lo, &mut below)
+            } {
+                return false;
+            }
+            for lane in 0..LANES {
+                d[lane] = above[lane] - below[lane];
+            }
+        }
+        *out = diff;
+        true
+    }
+
     /// [`Sampler::central_difference`] of the same samples as [`Self::trilinear8`], per axis
-    /// (`out[axis][lane]`), when every lane lies in the interior where the scalar method
-    /// shares reads between the two samples of an axis; `false` otherwise (or near the end
-    /// of the data), leaving `out` untouched.
+    /// (`out[axis][lane]`), for the lanes that lie in the interior where the scalar method
+    /// shares reads between the two samples of an axis: returns the mask of lanes written
+    /// (bit `lane`), 0 when none is interior or the reads would come near the end of the
+    /// data. The caller takes the other lanes one by one.
     ///
     /// # Safety
     /// As for [`Self::trilinear8`].
@@ -308,7 +347,7 @@ impl<T: Voxel> Sampler<'_, T> {
         j0: i64,
         last: i64,
         out: &mut [[f32; LANES]; 3],
-    ) -> bool {
+    ) -> u32 {
         let p = positions(a, delta, j0, last);
         let q = [0, 1, 2].map(|k| _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k])));
         let mut interior = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
@@ -317,9 +356,17 @@ impl<T: Voxel> Sampler<'_, T> {
             let lt = _mm256_cmp_ps::<_CMP_LT_OQ>(q[k], _mm256_set1_ps(self.hi[k] - 0.5));
             interior = _mm256_and_ps(interior, _mm256_and_ps(ge, lt));
         }
-        if _mm256_movemask_ps(interior) != 0xFF {
-            return false;
+        let lanes = _mm256_movemask_ps(interior) as u32;
+        if lanes == 0 {
+            return 0;
         }
+        // The other lanes take the grid's middle (interior: some lane is, so every axis is at
+        // least two voxels long), which keeps their reads inside; their results are dropped.
+        let p = [0, 1, 2].map(|k| {
+            let mid = _mm256_set1_ps(self.offset[k] + self.hi[k] / 2.0);
+            _mm256_blendv_ps(mid, p[k], interior)
+        });
+        let q = [0, 1, 2].map(|k| _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k])));
         let cells = [0, 1, 2].map(|k| self.axis8(k, p[k]));
         let mut top = _mm256_setzero_si256();
         let mut lines = [(_mm256_setzero_si256(), _mm256_setzero_ps()); 3];
@@ -337,7 +384,7 @@ impl<T: Voxel> Sampler<'_, T> {
             *line = (base, t);
         }
         if refuse(top, self.data.len(), T::KIND) {
-            return false;
+            return 0;
         }
         let adjacent = self.next[0] == 1;
         for (k, &(base, t)) in lines.iter().enumerate() {
@@ -390,7 +437,7 @@ impl<T: Voxel> Sampler<'_, T> {
             // SAFETY: `out[k]` holds eight f32.
             unsafe { _mm256_storeu_ps(out[k].as_mut_ptr(), d) };
         }
-        true
+        lanes
     }
 }
 
@@ -477,7 +524,7 @@ mod tests {
             .collect();
         let g = Grid::new(&data, dims).unwrap();
         let mut seed = 7u64;
-        let (mut vec_values, mut vec_diffs) = (0, 0);
+        let (mut vec_values, mut vec_diffs, mut partial_diffs, mut face_lanes) = (0, 0, 0, 0);
         for offset in [[0usize; 3], [3, 2, 5]] {
             let s = Sampler::with_offset(&g, offset);
             for _ in 0..3000 {
@@ -495,13 +542,26 @@ mod tests {
                         s.central_difference8(a, delta, j0, last, &mut d),
                     )
                 };
+                let mut apart = [[f32::NAN; LANES]; 3];
+                // SAFETY: as above.
+                let ok_apart =
+                    unsafe { s.central_difference_apart8(a, delta, j0, last, &mut apart) };
                 for lane in 0..LANES {
                     let j = (j0 + lane as i64).min(last) as f32;
                     let p = [0, 1, 2].map(|k| a[k] + j * delta[k]);
                     if ok_v {
                         assert_eq!(v[lane].to_bits(), s.trilinear(p).to_bits(), "{p:?}");
                     }
-                    if ok_d {
+                    let q = [0, 1, 2].map(|k| p[k] - offset[k] as f32);
+                    let interior = (0..3).all(|k| q[k] >= 0.5 && q[k] < (dims[k] - 1) as f32 - 0.5);
+                    if ok_apart && !interior {
+                        let want = s.central_difference(p);
+                        for k in 0..3 {
+                            assert_eq!(apart[k][lane].to_bits(), want[k].to_bits(), "{p:?} {k}");
+                        }
+                        face_lanes += 1;
+                    }
+                    if ok_d & (1 << lane) != 0 {
                         let want = s.central_difference(p);
                         for k in 0..3 {
                             assert_eq!(d[k][lane].to_bits(), want[k].to_bits(), "{p:?} {k}");
@@ -509,7 +569,8 @@ mod tests {
                     }
                 }
                 vec_values += ok_v as usize;
-                vec_diffs += ok_d as usize;
+                vec_diffs += (ok_d == 0xFF) as usize;
+                partial_diffs += (ok_d != 0 && ok_d != 0xFF) as usize;
             }
         }
         // Most chunks take the vector path; some (near the end of the data) are refused,
@@ -517,6 +578,9 @@ mod tests {
         assert!(vec_values > 4000, "{vec_values}");
         assert_eq!(vec_values < 6000, overread(T::KIND) > 0, "{vec_values}");
         assert!(vec_diffs > 100, "{vec_diffs}");
+        // Chunks that cross a face keep their interior lanes.
+        assert!(partial_diffs > 100, "{partial_diffs}");
+        assert!(face_lanes > 1000, "{face_lanes}");
     }
 
     /// The lanes `beyond8` returns are exactly those whose cell bound beats the holder.
