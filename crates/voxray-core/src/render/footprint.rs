@@ -1,5 +1,6 @@
-//! MIP and MinIP in object order, for parallel rays: bricks best first, each visited only on
-//! the pixels its footprint covers.
+//! Brick footprints for parallel rays: MIP and MinIP in object order (bricks best first, each
+//! visited only on the pixels its footprint covers), and where DVR rays first meet a visible
+//! brick.
 //!
 //! The ray-order walk ([`crate::render::projection`]) pays a DDA step for every brick a ray
 //! crosses, kept or not. Here a tile of pixels goes through the bricks whose image footprint
@@ -13,6 +14,10 @@
 //! only grows (shrinks) toward the ray's true extreme, so no skipped sample could have been it.
 //! Samples near a brick face are assigned to a brick with the walk's tolerance
 //! ([`Walk::samples_in`]), so each is visited with a brick that holds it.
+//!
+//! For DVR the same footprints, front to back, give each ray the first sample in a visible
+//! brick: every sample before it lies in bricks the transfer function leaves transparent,
+//! which the walk would skip anyway, so starting there changes no pixel.
 
 use glam::{DMat3, DVec3};
 

@@ -3,7 +3,8 @@
 //! One sample's path reads top to bottom: pixel -> camera ray ([`crate::camera`]) -> the ray in
 //! index space clipped to the box ([`crate::ray`]) -> integration along the ray
 //! ([`projection`]) -> the partial image of a brick ([`brick`]) -> the final image. Tiles and
-//! threads live in [`tiles`] only.
+//! threads live in [`tiles`] only; under parallel rays, `footprint` takes MIP and MinIP brick
+//! by brick instead, and finds where DVR rays first meet a visible brick.
 //!
 //! Samples lie at `t_k = (k + s) * step` for whole `k`, measured from the ray's start, where
 //! `s = 0.5` or a per-pixel seeded jitter in `[0, 1)`. Anchoring samples to the ray, not to the
