@@ -48,21 +48,53 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
     let k = _mm256_min_epi32(k, _mm256_set1_epi32(lut.len().saturating_sub(2) as i32));
     let f = _mm256_sub_ps(x, _mm256_cvtepi32_ps(k));
     let nan = _mm256_cmp_ps::<_CMP_UNORD_Q>(v, v);
-    let base = _mm256_slli_epi32::<2>(k);
+    let mut at = [0i32; LANES];
+    // SAFETY: `at` holds eight i32.
+    unsafe { _mm256_storeu_si256(at.as_mut_ptr() as *mut __m256i, k) };
     let p = lut.as_ptr() as *const f32;
+    // Per lane, entries k and k + 1 are eight consecutive floats: one load each, then a
+    // transpose puts each channel of each entry in a register (cheaper than eight gathers).
+    // SAFETY: 0 <= k <= len - 2, so both entries (four f32 each) lie inside `lut`.
+    let rows: [__m256; LANES] =
+        std::array::from_fn(|l| unsafe { _mm256_loadu_ps(p.add(4 * at[l] as usize)) });
+    let [r0, g0, b0, a0, r1, g1, b1, a1] = transpose8(rows);
     let mut out = [[0f32; LANES]; 4];
-    for (c, lane) in out.iter_mut().enumerate() {
-        let i = _mm256_add_epi32(base, _mm256_set1_epi32(c as i32));
-        // SAFETY: k <= len - 2, so entries k and k + 1 (four f32 each) lie inside `lut`.
-        let (a, b) = unsafe {
-            (
-                _mm256_i32gather_ps::<4>(p, i),
-                _mm256_i32gather_ps::<4>(p, _mm256_add_epi32(i, _mm256_set1_epi32(4))),
-            )
-        };
-        store(_mm256_andnot_ps(nan, lerp(a, b, f)), lane);
+    for (lane, (e0, e1)) in out.iter_mut().zip([(r0, r1), (g0, g1), (b0, b1), (a0, a1)]) {
+        store(_mm256_andnot_ps(nan, lerp(e0, e1, f)), lane);
     }
     out
+}
+
+/// The transpose of eight rows of eight: `out[c][l] = rows[l][c]`.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn transpose8(r: [__m256; LANES]) -> [__m256; LANES] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
 }
 
 /// Light eight samples: `rgba` holds straight colour and opacity, `gradient` the index-space
