@@ -21,6 +21,12 @@ pub trait Voxel: Copy + PartialOrd + Send + Sync + 'static {
     const KIND: VoxelKind;
     /// The value as `f32` (exact for every supported integer type).
     fn to_f32(self) -> f32;
+
+    /// Append to `out`, per value of `row`, 1 where `to_f32() > level` and 0 elsewhere (a NaN
+    /// is not above).
+    fn flag_above(row: &[Self], level: f32, out: &mut Vec<u8>) {
+        out.extend(row.iter().map(|v| (v.to_f32() > level) as u8));
+    }
 }
 
 /// The voxel types voxray renders.
@@ -47,10 +53,36 @@ macro_rules! impl_voxel {
             }
         }
     };
+    ($t:ty, $name:expr, $kind:ident, integer) => {
+        impl Voxel for $t {
+            const NAME: &'static str = $name;
+            const KIND: VoxelKind = VoxelKind::$kind;
+            #[inline(always)]
+            fn to_f32(self) -> f32 {
+                self as f32
+            }
+
+            /// In the integers: an integer is above `level` exactly when it is above
+            /// `floor(level)`, and that compare vectorizes in the voxel type.
+            fn flag_above(row: &[Self], level: f32, out: &mut Vec<u8>) {
+                let t = level.floor();
+                if !(t >= <$t>::MIN as f32) {
+                    // Below the type's range (a NaN level is above nothing: handled next).
+                    let all = !level.is_nan() as u8;
+                    out.extend(std::iter::repeat_n(all, row.len()));
+                } else if t >= <$t>::MAX as f32 {
+                    out.extend(std::iter::repeat_n(0u8, row.len()));
+                } else {
+                    let t = t as $t;
+                    out.extend(row.iter().map(|&v| (v > t) as u8));
+                }
+            }
+        }
+    };
 }
-impl_voxel!(u8, "uint8", U8);
-impl_voxel!(u16, "uint16", U16);
-impl_voxel!(i16, "int16", I16);
+impl_voxel!(u8, "uint8", U8, integer);
+impl_voxel!(u16, "uint16", U16, integer);
+impl_voxel!(i16, "int16", I16, integer);
 impl_voxel!(f32, "float32", F32);
 
 /// A borrowed 3D grid of voxels, `data[(k * ny + j) * nx + i]`.
@@ -288,6 +320,46 @@ impl AnyVolume<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The integer compare equals the definition, `to_f32() > level`, at and around every
+    /// kind of level: integers, fractions, the ends of each range, beyond them, NaN.
+    #[test]
+    fn flags_above_follow_the_float_compare() {
+        fn check<T: Voxel>(values: &[T]) {
+            let levels = [
+                -40000.5,
+                -32768.0,
+                -32767.5,
+                -1.0,
+                -0.5,
+                0.0,
+                0.25,
+                1.0,
+                99.5,
+                100.0,
+                254.5,
+                255.0,
+                255.5,
+                32767.0,
+                65534.5,
+                65535.0,
+                70000.0,
+                f32::NAN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+            ];
+            for level in levels {
+                let mut got = Vec::new();
+                T::flag_above(values, level, &mut got);
+                let want: Vec<u8> = values.iter().map(|v| (v.to_f32() > level) as u8).collect();
+                assert_eq!(got, want, "{} at {level}", T::NAME);
+            }
+        }
+        check(&(0..=255u8).collect::<Vec<_>>());
+        check(&[0u16, 1, 99, 100, 101, 255, 256, 32767, 65534, 65535]);
+        check(&[-32768i16, -32767, -2, -1, 0, 1, 99, 100, 101, 32766, 32767]);
+        check(&[f32::NAN, -1.0, 0.0, 0.25, 100.0, 1e9]);
+    }
 
     #[test]
     fn grid_rejects_bad_shapes() {

@@ -705,7 +705,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let level = self.level;
         // A 0/1 byte per voxel (this loop vectorizes), padded to whole words of eight...
         flags.clear();
-        flags.extend(row.iter().map(|v| (v.to_f32() > level) as u8));
+        T::flag_above(row, level, flags);
         flags.resize(nx.next_multiple_of(64), 0);
         // ... then eight bytes become eight bits by one multiplication.
         for (word, bytes) in out.iter_mut().zip(flags.chunks_exact(64)) {
