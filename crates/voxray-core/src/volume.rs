@@ -66,12 +66,11 @@ macro_rules! impl_voxel {
             /// `floor(level)`, and that compare vectorizes in the voxel type.
             fn flag_above(row: &[Self], level: f32, out: &mut Vec<u8>) {
                 let t = level.floor();
-                if !(t >= <$t>::MIN as f32) {
-                    // Below the type's range (a NaN level is above nothing: handled next).
-                    let all = !level.is_nan() as u8;
-                    out.extend(std::iter::repeat_n(all, row.len()));
-                } else if t >= <$t>::MAX as f32 {
-                    out.extend(std::iter::repeat_n(0u8, row.len()));
+                let n = out.len() + row.len();
+                if level.is_nan() || t >= <$t>::MAX as f32 {
+                    out.resize(n, 0);
+                } else if t < <$t>::MIN as f32 {
+                    out.resize(n, 1);
                 } else {
                     let t = t as $t;
                     out.extend(row.iter().map(|&v| (v > t) as u8));
