@@ -63,6 +63,9 @@ const FACES: [[usize; 4]; 6] = [
 
 const SLAB: usize = 4;
 
+/// Vertices or triangles per run of the final copy.
+const COPY_CHUNK: usize = 16384;
+
 /// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
 pub fn isosurface<T: Voxel>(
     grid: &Grid<'_, T>,
@@ -260,19 +263,19 @@ fn weld(parts: Vec<Part>, plane: usize, want_ids: bool) -> (Mesh, Vec<u64>) {
     let mut next = 0u32;
     let mut locals = Vec::with_capacity(parts.len());
     let mut firsts = Vec::with_capacity(parts.len());
+    // Per part, per run of COPY_CHUNK of its vertices, how many are new (numbered here): the
+    // copy below goes run by run, so that one dense slab does not leave a worker idle.
+    let mut fresh = Vec::with_capacity(parts.len());
     for (s, part) in parts.iter().enumerate() {
         firsts.push(next);
         let mut local = Vec::with_capacity(part.shared.len());
-        for &sh in &part.shared {
-            let id = if sh != NOT_SHARED && sh & LAST_PLANE == 0 {
-                let slot = sh as usize;
-                if before[slot] != u32::MAX {
-                    before[slot]
-                } else {
-                    next += 1;
-                    next - 1
-                }
+        let mut new_in = vec![0usize; part.shared.len().div_ceil(COPY_CHUNK)];
+        for (k, &sh) in part.shared.iter().enumerate() {
+            let seen = sh != NOT_SHARED && sh & LAST_PLANE == 0 && before[sh as usize] != u32::MAX;
+            let id = if seen {
+                before[sh as usize]
             } else {
+                new_in[k / COPY_CHUNK] += 1;
                 next += 1;
                 next - 1
             };
@@ -292,6 +295,7 @@ fn weld(parts: Vec<Part>, plane: usize, want_ids: bool) -> (Mesh, Vec<u64>) {
         }
         std::mem::swap(&mut before, &mut after);
         locals.push(local);
+        fresh.push(new_in);
     }
     let total = next as usize;
     let n_tri: usize = parts.iter().map(|p| p.triangles.len()).sum();
@@ -317,38 +321,73 @@ fn weld(parts: Vec<Part>, plane: usize, want_ids: bool) -> (Mesh, Vec<u64>) {
     };
     let is = split_by(&mut ids.spare_capacity_mut()[..], &id_counts);
     let ts = split_by(&mut triangles.spare_capacity_mut()[..n_tri], &tri_counts);
-    let written: usize = parts
-        .par_iter()
-        .zip(locals.par_iter())
-        .zip(firsts.par_iter())
-        .zip(vs.into_par_iter().zip(ns).zip(is).zip(ts))
-        .map(|(((part, local), &first), (((v, n), i), t))| {
-            let mut count = 0;
-            for (k, &id) in local.iter().enumerate() {
-                if id >= first {
-                    let o = (id - first) as usize;
+    // The copy as runs of at most COPY_CHUNK vertices or triangles of one part, each with the
+    // pieces of the output it fills: a part's new vertices were numbered in order, so a run's
+    // new vertices fill a contiguous piece, as long as its count of them.
+    let mut runs = Vec::new();
+    for (s, ((v, n), i)) in vs.into_iter().zip(ns).zip(is).enumerate() {
+        let lens = &fresh[s];
+        let no_ids = vec![0; lens.len()];
+        let pieces = split_by(v, lens)
+            .into_iter()
+            .zip(split_by(n, lens))
+            .zip(split_by(i, if want_ids { lens } else { &no_ids }));
+        let mut base = 0;
+        for (c, ((v, n), i)) in pieces.enumerate() {
+            let ks = c * COPY_CHUNK..((c + 1) * COPY_CHUNK).min(locals[s].len());
+            let len = v.len();
+            runs.push((s, ks, base, v, n, i));
+            base += len;
+        }
+    }
+    let written: usize = runs
+        .into_par_iter()
+        .map(|(s, ks, base, v, n, i)| {
+            let (part, local, first) = (&parts[s], &locals[s], firsts[s]);
+            let mut o = 0;
+            for k in ks {
+                if local[k] >= first {
+                    assert_eq!(
+                        (local[k] - first) as usize,
+                        base + o,
+                        "new vertices in order"
+                    );
                     v[o].write(part.vertices[k]);
                     n[o].write(part.normals[k]);
                     if let Some(slot) = i.get_mut(o) {
                         slot.write(part.edges[k]);
                     }
-                    count += 1;
+                    o += 1;
                 }
             }
-            assert_eq!(count, v.len(), "every new vertex of a slab is written once");
-            assert!(i.is_empty() || i.len() == count, "ids for all or none");
-            for (out, tri) in t.iter_mut().zip(&part.triangles) {
-                out.write(tri.map(|x| local[x as usize]));
-            }
-            count
+            assert_eq!(o, v.len(), "every new vertex of a run is written once");
+            assert!(i.is_empty() || i.len() == o, "ids for all or none");
+            o
         })
         .sum();
     assert_eq!(written, total);
+    let tri_runs: Vec<_> = ts
+        .into_iter()
+        .enumerate()
+        .flat_map(|(s, t)| {
+            let src = parts[s].triangles.chunks(COPY_CHUNK);
+            t.chunks_mut(COPY_CHUNK)
+                .zip(src)
+                .map(move |(t, src)| (s, t, src))
+        })
+        .collect();
+    tri_runs.into_par_iter().for_each(|(s, t, src)| {
+        assert_eq!(t.len(), src.len(), "a triangle run fills its piece");
+        for (out, tri) in t.iter_mut().zip(src) {
+            out.write(tri.map(|x| locals[s][x as usize]));
+        }
+    });
     // SAFETY: the numbering gives part s's new vertices the numbers first_s .. first_s +
     // count_s, one each, so slot o = id - first_s of its piece is written exactly once for
-    // each o < count_s, and the assertions above checked that every piece was filled; every
-    // triangle slot is written by the zip over the part's triangles (the pieces have their
-    // lengths). So all `total` vertices and normals, the ids when wanted (each piece then as
+    // each o < count_s: each run writes its piece's slots 0, 1, ... in turn, and the assertions
+    // above checked that every run filled its piece (the runs' pieces tile the part's); every
+    // triangle slot is written by the zip over a run of the part's triangles (the pieces have
+    // their lengths, asserted). So all `total` vertices and normals, the ids when wanted (each piece then as
     // long as the vertices', asserted above), and all `n_tri` triangles are initialised. Exercised by every marching-cubes test.
     unsafe {
         vertices.set_len(total);
