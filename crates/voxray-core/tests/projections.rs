@@ -562,3 +562,41 @@ fn brick_order_extremes_equal_the_plain_loop_on_random_scenes() {
         }
     }
 }
+
+/// Zoomed in far enough that a pixel is a small fraction of a voxel, around a corner where
+/// eight bricks meet: every ray near the faces still finds the bricks that hold its samples.
+#[test]
+fn brick_order_extremes_hold_when_pixels_are_far_smaller_than_voxels() {
+    let d = [24usize, 20, 19];
+    let data: Vec<u8> = (0..d[0] * d[1] * d[2])
+        .map(|p| ((p * 7919 + p / 23 * 31) % 251) as u8)
+        .collect();
+    let v = AnyVolume::U8(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    for (az, el, width) in [(0.0, 0.0, 0.05), (33.0, 21.0, 0.01), (90.0, 45.0, 0.2)] {
+        let cam = Camera {
+            view_width: Some(width),
+            target: Some([8.0, 8.0, 8.0]),
+            ..Camera::orbit(az, el, 40, 40)
+        };
+        for mode in [Mode::Mip, Mode::Minip] {
+            let on = settings(mode);
+            let off = RenderSettings {
+                skipping: false,
+                ..on
+            };
+            let (a, b) = (
+                render(&v, &cam, &on).unwrap(),
+                render(&v, &cam, &off).unwrap(),
+            );
+            assert_eq!(a.values, b.values, "{mode:?} {az} {el} {width}");
+            assert_eq!(
+                depth_bits(&a),
+                depth_bits(&b),
+                "depth {mode:?} {az} {el} {width}"
+            );
+        }
+    }
+}

@@ -124,6 +124,8 @@ impl Footprints {
         };
         let sh = mm.shift;
         let nb = mm.bricks;
+        let largest = global_dims.iter().fold(1.0f64, |m, &n| m.max(n as f64));
+        let slack = 1e-3 + 64.0 * f32::EPSILON as f64 * largest;
         let mut order: Vec<(f32, i64, u32)> = Vec::new();
         let mut pieces = Vec::new();
         // The rays' direction in index space: along it a brick's rank orders bricks front to
@@ -153,10 +155,11 @@ impl Footprints {
                         } else {
                             ((b[a] + 1) << sh) as f32
                         };
-                        // Samples lie inside the global box: clamp the footprint to it.
+                        // Samples lie inside the global box: clamp the footprint to it, with
+                        // room for the rounding of sample positions (f32, index units).
                         let o = offset[a] as f64;
-                        flo[a] = (lo[a] as f64 + o).max(-0.5);
-                        fhi[a] = (hi[a] as f64 + o).min(global_dims[a] as f64 - 0.5);
+                        flo[a] = (lo[a] as f64 + o).max(-0.5) - slack;
+                        fhi[a] = (hi[a] as f64 + o).min(global_dims[a] as f64 - 0.5) + slack;
                     }
                     let (mut c0, mut c1, mut r0, mut r1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
                     for corner in 0..8 {
@@ -168,8 +171,9 @@ impl Footprints {
                         let (c, r) = pixel_of(i);
                         (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
                     }
-                    // A pixel's ray meets the box only if its centre lies in the projection;
-                    // a pixel of margin covers the rounding of positions.
+                    // A pixel's ray meets the box only if its centre lies in the projection
+                    // (of the box grown by the slack); one pixel more for the projection's own
+                    // rounding.
                     let (c0, c1) = ((c0 - 1.0).floor().max(0.0), (c1 + 1.0).ceil().min(w - 1.0));
                     let (r0, r1) = ((r0 - 1.0).floor().max(0.0), (r1 + 1.0).ceil().min(h - 1.0));
                     if c0 > c1 || r0 > r1 {
