@@ -21,7 +21,11 @@ fn main() {
     let mut times = Vec::new();
     let mut tris = 0;
     let mut sum = 0u64;
-    for _ in 0..5 {
+    let reps: usize = std::env::var("REPS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(5);
+    for _ in 0..reps {
         let t = Instant::now();
         let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
         times.push(t.elapsed().as_secs_f64());
@@ -46,9 +50,45 @@ fn main() {
         }
     }
     times.sort_by(f64::total_cmp);
+    let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
     println!(
-        "median {:.1} ms, min {:.1} ms, {tris} triangles, checksum {sum:x}",
-        times[2] * 1e3,
-        times[0] * 1e3
+        "median {:.1} ms, min {:.1} ms, {tris} triangles, checksum {sum:x}, as a set {:x}",
+        times[times.len() / 2] * 1e3,
+        times[0] * 1e3,
+        set_checksum(&mesh)
     );
+}
+
+/// A checksum of the mesh that ignores the order of vertices and triangles (each triangle
+/// keeps its orientation): to see that a renumbering left the surface the same.
+fn set_checksum(mesh: &voxray_core::Mesh) -> u64 {
+    let key = |i: u32| {
+        let (v, n) = (mesh.vertices[i as usize], mesh.normals[i as usize]);
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        for b in v
+            .map(f64::to_bits)
+            .into_iter()
+            .chain(n.map(|x| x.to_bits() as u64))
+        {
+            h = (h ^ b).wrapping_mul(0x100_0000_01b3);
+        }
+        h
+    };
+    let mut tris: Vec<[u64; 3]> = mesh
+        .triangles
+        .iter()
+        .map(|t| {
+            let k = t.map(key);
+            let r = (0..3).min_by_key(|&r| k[r]).unwrap_or(0);
+            [k[r], k[(r + 1) % 3], k[(r + 2) % 3]]
+        })
+        .collect();
+    tris.sort_unstable();
+    let mut h = mesh.vertices.len() as u64;
+    for t in tris {
+        for k in t {
+            h = h.wrapping_mul(31).wrapping_add(k);
+        }
+    }
+    h
 }

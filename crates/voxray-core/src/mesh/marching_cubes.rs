@@ -23,10 +23,13 @@
 //! count. Within a slab an edge finds its vertex in a flat per-thread array; vertices on the
 //! planes between slabs are matched through one flat array per plane when the slabs are joined.
 
+use std::mem::MaybeUninit;
+
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
+use crate::mesh::cell_surface::{cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
 use crate::mesh::Mesh;
 use crate::volume::{Geometry, Grid, Voxel};
 
@@ -39,32 +42,7 @@ pub struct IsoSettings {
     pub threads: Option<usize>,
 }
 
-/// Corners of a cell: bit 0 is +x, bit 1 is +y, bit 2 is +z.
-const CORNER: [[usize; 3]; 8] = [
-    [0, 0, 0],
-    [1, 0, 0],
-    [0, 1, 0],
-    [1, 1, 0],
-    [0, 0, 1],
-    [1, 0, 1],
-    [0, 1, 1],
-    [1, 1, 1],
-];
-
-/// Each face's corners, counterclockwise as seen from outside the cell.
-const FACES: [[usize; 4]; 6] = [
-    [0, 4, 6, 2], // -x
-    [1, 3, 7, 5], // +x
-    [0, 1, 5, 4], // -y
-    [2, 6, 7, 3], // +y
-    [0, 2, 3, 1], // -z
-    [4, 5, 7, 6], // +z
-];
-
 const SLAB: usize = 4;
-
-/// Vertices or triangles per run of the final copy.
-const COPY_CHUNK: usize = 16384;
 
 /// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
 pub fn isosurface<T: Voxel>(
@@ -190,220 +168,6 @@ fn mixed_cells(rows: [&[u64]; 4], words: usize, out: &mut [u64]) {
     }
 }
 
-/// One slab's mesh with vertices keyed by their global edge id.
-#[derive(Default)]
-struct Part {
-    edges: Vec<u64>,
-    /// Per vertex: where it lies on the slab's first or last grid plane (the only places the
-    /// neighbouring slab may have it too), else [`NOT_SHARED`].
-    shared: Vec<u32>,
-    vertices: Vec<[f64; 3]>,
-    normals: Vec<[f32; 3]>,
-    triangles: Vec<[u32; 3]>,
-}
-
-/// Parts of earlier runs, emptied but with their memory: fresh memory costs a page fault per
-/// 4 KiB on first touch, about a fifth of a run on engine. At most [`SPARE_BYTES`] are kept.
-static SPARE_PARTS: std::sync::Mutex<Vec<Part>> = std::sync::Mutex::new(Vec::new());
-const SPARE_BYTES: usize = 64 << 20;
-
-impl Part {
-    /// An empty part, with the memory of an earlier one when there is one.
-    fn take() -> Part {
-        let spare = SPARE_PARTS.lock().ok().and_then(|mut v| v.pop());
-        let mut part = spare.unwrap_or_default();
-        part.edges.clear();
-        part.shared.clear();
-        part.vertices.clear();
-        part.normals.clear();
-        part.triangles.clear();
-        part
-    }
-
-    fn bytes(&self) -> usize {
-        self.edges.capacity() * 8
-            + self.shared.capacity() * 4
-            + self.vertices.capacity() * 24
-            + self.normals.capacity() * 12
-            + self.triangles.capacity() * 12
-    }
-
-    /// Keep `parts` for later runs, up to [`SPARE_BYTES`] in all.
-    fn give_back(parts: Vec<Part>) {
-        let Ok(mut spare) = SPARE_PARTS.lock() else {
-            return;
-        };
-        let mut held: usize = spare.iter().map(Part::bytes).sum();
-        for part in parts {
-            let b = part.bytes();
-            if held + b <= SPARE_BYTES {
-                held += b;
-                spare.push(part);
-            }
-        }
-    }
-}
-
-/// A vertex inside its slab.
-const NOT_SHARED: u32 = u32::MAX;
-/// Flag of a [`Part::shared`] entry on the slab's last plane (else its first); the rest is the
-/// x or y edge's slot in the plane, `(y * nx + x) * 2 + axis`.
-const LAST_PLANE: u32 = 1 << 31;
-
-/// Join slab meshes, giving a vertex on a shared plane the number of its first appearance;
-/// also the global id of every vertex when `want_ids` (else no ids).
-///
-/// Numbering is sequential and cheap (a vertex on a slab's first plane takes the number the
-/// slab before gave it on its last plane, through one flat array per plane); the copying and
-/// the renumbering of triangles then run in parallel, slab by slab.
-fn weld(parts: Vec<Part>, plane: usize, want_ids: bool) -> (Mesh, Vec<u64>) {
-    // Numbers: per part, its vertices' final numbers and where its new vertices start.
-    let mut before = vec![u32::MAX; plane];
-    let mut after = vec![u32::MAX; plane];
-    let mut next = 0u32;
-    let mut locals = Vec::with_capacity(parts.len());
-    let mut firsts = Vec::with_capacity(parts.len());
-    // Per part, per run of COPY_CHUNK of its vertices, how many are new (numbered here): the
-    // copy below goes run by run, so that one dense slab does not leave a worker idle.
-    let mut fresh = Vec::with_capacity(parts.len());
-    for (s, part) in parts.iter().enumerate() {
-        firsts.push(next);
-        let mut local = Vec::with_capacity(part.shared.len());
-        let mut new_in = vec![0usize; part.shared.len().div_ceil(COPY_CHUNK)];
-        for (k, &sh) in part.shared.iter().enumerate() {
-            let seen = sh != NOT_SHARED && sh & LAST_PLANE == 0 && before[sh as usize] != u32::MAX;
-            let id = if seen {
-                before[sh as usize]
-            } else {
-                new_in[k / COPY_CHUNK] += 1;
-                next += 1;
-                next - 1
-            };
-            if sh != NOT_SHARED && sh & LAST_PLANE != 0 {
-                after[(sh & !LAST_PLANE) as usize] = id;
-            }
-            local.push(id);
-        }
-        // `before` held the last plane of the slab before; the next slab's first plane is
-        // this one's last.
-        if s > 0 {
-            for &sh in &parts[s - 1].shared {
-                if sh != NOT_SHARED && sh & LAST_PLANE != 0 {
-                    before[(sh & !LAST_PLANE) as usize] = u32::MAX;
-                }
-            }
-        }
-        std::mem::swap(&mut before, &mut after);
-        locals.push(local);
-        fresh.push(new_in);
-    }
-    let total = next as usize;
-    let n_tri: usize = parts.iter().map(|p| p.triangles.len()).sum();
-    // Each part's new vertices and its triangles are contiguous in the output. The output is
-    // written once, in parallel, into uninitialised memory: zeroing it first would be a serial
-    // pass as long as the copy (the allocator reuses freed memory, which must then be cleared).
-    let counts: Vec<usize> = firsts
-        .iter()
-        .enumerate()
-        .map(|(s, &f)| firsts.get(s + 1).map_or(next, |&n| n) as usize - f as usize)
-        .collect();
-    let tri_counts: Vec<usize> = parts.iter().map(|p| p.triangles.len()).collect();
-    let mut vertices: Vec<[f64; 3]> = Vec::with_capacity(total);
-    let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
-    let mut ids: Vec<u64> = Vec::with_capacity(if want_ids { total } else { 0 });
-    let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(n_tri);
-    let vs = split_by(&mut vertices.spare_capacity_mut()[..total], &counts);
-    let ns = split_by(&mut normals.spare_capacity_mut()[..total], &counts);
-    let id_counts: Vec<usize> = if want_ids {
-        counts.clone()
-    } else {
-        vec![0; counts.len()]
-    };
-    let is = split_by(&mut ids.spare_capacity_mut()[..], &id_counts);
-    let ts = split_by(&mut triangles.spare_capacity_mut()[..n_tri], &tri_counts);
-    // The copy as runs of at most COPY_CHUNK vertices or triangles of one part, each with the
-    // pieces of the output it fills: a part's new vertices were numbered in order, so a run's
-    // new vertices fill a contiguous piece, as long as its count of them.
-    let mut runs = Vec::new();
-    for (s, ((v, n), i)) in vs.into_iter().zip(ns).zip(is).enumerate() {
-        let lens = &fresh[s];
-        let no_ids = vec![0; lens.len()];
-        let pieces = split_by(v, lens)
-            .into_iter()
-            .zip(split_by(n, lens))
-            .zip(split_by(i, if want_ids { lens } else { &no_ids }));
-        let mut base = 0;
-        for (c, ((v, n), i)) in pieces.enumerate() {
-            let ks = c * COPY_CHUNK..((c + 1) * COPY_CHUNK).min(locals[s].len());
-            let len = v.len();
-            runs.push((s, ks, base, v, n, i));
-            base += len;
-        }
-    }
-    let written: usize = runs
-        .into_par_iter()
-        .map(|(s, ks, base, v, n, i)| {
-            let (part, local, first) = (&parts[s], &locals[s], firsts[s]);
-            let mut o = 0;
-            for k in ks {
-                if local[k] >= first {
-                    assert_eq!(
-                        (local[k] - first) as usize,
-                        base + o,
-                        "new vertices in order"
-                    );
-                    v[o].write(part.vertices[k]);
-                    n[o].write(part.normals[k]);
-                    if let Some(slot) = i.get_mut(o) {
-                        slot.write(part.edges[k]);
-                    }
-                    o += 1;
-                }
-            }
-            assert_eq!(o, v.len(), "every new vertex of a run is written once");
-            assert!(i.is_empty() || i.len() == o, "ids for all or none");
-            o
-        })
-        .sum();
-    assert_eq!(written, total);
-    let tri_runs: Vec<_> = ts
-        .into_iter()
-        .enumerate()
-        .flat_map(|(s, t)| {
-            let src = parts[s].triangles.chunks(COPY_CHUNK);
-            t.chunks_mut(COPY_CHUNK)
-                .zip(src)
-                .map(move |(t, src)| (s, t, src))
-        })
-        .collect();
-    tri_runs.into_par_iter().for_each(|(s, t, src)| {
-        assert_eq!(t.len(), src.len(), "a triangle run fills its piece");
-        for (out, tri) in t.iter_mut().zip(src) {
-            out.write(tri.map(|x| locals[s][x as usize]));
-        }
-    });
-    // SAFETY: the numbering gives part s's new vertices the numbers first_s .. first_s +
-    // count_s, one each, so slot o = id - first_s of its piece is written exactly once for
-    // each o < count_s: each run writes its piece's slots 0, 1, ... in turn, and the assertions
-    // above checked that every run filled its piece (the runs' pieces tile the part's); every
-    // triangle slot is written by the zip over a run of the part's triangles (the pieces have
-    // their lengths, asserted). So all `total` vertices and normals, the ids when wanted (each piece then as
-    // long as the vertices', asserted above), and all `n_tri` triangles are initialised. Exercised by every marching-cubes test.
-    unsafe {
-        vertices.set_len(total);
-        normals.set_len(total);
-        ids.set_len(if want_ids { total } else { 0 });
-        triangles.set_len(n_tri);
-    }
-    Part::give_back(parts);
-    let mesh = Mesh {
-        vertices,
-        normals,
-        triangles,
-    };
-    (mesh, ids)
-}
-
 /// `data` cut into consecutive pieces of the given lengths.
 fn split_by<'a, T>(mut data: &'a mut [T], lengths: &[usize]) -> Vec<&'a mut [T]> {
     let mut out = Vec::with_capacity(lengths.len());
@@ -413,195 +177,6 @@ fn split_by<'a, T>(mut data: &'a mut [T], lengths: &[usize]) -> Vec<&'a mut [T]>
         data = tail;
     }
     out
-}
-
-/// Per thread, the vertex of each edge from the grid points of two planes (`u32::MAX`: none
-/// yet): a layer of cells reads the plane below and above it, and a plane is reset, by the
-/// list of edges set in it, once the layer above it is done. Kept per thread and reused, so
-/// the memory (two planes of edges) is touched once, not once per slab.
-struct EdgeMap {
-    index: Vec<u32>,
-    set: [Vec<usize>; 2],
-}
-
-impl EdgeMap {
-    /// Run `f` with this thread's map, sized for planes of `plane` grid points.
-    fn with<R>(plane: usize, f: impl FnOnce(&mut EdgeMap) -> R) -> R {
-        thread_local! {
-            static MAP: std::cell::RefCell<EdgeMap> = const {
-                std::cell::RefCell::new(EdgeMap { index: Vec::new(), set: [Vec::new(), Vec::new()] })
-            };
-        }
-        MAP.with(|m| {
-            let mut m = m.borrow_mut();
-            if m.index.len() < 2 * plane * 3 {
-                m.index = vec![u32::MAX; 2 * plane * 3];
-            }
-            m.clear(0);
-            m.clear(1);
-            f(&mut m)
-        })
-    }
-
-    /// Forget the vertices of plane parity `z`.
-    fn clear(&mut self, z: usize) {
-        for &k in &self.set[z] {
-            self.index[k] = u32::MAX;
-        }
-        self.set[z].clear();
-    }
-}
-
-/// One loop of a cell's surface: its crossing edges in order, each as (lower corner, axis),
-/// and how it is triangulated: a fan from loop vertex `apex`, or (`None`) around a centre
-/// vertex of its own, numbered `id` among the cell's loops.
-#[derive(Debug, Clone, Copy)]
-struct CellLoop {
-    edges: [(u8, u8); 12],
-    n: u8,
-    apex: Option<u8>,
-    id: u8,
-}
-
-/// Per case, the faces with four crossings, where the asymptotic decider chooses.
-const AMBIGUOUS: [u8; 256] = {
-    let mut out = [0u8; 256];
-    let mut case = 0;
-    while case < 256 {
-        let mut f = 0;
-        while f < 6 {
-            let mut changes = 0;
-            let mut e = 0;
-            while e < 4 {
-                let a = (case >> FACES[f][e]) & 1;
-                let b = (case >> FACES[f][(e + 1) % 4]) & 1;
-                changes += (a != b) as u32;
-                e += 1;
-            }
-            if changes == 4 {
-                out[case] |= 1 << f;
-            }
-            f += 1;
-        }
-        case += 1;
-    }
-    out
-};
-
-/// The loops of a cell of corner signs `case` whose ambiguous faces join their above-level
-/// corners where `joined` has the face's bit, from a table built on first use.
-fn cell_loops(case: u8, joined: u8) -> &'static [CellLoop] {
-    static TABLE: std::sync::OnceLock<Vec<Vec<CellLoop>>> = std::sync::OnceLock::new();
-    let table = TABLE.get_or_init(|| {
-        let mut t = vec![Vec::new(); 256 * 64];
-        for case in 0..256usize {
-            let amb = AMBIGUOUS[case];
-            // Every subset of the ambiguous faces.
-            let mut sub = amb;
-            loop {
-                t[case * 64 + sub as usize] = assemble(case as u8, sub);
-                if sub == 0 {
-                    break;
-                }
-                sub = (sub - 1) & amb;
-            }
-        }
-        t
-    });
-    &table[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
-}
-
-/// The surface of one cell, assembled from its faces (see the module comment): on each face
-/// the crossings are joined by directed segments (by `joined` where a face has four), the
-/// segments chain into loops, and each loop gets a fan apex whose chords avoid the cell's
-/// faces, or a centre vertex.
-fn assemble(case: u8, joined: u8) -> Vec<CellLoop> {
-    const NONE: (u8, u8) = (u8::MAX, u8::MAX);
-    let key = |a: usize, b: usize| a.min(b) * 8 + a.max(b);
-    let mut next = [NONE; 64];
-    let mut starts: Vec<(usize, usize)> = Vec::new();
-    for (f, face) in FACES.iter().enumerate() {
-        let above = face.map(|c| case & (1 << c) != 0);
-        // Crossings in counterclockwise order: (edge, entering the above side).
-        let mut cross: [(usize, usize, bool); 4] = [(0, 0, false); 4];
-        let mut n = 0;
-        for e in 0..4 {
-            let (a, b) = (face[e], face[(e + 1) % 4]);
-            if above[e] != above[(e + 1) % 4] {
-                cross[n] = (a, b, above[(e + 1) % 4]);
-                n += 1;
-            }
-        }
-        let mut link = |from: (usize, usize), to: (usize, usize)| {
-            next[key(from.0, from.1)] = (to.0 as u8, to.1 as u8);
-            starts.push(from);
-        };
-        match n {
-            2 => {
-                let (inn, out) = if cross[0].2 { (0, 1) } else { (1, 0) };
-                link((cross[out].0, cross[out].1), (cross[inn].0, cross[inn].1));
-            }
-            4 => {
-                // Each Out pairs with the In before it (separate) or after it (joined).
-                let first_in = if cross[0].2 { 0 } else { 1 };
-                for m in 0..2 {
-                    let inn = (first_in + 2 * m) % 4;
-                    let out = (inn + 1) % 4;
-                    let target = if joined & (1 << f) != 0 {
-                        (inn + 2) % 4
-                    } else {
-                        inn
-                    };
-                    link(
-                        (cross[out].0, cross[out].1),
-                        (cross[target].0, cross[target].1),
-                    );
-                }
-            }
-            _ => {}
-        }
-    }
-    let mut loops = Vec::new();
-    let mut used = [false; 64];
-    for (loop_no, &start) in starts.iter().enumerate() {
-        if used[key(start.0, start.1)] {
-            continue;
-        }
-        let mut lp = CellLoop {
-            edges: [(0, 0); 12],
-            n: 0,
-            apex: None,
-            id: loop_no as u8,
-        };
-        let mut face_masks = [0u8; 12];
-        let mut e = start;
-        while !used[key(e.0, e.1)] {
-            used[key(e.0, e.1)] = true;
-            let (lo, hi) = (e.0.min(e.1), e.0.max(e.1));
-            let axis = (hi ^ lo).trailing_zeros() as usize;
-            // The two cell faces this edge lies on (face 2b + side of axis b).
-            let mut mask = 0u8;
-            for b in (0..3).filter(|&b| b != axis) {
-                mask |= 1 << (2 * b + (lo >> b & 1));
-            }
-            face_masks[lp.n as usize] = mask;
-            lp.edges[lp.n as usize] = (lo as u8, axis as u8);
-            lp.n += 1;
-            match next[key(e.0, e.1)] {
-                NONE => break,
-                (a, b) => e = (a as usize, b as usize),
-            }
-        }
-        let n = lp.n as usize;
-        // A fan from one loop vertex draws chords from it; a chord between two vertices on
-        // one face could be drawn by the neighbouring cell too. Fan from the first vertex
-        // whose chords all avoid that, else give the loop a centre vertex of its own.
-        lp.apex = (0..n)
-            .find(|&a| (2..n - 1).all(|o| face_masks[a] & face_masks[(a + o) % n] == 0))
-            .map(|a| a as u8);
-        loops.push(lp);
-    }
-    loops
 }
 
 struct Ctx<'g, 'a, T> {
@@ -646,58 +221,133 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         }
     }
 
-    /// Mesh the cells in slabs along z, in parallel; weld the slabs.
+    /// Mesh the cells in slabs along z: count each slab's vertices and triangles, then fill
+    /// each slab's piece of the output, both in parallel.
     fn run(&self, threads: Option<usize>) -> Result<(Mesh, Vec<u64>)> {
-        let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
-        let plane = self.dims[1] * self.dims[0];
-        let run = || -> Vec<Part> {
+        crate::threads::with_threads(threads, || {
+            let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
             // One task per slab: rayon otherwise hands each worker a contiguous half and
             // splits further only when a worker runs dry, which leaves a dense block of slabs
             // (bonsai's lowest eighth holds most of its surface) to one worker.
-            (0..slabs)
+            let counts: Vec<SlabCount> = (0..slabs)
                 .into_par_iter()
                 .with_max_len(1)
-                .map(|s| EdgeMap::with(plane, |map| self.slab(s, map)))
-                .collect()
-        };
-        let plane = self.dims[0] * self.dims[1] * 2;
-        crate::threads::with_threads(threads, || weld(run(), plane, self.want_ids))
+                .map(|s| self.count(s))
+                .collect();
+            self.fill_all(&counts)
+        })?
     }
 
-    /// Seconds each slab takes on its own, in order (for the load-balance report).
+    /// The mesh from the slabs' counts, each slab writing its own piece of the output.
+    fn fill_all(&self, counts: &[SlabCount]) -> Result<(Mesh, Vec<u64>)> {
+        let vertex_counts: Vec<usize> = counts.iter().map(|c| c.edges + c.centres).collect();
+        let tri_counts: Vec<usize> = counts.iter().map(|c| c.triangles).collect();
+        let total: usize = vertex_counts.iter().sum();
+        let n_tri: usize = tri_counts.iter().sum();
+        if total > u32::MAX as usize {
+            return Err(crate::error::Error::Limit(format!(
+                "the mesh would have {total} vertices, more than 32-bit indices can number"
+            )));
+        }
+        let firsts: Vec<u32> = vertex_counts
+            .iter()
+            .scan(0usize, |n, &c| {
+                *n += c;
+                Some((*n - c) as u32)
+            })
+            .chain(std::iter::once(total as u32))
+            .collect();
+        // Written once, in parallel, into uninitialised memory: zeroing it first would be a
+        // serial pass as long as the filling (the allocator reuses freed memory, which must
+        // then be cleared).
+        let mut vertices: Vec<[f64; 3]> = Vec::with_capacity(total);
+        let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
+        let mut ids: Vec<u64> = Vec::with_capacity(if self.want_ids { total } else { 0 });
+        let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(n_tri);
+        let id_counts = if self.want_ids {
+            vertex_counts.clone()
+        } else {
+            vec![0; counts.len()]
+        };
+        let pieces: Vec<_> = split_by(&mut vertices.spare_capacity_mut()[..total], &vertex_counts)
+            .into_iter()
+            .zip(split_by(
+                &mut normals.spare_capacity_mut()[..total],
+                &vertex_counts,
+            ))
+            .zip(split_by(&mut ids.spare_capacity_mut()[..], &id_counts))
+            .zip(split_by(
+                &mut triangles.spare_capacity_mut()[..n_tri],
+                &tri_counts,
+            ))
+            .enumerate()
+            .map(|(s, (((vertices, normals), ids), triangles))| {
+                (
+                    s,
+                    SlabOut {
+                        vertices,
+                        normals,
+                        ids,
+                        triangles,
+                    },
+                )
+            })
+            .collect();
+        pieces
+            .into_par_iter()
+            .with_max_len(1)
+            .for_each(|(s, out)| self.fill(s, &counts[s], [firsts[s], firsts[s + 1]], out));
+        // SAFETY: the pieces tile the first `total` (vertices, normals, and ids when wanted)
+        // and `n_tri` (triangles) slots of the spare capacity, and `fill` writes every slot of
+        // its piece, which it asserts before returning (a failed assertion panics out of the
+        // parallel loop above, before this point). So every slot below the new lengths is
+        // initialised. Exercised by every marching-cubes test.
+        unsafe {
+            vertices.set_len(total);
+            normals.set_len(total);
+            ids.set_len(if self.want_ids { total } else { 0 });
+            triangles.set_len(n_tri);
+        }
+        let mesh = Mesh {
+            vertices,
+            normals,
+            triangles,
+        };
+        Ok((mesh, ids))
+    }
+
+    /// Seconds each slab takes on its own (counting and filling), in order, for the
+    /// load-balance report.
     fn slab_times(&self) -> Vec<f64> {
         let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
-        let plane = self.dims[1] * self.dims[0];
         (0..slabs)
             .map(|s| {
                 let t = std::time::Instant::now();
-                std::hint::black_box(EdgeMap::with(plane, |map| self.slab(s, map)));
+                let count = self.count(s);
+                let nv = count.edges + count.centres;
+                let mut v = Vec::with_capacity(nv);
+                let mut n = Vec::with_capacity(nv);
+                let mut ids = Vec::with_capacity(if self.want_ids { nv } else { 0 });
+                let mut tri = Vec::with_capacity(count.triangles);
+                let out = SlabOut {
+                    vertices: &mut v.spare_capacity_mut()[..nv],
+                    normals: &mut n.spare_capacity_mut()[..nv],
+                    ids: &mut ids.spare_capacity_mut()[..if self.want_ids { nv } else { 0 }],
+                    triangles: &mut tri.spare_capacity_mut()[..count.triangles],
+                };
+                // The next slab's first id only shifts the ids this slab refers to.
+                self.fill(s, &count, [0, nv as u32], out);
                 t.elapsed().as_secs_f64()
             })
             .collect()
     }
 
-    #[inline]
-    fn value(&self, p: [usize; 3]) -> f32 {
-        self.grid.get(p[0], p[1], p[2]).to_f32()
-    }
-
-    /// Central-difference gradient at a grid point, one-sided at the border.
-    #[inline]
+    /// Central-difference gradient at a grid point in index units, one-sided at the border.
     fn gradient(&self, p: [usize; 3]) -> DVec3 {
         let data = self.grid.data();
         let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
         let at = p[0] + p[1] * stride[1] + p[2] * stride[2];
-        let inside = (0..3).all(|a| p[a] > 0 && p[a] + 1 < self.dims[a]);
         let mut g = [0.0f64; 3];
-        if inside {
-            // Both neighbours on every axis: (hi - lo) / 2, as below with a span of 2.
-            for a in 0..3 {
-                let (lo, hi) = (data[at - stride[a]], data[at + stride[a]]);
-                g[a] = (hi.to_f32() as f64 - lo.to_f32() as f64) / 2.0;
-            }
-            return self.grad_to_world * DVec3::from_array(g);
-        }
         for a in 0..3 {
             let lo = if p[a] > 0 { at - stride[a] } else { at };
             let hi = if p[a] + 1 < self.dims[a] {
@@ -710,14 +360,19 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 g[a] = (data[hi].to_f32() as f64 - data[lo].to_f32() as f64) / span as f64;
             }
         }
-        self.grad_to_world * DVec3::from_array(g)
+        DVec3::from_array(g)
     }
 
-    /// The vertex where the level crosses the edge from grid point `p` along `axis`.
+    /// The vertex where the level crosses the edge from grid point `p` along `axis`: linear
+    /// between the two values, with the two ends' gradients blended alike for the normal.
+    #[inline]
     fn vertex(&self, p: [usize; 3], axis: usize) -> ([f64; 3], [f32; 3]) {
-        let mut q = p;
-        q[axis] += 1;
-        let (a, b) = (self.value(p) as f64, self.value(q) as f64);
+        let [nx, ny, nz] = self.dims;
+        let stride = [1, nx, nx * ny];
+        let data = self.grid.data();
+        let at = p[0] + p[1] * nx + p[2] * stride[2];
+        let at_q = at + stride[axis];
+        let (a, b) = (data[at].to_f32() as f64, data[at_q].to_f32() as f64);
         let t = ((self.level as f64 - a) / (b - a)).clamp(0.0, 1.0);
         let o = self.offset;
         let mut idx = DVec3::new(
@@ -727,9 +382,29 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         );
         idx[axis] += t;
         let pos = self.origin + self.to_world * idx;
-        let g = self.gradient(p) * (1.0 - t) + self.gradient(q) * t;
-        let n = if g.length() > 0.0 {
-            (-g).normalize()
+        let mut q = p;
+        q[axis] += 1;
+        let interior =
+            p[0] > 0 && p[1] > 0 && p[2] > 0 && q[0] + 1 < nx && q[1] + 1 < ny && q[2] + 1 < nz;
+        let g = if interior {
+            // Both neighbours on every axis, for both ends: halving the blend of the two
+            // differences gives the bits that blending the halves (the border path) gives.
+            let v = |i: usize| data[i].to_f32() as f64;
+            let diff = |i: usize| {
+                DVec3::new(
+                    v(i + 1) - v(i - 1),
+                    v(i + nx) - v(i - nx),
+                    v(i + stride[2]) - v(i - stride[2]),
+                )
+            };
+            (diff(at) * (1.0 - t) + diff(at_q) * t) * 0.5
+        } else {
+            self.gradient(p) * (1.0 - t) + self.gradient(q) * t
+        };
+        let g = self.grad_to_world * g;
+        let len2 = g.length_squared();
+        let n = if len2 > 0.0 {
+            g * (-1.0 / len2.sqrt())
         } else {
             DVec3::ZERO
         };
@@ -773,176 +448,436 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         ((q[2] * g[1] as u64 + q[1]) * g[0] as u64 + q[0]) * 3 + axis as u64
     }
 
-    fn slab(&self, s: usize, map: &mut EdgeMap) -> Part {
-        let [nx, ny, _] = self.dims;
-        let (c0, c1) = self.cells;
-        let mut part = Part::take();
-        let data = self.grid.data();
-        let mut loop_buf: Vec<u32> = Vec::with_capacity(12);
-        let k_start = c0[2] + s * SLAB;
-        let k_end = (k_start + SLAB).min(c1[2]);
-        // Per grid row of this slab, which voxels lie above the level; per row of cells,
-        // which cells have corners on both sides (the only ones that hold surface).
-        let words = nx.div_ceil(64);
+    /// The layers of cells `[k_start, k_end)` of slab `s`.
+    fn layers(&self, s: usize) -> (usize, usize) {
+        let k_start = self.cells.0[2] + s * SLAB;
+        (k_start, (k_start + SLAB).min(self.cells.1[2]))
+    }
+
+    /// Words of 64 voxels per grid row.
+    fn words(&self) -> usize {
+        self.dims[0].div_ceil(64)
+    }
+
+    /// The above-level masks of every row of grid planes `k_start..=k_end`.
+    fn plane_masks(&self, k_start: usize, k_end: usize) -> Mask {
+        let ny = self.dims[1];
+        let words = self.words();
         let mut masks: Mask = vec![0; (k_end + 1 - k_start) * ny * words];
-        let mut flags = Vec::with_capacity(nx.next_multiple_of(64));
+        let mut flags = Vec::with_capacity(self.dims[0].next_multiple_of(64));
         for (r, out) in masks.chunks_mut(words).enumerate() {
             self.row_mask(r % ny, k_start + r / ny, &mut flags, out);
         }
-        let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
-        let cell_rows = (k_end - k_start) * (c1[1] - c0[1]);
-        let mut mixed: Mask = vec![0; cell_rows * words];
-        // Cells x in [c0[0], c1[0]) only.
-        let keep: Mask = (0..words)
-            .map(|w| {
-                let bit = |x: usize| -> u64 {
-                    let (lo, hi) = (64 * w, 64 * w + 64);
-                    if x <= lo {
-                        0
-                    } else if x >= hi {
-                        !0
-                    } else {
-                        (1u64 << (x - lo)) - 1
+        masks
+    }
+
+    /// Per word of a row, the bits of the cells `x` in range (`.0`) and of the grid points `x`
+    /// in range (`.1`: one more, the cells' far corners).
+    fn keep(&self) -> (Mask, Mask) {
+        let (c0, c1) = self.cells;
+        let below = |x: usize, w: usize| -> u64 {
+            let (lo, hi) = (64 * w, 64 * w + 64);
+            if x <= lo {
+                0
+            } else if x >= hi {
+                !0
+            } else {
+                (1u64 << (x - lo)) - 1
+            }
+        };
+        let words = 0..self.words();
+        (
+            words
+                .clone()
+                .map(|w| below(c1[0], w) & !below(c0[0], w))
+                .collect(),
+            words
+                .map(|w| below(c1[0] + 1, w) & !below(c0[0], w))
+                .collect(),
+        )
+    }
+
+    /// The crossed grid edges of a slab's planes (from [`Self::plane_masks`]) that cells in
+    /// range use: every one of them holds a vertex.
+    fn edge_rows(&self, masks: &[u64], k_start: usize, k_end: usize) -> EdgeRows {
+        let ny = self.dims[1];
+        let words = self.words();
+        let (c0, c1) = self.cells;
+        let (keep_cells, keep_points) = self.keep();
+        let planes = k_end + 1 - k_start;
+        let mut rows = EdgeRows {
+            words,
+            ny,
+            planes,
+            bits: vec![0; (planes * ny * 2 + (planes - 1) * ny) * words],
+            first: Vec::new(),
+        };
+        let mask = |pk: usize, j: usize| &masks[(pk * ny + j) * words..][..words];
+        for pk in 0..planes {
+            for j in c0[1]..=c1[1] {
+                let m = mask(pk, j);
+                let at = rows.xy(pk, j, 0) * words;
+                for w in 0..words {
+                    let next = m.get(w + 1).copied().unwrap_or(0);
+                    rows.bits[at + w] = (m[w] ^ ((m[w] >> 1) | (next << 63))) & keep_cells[w];
+                }
+                if j < c1[1] {
+                    let m2 = mask(pk, j + 1);
+                    let at = rows.xy(pk, j, 1) * words;
+                    for w in 0..words {
+                        rows.bits[at + w] = (m[w] ^ m2[w]) & keep_points[w];
                     }
-                };
-                bit(c1[0]) & !bit(c0[0])
-            })
-            .collect();
-        let mut count = 0usize;
-        for (n, out) in mixed.chunks_mut(words).enumerate() {
-            let (k, j) = (k_start + n / (c1[1] - c0[1]), c0[1] + n % (c1[1] - c0[1]));
-            mixed_cells(
-                [
-                    mask(j, k),
-                    mask(j + 1, k),
-                    mask(j, k + 1),
-                    mask(j + 1, k + 1),
-                ],
-                words,
-                out,
-            );
-            for (o, &kp) in out.iter_mut().zip(&keep) {
-                *o &= kp;
-                count += o.count_ones() as usize;
+                }
+                if pk + 1 < planes {
+                    let m2 = mask(pk + 1, j);
+                    let at = rows.z(pk, j) * words;
+                    for w in 0..words {
+                        rows.bits[at + w] = (m[w] ^ m2[w]) & keep_points[w];
+                    }
+                }
             }
         }
-        // About one new vertex and two triangles per mixed cell: reserve so that the part's
-        // vectors rarely grow.
-        let guess = count + 64;
-        part.shared.reserve(guess);
-        part.vertices.reserve(guess);
-        part.normals.reserve(guess);
-        part.triangles.reserve(2 * guess);
-        if self.want_ids {
-            part.edges.reserve(guess);
+        rows
+    }
+
+    /// Grid planes of a slab whose x and y edges it numbers: all but its last, which the
+    /// next slab numbers first, unless there is no next slab.
+    fn owned_planes(&self, k_start: usize, k_end: usize) -> usize {
+        k_end - k_start + (k_end == self.cells.1[2]) as usize
+    }
+
+    /// What slab `s` adds to the mesh, and each mixed cell's case for [`Self::fill`].
+    fn count(&self, s: usize) -> SlabCount {
+        if popcnt() {
+            // SAFETY: `count_popcnt` only needs the CPU to have POPCNT, checked just now.
+            return unsafe { self.count_popcnt(s) };
         }
+        self.count_here(s)
+    }
+
+    /// [`Self::count`] compiled for POPCNT: numbering vertices by counting bits is a good
+    /// part of the work, and the portable bit count takes a dozen instructions.
+    ///
+    /// # Safety
+    /// The CPU must have POPCNT.
+    #[target_feature(enable = "popcnt")]
+    unsafe fn count_popcnt(&self, s: usize) -> SlabCount {
+        self.count_here(s)
+    }
+
+    #[inline(always)]
+    fn count_here(&self, s: usize) -> SlabCount {
+        let (k_start, k_end) = self.layers(s);
+        let masks = self.plane_masks(k_start, k_end);
+        let rows = self.edge_rows(&masks, k_start, k_end);
+        let owned = self.owned_planes(k_start, k_end);
+        let ones = |r: std::ops::Range<usize>| -> usize {
+            rows.bits[r.start * rows.words..r.end * rows.words]
+                .iter()
+                .map(|w| w.count_ones() as usize)
+                .sum()
+        };
+        let edges = ones(0..rows.xy(owned, 0, 0)) + ones(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
+        let mut count = SlabCount {
+            edges,
+            centres: 0,
+            triangles: 0,
+            cases: Vec::new(),
+        };
+        let data = self.grid.data();
+        let [nx, ny, _] = self.dims;
+        let words = self.words();
+        let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
+        self.for_each_mixed(&masks, k_start, k_end, |i, j, k| {
+            let quad = [
+                mask(j, k),
+                mask(j + 1, k),
+                mask(j, k + 1),
+                mask(j + 1, k + 1),
+            ];
+            let side = |r: usize, x: usize| (quad[r][x / 64] >> (x % 64)) & 1;
+            let mut case = 0u8;
+            for c in 0..8 {
+                case |= (side(c >> 1, i + (c & 1)) as u8) << c;
+            }
+            // The asymptotic decider on the faces with four crossings.
+            let mut joined = 0u8;
+            let ambiguous = AMBIGUOUS[case as usize];
+            if ambiguous != 0 {
+                let v: [f32; 8] = std::array::from_fn(|c| {
+                    let (y, z) = (j + (c >> 1 & 1), k + (c >> 2));
+                    data[(z * ny + y) * nx + i + (c & 1)].to_f32()
+                });
+                for (f, face) in FACES.iter().enumerate() {
+                    if ambiguous & (1 << f) != 0 {
+                        // The two cells of a face list its corners in opposite senses (b and d
+                        // swap); both forms below are symmetric in b and d, so they decide
+                        // alike to the last bit.
+                        let [a, b, c, d] = face.map(|c| v[c] as f64);
+                        let denom = (a + c) - (b + d);
+                        if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
+                            joined |= 1 << f;
+                        }
+                    }
+                }
+            }
+            let surface = cell_surface(case, joined);
+            count.triangles += surface.triangles as usize;
+            count.centres += surface.centres as usize;
+            count.cases.push(case as u16 | (joined as u16) << 8);
+        });
+        count
+    }
+
+    /// Call `f(x, y, z)` for every cell in range of layers `[k_start, k_end)` with corners on
+    /// both sides of the level, in order of z, then y, then x.
+    #[inline(always)]
+    fn for_each_mixed(
+        &self,
+        masks: &[u64],
+        k_start: usize,
+        k_end: usize,
+        mut f: impl FnMut(usize, usize, usize),
+    ) {
+        let ny = self.dims[1];
+        let words = self.words();
+        let (c0, c1) = self.cells;
+        let keep_cells = self.keep().0;
+        let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
+        let mut mixed: Mask = vec![0; words];
         for k in k_start..k_end {
             for j in c0[1]..c1[1] {
-                let n = (k - k_start) * (c1[1] - c0[1]) + (j - c0[1]);
-                let cells = &mixed[n * words..][..words];
                 let quad = [
                     mask(j, k),
                     mask(j + 1, k),
                     mask(j, k + 1),
                     mask(j + 1, k + 1),
                 ];
-                // The four rows of voxels around this row of cells (bit 1: +y, bit 2: +z).
-                let rows4 = [(j, k), (j + 1, k), (j, k + 1), (j + 1, k + 1)]
-                    .map(|(y, z)| &data[(z * ny + y) * nx..][..nx]);
-                for (w, &word) in cells.iter().enumerate() {
-                    let mut bits = word;
+                mixed_cells(quad, words, &mut mixed);
+                for (w, (&word, &kp)) in mixed.iter().zip(&keep_cells).enumerate() {
+                    let mut bits = word & kp;
                     while bits != 0 {
                         let i = 64 * w + bits.trailing_zeros() as usize;
                         bits &= bits - 1;
-                        let side = |r: usize, x: usize| (quad[r][x / 64] >> (x % 64)) & 1;
-                        let mut case = 0u8;
-                        for c in 0..8 {
-                            case |= (side(c >> 1, i + (c & 1)) as u8) << c;
-                        }
-                        // The asymptotic decider on the faces with four crossings.
-                        let mut joined = 0u8;
-                        let ambiguous = AMBIGUOUS[case as usize];
-                        let v: [f32; 8] = if ambiguous != 0 {
-                            std::array::from_fn(|c| rows4[c >> 1][i + (c & 1)].to_f32())
-                        } else {
-                            [0.0; 8]
-                        };
-                        for (f, face) in FACES.iter().enumerate() {
-                            if ambiguous & (1 << f) != 0 {
-                                // The two cells of a face list its corners in opposite senses (b
-                                // and d swap); both forms below are symmetric in b and d, so they
-                                // decide alike to the last bit.
-                                let [a, b, c, d] = face.map(|c| v[c] as f64);
-                                let denom = (a + c) - (b + d);
-                                if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
-                                    joined |= 1 << f;
-                                }
-                            }
-                        }
-                        let cell = [i, j, k];
-                        for lp in cell_loops(case, joined) {
-                            loop_buf.clear();
-                            for &(lo, axis) in &lp.edges[..lp.n as usize] {
-                                let off = CORNER[lo as usize];
-                                let p = [i + off[0], j + off[1], k + off[2]];
-                                let axis = axis as usize;
-                                let slot = (((p[2] & 1) * ny + p[1]) * nx + p[0]) * 3 + axis;
-                                let mut vi = map.index[slot];
-                                if vi == u32::MAX {
-                                    let (pos, nrm) = self.vertex(p, axis);
-                                    vi = part.vertices.len() as u32;
-                                    if self.want_ids {
-                                        part.edges.push(self.edge_id(p, axis));
-                                    }
-                                    // x and y edges on the slab's end planes meet the next slab.
-                                    let in_plane = ((p[1] * nx + p[0]) * 2 + axis) as u32;
-                                    part.shared.push(match (axis, p[2]) {
-                                        (2, _) => NOT_SHARED,
-                                        (_, z) if z == k_start => in_plane,
-                                        (_, z) if z == k_end => in_plane | LAST_PLANE,
-                                        _ => NOT_SHARED,
-                                    });
-                                    part.vertices.push(pos);
-                                    part.normals.push(nrm);
-                                    map.index[slot] = vi;
-                                    map.set[p[2] & 1].push(slot);
-                                }
-                                loop_buf.push(vi);
-                            }
-                            let n = loop_buf.len();
-                            if let Some(a) = lp.apex {
-                                let a = a as usize;
-                                for t in 1..n - 1 {
-                                    let (p, q) = ((a + t) % n, (a + t + 1) % n);
-                                    part.triangles.push([loop_buf[a], loop_buf[q], loop_buf[p]]);
-                                }
-                                continue;
-                            }
-                            let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
-                            for &vi in &loop_buf {
-                                pos += DVec3::from_array(part.vertices[vi as usize]);
-                                nrm +=
-                                    DVec3::from_array(part.normals[vi as usize].map(|x| x as f64));
-                            }
-                            let centre = part.vertices.len() as u32;
-                            if self.want_ids {
-                                part.edges.push(self.centre_id(cell, lp.id as usize));
-                            }
-                            part.shared.push(NOT_SHARED);
-                            part.vertices.push((pos / n as f64).to_array());
-                            part.normals
-                                .push(nrm.normalize_or_zero().as_vec3().to_array());
-                            for t in 0..n {
-                                part.triangles
-                                    .push([centre, loop_buf[(t + 1) % n], loop_buf[t]]);
-                            }
-                        }
+                        f(i, j, k);
                     }
                 }
             }
-            // Plane k is not read again: the next layer of cells reads k + 1 and k + 2.
-            map.clear(k & 1);
         }
-        part
+    }
+
+    /// Write slab `s`'s vertices and triangles into `out`, numbering its vertices from
+    /// `firsts[0]`; the next slab's vertices start at `firsts[1]`.
+    ///
+    /// A slab's vertices are, in order: the crossed x and y edges of its owned planes (plane
+    /// by plane, row by row, a row's x edges before its y edges, each in order of x), the
+    /// crossed z edges (layer by layer, row by row), then the centres of its loops that have
+    /// one, in cell order. Every slot of `out` is written once; this asserts as much.
+    fn fill(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+        if popcnt() {
+            // SAFETY: `fill_popcnt` only needs the CPU to have POPCNT, checked just now.
+            return unsafe { self.fill_popcnt(s, count, firsts, out) };
+        }
+        self.fill_here(s, count, firsts, out)
+    }
+
+    /// [`Self::fill`] compiled for POPCNT (see [`Self::count_popcnt`]).
+    ///
+    /// # Safety
+    /// The CPU must have POPCNT.
+    #[target_feature(enable = "popcnt")]
+    unsafe fn fill_popcnt(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+        self.fill_here(s, count, firsts, out)
+    }
+
+    #[inline(always)]
+    fn fill_here(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+        let (k_start, k_end) = self.layers(s);
+        let masks = self.plane_masks(k_start, k_end);
+        let mut rows = self.edge_rows(&masks, k_start, k_end);
+        let owned = self.owned_planes(k_start, k_end);
+        rows.number(owned, firsts);
+        let words = rows.words;
+        let mut o = 0;
+        let mut put = |p: [usize; 3], axis: usize, (pos, nrm): ([f64; 3], [f32; 3])| {
+            out.vertices[o].write(pos);
+            out.normals[o].write(nrm);
+            if let Some(slot) = out.ids.get_mut(o) {
+                slot.write(self.edge_id(p, axis));
+            }
+            o += 1;
+        };
+        // Owned x and y edge rows, then z edge rows: the numbering's order.
+        let owned_rows = (0..rows.xy(owned, 0, 0)).chain(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
+        for r in owned_rows {
+            let (pk, j, axis) = rows.whose(r);
+            for (w, &word) in rows.bits[r * words..][..words].iter().enumerate() {
+                let mut bits = word;
+                while bits != 0 {
+                    let x = 64 * w + bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    let p = [x, j, k_start + pk];
+                    put(p, axis, self.vertex(p, axis));
+                }
+            }
+        }
+        assert_eq!(o, count.edges, "edge vertices as counted");
+        let mut centre_no = 0usize;
+        let mut t = 0;
+        let mut case_no = 0;
+        self.for_each_mixed(&masks, k_start, k_end, |i, j, k| {
+            let code = count.cases[case_no];
+            case_no += 1;
+            let surface = cell_surface(code as u8, (code >> 8) as u8);
+            // The cell's vertices: its crossed edges', then its loop centres'.
+            let mut ids = [0u32; CENTRE as usize + 4];
+            for (id, &(lo, axis)) in ids.iter_mut().zip(&surface.edges) {
+                let off = CORNER[lo as usize];
+                let r = match axis {
+                    2 => rows.z(k - k_start, j + off[1]),
+                    a => rows.xy(k + off[2] - k_start, j + off[1], a as usize),
+                };
+                *id = rows.id(r, i + off[0]);
+            }
+            if surface.centres > 0 {
+                let mut c = CENTRE as usize;
+                let mut start = 0;
+                for lp in &surface.loops {
+                    let n = lp.n as usize;
+                    start += n;
+                    if lp.apex.is_some() {
+                        continue;
+                    }
+                    // A centre vertex: the mean of the loop's vertices and of their normals.
+                    let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
+                    for &(lo, axis) in &surface.edges[start - n..start] {
+                        let off = CORNER[lo as usize];
+                        let (v, m) =
+                            self.vertex([i + off[0], j + off[1], k + off[2]], axis as usize);
+                        pos += DVec3::from_array(v);
+                        nrm += DVec3::from_array(m.map(|x| x as f64));
+                    }
+                    let slot = count.edges + centre_no;
+                    out.vertices[slot].write((pos / n as f64).to_array());
+                    out.normals[slot].write(nrm.normalize_or_zero().as_vec3().to_array());
+                    if let Some(id) = out.ids.get_mut(slot) {
+                        id.write(self.centre_id([i, j, k], lp.id as usize));
+                    }
+                    ids[c] = firsts[0] + slot as u32;
+                    c += 1;
+                    centre_no += 1;
+                }
+            }
+            for tri in &surface.tris {
+                out.triangles[t].write(tri.map(|e| ids[e as usize]));
+                t += 1;
+            }
+        });
+        assert_eq!(case_no, count.cases.len(), "mixed cells as counted");
+        assert_eq!(
+            count.edges + centre_no,
+            out.vertices.len(),
+            "a slab fills its vertices"
+        );
+        assert_eq!(out.normals.len(), out.vertices.len(), "normal per vertex");
+        assert!(
+            out.ids.is_empty() || out.ids.len() == out.vertices.len(),
+            "ids for all or none"
+        );
+        assert_eq!(t, out.triangles.len(), "a slab fills its triangles");
+    }
+}
+
+/// Whether the bit counts may use POPCNT: the CPU has it, and the vector kernels are not
+/// switched off (`VOXRAY_SIMD=0` takes the portable path everywhere, for comparison).
+fn popcnt() -> bool {
+    crate::sampling::avx2::available() && std::is_x86_feature_detected!("popcnt")
+}
+
+/// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), and per
+/// mixed cell in order its case and decider verdicts (`case | joined << 8`).
+struct SlabCount {
+    edges: usize,
+    centres: usize,
+    triangles: usize,
+    cases: Vec<u16>,
+}
+
+/// A slab's piece of the output.
+struct SlabOut<'o> {
+    vertices: &'o mut [MaybeUninit<[f64; 3]>],
+    normals: &'o mut [MaybeUninit<[f32; 3]>],
+    /// Empty unless the caller wants vertex ids.
+    ids: &'o mut [MaybeUninit<u64>],
+    triangles: &'o mut [MaybeUninit<[u32; 3]>],
+}
+
+/// A slab's crossed grid edges as bit rows: per grid plane `pk` (from the slab's first) and
+/// row `j`, its x edges then its y edges; then per layer of cells, the z edges from each row
+/// of its lower plane. A vertex's number is its row and word's first number plus the set bits
+/// before it in the word, so cells find their vertices without a lookup table.
+struct EdgeRows {
+    words: usize,
+    ny: usize,
+    planes: usize,
+    bits: Vec<u64>,
+    /// Per row and word, the number of its first vertex (set by [`EdgeRows::number`]).
+    first: Vec<u32>,
+}
+
+impl EdgeRows {
+    fn xy(&self, pk: usize, j: usize, axis: usize) -> usize {
+        (pk * self.ny + j) * 2 + axis
+    }
+
+    fn z(&self, lk: usize, j: usize) -> usize {
+        self.planes * self.ny * 2 + lk * self.ny + j
+    }
+
+    /// Plane or layer, grid row and axis of row `r`.
+    fn whose(&self, r: usize) -> (usize, usize, usize) {
+        let xy = self.planes * self.ny * 2;
+        if r < xy {
+            (r / 2 / self.ny, r / 2 % self.ny, r % 2)
+        } else {
+            ((r - xy) / self.ny, (r - xy) % self.ny, 2)
+        }
+    }
+
+    /// Number the edges in the order of [`Ctx::fill`]: the owned planes' x and y edges from
+    /// `firsts[0]`, then the z edges; the last plane, when not owned, from `firsts[1]`.
+    #[inline(always)]
+    fn number(&mut self, owned: usize, firsts: [u32; 2]) {
+        self.first = vec![0; self.bits.len()];
+        let (xy_owned, z_rows) = (
+            self.xy(owned, 0, 0),
+            self.z(0, 0)..self.z(self.planes - 1, 0),
+        );
+        let xy_end = self.z(0, 0);
+        let w = self.words;
+        let (bits, first) = (&self.bits, &mut self.first);
+        let mut run = |rows: std::ops::Range<usize>, mut id: u32| -> u32 {
+            for (first, bits) in first[rows.start * w..rows.end * w]
+                .iter_mut()
+                .zip(&bits[rows.start * w..rows.end * w])
+            {
+                *first = id;
+                id += bits.count_ones();
+            }
+            id
+        };
+        let id = run(0..xy_owned, firsts[0]);
+        run(z_rows, id);
+        if owned < self.planes {
+            run(xy_owned..xy_end, firsts[1]);
+        }
+    }
+
+    /// The number of the vertex on the edge at `x` of row `r`.
+    #[inline(always)]
+    fn id(&self, r: usize, x: usize) -> u32 {
+        let at = r * self.words + x / 64;
+        let below = (1u64 << (x % 64)) - 1;
+        self.first[at] + (self.bits[at] & below).count_ones()
     }
 }

@@ -1,5 +1,6 @@
 //! Triangle meshes: extraction by marching cubes ([`marching_cubes`]) and their statistics.
 
+mod cell_surface;
 pub mod marching_cubes;
 pub mod raster;
 mod stats;

@@ -1,0 +1,238 @@
+//! One cell's surface, assembled from its faces (see [`super::marching_cubes`]'s module
+//! comment for why): the loops a cell of given corner signs and decider verdicts holds, in a
+//! table built on first use.
+
+/// Corners of a cell: bit 0 is +x, bit 1 is +y, bit 2 is +z.
+pub(super) const CORNER: [[usize; 3]; 8] = [
+    [0, 0, 0],
+    [1, 0, 0],
+    [0, 1, 0],
+    [1, 1, 0],
+    [0, 0, 1],
+    [1, 0, 1],
+    [0, 1, 1],
+    [1, 1, 1],
+];
+
+/// Each face's corners, counterclockwise as seen from outside the cell.
+pub(super) const FACES: [[usize; 4]; 6] = [
+    [0, 4, 6, 2], // -x
+    [1, 3, 7, 5], // +x
+    [0, 1, 5, 4], // -y
+    [2, 6, 7, 3], // +y
+    [0, 2, 3, 1], // -z
+    [4, 5, 7, 6], // +z
+];
+
+/// One loop of a cell's surface: its crossing edges in order, each as (lower corner, axis),
+/// and how it is triangulated: a fan from loop vertex `apex`, or (`None`) around a centre
+/// vertex of its own, numbered `id` among the cell's loops.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct CellLoop {
+    pub(super) edges: [(u8, u8); 12],
+    pub(super) n: u8,
+    pub(super) apex: Option<u8>,
+    pub(super) id: u8,
+}
+
+/// Per case, the faces with four crossings, where the asymptotic decider chooses.
+pub(super) const AMBIGUOUS: [u8; 256] = {
+    let mut out = [0u8; 256];
+    let mut case = 0;
+    while case < 256 {
+        let mut f = 0;
+        while f < 6 {
+            let mut changes = 0;
+            let mut e = 0;
+            while e < 4 {
+                let a = (case >> FACES[f][e]) & 1;
+                let b = (case >> FACES[f][(e + 1) % 4]) & 1;
+                changes += (a != b) as u32;
+                e += 1;
+            }
+            if changes == 4 {
+                out[case] |= 1 << f;
+            }
+            f += 1;
+        }
+        case += 1;
+    }
+    out
+};
+
+/// A cell's loops and what they add to the mesh.
+#[derive(Debug, Clone, Default)]
+pub(super) struct CellSurface {
+    pub(super) loops: Vec<CellLoop>,
+    /// Every loop's edges, loop after loop.
+    pub(super) edges: Vec<(u8, u8)>,
+    /// Triangles by their corners' places in [`Self::edges`], or `CENTRE + c` for the centre
+    /// of the `c`-th loop that has one: fans loop by loop, counterclockwise from the side of
+    /// lower values.
+    pub(super) tris: Vec<[u8; 3]>,
+    /// Triangles: `n - 2` per fanned loop, `n` per loop around a centre.
+    pub(super) triangles: u8,
+    /// Loops around a centre vertex of their own.
+    pub(super) centres: u8,
+}
+
+/// The surface of a cell of corner signs `case` whose ambiguous faces join their above-level
+/// corners where `joined` has the face's bit, from a table built on first use.
+pub(super) fn cell_surface(case: u8, joined: u8) -> &'static CellSurface {
+    static TABLE: std::sync::OnceLock<Vec<CellSurface>> = std::sync::OnceLock::new();
+    let table = TABLE.get_or_init(|| {
+        let mut t = vec![CellSurface::default(); 256 * 64];
+        for case in 0..256usize {
+            let amb = AMBIGUOUS[case];
+            // Every subset of the ambiguous faces.
+            let mut sub = amb;
+            loop {
+                let loops = assemble(case as u8, sub);
+                let fanned = |lp: &CellLoop| lp.apex.is_some();
+                let triangles = loops
+                    .iter()
+                    .map(|lp| lp.n as usize - if fanned(lp) { 2 } else { 0 })
+                    .sum::<usize>();
+                let centres = loops.iter().filter(|lp| !fanned(lp)).count();
+                let (edges, tris) = flatten(&loops);
+                assert_eq!(tris.len(), triangles, "triangles as counted");
+                t[case * 64 + sub as usize] = CellSurface {
+                    loops,
+                    edges,
+                    tris,
+                    triangles: triangles as u8,
+                    centres: centres as u8,
+                };
+                if sub == 0 {
+                    break;
+                }
+                sub = (sub - 1) & amb;
+            }
+        }
+        t
+    });
+    &table[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+}
+
+/// Where the first centre goes in a cell's vertex list: after the at most 12 edges.
+pub(super) const CENTRE: u8 = 12;
+
+/// The loops' edges in one list, and their triangles over it.
+fn flatten(loops: &[CellLoop]) -> (Vec<(u8, u8)>, Vec<[u8; 3]>) {
+    let mut edges = Vec::new();
+    let mut tris = Vec::new();
+    let mut centre = CENTRE;
+    for lp in loops {
+        let n = lp.n as usize;
+        let at = |k: usize| (edges.len() + k % n) as u8;
+        match lp.apex {
+            Some(a) => {
+                let a = a as usize;
+                for q in 1..n - 1 {
+                    tris.push([at(a), at(a + q + 1), at(a + q)]);
+                }
+            }
+            None => {
+                for q in 0..n {
+                    tris.push([centre, at(q + 1), at(q)]);
+                }
+                centre += 1;
+            }
+        }
+        edges.extend_from_slice(&lp.edges[..n]);
+    }
+    (edges, tris)
+}
+
+/// The surface of one cell, assembled from its faces (see the module comment): on each face
+/// the crossings are joined by directed segments (by `joined` where a face has four), the
+/// segments chain into loops, and each loop gets a fan apex whose chords avoid the cell's
+/// faces, or a centre vertex.
+fn assemble(case: u8, joined: u8) -> Vec<CellLoop> {
+    const NONE: (u8, u8) = (u8::MAX, u8::MAX);
+    let key = |a: usize, b: usize| a.min(b) * 8 + a.max(b);
+    let mut next = [NONE; 64];
+    let mut starts: Vec<(usize, usize)> = Vec::new();
+    for (f, face) in FACES.iter().enumerate() {
+        let above = face.map(|c| case & (1 << c) != 0);
+        // Crossings in counterclockwise order: (edge, entering the above side).
+        let mut cross: [(usize, usize, bool); 4] = [(0, 0, false); 4];
+        let mut n = 0;
+        for e in 0..4 {
+            let (a, b) = (face[e], face[(e + 1) % 4]);
+            if above[e] != above[(e + 1) % 4] {
+                cross[n] = (a, b, above[(e + 1) % 4]);
+                n += 1;
+            }
+        }
+        let mut link = |from: (usize, usize), to: (usize, usize)| {
+            next[key(from.0, from.1)] = (to.0 as u8, to.1 as u8);
+            starts.push(from);
+        };
+        match n {
+            2 => {
+                let (inn, out) = if cross[0].2 { (0, 1) } else { (1, 0) };
+                link((cross[out].0, cross[out].1), (cross[inn].0, cross[inn].1));
+            }
+            4 => {
+                // Each Out pairs with the In before it (separate) or after it (joined).
+                let first_in = if cross[0].2 { 0 } else { 1 };
+                for m in 0..2 {
+                    let inn = (first_in + 2 * m) % 4;
+                    let out = (inn + 1) % 4;
+                    let target = if joined & (1 << f) != 0 {
+                        (inn + 2) % 4
+                    } else {
+                        inn
+                    };
+                    link(
+                        (cross[out].0, cross[out].1),
+                        (cross[target].0, cross[target].1),
+                    );
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut loops = Vec::new();
+    let mut used = [false; 64];
+    for (loop_no, &start) in starts.iter().enumerate() {
+        if used[key(start.0, start.1)] {
+            continue;
+        }
+        let mut lp = CellLoop {
+            edges: [(0, 0); 12],
+            n: 0,
+            apex: None,
+            id: loop_no as u8,
+        };
+        let mut face_masks = [0u8; 12];
+        let mut e = start;
+        while !used[key(e.0, e.1)] {
+            used[key(e.0, e.1)] = true;
+            let (lo, hi) = (e.0.min(e.1), e.0.max(e.1));
+            let axis = (hi ^ lo).trailing_zeros() as usize;
+            // The two cell faces this edge lies on (face 2b + side of axis b).
+            let mut mask = 0u8;
+            for b in (0..3).filter(|&b| b != axis) {
+                mask |= 1 << (2 * b + (lo >> b & 1));
+            }
+            face_masks[lp.n as usize] = mask;
+            lp.edges[lp.n as usize] = (lo as u8, axis as u8);
+            lp.n += 1;
+            match next[key(e.0, e.1)] {
+                NONE => break,
+                (a, b) => e = (a as usize, b as usize),
+            }
+        }
+        let n = lp.n as usize;
+        // A fan from one loop vertex draws chords from it; a chord between two vertices on
+        // one face could be drawn by the neighbouring cell too. Fan from the first vertex
+        // whose chords all avoid that, else give the loop a centre vertex of its own.
+        lp.apex = (0..n)
+            .find(|&a| (2..n - 1).all(|o| face_masks[a] & face_masks[(a + o) % n] == 0))
+            .map(|a| a as u8);
+        loops.push(lp);
+    }
+    loops
+}
