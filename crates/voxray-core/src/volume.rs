@@ -19,6 +19,8 @@ pub trait Voxel: Copy + PartialOrd + Send + Sync + 'static {
     const NAME: &'static str;
     /// Which of the supported types this is (the vector kernels read each type their way).
     const KIND: VoxelKind;
+    /// A value above no level that [`Voxel::flag_above`] takes: the type's least, or NaN.
+    const NEVER_ABOVE: Self;
     /// The value as `f32` (exact for every supported integer type).
     fn to_f32(self) -> f32;
 
@@ -47,6 +49,7 @@ macro_rules! impl_voxel {
         impl Voxel for $t {
             const NAME: &'static str = $name;
             const KIND: VoxelKind = VoxelKind::$kind;
+            const NEVER_ABOVE: Self = <$t>::NAN;
             #[inline(always)]
             fn to_f32(self) -> f32 {
                 self as f32
@@ -57,6 +60,7 @@ macro_rules! impl_voxel {
         impl Voxel for $t {
             const NAME: &'static str = $name;
             const KIND: VoxelKind = VoxelKind::$kind;
+            const NEVER_ABOVE: Self = <$t>::MIN;
             #[inline(always)]
             fn to_f32(self) -> f32 {
                 self as f32

@@ -18,10 +18,19 @@
 //! Neighbouring cells walk a shared face in opposite senses, so the whole mesh is consistently
 //! oriented; triangles face the side of lower values, where the normals point too.
 //!
-//! Parallel over slabs of cells along z (rayon's dynamic scheduling); vertices are numbered by
-//! slab, then by their first use within the slab, so the mesh does not depend on the thread
-//! count. Within a slab an edge finds its vertex in a flat per-thread array; vertices on the
-//! planes between slabs are matched through one flat array per plane when the slabs are joined.
+//! Two passes over slabs of cells along z, each in parallel (rayon's dynamic scheduling), in
+//! the manner of Flying Edges (Schroeder et al. 2015): the first finds, per grid row, which
+//! voxels lie above the level (bit masks, `row_mask.rs`), which cells are mixed and their
+//! cases, and counts each slab's vertices and triangles; after a prefix sum over the slabs,
+//! the second writes each slab's vertices and triangles straight into its piece of the output.
+//! Every crossed grid edge is one vertex, numbered by its place among the crossed edges: a
+//! slab's x and y edges plane by plane and row by row (the last plane belongs to the next
+//! slab), then its z edges, then its loop centres. A cell finds an edge's vertex as the first
+//! number of the edge's row and word plus the set bits before it, so no table of vertices is
+//! kept and nothing is joined afterwards. The numbering depends on the data only, so the mesh
+//! does not depend on the thread count.
+//!
+//! The cell tables are in `cell_surface.rs`.
 
 use std::mem::MaybeUninit;
 
@@ -30,7 +39,7 @@ use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
 use crate::mesh::cell_surface::{cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
-use crate::mesh::Mesh;
+use crate::mesh::{row_mask, Mesh};
 use crate::volume::{Geometry, Grid, Voxel};
 
 /// Options of [`isosurface`].
@@ -293,10 +302,10 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 )
             })
             .collect();
-        pieces
-            .into_par_iter()
-            .with_max_len(1)
-            .for_each(|(s, out)| self.fill(s, &counts[s], [firsts[s], firsts[s + 1]], out));
+        pieces.into_par_iter().with_max_len(1).for_each(|(s, out)| {
+            let firsts = [firsts[s], firsts[s + 1]];
+            self.fill(s, &counts[s], firsts, out)
+        });
         // SAFETY: the pieces tile the first `total` (vertices, normals, and ids when wanted)
         // and `n_tri` (triangles) slots of the spare capacity, and `fill` writes every slot of
         // its piece, which it asserts before returning (a failed assertion panics out of the
@@ -416,20 +425,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     fn row_mask(&self, j: usize, k: usize, flags: &mut Vec<u8>, out: &mut [u64]) {
         let [nx, ny, _] = self.dims;
         let row = &self.grid.data()[(k * ny + j) * nx..][..nx];
-        let level = self.level;
-        // A 0/1 byte per voxel (this loop vectorizes), padded to whole words of eight...
-        flags.clear();
-        T::flag_above(row, level, flags);
-        flags.resize(nx.next_multiple_of(64), 0);
-        // ... then eight bytes become eight bits by one multiplication.
-        for (word, bytes) in out.iter_mut().zip(flags.chunks_exact(64)) {
-            let mut bits = 0u64;
-            for (b, eight) in bytes.chunks_exact(8).enumerate() {
-                let e = u64::from_le_bytes(eight.try_into().unwrap_or([0; 8]));
-                bits |= (e.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * b);
-            }
-            *word = bits;
-        }
+        row_mask::above(row, self.level, flags, out);
     }
 
     /// An id for the centre vertex of loop `n` of local cell `c`, apart from every edge id.
@@ -583,6 +579,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             centres: 0,
             triangles: 0,
             cases: Vec::new(),
+            masks: Vec::new(),
         };
         let data = self.grid.data();
         let [nx, ny, _] = self.dims;
@@ -626,6 +623,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             count.centres += surface.centres as usize;
             count.cases.push(case as u16 | (joined as u16) << 8);
         });
+        count.masks = masks;
         count
     }
 
@@ -693,8 +691,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     #[inline(always)]
     fn fill_here(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
         let (k_start, k_end) = self.layers(s);
-        let masks = self.plane_masks(k_start, k_end);
-        let mut rows = self.edge_rows(&masks, k_start, k_end);
+        let masks = &count.masks;
+        let mut rows = self.edge_rows(masks, k_start, k_end);
         let owned = self.owned_planes(k_start, k_end);
         rows.number(owned, firsts);
         let words = rows.words;
@@ -725,7 +723,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut centre_no = 0usize;
         let mut t = 0;
         let mut case_no = 0;
-        self.for_each_mixed(&masks, k_start, k_end, |i, j, k| {
+        self.for_each_mixed(masks, k_start, k_end, |i, j, k| {
             let code = count.cases[case_no];
             case_no += 1;
             let surface = cell_surface(code as u8, (code >> 8) as u8);
@@ -794,13 +792,16 @@ fn popcnt() -> bool {
     crate::sampling::avx2::available() && std::is_x86_feature_detected!("popcnt")
 }
 
-/// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), and per
-/// mixed cell in order its case and decider verdicts (`case | joined << 8`).
+/// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), per mixed
+/// cell in order its case and decider verdicts (`case | joined << 8`), and the masks of its
+/// grid planes (kept for the second pass, so that the data is read once: in all, a little
+/// over one bit per voxel).
 struct SlabCount {
     edges: usize,
     centres: usize,
     triangles: usize,
     cases: Vec<u16>,
+    masks: Mask,
 }
 
 /// A slab's piece of the output.

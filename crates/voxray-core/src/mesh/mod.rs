@@ -3,6 +3,7 @@
 mod cell_surface;
 pub mod marching_cubes;
 pub mod raster;
+mod row_mask;
 mod stats;
 
 pub use marching_cubes::{isosurface, isosurface_brick, isosurface_slab_times, IsoSettings};
