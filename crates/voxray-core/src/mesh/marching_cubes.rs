@@ -398,15 +398,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let g = if interior {
             // Both neighbours on every axis, for both ends: halving the blend of the two
             // differences gives the bits that blending the halves (the border path) gives.
-            let v = |i: usize| data[i].to_f32() as f64;
-            let diff = |i: usize| {
-                DVec3::new(
-                    v(i + 1) - v(i - 1),
-                    v(i + nx) - v(i - nx),
-                    v(i + stride[2]) - v(i - stride[2]),
-                )
-            };
-            (diff(at) * (1.0 - t) + diff(at_q) * t) * 0.5
+            (central_difference(data, at, stride) * (1.0 - t)
+                + central_difference(data, at_q, stride) * t)
+                * 0.5
         } else {
             self.gradient(p) * (1.0 - t) + self.gradient(q) * t
         };
@@ -585,7 +579,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let [nx, ny, _] = self.dims;
         let words = self.words();
         let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
-        self.for_each_mixed(&masks, k_start, k_end, |i, j, k| {
+        for [i, j, k] in self.mixed_cells(&masks, k_start, k_end) {
             let quad = [
                 mask(j, k),
                 mask(j + 1, k),
@@ -622,45 +616,30 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             count.triangles += surface.triangles as usize;
             count.centres += surface.centres as usize;
             count.cases.push(case as u16 | (joined as u16) << 8);
-        });
+        }
         count.masks = masks;
         count
     }
 
-    /// Call `f(x, y, z)` for every cell in range of layers `[k_start, k_end)` with corners on
-    /// both sides of the level, in order of z, then y, then x.
+    /// The cells in range of layers `[k_start, k_end)` with corners on both sides of the
+    /// level, in order of z, then y, then x (an iterator rather than a callback, so that the
+    /// callers' loop bodies are compiled with their target features).
     #[inline(always)]
-    fn for_each_mixed(
-        &self,
-        masks: &[u64],
-        k_start: usize,
-        k_end: usize,
-        mut f: impl FnMut(usize, usize, usize),
-    ) {
-        let ny = self.dims[1];
+    fn mixed_cells<'m>(&self, masks: &'m [u64], k_start: usize, k_end: usize) -> MixedCells<'m> {
         let words = self.words();
         let (c0, c1) = self.cells;
-        let keep_cells = self.keep().0;
-        let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
-        let mut mixed: Mask = vec![0; words];
-        for k in k_start..k_end {
-            for j in c0[1]..c1[1] {
-                let quad = [
-                    mask(j, k),
-                    mask(j + 1, k),
-                    mask(j, k + 1),
-                    mask(j + 1, k + 1),
-                ];
-                mixed_cells(quad, words, &mut mixed);
-                for (w, (&word, &kp)) in mixed.iter().zip(&keep_cells).enumerate() {
-                    let mut bits = word & kp;
-                    while bits != 0 {
-                        let i = 64 * w + bits.trailing_zeros() as usize;
-                        bits &= bits - 1;
-                        f(i, j, k);
-                    }
-                }
-            }
+        MixedCells {
+            masks,
+            ny: self.dims[1],
+            words,
+            k_start,
+            k_end,
+            rows: (c0[1], c1[1]),
+            keep: self.keep().0,
+            mixed: vec![0; words],
+            at: (k_start, c0[1]),
+            w: words,
+            bits: 0,
         }
     }
 
@@ -723,7 +702,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut centre_no = 0usize;
         let mut t = 0;
         let mut case_no = 0;
-        self.for_each_mixed(masks, k_start, k_end, |i, j, k| {
+        for [i, j, k] in self.mixed_cells(masks, k_start, k_end) {
             let code = count.cases[case_no];
             case_no += 1;
             let surface = cell_surface(code as u8, (code >> 8) as u8);
@@ -770,7 +749,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 out.triangles[t].write(tri.map(|e| ids[e as usize]));
                 t += 1;
             }
-        });
+        }
         assert_eq!(case_no, count.cases.len(), "mixed cells as counted");
         assert_eq!(
             count.edges + centre_no,
@@ -783,6 +762,79 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             "ids for all or none"
         );
         assert_eq!(t, out.triangles.len(), "a slab fills its triangles");
+    }
+}
+
+/// `data[at + stride] - data[at - stride]` per axis (both neighbours must exist).
+#[inline(always)]
+fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> DVec3 {
+    let v = |i: usize| data[i].to_f32() as f64;
+    DVec3::new(
+        v(at + 1) - v(at - 1),
+        v(at + stride[1]) - v(at - stride[1]),
+        v(at + stride[2]) - v(at - stride[2]),
+    )
+}
+
+/// The iterator of [`Ctx::mixed_cells`].
+struct MixedCells<'m> {
+    masks: &'m [u64],
+    ny: usize,
+    words: usize,
+    k_start: usize,
+    k_end: usize,
+    /// Rows of cells `[lo, hi)`.
+    rows: (usize, usize),
+    keep: Mask,
+    /// The mixed cells of the current row of cells `at` (layer, row).
+    mixed: Mask,
+    at: (usize, usize),
+    /// The word of `mixed` being read (`words`: the row is done), and its unread bits.
+    w: usize,
+    bits: u64,
+}
+
+impl Iterator for MixedCells<'_> {
+    type Item = [usize; 3];
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<[usize; 3]> {
+        loop {
+            if self.bits != 0 {
+                let i = 64 * self.w + self.bits.trailing_zeros() as usize;
+                self.bits &= self.bits - 1;
+                return Some([i, self.at.1, self.at.0]);
+            }
+            if self.w + 1 < self.words {
+                self.w += 1;
+                self.bits = self.mixed[self.w] & self.keep[self.w];
+                continue;
+            }
+            // The next row of cells (the first, on the first call).
+            let (mut k, mut j) = self.at;
+            if self.w < self.words {
+                j += 1;
+                if j == self.rows.1 {
+                    (k, j) = (k + 1, self.rows.0);
+                }
+            }
+            if k >= self.k_end || self.rows.0 >= self.rows.1 {
+                return None;
+            }
+            self.at = (k, j);
+            let (ny, words) = (self.ny, self.words);
+            let mask =
+                |j: usize, k: usize| &self.masks[((k - self.k_start) * ny + j) * words..][..words];
+            let quad = [
+                mask(j, k),
+                mask(j + 1, k),
+                mask(j, k + 1),
+                mask(j + 1, k + 1),
+            ];
+            mixed_cells(quad, words, &mut self.mixed);
+            self.w = 0;
+            self.bits = self.mixed[0] & self.keep[0];
+        }
     }
 }
 
