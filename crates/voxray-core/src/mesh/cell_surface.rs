@@ -60,27 +60,60 @@ pub(super) const AMBIGUOUS: [u8; 256] = {
     out
 };
 
-/// A cell's loops and what they add to the mesh.
-#[derive(Debug, Clone, Default)]
+/// The most triangles one cell makes (checked when the table is built).
+const MAX_TRIS: usize = 16;
+
+/// A cell's loops and what they add to the mesh, inline so that a cell reads one entry.
+#[derive(Debug, Clone)]
 pub(super) struct CellSurface {
-    pub(super) loops: Vec<CellLoop>,
-    /// Every loop's edges, loop after loop.
-    pub(super) edges: Vec<(u8, u8)>,
-    /// Triangles by their corners' places in [`Self::edges`], or `CENTRE + c` for the centre
-    /// of the `c`-th loop that has one: fans loop by loop, counterclockwise from the side of
-    /// lower values.
-    pub(super) tris: Vec<[u8; 3]>,
     /// Triangles: `n - 2` per fanned loop, `n` per loop around a centre.
     pub(super) triangles: u8,
     /// Loops around a centre vertex of their own.
     pub(super) centres: u8,
+    n_edges: u8,
+    /// Every loop's edges, loop after loop.
+    edges: [(u8, u8); 12],
+    /// Triangles by their corners' places in [`Self::edges`], or `CENTRE + c` for the centre
+    /// of the `c`-th loop that has one: fans loop by loop, counterclockwise from the side of
+    /// lower values.
+    tris: [[u8; 3]; MAX_TRIS],
+    /// The loops, for the rare cells with a centre vertex.
+    pub(super) loops: Vec<CellLoop>,
 }
 
-/// The surface of a cell of corner signs `case` whose ambiguous faces join their above-level
-/// corners where `joined` has the face's bit, from a table built on first use.
-pub(super) fn cell_surface(case: u8, joined: u8) -> &'static CellSurface {
-    static TABLE: std::sync::OnceLock<Vec<CellSurface>> = std::sync::OnceLock::new();
-    let table = TABLE.get_or_init(|| {
+impl CellSurface {
+    pub(super) fn edges(&self) -> &[(u8, u8)] {
+        &self.edges[..self.n_edges as usize]
+    }
+
+    pub(super) fn tris(&self) -> &[[u8; 3]] {
+        &self.tris[..self.triangles as usize]
+    }
+}
+
+impl Default for CellSurface {
+    fn default() -> Self {
+        CellSurface {
+            triangles: 0,
+            centres: 0,
+            n_edges: 0,
+            edges: [(0, 0); 12],
+            tris: [[0; 3]; MAX_TRIS],
+            loops: Vec::new(),
+        }
+    }
+}
+
+/// Both tables: the surfaces, and apart from them (small enough to stay in cache for the
+/// counting pass) each entry's triangles and centres.
+struct Tables {
+    surfaces: Vec<CellSurface>,
+    counts: Vec<[u8; 2]>,
+}
+
+fn tables() -> &'static Tables {
+    static TABLES: std::sync::OnceLock<Tables> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
         let mut t = vec![CellSurface::default(); 256 * 64];
         for case in 0..256usize {
             let amb = AMBIGUOUS[case];
@@ -88,30 +121,43 @@ pub(super) fn cell_surface(case: u8, joined: u8) -> &'static CellSurface {
             let mut sub = amb;
             loop {
                 let loops = assemble(case as u8, sub);
-                let fanned = |lp: &CellLoop| lp.apex.is_some();
-                let triangles = loops
-                    .iter()
-                    .map(|lp| lp.n as usize - if fanned(lp) { 2 } else { 0 })
-                    .sum::<usize>();
-                let centres = loops.iter().filter(|lp| !fanned(lp)).count();
                 let (edges, tris) = flatten(&loops);
-                assert_eq!(tris.len(), triangles, "triangles as counted");
-                t[case * 64 + sub as usize] = CellSurface {
-                    loops,
-                    edges,
-                    tris,
-                    triangles: triangles as u8,
-                    centres: centres as u8,
-                };
+                assert!(
+                    tris.len() <= MAX_TRIS && edges.len() <= 12,
+                    "a cell's surface fits"
+                );
+                let entry = &mut t[case * 64 + sub as usize];
+                entry.triangles = tris.len() as u8;
+                entry.centres = loops.iter().filter(|lp| lp.apex.is_none()).count() as u8;
+                entry.n_edges = edges.len() as u8;
+                entry.edges[..edges.len()].copy_from_slice(&edges);
+                entry.tris[..tris.len()].copy_from_slice(&tris);
+                entry.loops = loops;
                 if sub == 0 {
                     break;
                 }
                 sub = (sub - 1) & amb;
             }
         }
-        t
-    });
-    &table[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+        let counts = t.iter().map(|c| [c.triangles, c.centres]).collect();
+        Tables {
+            surfaces: t,
+            counts,
+        }
+    })
+}
+
+/// The surface of a cell of corner signs `case` whose ambiguous faces join their above-level
+/// corners where `joined` has the face's bit, from a table built on first use.
+#[inline]
+pub(super) fn cell_surface(case: u8, joined: u8) -> &'static CellSurface {
+    &tables().surfaces[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+}
+
+/// `[triangles, centres]` of [`cell_surface`]`(case, joined)`.
+#[inline]
+pub(super) fn cell_counts(case: u8, joined: u8) -> [u8; 2] {
+    tables().counts[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
 }
 
 /// Where the first centre goes in a cell's vertex list: after the at most 12 edges.

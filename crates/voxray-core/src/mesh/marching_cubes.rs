@@ -38,7 +38,7 @@ use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
-use crate::mesh::cell_surface::{cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
+use crate::mesh::cell_surface::{cell_counts, cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
 use crate::mesh::{row_mask, Mesh};
 use crate::volume::{Geometry, Grid, Voxel};
 
@@ -612,9 +612,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     }
                 }
             }
-            let surface = cell_surface(case, joined);
-            count.triangles += surface.triangles as usize;
-            count.centres += surface.centres as usize;
+            let [triangles, centres] = cell_counts(case, joined);
+            count.triangles += triangles as usize;
+            count.centres += centres as usize;
             count.cases.push(case as u16 | (joined as u16) << 8);
         }
         count.masks = masks;
@@ -708,7 +708,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             let surface = cell_surface(code as u8, (code >> 8) as u8);
             // The cell's vertices: its crossed edges', then its loop centres'.
             let mut ids = [0u32; CENTRE as usize + 4];
-            for (id, &(lo, axis)) in ids.iter_mut().zip(&surface.edges) {
+            for (id, &(lo, axis)) in ids.iter_mut().zip(surface.edges()) {
                 let off = CORNER[lo as usize];
                 let r = match axis {
                     2 => rows.z(k - k_start, j + off[1]),
@@ -727,7 +727,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     }
                     // A centre vertex: the mean of the loop's vertices and of their normals.
                     let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
-                    for &(lo, axis) in &surface.edges[start - n..start] {
+                    for &(lo, axis) in &surface.edges()[start - n..start] {
                         let off = CORNER[lo as usize];
                         let (v, m) =
                             self.vertex([i + off[0], j + off[1], k + off[2]], axis as usize);
@@ -745,7 +745,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     centre_no += 1;
                 }
             }
-            for tri in &surface.tris {
+            for tri in surface.tris() {
                 out.triangles[t].write(tri.map(|e| ids[e as usize]));
                 t += 1;
             }
