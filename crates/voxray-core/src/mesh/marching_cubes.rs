@@ -495,12 +495,15 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let (c0, c1) = self.cells;
         let (keep_cells, keep_points) = self.keep();
         let planes = k_end + 1 - k_start;
+        let (mut bits, first) = EDGE_ROWS.take();
+        bits.clear();
+        bits.resize((planes * ny * 2 + (planes - 1) * ny) * words, 0);
         let mut rows = EdgeRows {
             words,
             ny,
             planes,
-            bits: vec![0; (planes * ny * 2 + (planes - 1) * ny) * words],
-            first: Vec::new(),
+            bits,
+            first,
         };
         let mask = |pk: usize, j: usize| &masks[(pk * ny + j) * words..][..words];
         for pk in 0..planes {
@@ -878,6 +881,23 @@ struct EdgeRows {
     first: Vec<u32>,
 }
 
+thread_local! {
+    /// The buffers of this thread's last [`EdgeRows`]: a slab's are a few hundred KiB, which
+    /// fresh from the allocator would cost a page fault per 4 KiB on every slab.
+    static EDGE_ROWS: std::cell::Cell<(Vec<u64>, Vec<u32>)> =
+        const { std::cell::Cell::new((Vec::new(), Vec::new())) };
+}
+
+impl Drop for EdgeRows {
+    fn drop(&mut self) {
+        let buffers = (
+            std::mem::take(&mut self.bits),
+            std::mem::take(&mut self.first),
+        );
+        EDGE_ROWS.set(buffers);
+    }
+}
+
 impl EdgeRows {
     fn xy(&self, pk: usize, j: usize, axis: usize) -> usize {
         (pk * self.ny + j) * 2 + axis
@@ -901,7 +921,8 @@ impl EdgeRows {
     /// `firsts[0]`, then the z edges; the last plane, when not owned, from `firsts[1]`.
     #[inline(always)]
     fn number(&mut self, owned: usize, firsts: [u32; 2]) {
-        self.first = vec![0; self.bits.len()];
+        self.first.clear();
+        self.first.resize(self.bits.len(), 0);
         let (xy_owned, z_rows) = (
             self.xy(owned, 0, 0),
             self.z(0, 0)..self.z(self.planes - 1, 0),
