@@ -478,14 +478,26 @@ impl Visible {
     }
 }
 
-/// The running state of one DVR ray.
+/// The running state of one DVR ray, front to back: the premultiplied colour gathered so far
+/// and the transmittance `T` (the opacity is `1 - T`). Laying a sample under is then one
+/// multiply on the chain from sample to sample (`T *= 1 - a`), where the opacity form
+/// (`A += (1 - A) a`) needs a subtract as well; a transparent sample changes nothing.
 #[derive(Clone, Copy)]
 struct Accum {
-    px: [f32; 4],
+    rgb: [f32; 3],
+    trans: f32,
     depth: f32,
     /// The next pre-integration piece to composite (pieces are numbered from -1).
     next_piece: i64,
     done: bool,
+}
+
+impl Accum {
+    /// Premultiplied RGBA and depth.
+    fn pixel(&self) -> ([f32; 4], f32) {
+        let [r, g, b] = self.rgb;
+        ([r, g, b, 1.0 - self.trans], self.depth)
+    }
 }
 
 /// One DVR ray's integrator.
@@ -499,6 +511,10 @@ struct DvrRay<'r, 's, 'a, T> {
     /// Interior samples go through the vector kernels (trilinear, and the CPU has them).
     vector: bool,
 }
+
+/// Chunks of eight samples whose values (and gradients) are taken before their colours.
+#[cfg(target_arch = "x86_64")]
+const BATCH: usize = 2;
 
 /// The tables of a 1D function for one render.
 struct Tables {
@@ -656,14 +672,16 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// set) once the ray is opaque enough to stop.
     #[inline(always)]
     fn add(&self, c: [f32; 4], t: f64, acc: &mut Accum) -> bool {
-        let keep = 1.0 - acc.px[3];
-        for k in 0..4 {
-            acc.px[k] += keep * c[k];
+        let before = acc.trans;
+        for k in 0..3 {
+            acc.rgb[k] += before * c[k];
         }
-        if acc.depth.is_nan() && acc.px[3] >= 0.5 {
+        acc.trans = before * (1.0 - c[3]);
+        let alpha = 1.0 - acc.trans;
+        if acc.depth.is_nan() && alpha >= 0.5 {
             acc.depth = t as f32;
         }
-        acc.done = acc.px[3] >= self.dvr.early_stop;
+        acc.done = alpha >= self.dvr.early_stop;
         acc.done
     }
 
@@ -683,13 +701,10 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             let stop = end.min(span.n - 1);
             #[cfg(target_arch = "x86_64")]
             if self.vector {
-                while j < stop {
-                    let m = (stop - j).min(avx2::LANES as i64);
-                    if self.chunk(tables, span, j, stop - 1, m as usize, acc) {
-                        return;
-                    }
-                    j += m;
+                if self.interior8(tables, span, j, stop, acc) {
+                    return;
                 }
+                j = stop;
                 continue;
             }
             for k in j..stop {
@@ -701,71 +716,160 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         }
     }
 
-    /// Interior samples `j .. j + m` (`m <= 8`, none beyond `last`) through the vector
-    /// kernels; true when the ray stopped. Lanes are composited in order, so the result is
-    /// that of the scalar loop.
+    /// The central differences of interior samples `j .. j + m` (`m <= 8`, none beyond
+    /// `last`), per axis (`d[axis][lane]`), through the vector kernels where they reach.
     #[cfg(target_arch = "x86_64")]
     #[inline]
-    fn chunk(
+    fn gradients8(
         &self,
-        tables: &Tables,
         span: &Span,
         j: i64,
         last: i64,
         m: usize,
-        acc: &mut Accum,
-    ) -> bool {
+        d: &mut [[f32; avx2::LANES]; 3],
+    ) {
         let s = self.field.sampler;
-        let mut v = [0f32; avx2::LANES];
         // SAFETY: `vector` is only set where `avx2::available()` and `gatherable()` hold.
-        if !unsafe { s.trilinear8(span.a, span.delta, j, last, &mut v) } {
-            for (lane, x) in v.iter_mut().enumerate().take(m) {
-                *x = s.trilinear(span.pos(j + lane as i64));
-            }
-        }
-        // SAFETY: as above (AVX2 is available).
-        let mut c = unsafe { vector::lookup8(&tables.interior, &v) };
-        if !c[3].iter().take(m).any(|&a| a > 0.0) {
-            return false;
-        }
-        if let Some(lights) = &self.lights {
-            let mut d = [[0f32; avx2::LANES]; 3];
+        let done = unsafe { s.central_difference8(span.a, span.delta, j, last, d) };
+        let all = (1u32 << m) - 1;
+        if done & all != all {
+            // Lanes near a face take the difference of values half a voxel apart, eight
+            // at once (or one by one near the end of the data).
+            let mut apart = [[0f32; avx2::LANES]; 3];
             // SAFETY: as above.
-            let done = unsafe { s.central_difference8(span.a, span.delta, j, last, &mut d) };
-            let all = (1u32 << m) - 1;
-            if done & all != all {
-                // Lanes near a face take the difference of values half a voxel apart, eight
-                // at once (or one by one near the end of the data).
-                let mut apart = [[0f32; avx2::LANES]; 3];
-                // SAFETY: as above.
-                let vector =
-                    unsafe { s.central_difference_apart8(span.a, span.delta, j, last, &mut apart) };
-                for lane in (0..m).filter(|&lane| done & (1 << lane) == 0) {
-                    let g = if vector {
-                        [apart[0][lane], apart[1][lane], apart[2][lane]]
-                    } else {
-                        s.central_difference(span.pos(j + lane as i64))
-                    };
-                    for k in 0..3 {
-                        d[k][lane] = g[k];
-                    }
+            let vector =
+                unsafe { s.central_difference_apart8(span.a, span.delta, j, last, &mut apart) };
+            for lane in (0..m).filter(|&lane| done & (1 << lane) == 0) {
+                let g = if vector {
+                    [apart[0][lane], apart[1][lane], apart[2][lane]]
+                } else {
+                    s.central_difference(span.pos(j + lane as i64))
+                };
+                for k in 0..3 {
+                    d[k][lane] = g[k];
                 }
             }
-            // SAFETY: as above.
-            unsafe { vector::light8(lights, &self.field.to_world, &d, &mut c) };
+        }
+    }
+
+    /// Lay the premultiplied samples `j .. j + m` (`c[channel][lane]`) under what `acc`
+    /// holds, in order; true when the ray stopped. The same numbers as `add` lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    fn composite8(
+        &self,
+        span: &Span,
+        j: i64,
+        m: usize,
+        c: &vector::Rgba8,
+        acc: &mut Accum,
+    ) -> bool {
+        // The opacity only grows along the chunk, so unless it passes one half (for the depth)
+        // or the stopping opacity by the chunk's end, the lanes go down without those checks.
+        let (mut rgb, mut trans) = (acc.rgb, acc.trans);
+        for lane in 0..m {
+            for k in 0..3 {
+                rgb[k] += trans * c[k][lane];
+            }
+            trans *= 1.0 - c[3][lane];
+        }
+        let alpha = 1.0 - trans;
+        if alpha < self.dvr.early_stop && (alpha < 0.5 || !acc.depth.is_nan()) {
+            (acc.rgb, acc.trans) = (rgb, trans);
+            return false;
         }
         for lane in 0..m {
             let px = [c[0][lane], c[1][lane], c[2][lane], c[3][lane]];
-            if px[3] > 0.0 && self.add(px, span.t(j + lane as i64), acc) {
+            if self.add(px, span.t(j + lane as i64), acc) {
                 return true;
             }
         }
         false
     }
 
+    /// Interior samples `[j, stop)` in batches of chunks: the values of a batch first, then
+    /// (when lit) the gradients of its chunks that are not transparent, then lighting and
+    /// compositing. Each stage's gathers for the batch's chunks are independent and overlap;
+    /// one chunk's whole work at a time left each gather's memory latency exposed. True when
+    /// the ray stopped.
+    #[cfg(target_arch = "x86_64")]
+    fn interior8(
+        &self,
+        tables: &Tables,
+        span: &Span,
+        mut j: i64,
+        stop: i64,
+        acc: &mut Accum,
+    ) -> bool {
+        const L: usize = avx2::LANES;
+        let last = stop - 1;
+        while j < stop {
+            let n = ((stop - j) as usize).min(BATCH * L);
+            let chunks = n.div_ceil(L);
+            let at = |k: usize| (j + (k * L) as i64, (n - k * L).min(L));
+            let mut values = [[0f32; L]; BATCH];
+            for (k, v) in values.iter_mut().enumerate().take(chunks) {
+                self.values8(span, at(k).0, last, v);
+            }
+            match &self.lights {
+                None => {
+                    for (k, v) in values.iter().enumerate().take(chunks) {
+                        // SAFETY: `vector` is only set where AVX2 is available.
+                        let c = unsafe { vector::lookup8(&tables.interior, v) };
+                        let (jk, m) = at(k);
+                        if self.composite8(span, jk, m, &c, acc) {
+                            return true;
+                        }
+                    }
+                }
+                Some(lights) => {
+                    let mut colours = [[[0f32; L]; 4]; BATCH];
+                    let mut grads = [[[0f32; L]; 3]; BATCH];
+                    let mut live = [false; BATCH];
+                    for k in 0..chunks {
+                        // SAFETY: as above.
+                        colours[k] = unsafe { vector::lookup8(&tables.interior, &values[k]) };
+                        let (jk, m) = at(k);
+                        // Transparent chunks need no gradient (and add nothing).
+                        live[k] = colours[k][3].iter().take(m).any(|&a| a > 0.0);
+                        if live[k] {
+                            self.gradients8(span, jk, last, m, &mut grads[k]);
+                        }
+                    }
+                    for k in (0..chunks).filter(|&k| live[k]) {
+                        // SAFETY: as above.
+                        unsafe {
+                            vector::light8(lights, &self.field.to_world, &grads[k], &mut colours[k])
+                        };
+                        let (jk, m) = at(k);
+                        if self.composite8(span, jk, m, &colours[k], acc) {
+                            return true;
+                        }
+                    }
+                }
+            }
+            j += n as i64;
+        }
+        false
+    }
+
+    /// The trilinear values of interior samples `j .. j + 8` (lanes past `last` repeat it).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn values8(&self, span: &Span, j: i64, last: i64, v: &mut [f32; avx2::LANES]) {
+        let s = self.field.sampler;
+        // SAFETY: `vector` is only set where `avx2::available()` and `gatherable()` hold.
+        if !unsafe { s.trilinear8(span.a, span.delta, j, last, v) } {
+            for (lane, x) in v.iter_mut().enumerate() {
+                *x = s.trilinear(span.pos((j + lane as i64).min(last)));
+            }
+        }
+    }
+
     fn start() -> Accum {
         Accum {
-            px: [0.0; 4],
+            rgb: [0.0; 3],
+            trans: 1.0,
             depth: f32::NAN,
             next_piece: -1,
             done: false,
@@ -773,18 +877,19 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     }
 
     fn plain(&self, span: &Span) -> ([f32; 4], f32) {
-        let mut acc = Self::start();
         if self.dvr.back_to_front {
+            let mut px = [0f32; 4];
             for j in (span.j0..span.j1).rev() {
                 let c = self.sample(span, j);
                 for k in 0..4 {
-                    acc.px[k] = c[k] + (1.0 - c[3]) * acc.px[k];
+                    px[k] = c[k] + (1.0 - c[3]) * px[k];
                 }
             }
-            return (acc.px, f32::NAN);
+            return (px, f32::NAN);
         }
+        let mut acc = Self::start();
         self.composite(span, span.j0, span.j1, &mut acc);
-        (acc.px, acc.depth)
+        acc.pixel()
     }
 
     /// Front to back over the bricks the transfer function does not leave transparent:
@@ -828,7 +933,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         );
         let (mut acc, run) = state.get();
         flush(&mut acc, run);
-        (acc.px, acc.depth)
+        acc.pixel()
     }
 }
 
