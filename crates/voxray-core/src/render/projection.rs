@@ -352,6 +352,134 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         );
     }
 
+    /// [`Self::walk_bricks`] for stateless `keep` (one that does not depend on what was
+    /// visited): consecutive kept bricks make one run, so `visit(j, end)` is called once per
+    /// run of kept bricks and a run's end is worked out only where it meets a skipped brick.
+    /// The samples visited are those the brick-by-brick walk visits. `visit` returns true to
+    /// stop the walk; so does this function then.
+    ///
+    /// Written for a short dependency chain from brick to brick (the walk is serial): the
+    /// faces are exact float integers stepped by whole bricks, the nearest face is found by
+    /// conditional moves, and the branches taken per brick are the predictable ones.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn runs_in(
+        &self,
+        mm: &MinMaxGrid,
+        span: &Span,
+        walk: &Walk,
+        (j0, j1): (i64, i64),
+        level: Level,
+        keep: &impl Fn(BrickRef) -> bool,
+        visit: &mut impl FnMut(i64, i64) -> bool,
+    ) -> bool {
+        let sh = mm.shift;
+        let side = (1i32 << sh) as f32;
+        let c = self.sampler.cell(span.pos(j0));
+        let mut b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
+        // Per axis: the coordinate of the face ahead (an integer, exact in f32), what a brick
+        // step adds to it and to `b`, and the brick whose face ahead is the grid's (none).
+        let mut ahead = [0f32; 3];
+        let mut db = [0isize; 3];
+        let mut dface = [0f32; 3];
+        let mut end_brick = [usize::MAX; 3];
+        let mut tn = [f32::INFINITY; 3];
+        for a in 0..3 {
+            if walk.forward[a] {
+                ahead[a] = ((b[a] as i32 + 1) << sh) as f32;
+                (db[a], dface[a], end_brick[a]) = (1, side, mm.last[a]);
+            } else if span.delta[a] != 0.0 {
+                ahead[a] = ((b[a] as i32) << sh) as f32;
+                (db[a], dface[a], end_brick[a]) = (-1, -side, 0);
+            } else {
+                continue;
+            }
+            // As `walk_bricks`: no face ahead from the last brick (forward) or the first.
+            let at_end = if walk.forward[a] {
+                b[a] >= end_brick[a]
+            } else {
+                b[a] == 0
+            };
+            if !at_end {
+                tn[a] = (ahead[a] - walk.start[a]) * walk.inv_delta[a];
+            }
+        }
+        let last = (j1 - 1) as f32;
+        let (mut j, mut run, mut t_entry) = (j0, false, f32::NEG_INFINITY);
+        loop {
+            let a01 = (tn[1] < tn[0]) as usize;
+            let a = if tn[2] < tn[a01] { 2 } else { a01 };
+            let t_exit = tn[a];
+            let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
+            let kept = keep(BrickRef {
+                level,
+                id,
+                range: mm.ranges[id],
+            });
+            if kept != run {
+                if kept {
+                    // The skipped bricks before end `eps` short of this brick's entry.
+                    j = j.max(ceil_to(t_entry - walk.eps, j1));
+                } else {
+                    // The kept run reaches `eps` past its last brick's exit.
+                    let end = ceil_to(t_entry + walk.eps, j1);
+                    if end > j {
+                        if visit(j, end) {
+                            return true;
+                        }
+                        j = end;
+                    }
+                }
+                run = kept;
+            }
+            // This brick's samples reach the last one: `ceil(x) >= j1` exactly when
+            // `x > j1 - 1`.
+            let reach = if kept {
+                t_exit + walk.eps
+            } else {
+                t_exit - walk.eps
+            };
+            if !t_exit.is_finite() || reach > last {
+                break;
+            }
+            t_entry = t_exit;
+            b[a] = b[a].wrapping_add_signed(db[a]);
+            ahead[a] += dface[a];
+            tn[a] = if b[a] == end_brick[a] {
+                f32::INFINITY
+            } else {
+                (ahead[a] - walk.start[a]) * walk.inv_delta[a]
+            };
+        }
+        run && j1 > j && visit(j, j1)
+    }
+
+    /// The two-level walk of [`Self::walk`] in runs ([`Self::runs_in`]): `visit(j, end)` once
+    /// per run of kept fine bricks inside a run of kept coarse bricks; true when `visit`
+    /// stopped it.
+    #[inline(always)]
+    pub(crate) fn walk_runs(
+        &self,
+        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
+        span: &Span,
+        keep: impl Fn(BrickRef) -> bool,
+        mut visit: impl FnMut(i64, i64) -> bool,
+    ) -> bool {
+        let walk = Walk::new(span, self.sampler.offset());
+        let mut inner = |j: i64, end: i64| {
+            self.runs_in(fine, span, &walk, (j, end), Level::Fine, &keep, &mut visit)
+        };
+        self.runs_in(
+            coarse,
+            span,
+            &walk,
+            (span.j0, span.j1),
+            Level::Coarse,
+            &keep,
+            &mut inner,
+        )
+    }
+
     /// Sum of samples `[j, end)`.
     #[inline(always)]
     fn sum_range(&self, span: &Span, j: i64, end: i64) -> f64 {
@@ -594,5 +722,172 @@ fn finish((v, j): (f32, i64), span: &Span, none: f32) -> (f64, f32) {
         (none as f64, f32::NAN)
     } else {
         (v as f64, span.t(j) as f32)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::minmax::COARSE_SHIFT;
+    use crate::ray::intersect_box_inv;
+    use crate::volume::Grid;
+
+    fn rnd(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// A ray through the box of `dims` with samples every `step`, as the tile loop sets it up.
+    fn span_through(dims: [usize; 3], seed: &mut u64) -> Option<Span> {
+        let o = [0, 1, 2].map(|k| rnd(seed) * dims[k] as f64 * 1.4 - 0.2 * dims[k] as f64);
+        let mut d = [0, 1, 2].map(|_| rnd(seed) - 0.5);
+        // Some rays run parallel to an axis or two.
+        if rnd(seed) < 0.2 {
+            d[(rnd(seed) * 3.0) as usize % 3] = 0.0;
+        }
+        if rnd(seed) < 0.1 {
+            d = [0.0, 0.0, 1.0];
+        }
+        let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if len == 0.0 {
+            return None;
+        }
+        let d = d.map(|x| x / len);
+        let inv = d.map(|x| if x == 0.0 { 0.0 } else { 1.0 / x });
+        let hi = dims.map(|n| n as f64 - 0.5);
+        let (t_in, t_out) =
+            intersect_box_inv(o, d, inv, [-0.5; 3], hi, f64::NEG_INFINITY, f64::INFINITY)?;
+        let step = 0.2 + rnd(seed) * 0.7;
+        let n = ((t_out - t_in) / step).floor() as i64;
+        if n < 2 {
+            return None;
+        }
+        let t0 = t_in + 0.5 * step;
+        let a = [0, 1, 2].map(|k| (o[k] + d[k] * t0) as f32);
+        let delta = [0, 1, 2].map(|k| (d[k] * step) as f32);
+        let reach = (0..3)
+            .map(|i| a[i].abs().max((a[i] + n as f32 * delta[i]).abs()))
+            .fold(1.0, f32::max);
+        let j0 = (rnd(seed) * n as f64 * 0.3) as i64;
+        Some(Span {
+            a,
+            delta,
+            j0,
+            j1: n,
+            n,
+            t0,
+            step,
+            t_in,
+            t_out,
+            margin: 8.0 * f32::EPSILON * reach,
+        })
+    }
+
+    /// The walk in runs visits exactly the samples of the brick-by-brick walk, and with them
+    /// every sample whose cell lies in a kept brick (of a kept coarse brick); runs come in
+    /// order and do not overlap.
+    #[test]
+    fn runs_visit_what_the_brick_walk_visits() {
+        let dims = [45usize, 37, 29];
+        let data: Vec<u8> = (0..dims.iter().product::<usize>())
+            .map(|i| (i * 7 % 13) as u8)
+            .collect();
+        let grid = Grid::new(&data, dims).unwrap();
+        let sampler = Sampler::new(&grid);
+        let fine = MinMaxGrid::build(&grid);
+        let coarse = fine.coarsen(COARSE_SHIFT);
+        let settings = RenderSettings::default();
+        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        let mut seed = 17u64;
+        let (mut rays, mut visited) = (0, 0usize);
+        for trial in 0..3000 {
+            // Keep sets from all to none.
+            let p = (trial % 5) as f64 / 4.0;
+            let kept_fine: Vec<bool> = (0..fine.ranges.len()).map(|_| rnd(&mut seed) < p).collect();
+            let kept_coarse: Vec<bool> = (0..coarse.ranges.len())
+                .map(|_| rnd(&mut seed) < 0.5 + p / 2.0)
+                .collect();
+            let keep = |b: BrickRef| match b.level {
+                Level::Fine => kept_fine[b.id],
+                Level::Coarse => kept_coarse[b.id],
+            };
+            let Some(span) = span_through(dims, &mut seed) else {
+                continue;
+            };
+            rays += 1;
+            let mut by_brick = vec![false; span.n as usize];
+            ctx.walk(
+                (&fine, &coarse),
+                &span,
+                |b, _| keep(b),
+                |j, end| (j..end).for_each(|k| by_brick[k as usize] = true),
+                |_| true,
+            );
+            let mut in_runs = vec![false; span.n as usize];
+            let mut last_end = span.j0;
+            let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, |j, end| {
+                assert!(
+                    j >= last_end && end > j && end <= span.j1,
+                    "{j} {end} {last_end}"
+                );
+                last_end = end;
+                (j..end).for_each(|k| in_runs[k as usize] = true);
+                false
+            });
+            assert!(!stopped);
+            assert_eq!(by_brick, in_runs, "{span:?}");
+            for k in span.j0..span.j1 {
+                let c = sampler.cell(span.pos(k));
+                let f = c.map(|x| x >> fine.shift);
+                let g = c.map(|x| x >> coarse.shift);
+                let fid = (f[2] * fine.bricks[1] + f[1]) * fine.bricks[0] + f[0];
+                let gid = (g[2] * coarse.bricks[1] + g[1]) * coarse.bricks[0] + g[0];
+                if kept_fine[fid] && kept_coarse[gid] {
+                    assert!(in_runs[k as usize], "sample {k} of {span:?}");
+                }
+            }
+            visited += in_runs.iter().filter(|&&v| v).count();
+        }
+        assert!(rays > 1500 && visited > 10000, "{rays} {visited}");
+    }
+
+    /// A visit that returns true ends the walk there.
+    #[test]
+    fn a_visit_can_stop_the_runs() {
+        let dims = [30usize, 30, 30];
+        let data = vec![1u8; 27000];
+        let grid = Grid::new(&data, dims).unwrap();
+        let sampler = Sampler::new(&grid);
+        let fine = MinMaxGrid::build(&grid);
+        let coarse = fine.coarsen(COARSE_SHIFT);
+        let settings = RenderSettings::default();
+        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        // Fine bricks kept as the black squares of a 3D chessboard: a run per brick.
+        let nb = fine.bricks;
+        let keep = |b: BrickRef| {
+            let (x, y, z) = (b.id % nb[0], b.id / nb[0] % nb[1], b.id / (nb[0] * nb[1]));
+            b.level == Level::Coarse || (x + y + z) % 2 == 0
+        };
+        let mut seed = 5u64;
+        let span = loop {
+            if let Some(s) = span_through(dims, &mut seed) {
+                let mut runs = 0;
+                ctx.walk_runs((&fine, &coarse), &s, keep, |_, _| {
+                    runs += 1;
+                    false
+                });
+                if runs > 2 {
+                    break s;
+                }
+            }
+        };
+        let mut calls = 0;
+        let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, |_, _| {
+            calls += 1;
+            true
+        });
+        assert!(stopped && calls == 1);
     }
 }

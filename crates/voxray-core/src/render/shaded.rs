@@ -901,38 +901,18 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         visible: &Visible,
         span: &Span,
     ) -> ([f32; 4], f32) {
-        // Runs of consecutive visible bricks are joined (up to `JOIN` samples) before they are
-        // composited, so the vector kernels see whole chunks rather than a brick's dozen
-        // samples; the order of the samples, and so the picture, is the same.
-        const JOIN: i64 = 32;
-        let state = Cell::new((Self::start(), (0i64, 0i64)));
-        let flush = |acc: &mut Accum, (j, end): (i64, i64)| {
-            if end > j && !acc.done {
-                self.composite(span, j, end, acc);
-            }
-        };
-        ctx.walk(
+        // Skipped samples add exactly nothing; the runs of visible bricks are composited
+        // in order, in batches of chunks.
+        let mut acc = Self::start();
+        ctx.walk_runs(
             grids,
             span,
-            |b, _| visible.get(b),
+            |b| visible.get(b),
             |j, end| {
-                let (mut acc, mut run) = state.get();
-                if run.1 == j {
-                    run.1 = end;
-                } else {
-                    flush(&mut acc, run);
-                    run = (j, end);
-                }
-                if run.1 - run.0 >= JOIN {
-                    flush(&mut acc, run);
-                    run = (end, end);
-                }
-                state.set((acc, run));
+                self.composite(span, j, end, &mut acc);
+                acc.done
             },
-            |_| !state.get().0.done,
         );
-        let (mut acc, run) = state.get();
-        flush(&mut acc, run);
         acc.pixel()
     }
 }
