@@ -33,7 +33,7 @@ use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
 use crate::render::footprint::{Footprints, Layout};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{BrickRef, Context, Level, Span};
-use crate::render::tiles::{object_order, sample_offset, untile, Setup, TILE};
+use crate::render::tiles::{object_order, sample_offset, Setup, TILE};
 use crate::render::transfer::{
     AlphaRange, Curve, PreIntegrated, StepTable, TransferFunction, TransferFunction2D,
 };
@@ -388,42 +388,41 @@ fn shade_brick<T: Voxel>(
         })
     };
     if let Some(fp) = &first_hits {
-        let tiles: Vec<Vec<([f32; 4], f32)>> = (0..tiles_x * tiles_y)
-            .into_par_iter()
-            .map(|t| {
-                let (r0, c0) = ((t / tiles_x) * TILE, (t % tiles_x) * TILE);
-                let cols = (c0 + TILE).min(w) - c0;
+        // A band of tile rows per task, each tile's pixels written in place.
+        rgba.par_chunks_mut(w * TILE * 4)
+            .zip(depth.par_chunks_mut(w * TILE))
+            .enumerate()
+            .for_each(|(ty, (band, dband))| {
+                let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
-                for row in r0..(r0 + TILE).min(h) {
-                    for col in c0..c0 + cols {
-                        let s = sample_offset(settings.jitter_seed, row * w + col);
-                        let hit = setup.span(rc, row, col, s, t_max(row, col));
-                        spans.push(hit.map(|(span, _)| span));
+                for tx in 0..tiles_x {
+                    let c0 = tx * TILE;
+                    let cols = (c0 + TILE).min(w) - c0;
+                    spans.clear();
+                    for row in r0..(r0 + TILE).min(h) {
+                        for col in c0..c0 + cols {
+                            let s = sample_offset(settings.jitter_seed, row * w + col);
+                            let hit = setup.span(rc, row, col, s, t_max(row, col));
+                            spans.push(hit.map(|(span, _)| span));
+                        }
+                    }
+                    let t = ty * tiles_x + tx;
+                    let first = fp.first_hits(t, (r0, c0), cols, &spans, sampler.offset());
+                    for (i, (span, first)) in spans.iter().zip(first).enumerate() {
+                        // Samples before the first hit lie in bricks the transfer function
+                        // leaves transparent: the walk would skip them anyway.
+                        let Some(span) = span.filter(|s| first < s.j1) else {
+                            continue;
+                        };
+                        let (px, d) = ray_shader(&Span {
+                            j0: first.max(span.j0),
+                            ..span
+                        });
+                        let at = (i / cols) * w + c0 + i % cols;
+                        band[at * 4..at * 4 + 4].copy_from_slice(&px);
+                        dband[at] = d;
                     }
                 }
-                let first = fp.first_hits(t, (r0, c0), cols, &spans, sampler.offset());
-                // Samples before the first hit lie in bricks the transfer function leaves
-                // transparent: the walk would skip them anyway.
-                spans
-                    .iter()
-                    .zip(first)
-                    .map(|(span, first)| match span {
-                        Some(span) if first < span.j1 => ray_shader(&Span {
-                            j0: first.max(span.j0),
-                            ..*span
-                        }),
-                        _ => ([0.0; 4], f32::NAN),
-                    })
-                    .collect()
-            })
-            .collect();
-        let pixels = untile(&tiles, w, h);
-        rgba.par_chunks_mut(4)
-            .zip(depth.par_iter_mut())
-            .zip(pixels.par_iter())
-            .for_each(|((px, d), p)| {
-                px.copy_from_slice(&p.0);
-                *d = p.1;
             });
     } else {
         rgba.par_chunks_mut(w * 4)
