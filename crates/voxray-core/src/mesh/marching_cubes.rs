@@ -39,8 +39,10 @@ use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
 use crate::mesh::cell_surface::{cell_counts, cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
+#[cfg(target_arch = "x86_64")]
+use crate::mesh::edge_vertices::{EdgeMaths, EdgeVertex, LANES};
 use crate::mesh::{row_mask, Mesh};
-use crate::volume::{Geometry, Grid, Voxel};
+use crate::volume::{Geometry, Grid, Voxel, VoxelKind};
 
 /// Options of [`isosurface`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -414,6 +416,20 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         (pos.to_array(), n.as_vec3().to_array())
     }
 
+    /// The inputs of the vector vertex kernel.
+    #[cfg(target_arch = "x86_64")]
+    fn edge_maths(&self) -> EdgeMaths<'_, T> {
+        EdgeMaths {
+            data: self.grid.data(),
+            dims: self.dims,
+            level: self.level,
+            offset: self.offset,
+            origin: self.origin,
+            to_world: self.to_world,
+            grad_to_world: self.grad_to_world,
+        }
+    }
+
     /// The above-level mask of grid row `(j, k)` into `out` (`nx.div_ceil(64)` words), with
     /// `flags` as scratch.
     fn row_mask(&self, j: usize, k: usize, flags: &mut Vec<u8>, out: &mut [u64]) {
@@ -689,14 +705,68 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         };
         // Owned x and y edge rows, then z edge rows: the numbering's order.
         let owned_rows = (0..rows.xy(owned, 0, 0)).chain(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
+        // Integer voxels only: a NaN would not come through the vector clamp as it does
+        // through the scalar one.
+        #[cfg(target_arch = "x86_64")]
+        let maths = (T::KIND != VoxelKind::F32 && crate::sampling::avx2::available())
+            .then(|| self.edge_maths());
         for r in owned_rows {
             let (pk, j, axis) = rows.whose(r);
-            for (w, &word) in rows.bits[r * words..][..words].iter().enumerate() {
+            let k = k_start + pk;
+            let row = &rows.bits[r * words..][..words];
+            #[cfg(target_arch = "x86_64")]
+            if let Some(m) = &maths {
+                // Interior vertices four at a time, in order; the others one by one.
+                let mut batch = [0usize; LANES];
+                let mut held = 0;
+                let mut done = [([0f64; 3], [0f32; 3]); LANES];
+                let mut flush =
+                    |batch: &[usize; LANES],
+                     held: usize,
+                     put: &mut dyn FnMut([usize; 3], usize, EdgeVertex)| {
+                        let mut xs = *batch;
+                        for l in held..LANES {
+                            xs[l] = xs[held - 1];
+                        }
+                        // SAFETY: `maths` is only made where AVX2 is available.
+                        unsafe { m.vertices4(xs, (j, k), axis, &mut done) };
+                        for (l, &x) in batch.iter().enumerate().take(held) {
+                            put([x, j, k], axis, done[l]);
+                        }
+                    };
+                for (w, &word) in row.iter().enumerate() {
+                    let mut bits = word;
+                    while bits != 0 {
+                        let x = 64 * w + bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        let p = [x, j, k];
+                        if m.interior(p, axis) {
+                            batch[held] = x;
+                            held += 1;
+                            if held == LANES {
+                                flush(&batch, held, &mut put);
+                                held = 0;
+                            }
+                        } else {
+                            if held > 0 {
+                                flush(&batch, held, &mut put);
+                                held = 0;
+                            }
+                            put(p, axis, self.vertex(p, axis));
+                        }
+                    }
+                }
+                if held > 0 {
+                    flush(&batch, held, &mut put);
+                }
+                continue;
+            }
+            for (w, &word) in row.iter().enumerate() {
                 let mut bits = word;
                 while bits != 0 {
                     let x = 64 * w + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
-                    let p = [x, j, k_start + pk];
+                    let p = [x, j, k];
                     put(p, axis, self.vertex(p, axis));
                 }
             }
@@ -953,5 +1023,68 @@ impl EdgeRows {
         let at = r * self.words + x / 64;
         let below = (1u64 << (x % 64)) - 1;
         self.first[at] + (self.bits[at] & below).count_ones()
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// The vector kernel gives every interior vertex to the bit of the one-vertex code, under
+    /// a skewed geometry, for each integer voxel type.
+    fn vector_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
+        if !crate::sampling::avx2::available() {
+            eprintln!("no AVX2 here: the vector vertex kernel is not exercised");
+            return;
+        }
+        let dims = [11usize, 9, 7];
+        let data: Vec<T> = (0..dims.iter().product::<usize>() as u64)
+            .map(make)
+            .collect();
+        let grid = Grid::new(&data, dims).unwrap();
+        let (c, s) = (0.8f64, 0.6f64);
+        let g = Geometry::new(
+            [0.7, 1.3, 2.1],
+            [-4.0, 2.5, 10.0],
+            [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]],
+        )
+        .unwrap();
+        let levels = [data[5].to_f32() + 0.25, data[40].to_f32() - 0.5];
+        let mut compared = 0;
+        for level in levels {
+            let ctx = Ctx::new(&grid, &g, level, [3, 1, 2], [20, 20, 20], ([0; 3], dims));
+            let m = ctx.edge_maths();
+            for axis in 0..3 {
+                for k in 1..dims[2] - 1 {
+                    for j in 1..dims[1] - 1 {
+                        let xs: Vec<usize> = (1..dims[0] - 1)
+                            .filter(|&x| m.interior([x, j, k], axis))
+                            .collect();
+                        for four in xs.chunks(LANES) {
+                            let mut lanes = [four[0]; LANES];
+                            lanes[..four.len()].copy_from_slice(four);
+                            let mut got = [([0f64; 3], [0f32; 3]); LANES];
+                            // SAFETY: AVX2 was checked above.
+                            unsafe { m.vertices4(lanes, (j, k), axis, &mut got) };
+                            for (l, &x) in four.iter().enumerate() {
+                                let want = ctx.vertex([x, j, k], axis);
+                                let bits =
+                                    |v: EdgeVertex| (v.0.map(f64::to_bits), v.1.map(f32::to_bits));
+                                assert_eq!(bits(got[l]), bits(want), "{x} {j} {k} {axis}");
+                                compared += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(compared > 500, "{compared}");
+    }
+
+    #[test]
+    fn vector_vertices_equal_scalar_for_integer_voxels() {
+        vector_vertices_equal_scalar(|i| ((i * 37 + 11) % 251) as u8);
+        vector_vertices_equal_scalar(|i| ((i * 7919 + 3) % 65521) as u16);
+        vector_vertices_equal_scalar(|i| (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3));
     }
 }

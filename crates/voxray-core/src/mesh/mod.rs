@@ -1,6 +1,8 @@
 //! Triangle meshes: extraction by marching cubes ([`marching_cubes`]) and their statistics.
 
 mod cell_surface;
+#[cfg(target_arch = "x86_64")]
+mod edge_vertices;
 pub mod marching_cubes;
 pub mod raster;
 mod row_mask;
