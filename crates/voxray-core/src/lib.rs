@@ -21,6 +21,7 @@
 // Per-axis loops over `0..3` index several arrays at once; iterators would read worse.
 #![allow(clippy::needless_range_loop)]
 
+pub mod alloc;
 pub mod camera;
 pub mod clip;
 pub mod contour;

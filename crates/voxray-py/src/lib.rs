@@ -16,6 +16,12 @@ use pyo3::types::PyDict;
 use voxray_core::{AnyVolume, Geometry, Grid, Volume};
 
 use crate::convert::{CameraArgs, SettingsArgs};
+
+/// Large freed buffers (meshes, images handed to numpy and dropped) are kept for the next
+/// render or mesh of the same size, which then writes into pages already mapped instead of
+/// faulting fresh ones in (see `voxray_core::alloc`).
+#[global_allocator]
+static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use crate::errors::{core_error, detach_catching};
 
 /// A resolved camera as the dict the Python package keeps with each image.
