@@ -22,7 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import voxray  # noqa: E402
 from common import write_section  # noqa: E402
 
-ROUNDS = 5
+# The machines here are shared: a contender's time moves by a third from run to run, so the
+# median is taken over enough rounds that one slow round cannot move it.
+ROUNDS = 11
 CASES = [("engine.nii.gz", 100.0), ("bonsai.nii.gz", None), ("heptane.nii.gz", None)]
 
 
@@ -148,7 +150,7 @@ def main(argv=None):
               f"{verdict(sk >= 20)}), 1 -> 2 threads at least 1.8x (worst {sc:.2f}x: {verdict(sc >= 1.8)}).",
               "", "## Slices", "",
               f"512 x 512 oblique trilinear slice of engine.nii.gz: voxray {t['v1'] * 1e3:.1f} ms, "
-              f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.1f}x "
+              f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.2f}x "
               f"(target 5x: {'met' if t['mc'] / t['v1'] >= 5 else 'not met yet'}).", ""]
     # Load balance of the slab partitions, from each slab's measured cost (median of 3).
     runs = [voxray._core._mc_slab_times(vol.data, 100.0) for _ in range(3)]

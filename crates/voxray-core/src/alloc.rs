@@ -10,10 +10,16 @@
 //! allocator. A kept block is written before it is read, as any fresh allocation is (zeroed
 //! requests are cleared).
 //!
+//! The kept list is guarded by a flag that is only ever tried, never waited on: a thread that
+//! finds it taken goes to the system allocator for that one block. So nothing can block on it,
+//! not even a process forked while another of its threads held the flag (the child's copy stays
+//! taken, and the child simply never recycles).
+//!
 //! The Python extension installs it with `#[global_allocator]`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::Mutex;
+use std::cell::UnsafeCell;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Blocks this large or larger are kept when freed.
 pub const LARGE: usize = 1 << 20;
@@ -50,19 +56,40 @@ struct Kept {
 
 /// The allocator (see the module docs).
 pub struct Recycling {
-    kept: Mutex<Kept>,
+    /// Set while one thread works on `kept`.
+    busy: AtomicBool,
+    kept: UnsafeCell<Kept>,
 }
+
+// SAFETY: `kept` is only reached through `with_kept`, which takes `busy` first (a successful
+// compare-exchange from false, with acquire ordering) and clears it after (with release), so
+// one thread at a time touches it and each sees the last one's writes.
+unsafe impl Sync for Recycling {}
 
 impl Recycling {
     /// An allocator keeping nothing yet.
     pub const fn new() -> Self {
         Recycling {
-            kept: Mutex::new(Kept {
+            busy: AtomicBool::new(false),
+            kept: UnsafeCell::new(Kept {
                 blocks: [(0, 0); KEEP],
                 len: 0,
                 bytes: 0,
             }),
         }
+    }
+
+    /// `f` on the kept list, or `None` (and `f` not run) when another thread has it. `f` must
+    /// not allocate through this allocator or panic: neither would clear the flag.
+    fn with_kept<R>(&self, f: impl FnOnce(&mut Kept) -> R) -> Option<R> {
+        self.busy
+            .compare_exchange(false, true, Ordering::Acquire, Ordering::Relaxed)
+            .ok()?;
+        // SAFETY: the flag was clear and is now ours: no other reference to `kept` exists
+        // until it is cleared below (see the `Sync` impl).
+        let r = f(unsafe { &mut *self.kept.get() });
+        self.busy.store(false, Ordering::Release);
+        Some(r)
     }
 
     /// Whether `layout` is served by the kept blocks, and its class.
@@ -72,16 +99,16 @@ impl Recycling {
 
     /// A kept block of class `c`, if there is one.
     fn take(&self, c: usize) -> Option<*mut u8> {
-        // The lock is never held across anything that allocates or panics, so it is never
-        // poisoned; if it were, the kept blocks are simply not used.
-        let mut k = self.kept.lock().ok()?;
-        let len = k.len;
-        let i = k.blocks[..len].iter().position(|&(_, size)| size == c)?;
-        let (addr, _) = k.blocks[i];
-        k.blocks.copy_within(i + 1..len, i);
-        k.len -= 1;
-        k.bytes -= c;
-        Some(addr as *mut u8)
+        self.with_kept(|k| {
+            let len = k.len;
+            let i = k.blocks[..len].iter().position(|&(_, size)| size == c)?;
+            let (addr, _) = k.blocks[i];
+            k.blocks.copy_within(i + 1..len, i);
+            k.len -= 1;
+            k.bytes -= c;
+            Some(addr as *mut u8)
+        })
+        .flatten()
     }
 
     /// Keep block `p` of class `c`, freeing the oldest kept blocks to make room; false when
@@ -90,24 +117,23 @@ impl Recycling {
         if c > LARGEST_KEPT {
             return false;
         }
-        let Ok(mut k) = self.kept.lock() else {
-            return false;
-        };
-        while k.len == KEEP || k.bytes + c > KEPT_BYTES {
-            let (addr, size) = k.blocks[0];
+        self.with_kept(|k| {
+            while k.len == KEEP || k.bytes + c > KEPT_BYTES {
+                let (addr, size) = k.blocks[0];
+                let len = k.len;
+                k.blocks.copy_within(1..len, 0);
+                k.len -= 1;
+                k.bytes -= size;
+                // SAFETY: a kept block came from `System` with `block(size)`, and nobody
+                // else holds it.
+                unsafe { System.dealloc(addr as *mut u8, block(size)) };
+            }
             let len = k.len;
-            k.blocks.copy_within(1..len, 0);
-            k.len -= 1;
-            k.bytes -= size;
-            // SAFETY: a kept block came from `System` with `block(size)`, and nobody else
-            // holds it.
-            unsafe { System.dealloc(addr as *mut u8, block(size)) };
-        }
-        let len = k.len;
-        k.blocks[len] = (p as usize, c);
-        k.len += 1;
-        k.bytes += c;
-        true
+            k.blocks[len] = (p as usize, c);
+            k.len += 1;
+            k.bytes += c;
+        })
+        .is_some()
     }
 }
 
@@ -250,12 +276,71 @@ mod tests {
                 assert!(!p.is_null() && p as usize % 64 == 0);
                 a.dealloc(p, l);
             }
-            let k = a.kept.lock().unwrap();
-            assert!(k.len <= KEEP && k.bytes <= KEPT_BYTES);
-            assert_eq!(
-                k.bytes,
-                k.blocks[..k.len].iter().map(|b| b.1).sum::<usize>()
-            );
+            let (len, bytes, sum) = a
+                .with_kept(|k| {
+                    let sum = k.blocks[..k.len].iter().map(|b| b.1).sum::<usize>();
+                    (k.len, k.bytes, sum)
+                })
+                .unwrap();
+            assert!(len <= KEEP && bytes <= KEPT_BYTES);
+            assert_eq!(bytes, sum);
         }
+    }
+
+    /// With the kept list's flag left taken (as in a child forked while another thread of its
+    /// parent held it), large requests neither block nor fail: they go to the system, and
+    /// their blocks back to it; once the flag is free, blocks are kept again.
+    #[test]
+    fn a_taken_list_is_stepped_around() {
+        let a = Recycling::new();
+        let big = Layout::from_size_align(2 << 20, 8).unwrap();
+        // SAFETY: every pointer is used within its layout and freed once, with that layout.
+        unsafe {
+            let p = a.alloc(big);
+            a.dealloc(p, big);
+            a.busy.store(true, Ordering::Relaxed);
+            let q = a.alloc_zeroed(big);
+            assert!(!q.is_null() && q != p, "the kept block is out of reach");
+            assert!(std::slice::from_raw_parts(q, big.size())
+                .iter()
+                .all(|&b| b == 0));
+            a.dealloc(q, big);
+            a.busy.store(false, Ordering::Relaxed);
+            assert_eq!(a.with_kept(|k| k.len), Some(1), "q went back to the system");
+            let r = a.alloc(big);
+            assert_eq!(r, p);
+            a.dealloc(r, big);
+        }
+        // Many threads at once: every block is either kept or freed, the list stays sound.
+        std::thread::scope(|s| {
+            for t in 0..4 {
+                let a = &a;
+                s.spawn(move || {
+                    for i in 0..200 {
+                        let l = Layout::from_size_align((1 + (i + t) % 5) << 20, 64).unwrap();
+                        // SAFETY: as above.
+                        unsafe {
+                            let p = a.alloc(l);
+                            assert!(!p.is_null());
+                            p.write_bytes(t as u8, 4096);
+                            assert!(std::slice::from_raw_parts(p, 4096)
+                                .iter()
+                                .all(|&b| b == t as u8));
+                            a.dealloc(p, l);
+                        }
+                    }
+                });
+            }
+        });
+        let (len, bytes, sum) = a
+            .with_kept(|k| {
+                (
+                    k.len,
+                    k.bytes,
+                    k.blocks[..k.len].iter().map(|b| b.1).sum::<usize>(),
+                )
+            })
+            .unwrap();
+        assert!(len <= KEEP && bytes <= KEPT_BYTES && bytes == sum);
     }
 }
