@@ -203,7 +203,7 @@ def main(argv=None):
         "",
         f"`engine.nii.gz`, {SIZE} x {SIZE}, orthographic, azimuth 30, elevation 20, trilinear, sample distance "
         f"{STEP} voxel, 2 threads each, early termination at 0.99 (voxray; VTK's own), Blinn-Phong "
-        f"{LIGHTING} under a headlight when shaded. Median of {REPEAT} interleaved rounds. PSNR (dB) of RGB "
+        f"{LIGHTING} under a headlight when shaded. Median of {REPEAT} interleaved rounds (order shuffled each round). PSNR (dB) of RGB "
         f"against the float64 reference at step {STEP / 8}.",
         "",
         "| transfer function | shading | voxray (ms) | VTK FixedPoint (ms) | VTK / voxray | PSNR voxray | PSNR VTK |",

@@ -2,7 +2,7 @@
 its oblique slices against scipy.ndimage.map_coordinates, on the real volumes.
 
 Same data, same level, normals on for every contender. Times are medians of rounds in which
-every contender runs once, in turn. The thread counts apply to voxray and to VTK's SMP tools.
+every contender runs once, in an order shuffled each round. The thread counts apply to voxray and to VTK's SMP tools.
 
 Run: python benchmarks/bench_geometry.py [--data ../shared/data] [--out BENCHMARKS.md]
 """
@@ -20,7 +20,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import voxray  # noqa: E402
-from common import write_section  # noqa: E402
+from common import rounds, write_section  # noqa: E402
 
 # The machines here are shared: a contender's time moves by a third from run to run, so the
 # median is taken over enough rounds that one slow round cannot move it.
@@ -55,18 +55,6 @@ def vtk_filter(kind, img, level):
     return run
 
 
-def rounds(contenders):
-    times = {k: [] for k in contenders}
-    for fn in contenders.values():
-        fn()
-    for _ in range(ROUNDS):
-        for k, fn in contenders.items():
-            t = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t)
-    return {k: statistics.median(v) for k, v in times.items()}
-
-
 def schedules(times: list[float], workers: int = 2) -> dict:
     """The share of worker time spent waiting for the slowest, for slabs of measured cost
     ``times`` (in slab order) split among ``workers``: contiguous static blocks, interleaved
@@ -95,7 +83,8 @@ def main(argv=None):
     smp = vtk.vtkSMPTools()
     lines = ["", "## Isosurfaces", "",
              "Produced by `python benchmarks/bench_geometry.py`. Median of "
-             f"{ROUNDS} rounds; triangles as each contender counts them.", "",
+             f"{ROUNDS} rounds, each running every contender once in a shuffled order; triangles as "
+             "each contender counts them.", "",
              "| volume | level | voxray 1 thr (ms) | voxray 2 thr (ms) | Flying Edges 2 thr (ms) | vtkMarchingCubes (ms) "
              "| skimage (ms) | FE / voxray | skimage / voxray | voxray triangles | FE triangles |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -117,7 +106,7 @@ def main(argv=None):
             "mc": vtk_filter("mc", img, level),
             "sk": lambda: marching_cubes(vol.data, level, spacing=vol.spacing),
         }
-        t = rounds(c)
+        t = rounds(c, ROUNDS)
         ntri = len(voxray.isosurface(vol, level).faces)
         nfe = c["fe"]()
         ratios.append((t['fe'] / t['v2'], t['sk'] / t['v2'], t['v1'] / t['v2']))
@@ -139,7 +128,7 @@ def main(argv=None):
     t = rounds({
         "v1": lambda: voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512),
         "mc": lambda: map_coordinates(data64, coords, order=1, mode="nearest"),
-    })
+    }, ROUNDS)
     fe = min(r[0] for r in ratios)
     sk = min(r[1] for r in ratios)
     sc = min(r[2] for r in ratios)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import platform
+import random
 import statistics
 import time
 from pathlib import Path
@@ -16,15 +17,20 @@ DEFAULT_OUT = Path(__file__).resolve().parents[1] / "BENCHMARKS.md"
 
 
 def rounds(contenders: dict, repeat: int) -> dict:
-    """Median seconds per contender. Every round runs each contender once, in turn, so the
-    machine's noise falls on all of them alike."""
+    """Median seconds per contender. Every round runs each contender once, so the machine's
+    noise falls on all of them alike, in an order shuffled afresh each round (seeded): what
+    ran just before (the caches it left, a second core it left idle) is a different contender
+    from round to round, not always the same one."""
     for fn in contenders.values():
         fn()  # warm-up
+    order = list(contenders)
+    shuffle = random.Random(0).shuffle
     times = {k: [] for k in contenders}
     for _ in range(repeat):
-        for k, fn in contenders.items():
+        shuffle(order)
+        for k in order:
             t = time.perf_counter()
-            fn()
+            contenders[k]()
             times[k].append(time.perf_counter() - t)
     return {k: statistics.median(v) for k, v in times.items()}
 
