@@ -3,6 +3,10 @@
 //! A profiling aid for the colour kernels (`benchmarks/bench_dvr.py` is the real benchmark).
 
 use std::time::Instant;
+
+// As the Python extension does, so the output buffers are recycled between runs.
+#[global_allocator]
+static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{
     render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, Lighting, Look, RenderSettings,
     TransferFunction, Volume,

@@ -3,6 +3,10 @@
 //! A profiling aid (`benchmarks/bench_geometry.py` is the real benchmark).
 
 use std::time::Instant;
+
+// As the Python extension does, so the output buffers are recycled between runs.
+#[global_allocator]
+static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{isosurface, Geometry, Grid, IsoSettings};
 
 fn main() {
@@ -25,7 +29,13 @@ fn main() {
         .ok()
         .and_then(|r| r.parse().ok())
         .unwrap_or(5);
+    // SLEEP_MS idles between runs, as a caller doing other work would.
+    let sleep: u64 = std::env::var("SLEEP_MS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(0);
     for _ in 0..reps {
+        std::thread::sleep(std::time::Duration::from_millis(sleep));
         let t = Instant::now();
         let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
         times.push(t.elapsed().as_secs_f64());

@@ -1,4 +1,11 @@
 //! Running work on a pool of a chosen size: the one place where thread counts become pools.
+//!
+//! The workers of a pool of two or more are each bound to one CPU of those the process may
+//! use, worker `i` to the `i`-th (round robin). Unbound, a worker woken for a job that another
+//! worker just split was often placed by the kernel on the waker's own busy CPU and only moved
+//! to an idle one at the next balancing tick: on the 2-core machines here it started 2 ms
+//! late (0.2 ms bound), which after any idle pause cost a marching-cubes run on
+//! `engine.nii.gz` a quarter of its time. `VOXRAY_PIN_THREADS=0` leaves the workers unbound.
 
 use std::sync::{Arc, Mutex};
 
@@ -10,10 +17,13 @@ use crate::error::{Error, Result};
 static POOLS: Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());
 const KEPT_POOLS: usize = 4;
 
-/// Run `f` on a pool of `threads` workers, or on rayon's global pool for `None`.
+/// Run `f` on a pool of `threads` workers; for `None`, on the pool `f` is called from, or
+/// outside any pool on a kept pool as large as rayon's global one (all cores, unless
+/// `RAYON_NUM_THREADS` says otherwise).
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
     match threads {
-        None => Ok(f()),
+        None if rayon::current_thread_index().is_some() => Ok(f()),
+        None => Ok(pool(rayon::current_num_threads())?.install(f)),
         Some(n) => Ok(pool(n)?.install(f)),
     }
 }
@@ -29,8 +39,18 @@ fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>> {
         pools.push(entry);
         return Ok(pool);
     }
+    let cpus = if n > 1 && pinning_wanted() {
+        binding::allowed_cpus()
+    } else {
+        Vec::new()
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(n)
+        .start_handler(move |i| {
+            if !cpus.is_empty() {
+                binding::bind(cpus[i % cpus.len()]);
+            }
+        })
         .build()
         .map_err(|e| Error::Limit(format!("cannot start {n} threads: {e}")))?;
     let pool = Arc::new(pool);
@@ -40,6 +60,63 @@ fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>> {
     }
     pools.push((n, Arc::clone(&pool)));
     Ok(pool)
+}
+
+/// Whether new pools bind their workers to CPUs (see the module docs).
+fn pinning_wanted() -> bool {
+    std::env::var("VOXRAY_PIN_THREADS").map_or(true, |v| v.trim() != "0")
+}
+
+#[cfg(target_os = "linux")]
+mod binding {
+    /// The CPUs this process may run on, in order; empty if the kernel does not say. Read
+    /// once, before any worker is bound (the first pool to bind asks), so that a pool started
+    /// from inside a bound worker spreads over them all rather than over its one CPU.
+    pub(super) fn allowed_cpus() -> Vec<usize> {
+        static ALLOWED: std::sync::OnceLock<Vec<usize>> = std::sync::OnceLock::new();
+        ALLOWED.get_or_init(own_cpus).clone()
+    }
+
+    /// The CPUs the calling thread may run on, in order.
+    pub(super) fn own_cpus() -> Vec<usize> {
+        // SAFETY: `cpu_set_t` is a plain bit array, for which all zeros is a valid value, and
+        // `sched_getaffinity` writes at most the size passed, which is its size.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+                return Vec::new();
+            }
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect()
+        }
+    }
+
+    /// Bind the calling thread to `cpu`. A refusal (the CPU was taken away since) leaves the
+    /// thread unbound, which only costs the late start the binding avoids.
+    pub(super) fn bind(cpu: usize) {
+        // SAFETY: as in `allowed_cpus`; `cpu` is below CPU_SETSIZE, since it came from there,
+        // and `sched_setaffinity` only reads the set.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+mod binding {
+    pub(super) fn allowed_cpus() -> Vec<usize> {
+        Vec::new()
+    }
+
+    pub(super) fn bind(_cpu: usize) {}
+
+    #[cfg(test)]
+    pub(super) fn own_cpus() -> Vec<usize> {
+        Vec::new()
+    }
 }
 
 #[cfg(test)]
@@ -61,5 +138,49 @@ mod tests {
             with_threads(Some(1), rayon::current_num_threads)
         });
         assert_eq!(inner.unwrap().unwrap(), 1);
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn workers_of_a_pool_are_bound_to_one_cpu_each() {
+        let cpus = binding::allowed_cpus();
+        assert!(!cpus.is_empty(), "the kernel lists this process's CPUs");
+        let bound = |i: usize| {
+            if pinning_wanted() {
+                vec![cpus[i % cpus.len()]]
+            } else {
+                cpus.clone()
+            }
+        };
+        let n = 3;
+        let three = pool(n).unwrap();
+        let seen: Vec<(usize, Vec<usize>)> = three.broadcast(|b| (b.index(), binding::own_cpus()));
+        assert_eq!(seen.len(), n);
+        for (i, own) in seen {
+            assert_eq!(own, bound(i), "worker {i}");
+        }
+        // A one-worker pool stays free to move, and the caller is never bound.
+        assert_eq!(pool(1).unwrap().install(binding::own_cpus), cpus);
+        assert_eq!(binding::own_cpus(), cpus);
+        // A pool started from inside a bound worker still spreads over every CPU.
+        let nested = three.install(|| {
+            pool(5)
+                .unwrap()
+                .broadcast(|b| (b.index(), binding::own_cpus()))
+        });
+        for (i, own) in nested {
+            assert_eq!(own, bound(i), "nested worker {i}");
+        }
+    }
+
+    #[test]
+    fn none_runs_on_the_current_pool_or_a_kept_one() {
+        let size = with_threads(None, rayon::current_num_threads).unwrap();
+        assert_eq!(size, rayon::current_num_threads());
+        assert!(with_threads(None, rayon::current_thread_index)
+            .unwrap()
+            .is_some());
+        let inner = with_threads(Some(2), || with_threads(None, rayon::current_num_threads));
+        assert_eq!(inner.unwrap().unwrap(), 2);
     }
 }
