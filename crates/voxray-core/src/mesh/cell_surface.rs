@@ -73,9 +73,9 @@ pub(super) struct CellSurface {
     n_edges: u8,
     /// Every loop's edges, loop after loop.
     edges: [(u8, u8); 12],
-    /// Triangles by their corners' places in [`Self::edges`], or `CENTRE + c` for the centre
-    /// of the `c`-th loop that has one: fans loop by loop, counterclockwise from the side of
-    /// lower values.
+    /// Triangles by their corners' cell edges (numbered by [`edge_number`]), or `CENTRE + c`
+    /// for the centre of the `c`-th loop that has one: fans loop by loop, counterclockwise
+    /// from the side of lower values.
     tris: [[u8; 3]; MAX_TRIS],
     /// The loops, for the rare cells with a centre vertex.
     pub(super) loops: Vec<CellLoop>,
@@ -88,6 +88,12 @@ impl CellSurface {
 
     pub(super) fn tris(&self) -> &[[u8; 3]] {
         &self.tris[..self.triangles as usize]
+    }
+
+    /// The first four entries of the triangle list, whatever the count (entries past it
+    /// name edge 0).
+    pub(super) fn tris4(&self) -> &[[u8; 3]; 4] {
+        self.tris.first_chunk().unwrap_or(&[[0; 3]; 4])
     }
 }
 
@@ -131,7 +137,15 @@ fn tables() -> &'static Tables {
                 entry.centres = loops.iter().filter(|lp| lp.apex.is_none()).count() as u8;
                 entry.n_edges = edges.len() as u8;
                 entry.edges[..edges.len()].copy_from_slice(&edges);
-                entry.tris[..tris.len()].copy_from_slice(&tris);
+                for (to, tri) in entry.tris.iter_mut().zip(&tris) {
+                    *to = tri.map(|v| {
+                        if v < CENTRE {
+                            edge_number(edges[v as usize])
+                        } else {
+                            v
+                        }
+                    });
+                }
                 entry.loops = loops;
                 if sub == 0 {
                     break;
@@ -147,11 +161,16 @@ fn tables() -> &'static Tables {
     })
 }
 
-/// The surface of a cell of corner signs `case` whose ambiguous faces join their above-level
-/// corners where `joined` has the face's bit, from a table built on first use.
+/// Where [`all_surfaces`] holds the surface of a cell of corner signs `case` whose ambiguous
+/// faces join their above-level corners where `joined` has the face's bit.
 #[inline]
-pub(super) fn cell_surface(case: u8, joined: u8) -> &'static CellSurface {
-    &tables().surfaces[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+pub(super) fn surface_index(case: u8, joined: u8) -> u16 {
+    case as u16 * 64 + (joined & AMBIGUOUS[case as usize]) as u16
+}
+
+/// Every cell surface, by [`surface_index`], from a table built on first use.
+pub(super) fn all_surfaces() -> &'static [CellSurface] {
+    &tables().surfaces
 }
 
 /// `[triangles, centres]` of [`cell_surface`]`(case, joined)`.
@@ -160,8 +179,40 @@ pub(super) fn cell_counts(case: u8, joined: u8) -> [u8; 2] {
     tables().counts[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
 }
 
-/// Where the first centre goes in a cell's vertex list: after the at most 12 edges.
+/// Where the first centre goes in a cell's vertex list: after its 12 edges.
 pub(super) const CENTRE: u8 = 12;
+
+/// A cell edge `(lower corner, axis)` as a number below 12: the four edges along x first
+/// (by their y and z sides), then those along y (by x and z), then along z (by x and y).
+pub(super) const fn edge_number((lo, axis): (u8, u8)) -> u8 {
+    let (x, y, z) = (lo & 1, lo >> 1 & 1, lo >> 2 & 1);
+    match axis {
+        0 => y + 2 * z,
+        1 => 4 + x + 2 * z,
+        _ => 8 + x + 2 * y,
+    }
+}
+
+/// Per edge number, the x of the edge's lower corner: 0 for the edges along x, else the
+/// number's lowest bit.
+pub(super) const EDGE_DX: [usize; 12] = [0, 0, 0, 0, 0, 1, 0, 1, 0, 1, 0, 1];
+
+/// Per edge number, the edge `(lower corner, axis)`: [`edge_number`]'s inverse.
+pub(super) const EDGES: [(u8, u8); 12] = {
+    let mut out = [(0u8, 0u8); 12];
+    let mut lo = 0;
+    while lo < 8 {
+        let mut axis = 0;
+        while axis < 3 {
+            if lo & (1 << axis) == 0 {
+                out[edge_number((lo, axis)) as usize] = (lo, axis);
+            }
+            axis += 1;
+        }
+        lo += 1;
+    }
+    out
+};
 
 /// The loops' edges in one list, and their triangles over it.
 fn flatten(loops: &[CellLoop]) -> (Vec<(u8, u8)>, Vec<[u8; 3]>) {

@@ -38,11 +38,13 @@ use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
-use crate::mesh::cell_surface::{cell_counts, cell_surface, AMBIGUOUS, CENTRE, CORNER, FACES};
+use crate::mesh::cell_surface::{
+    all_surfaces, cell_counts, surface_index, AMBIGUOUS, CENTRE, CORNER, EDGES, EDGE_DX, FACES,
+};
 #[cfg(target_arch = "x86_64")]
-use crate::mesh::edge_vertices::{EdgeMaths, EdgeVertex, LANES};
+use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
 use crate::mesh::{row_mask, Mesh};
-use crate::volume::{Geometry, Grid, Voxel, VoxelKind};
+use crate::volume::{Geometry, Grid, Voxel};
 
 /// Options of [`isosurface`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -598,17 +600,24 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let [nx, ny, _] = self.dims;
         let words = self.words();
         let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
+        let mut cell_row = (usize::MAX, usize::MAX);
+        let mut quad: [&[u64]; 4] = [&[]; 4];
         for [i, j, k] in self.mixed_cells(&masks, k_start, k_end) {
-            let quad = [
-                mask(j, k),
-                mask(j + 1, k),
-                mask(j, k + 1),
-                mask(j + 1, k + 1),
-            ];
-            let side = |r: usize, x: usize| (quad[r][x / 64] >> (x % 64)) & 1;
+            if (j, k) != cell_row {
+                cell_row = (j, k);
+                quad = [
+                    mask(j, k),
+                    mask(j + 1, k),
+                    mask(j, k + 1),
+                    mask(j + 1, k + 1),
+                ];
+            }
+            // Corner c is voxel i + (c & 1) of row c >> 1 of the quad.
+            let (w0, b0, w1, b1) = (i / 64, i % 64, (i + 1) / 64, (i + 1) % 64);
             let mut case = 0u8;
-            for c in 0..8 {
-                case |= (side(c >> 1, i + (c & 1)) as u8) << c;
+            for (r, row) in quad.iter().enumerate() {
+                let two = (row[w0] >> b0 & 1) | (row[w1] >> b1 & 1) << 1;
+                case |= (two as u8) << (2 * r);
             }
             // The asymptotic decider on the faces with four crossings.
             let mut joined = 0u8;
@@ -634,7 +643,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             let [triangles, centres] = cell_counts(case, joined);
             count.triangles += triangles as usize;
             count.centres += centres as usize;
-            count.cases.push(case as u16 | (joined as u16) << 8);
+            count.cases.push(surface_index(case, joined));
         }
         count.masks = masks;
         count
@@ -660,6 +669,52 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             w: words,
             bits: 0,
         }
+    }
+
+    /// The vertex on the edge from `p` along `axis` into slot `o` of `out` (and its id,
+    /// when ids are wanted).
+    #[inline(always)]
+    fn put_vertex(&self, p: [usize; 3], axis: usize, o: usize, out: &mut SlabOut<'_>) {
+        let (pos, nrm) = self.vertex(p, axis);
+        out.vertices[o].write(pos);
+        out.normals[o].write(nrm);
+        if let Some(slot) = out.ids.get_mut(o) {
+            slot.write(self.edge_id(p, axis));
+        }
+    }
+
+    /// The batch's vertices into slots `o..` of `out`, emptying it; returns the slot after.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn put_batch(
+        &self,
+        m: &EdgeMaths<'_, T>,
+        batch: &mut Batch,
+        o: usize,
+        out: &mut SlabOut<'_>,
+    ) -> usize {
+        let n = batch.n;
+        if n == 0 {
+            return o;
+        }
+        let slots = VertexSlots {
+            positions: &mut out.vertices[o..o + n],
+            normals: &mut out.normals[o..o + n],
+        };
+        // SAFETY: `maths` is only made where AVX2 is available and the kernel is usable.
+        if unsafe { m.vertices8(batch, slots) } {
+            for (l, (p, axis)) in batch.edges().enumerate() {
+                if let Some(slot) = out.ids.get_mut(o + l) {
+                    slot.write(self.edge_id(p, axis));
+                }
+            }
+        } else {
+            for (l, (p, axis)) in batch.edges().enumerate() {
+                self.put_vertex(p, axis, o + l, out);
+            }
+        }
+        batch.n = 0;
+        o + n
     }
 
     /// Write slab `s`'s vertices and triangles into `out`, numbering its vertices from
@@ -694,100 +749,87 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let owned = self.owned_planes(k_start, k_end);
         rows.number(owned, firsts);
         let words = rows.words;
+        let mut out = out;
         let mut o = 0;
-        let mut put = |p: [usize; 3], axis: usize, (pos, nrm): ([f64; 3], [f32; 3])| {
-            out.vertices[o].write(pos);
-            out.normals[o].write(nrm);
-            if let Some(slot) = out.ids.get_mut(o) {
-                slot.write(self.edge_id(p, axis));
-            }
-            o += 1;
-        };
         // Owned x and y edge rows, then z edge rows: the numbering's order.
         let owned_rows = (0..rows.xy(owned, 0, 0)).chain(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
         // Integer voxels only: a NaN would not come through the vector clamp as it does
         // through the scalar one.
         #[cfg(target_arch = "x86_64")]
-        let maths = (T::KIND != VoxelKind::F32 && crate::sampling::avx2::available())
-            .then(|| self.edge_maths());
+        let maths = crate::sampling::avx2::available()
+            .then(|| self.edge_maths())
+            .filter(|m| m.usable());
+        let [nx, ny, nz] = self.dims;
+        #[cfg(target_arch = "x86_64")]
+        let mut batch = Batch::new();
         for r in owned_rows {
             let (pk, j, axis) = rows.whose(r);
             let k = k_start + pk;
             let row = &rows.bits[r * words..][..words];
-            #[cfg(target_arch = "x86_64")]
-            if let Some(m) = &maths {
-                // Interior vertices four at a time, in order; the others one by one.
-                let mut batch = [0usize; LANES];
-                let mut held = 0;
-                let mut done = [([0f64; 3], [0f32; 3]); LANES];
-                let mut flush =
-                    |batch: &[usize; LANES],
-                     held: usize,
-                     put: &mut dyn FnMut([usize; 3], usize, EdgeVertex)| {
-                        let mut xs = *batch;
-                        for l in held..LANES {
-                            xs[l] = xs[held - 1];
-                        }
-                        // SAFETY: `maths` is only made where AVX2 is available.
-                        unsafe { m.vertices4(xs, (j, k), axis, &mut done) };
-                        for (l, &x) in batch.iter().enumerate().take(held) {
-                            put([x, j, k], axis, done[l]);
-                        }
-                    };
-                for (w, &word) in row.iter().enumerate() {
-                    let mut bits = word;
-                    while bits != 0 {
-                        let x = 64 * w + bits.trailing_zeros() as usize;
-                        bits &= bits - 1;
-                        let p = [x, j, k];
-                        if m.interior(p, axis) {
-                            batch[held] = x;
-                            held += 1;
-                            if held == LANES {
-                                flush(&batch, held, &mut put);
-                                held = 0;
-                            }
-                        } else {
-                            if held > 0 {
-                                flush(&batch, held, &mut put);
-                                held = 0;
-                            }
-                            put(p, axis, self.vertex(p, axis));
-                        }
-                    }
-                }
-                if held > 0 {
-                    flush(&batch, held, &mut put);
-                }
-                continue;
-            }
+            // The interior edges of the row (both neighbours on every axis at both ends) are
+            // those of an interior row away from its two ends.
+            let (dy, dz) = ((axis == 1) as usize, (axis == 2) as usize);
+            let inner_row = j > 0 && k > 0 && j + 1 + dy < ny && k + 1 + dz < nz;
+            let x_end = nx.saturating_sub(1 + (axis == 0) as usize);
+            let row_at = (k * ny + j) * nx;
             for (w, &word) in row.iter().enumerate() {
                 let mut bits = word;
                 while bits != 0 {
                     let x = 64 * w + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
-                    let p = [x, j, k];
-                    put(p, axis, self.vertex(p, axis));
+                    #[cfg(target_arch = "x86_64")]
+                    if let Some(m) = &maths {
+                        // Interior vertices eight at a time, in order, across rows.
+                        if inner_row && x > 0 && x < x_end {
+                            if batch.push([x, j, k], axis, row_at + x) {
+                                o = self.put_batch(m, &mut batch, o, &mut out);
+                            }
+                            continue;
+                        }
+                        o = self.put_batch(m, &mut batch, o, &mut out);
+                    }
+                    self.put_vertex([x, j, k], axis, o, &mut out);
+                    o += 1;
                 }
             }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(m) = &maths {
+            o = self.put_batch(m, &mut batch, o, &mut out);
         }
         assert_eq!(o, count.edges, "edge vertices as counted");
         let mut centre_no = 0usize;
         let mut t = 0;
         let mut case_no = 0;
+        let surfaces = all_surfaces();
+        // Per cell edge, where its bit row starts, for the current row of cells.
+        let mut cell_row = (usize::MAX, usize::MAX);
+        let mut edge_rows = [0usize; 12];
         for [i, j, k] in self.mixed_cells(masks, k_start, k_end) {
             let code = count.cases[case_no];
             case_no += 1;
-            let surface = cell_surface(code as u8, (code >> 8) as u8);
-            // The cell's vertices: its crossed edges', then its loop centres'.
+            let surface = &surfaces[code as usize];
+            if (j, k) != cell_row {
+                cell_row = (j, k);
+                for (e, &(lo, axis)) in EDGES.iter().enumerate() {
+                    let off = CORNER[lo as usize];
+                    let r = match axis {
+                        2 => rows.z(k - k_start, j + off[1]),
+                        a => rows.xy(k + off[2] - k_start, j + off[1], a as usize),
+                    };
+                    debug_assert_eq!(off[0], EDGE_DX[e]);
+                    edge_rows[e] = r * words;
+                }
+            }
+            // The numbers of all twelve edges' vertices (the uncrossed ones' are not used): a
+            // fixed amount of work, where taking only the crossed edges would branch on the
+            // case. Edges at x `i` and at `i + 1` find theirs in these words, below these bits.
+            let word = [i / 64, (i + 1) / 64];
+            let below = [(1u64 << (i % 64)) - 1, (1u64 << ((i + 1) % 64)) - 1];
             let mut ids = [0u32; CENTRE as usize + 4];
-            for (id, &(lo, axis)) in ids.iter_mut().zip(surface.edges()) {
-                let off = CORNER[lo as usize];
-                let r = match axis {
-                    2 => rows.z(k - k_start, j + off[1]),
-                    a => rows.xy(k + off[2] - k_start, j + off[1], a as usize),
-                };
-                *id = rows.id(r, i + off[0]);
+            for (e, id) in ids.iter_mut().take(12).enumerate() {
+                let at = edge_rows[e] + word[EDGE_DX[e]];
+                *id = rows.first[at] + (rows.bits[at] & below[EDGE_DX[e]]).count_ones();
             }
             if surface.centres > 0 {
                 let mut c = CENTRE as usize;
@@ -818,9 +860,19 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     centre_no += 1;
                 }
             }
-            for tri in surface.tris() {
-                out.triangles[t].write(tri.map(|e| ids[e as usize]));
-                t += 1;
+            let tris = surface.tris();
+            if tris.len() <= 4 && t + 4 <= out.triangles.len() {
+                // Four triangles whatever the count (those past it are overwritten by the
+                // next cell's, or never counted): no branch on the case's triangle count.
+                for (slot, tri) in out.triangles[t..t + 4].iter_mut().zip(surface.tris4()) {
+                    slot.write(tri.map(|e| ids[e as usize & 15]));
+                }
+                t += tris.len();
+            } else {
+                for tri in tris {
+                    out.triangles[t].write(tri.map(|e| ids[e as usize & 15]));
+                    t += 1;
+                }
             }
         }
         assert_eq!(case_no, count.cases.len(), "mixed cells as counted");
@@ -918,7 +970,7 @@ fn popcnt() -> bool {
 }
 
 /// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), per mixed
-/// cell in order its case and decider verdicts (`case | joined << 8`), and the masks of its
+/// cell in order its entry in the surface table (from its case and decider verdicts), and the masks of its
 /// grid planes (kept for the second pass, so that the data is read once: in all, a little
 /// over one bit per voxel).
 struct SlabCount {
@@ -1016,19 +1068,12 @@ impl EdgeRows {
             run(xy_owned..xy_end, firsts[1]);
         }
     }
-
-    /// The number of the vertex on the edge at `x` of row `r`.
-    #[inline(always)]
-    fn id(&self, r: usize, x: usize) -> u32 {
-        let at = r * self.words + x / 64;
-        let below = (1u64 << (x % 64)) - 1;
-        self.first[at] + (self.bits[at] & below).count_ones()
-    }
 }
 
 #[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
+    use crate::mesh::edge_vertices::LANES;
 
     /// The vector kernel gives every interior vertex to the bit of the one-vertex code, under
     /// a skewed geometry, for each integer voxel type.
@@ -1060,20 +1105,53 @@ mod tests {
                         let xs: Vec<usize> = (1..dims[0] - 1)
                             .filter(|&x| m.interior([x, j, k], axis))
                             .collect();
-                        for four in xs.chunks(LANES) {
-                            let mut lanes = [four[0]; LANES];
-                            lanes[..four.len()].copy_from_slice(four);
-                            let mut got = [([0f64; 3], [0f32; 3]); LANES];
-                            // SAFETY: AVX2 was checked above.
-                            unsafe { m.vertices4(lanes, (j, k), axis, &mut got) };
-                            for (l, &x) in four.iter().enumerate() {
-                                let want = ctx.vertex([x, j, k], axis);
-                                let bits =
-                                    |v: EdgeVertex| (v.0.map(f64::to_bits), v.1.map(f32::to_bits));
-                                assert_eq!(bits(got[l]), bits(want), "{x} {j} {k} {axis}");
+                        // Batches of every size from one to eight lanes, across rows and
+                        // axes.
+                        let n = 1 + (j + k + axis) % LANES;
+                        for some in xs.chunks(n) {
+                            let mut batch = Batch::new();
+                            for (l, &x) in some.iter().enumerate() {
+                                // Every other lane takes the next axis's edge at the point.
+                                let a = if l % 2 == 1 && m.interior([x, j, k], (axis + 1) % 3) {
+                                    (axis + 1) % 3
+                                } else {
+                                    axis
+                                };
+                                batch.push([x, j, k], a, x + (k * dims[1] + j) * dims[0]);
+                            }
+                            let edges: Vec<_> = batch.edges().collect();
+                            let mut pos = vec![MaybeUninit::uninit(); some.len()];
+                            let mut nrm = vec![MaybeUninit::uninit(); some.len()];
+                            let slots = VertexSlots {
+                                positions: &mut pos,
+                                normals: &mut nrm,
+                            };
+                            assert!(m.usable());
+                            // SAFETY: AVX2 was checked above, and the grid is usable.
+                            assert!(unsafe { m.vertices8(&batch, slots) });
+                            for (l, &(p, a)) in edges.iter().enumerate() {
+                                // SAFETY: `vertices8` wrote every slot, as it returned true.
+                                let got = unsafe { (pos[l].assume_init(), nrm[l].assume_init()) };
+                                let want = ctx.vertex(p, a);
+                                let bits = |v: ([f64; 3], [f32; 3])| {
+                                    (v.0.map(f64::to_bits), v.1.map(f32::to_bits))
+                                };
+                                assert_eq!(bits(got), bits(want), "{p:?} {a}");
                                 compared += 1;
                             }
                         }
+                        // An edge that is not interior is refused, and nothing written.
+                        let mut pos = vec![MaybeUninit::uninit(); 1];
+                        let mut nrm = vec![MaybeUninit::uninit(); 1];
+                        let slots = VertexSlots {
+                            positions: &mut pos,
+                            normals: &mut nrm,
+                        };
+                        let mut edge = Batch::new();
+                        let x = dims[0] - 1;
+                        edge.push([x, j, k], axis, x + (k * dims[1] + j) * dims[0]);
+                        // SAFETY: as above.
+                        assert!(!unsafe { m.vertices8(&edge, slots) });
                     }
                 }
             }
