@@ -55,7 +55,7 @@ pub struct IsoSettings {
     pub threads: Option<usize>,
 }
 
-const SLAB: usize = 4;
+const SLAB: usize = 8;
 
 /// Extract the surface where `grid` crosses `settings.level`, in world coordinates.
 pub fn isosurface<T: Voxel>(
