@@ -110,10 +110,31 @@ impl Default for CellSurface {
     }
 }
 
-/// Both tables: the surfaces, and apart from them (small enough to stay in cache for the
-/// counting pass) each entry's triangles and centres.
+/// What most cells need of their [`CellSurface`], in 16 bytes: up to four triangles (by
+/// cell edge) and no centre.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(16))]
+pub(super) struct QuickSurface {
+    /// The first four triangles (entries past the count name edge 0).
+    pub(super) tris: [[u8; 3]; 4],
+    pub(super) triangles: u8,
+    pub(super) centres: u8,
+}
+
+impl QuickSurface {
+    /// Whether this is the whole surface: at most four triangles, no centre.
+    #[inline]
+    pub(super) fn suffices(&self) -> bool {
+        self.triangles <= 4 && self.centres == 0
+    }
+}
+
+/// The tables, by [`surface_index`]: the surfaces; their quick forms (the fill pass's
+/// usual reading, 256 KiB); and each entry's triangles and centres (the counting pass's,
+/// 32 KiB). Entries without a decider verdict (most cells) come first, side by side.
 struct Tables {
     surfaces: Vec<CellSurface>,
+    quick: Vec<QuickSurface>,
     counts: Vec<[u8; 2]>,
 }
 
@@ -132,7 +153,7 @@ fn tables() -> &'static Tables {
                     tris.len() <= MAX_TRIS && edges.len() <= 12,
                     "a cell's surface fits"
                 );
-                let entry = &mut t[case * 64 + sub as usize];
+                let entry = &mut t[surface_index(case as u8, sub) as usize];
                 entry.triangles = tris.len() as u8;
                 entry.centres = loops.iter().filter(|lp| lp.apex.is_none()).count() as u8;
                 entry.n_edges = edges.len() as u8;
@@ -154,8 +175,17 @@ fn tables() -> &'static Tables {
             }
         }
         let counts = t.iter().map(|c| [c.triangles, c.centres]).collect();
+        let quick = t
+            .iter()
+            .map(|c| QuickSurface {
+                tris: c.tris4().to_owned(),
+                triangles: c.triangles,
+                centres: c.centres,
+            })
+            .collect();
         Tables {
             surfaces: t,
+            quick,
             counts,
         }
     })
@@ -165,7 +195,7 @@ fn tables() -> &'static Tables {
 /// faces join their above-level corners where `joined` has the face's bit.
 #[inline]
 pub(super) fn surface_index(case: u8, joined: u8) -> u16 {
-    case as u16 * 64 + (joined & AMBIGUOUS[case as usize]) as u16
+    (joined & AMBIGUOUS[case as usize]) as u16 * 256 + case as u16
 }
 
 /// Every cell surface, by [`surface_index`], from a table built on first use.
@@ -173,10 +203,15 @@ pub(super) fn all_surfaces() -> &'static [CellSurface] {
     &tables().surfaces
 }
 
+/// Every cell surface's [`QuickSurface`], by [`surface_index`].
+pub(super) fn quick_surfaces() -> &'static [QuickSurface] {
+    &tables().quick
+}
+
 /// `[triangles, centres]` of [`cell_surface`]`(case, joined)`.
 #[inline]
 pub(super) fn cell_counts(case: u8, joined: u8) -> [u8; 2] {
-    tables().counts[case as usize * 64 + (joined & AMBIGUOUS[case as usize]) as usize]
+    tables().counts[surface_index(case, joined) as usize]
 }
 
 /// Where the first centre goes in a cell's vertex list: after its 12 edges.

@@ -39,7 +39,8 @@ use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
 use crate::mesh::cell_surface::{
-    all_surfaces, cell_counts, surface_index, AMBIGUOUS, CENTRE, CORNER, EDGES, EDGE_DX, FACES,
+    all_surfaces, cell_counts, quick_surfaces, surface_index, AMBIGUOUS, CENTRE, CORNER, EDGES,
+    EDGE_DX, FACES,
 };
 #[cfg(target_arch = "x86_64")]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
@@ -801,14 +802,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut centre_no = 0usize;
         let mut t = 0;
         let mut case_no = 0;
-        let surfaces = all_surfaces();
+        let (surfaces, quick) = (all_surfaces(), quick_surfaces());
         // Per cell edge, where its bit row starts, for the current row of cells.
         let mut cell_row = (usize::MAX, usize::MAX);
         let mut edge_rows = [0usize; 12];
         for [i, j, k] in self.mixed_cells(masks, k_start, k_end) {
-            let code = count.cases[case_no];
+            let code = count.cases[case_no] as usize;
             case_no += 1;
-            let surface = &surfaces[code as usize];
             if (j, k) != cell_row {
                 cell_row = (j, k);
                 for (e, &(lo, axis)) in EDGES.iter().enumerate() {
@@ -831,6 +831,17 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 let at = edge_rows[e] + word[EDGE_DX[e]];
                 *id = rows.first[at] + (rows.bits[at] & below[EDGE_DX[e]]).count_ones();
             }
+            let q = &quick[code];
+            if q.suffices() && t + 4 <= out.triangles.len() {
+                // Four triangles whatever the count (those past it are overwritten by the
+                // next cell's, or never counted): no branch on the case's triangle count.
+                for (slot, tri) in out.triangles[t..t + 4].iter_mut().zip(&q.tris) {
+                    slot.write(tri.map(|e| ids[e as usize & 15]));
+                }
+                t += q.triangles as usize;
+                continue;
+            }
+            let surface = &surfaces[code];
             if surface.centres > 0 {
                 let mut c = CENTRE as usize;
                 let mut start = 0;
@@ -860,19 +871,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     centre_no += 1;
                 }
             }
-            let tris = surface.tris();
-            if tris.len() <= 4 && t + 4 <= out.triangles.len() {
-                // Four triangles whatever the count (those past it are overwritten by the
-                // next cell's, or never counted): no branch on the case's triangle count.
-                for (slot, tri) in out.triangles[t..t + 4].iter_mut().zip(surface.tris4()) {
-                    slot.write(tri.map(|e| ids[e as usize & 15]));
-                }
-                t += tris.len();
-            } else {
-                for tri in tris {
-                    out.triangles[t].write(tri.map(|e| ids[e as usize & 15]));
-                    t += 1;
-                }
+            for tri in surface.tris() {
+                out.triangles[t].write(tri.map(|e| ids[e as usize & 15]));
+                t += 1;
             }
         }
         assert_eq!(case_no, count.cases.len(), "mixed cells as counted");
