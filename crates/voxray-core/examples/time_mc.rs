@@ -34,8 +34,16 @@ fn main() {
         .ok()
         .and_then(|r| r.parse().ok())
         .unwrap_or(0);
-    for _ in 0..reps {
+    // EVICT_MB writes that many megabytes between runs, as another program would, so that
+    // the volume and the output buffers are no longer in cache.
+    let evict: usize = std::env::var("EVICT_MB")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(0);
+    let mut junk = vec![0u8; evict << 20];
+    for rep in 0..reps {
         std::thread::sleep(std::time::Duration::from_millis(sleep));
+        junk.iter_mut().for_each(|b| *b = b.wrapping_add(rep as u8));
         let t = Instant::now();
         let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
         times.push(t.elapsed().as_secs_f64());
@@ -59,6 +67,7 @@ fn main() {
             );
         }
     }
+    std::hint::black_box(&junk);
     times.sort_by(f64::total_cmp);
     let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
     println!(
