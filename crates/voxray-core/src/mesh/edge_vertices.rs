@@ -1,13 +1,14 @@
 //! Up to eight edge vertices at once, on any rows and axes: the voxels read by gathers (one
-//! four-byte gather serves up to three neighbours along x), then position and normal in two
-//! halves of f64 AVX2 lanes by the same operations in the same order as the one-vertex code of
-//! marching cubes (no fused multiply-adds), so the mesh is the same to the bit whichever path
-//! made a vertex. The integer voxels' differences are taken in f32, which holds them exactly.
+//! four-byte gather serves up to three neighbours along x), then the fraction along the edge
+//! and the normal in eight f32 lanes, and the position in two halves of f64 lanes, by the same
+//! operations in the same order as the one-vertex code of marching cubes (no fused
+//! multiply-adds), so the mesh is the same to the bit whichever path made a vertex. The
+//! integer voxels' values and differences are exact in f32.
 
 use std::arch::x86_64::*;
 use std::mem::MaybeUninit;
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DVec3, Mat3};
 
 use crate::volume::{Voxel, VoxelKind};
 
@@ -23,7 +24,7 @@ pub(crate) struct EdgeMaths<'a, T> {
     pub offset: [usize; 3],
     pub origin: DVec3,
     pub to_world: DMat3,
-    pub grad_to_world: DMat3,
+    pub grad_to_world: Mat3,
 }
 
 /// Where a batch's vertices go: one slot per vertex, as many as the batch has.
@@ -42,6 +43,19 @@ fn mat_vec(m: &DMat3, v: [__m256d; 3]) -> [__m256d; 3] {
         let r = _mm256_mul_pd(s(c[i]), v[0]);
         let r = _mm256_add_pd(r, _mm256_mul_pd(s(c[3 + i]), v[1]));
         _mm256_add_pd(r, _mm256_mul_pd(s(c[6 + i]), v[2]))
+    })
+}
+
+/// [`mat_vec`] in f32, on eight lanes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn mat_vec8(m: &Mat3, v: [__m256; 3]) -> [__m256; 3] {
+    let c = m.to_cols_array();
+    [0, 1, 2].map(|i| {
+        let s = _mm256_set1_ps;
+        let r = _mm256_mul_ps(s(c[i]), v[0]);
+        let r = _mm256_add_ps(r, _mm256_mul_ps(s(c[3 + i]), v[1]));
+        _mm256_add_ps(r, _mm256_mul_ps(s(c[6 + i]), v[2]))
     })
 }
 
@@ -167,6 +181,23 @@ fn interleave3(v: [__m256d; 3]) -> [__m256d; 3] {
     ]
 }
 
+/// [`interleave3`] for four f32 lanes.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn interleave3_ps([x, y, z]: [__m128; 3]) -> [__m128; 3] {
+    let xy_lo = _mm_unpacklo_ps(x, y); // x0 y0 x1 y1
+    let xy_hi = _mm_unpackhi_ps(x, y); // x2 y2 x3 y3
+    let z0_x1 = _mm_shuffle_ps::<0b01_01_00_00>(z, x); // z0 z0 x1 x1
+    let y1_z1 = _mm_shuffle_ps::<0b01_01_01_01>(y, z); // y1 y1 z1 z1
+    let z2_x3 = _mm_shuffle_ps::<0b11_11_10_10>(z, x); // z2 z2 x3 x3
+    let y3_z3 = _mm_shuffle_ps::<0b11_11_11_11>(y, z); // y3 y3 z3 z3
+    [
+        _mm_shuffle_ps::<0b10_00_01_00>(xy_lo, z0_x1), // x0 y0 z0 x1
+        _mm_shuffle_ps::<0b01_00_10_00>(y1_z1, xy_hi), // y1 z1 x2 y2
+        _mm_shuffle_ps::<0b10_00_10_00>(z2_x3, y3_z3), // z2 x3 y3 z3
+    ]
+}
+
 impl<T: Voxel> EdgeMaths<'_, T> {
     /// Whether the kernel can take this grid at all: integer voxels (a NaN would not come
     /// through the vector clamp as it does through the scalar one), and element offsets
@@ -285,12 +316,11 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         // Lane after lane: x, y, z of each position, and of each normal.
         let mut pos = [_mm256_setzero_pd(); 6];
         let mut nrm = [_mm_setzero_ps(); 6];
-        let (p0, n0) = self.half_maths::<0>(&lanes);
-        let (p1, n1) = self.half_maths::<1>(&lanes);
-        pos[..3].copy_from_slice(&p0);
-        pos[3..].copy_from_slice(&p1);
-        nrm[..3].copy_from_slice(&n0);
-        nrm[3..].copy_from_slice(&n1);
+        let (t, n8) = self.fraction_and_normal(&lanes);
+        pos[..3].copy_from_slice(&self.half_positions::<0>(&lanes, t));
+        pos[3..].copy_from_slice(&self.half_positions::<1>(&lanes, t));
+        nrm[..3].copy_from_slice(&interleave3_ps(n8.map(|v| _mm256_castps256_ps128(v))));
+        nrm[3..].copy_from_slice(&interleave3_ps(n8.map(|v| _mm256_extractf128_ps::<1>(v))));
         if n == LANES {
             let to_p = slots.positions.as_mut_ptr() as *mut f64;
             let to_n = slots.normals.as_mut_ptr() as *mut f32;
@@ -320,20 +350,42 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         true
     }
 
-    /// Lanes `4 HIGH .. 4 HIGH + 4` of [`Self::vertices8`]: positions and normals, each as
-    /// twelve values lane after lane.
+    /// The fraction along each edge where the level crosses, and the unit normal (per axis),
+    /// of [`Self::vertices8`]'s lanes.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn half_maths<const HIGH: i32>(&self, lanes: &Lanes) -> ([__m256d; 3], [__m128; 3]) {
-        let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
-        let (a, b) = (half::<HIGH>(lanes.a), half::<HIGH>(lanes.b));
-        let t = _mm256_div_pd(
-            _mm256_sub_pd(_mm256_set1_pd(self.level as f64), a),
-            _mm256_sub_pd(b, a),
-        );
-        // `t.clamp(0, 1)`: maxpd and minpd return their second operand unless the comparison
+    fn fraction_and_normal(&self, lanes: &Lanes) -> (__m256, [__m256; 3]) {
+        let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+        let (a, b) = (lanes.a, lanes.b);
+        let t = _mm256_div_ps(_mm256_sub_ps(_mm256_set1_ps(self.level), a), _mm256_sub_ps(b, a));
+        // `t.clamp(0, 1)`: maxps and minps return their second operand unless the comparison
         // holds, which keeps a -0 as the clamp does.
-        let t = _mm256_min_pd(_mm256_max_pd(zero, t), one);
+        let t = _mm256_min_ps(_mm256_max_ps(zero, t), one);
+        // (da (1 - t) + db t) / 2, then to world units.
+        let u = _mm256_sub_ps(one, t);
+        let g = [0, 1, 2].map(|c| {
+            let s = _mm256_add_ps(
+                _mm256_mul_ps(lanes.da[c], u),
+                _mm256_mul_ps(lanes.db[c], t),
+            );
+            _mm256_mul_ps(s, _mm256_set1_ps(0.5))
+        });
+        let g = mat_vec8(&self.grad_to_world, g);
+        let len2 = _mm256_add_ps(
+            _mm256_add_ps(_mm256_mul_ps(g[0], g[0]), _mm256_mul_ps(g[1], g[1])),
+            _mm256_mul_ps(g[2], g[2]),
+        );
+        let r = _mm256_div_ps(_mm256_set1_ps(-1.0), _mm256_sqrt_ps(len2));
+        let lit = _mm256_cmp_ps::<_CMP_GT_OQ>(len2, zero);
+        (t, g.map(|c| _mm256_and_ps(lit, _mm256_mul_ps(c, r))))
+    }
+
+    /// Lanes `4 HIGH .. 4 HIGH + 4` of [`Self::vertices8`]'s positions, at fractions `t`
+    /// along the edges, as twelve values lane after lane.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn half_positions<const HIGH: i32>(&self, lanes: &Lanes, t: __m256) -> [__m256d; 3] {
+        let t = half::<HIGH>(t);
         // The grid point (global index), plus `t` along the edge's axis.
         let wide = |v: __m256i| _mm256_cvtepi32_pd(_mm256_extracti128_si256::<HIGH>(v));
         let idx = [0, 1, 2].map(|c| {
@@ -345,28 +397,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         });
         let lin = mat_vec(&self.to_world, idx);
         let o = self.origin.to_array();
-        let pos = [0, 1, 2].map(|c| _mm256_add_pd(_mm256_set1_pd(o[c]), lin[c]));
-        // (da (1 - t) + db t) / 2, then to world units.
-        let u = _mm256_sub_pd(one, t);
-        let g = [0, 1, 2].map(|c| {
-            let s = _mm256_add_pd(
-                _mm256_mul_pd(half::<HIGH>(lanes.da[c]), u),
-                _mm256_mul_pd(half::<HIGH>(lanes.db[c]), t),
-            );
-            _mm256_mul_pd(s, _mm256_set1_pd(0.5))
-        });
-        let g = mat_vec(&self.grad_to_world, g);
-        let len2 = _mm256_add_pd(
-            _mm256_add_pd(_mm256_mul_pd(g[0], g[0]), _mm256_mul_pd(g[1], g[1])),
-            _mm256_mul_pd(g[2], g[2]),
-        );
-        let r = _mm256_div_pd(_mm256_set1_pd(-1.0), _mm256_sqrt_pd(len2));
-        let lit = _mm256_cmp_pd::<_CMP_GT_OQ>(len2, zero);
-        let nrm = [0, 1, 2].map(|c| _mm256_and_pd(lit, _mm256_mul_pd(g[c], r)));
-        (
-            interleave3(pos),
-            interleave3(nrm).map(|v| _mm256_cvtpd_ps(v)),
-        )
+        interleave3([0, 1, 2].map(|c| _mm256_add_pd(_mm256_set1_pd(o[c]), lin[c])))
     }
 }
 

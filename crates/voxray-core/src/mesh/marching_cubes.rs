@@ -34,7 +34,7 @@
 
 use std::mem::MaybeUninit;
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
@@ -204,8 +204,9 @@ struct Ctx<'g, 'a, T> {
     cells: ([usize; 3], [usize; 3]),
     to_world: DMat3,
     origin: DVec3,
-    /// Gradient in index units to world units: direction * diag(1 / spacing).
-    grad_to_world: DMat3,
+    /// Gradient in index units to world units: direction * diag(1 / spacing), in f32 as the
+    /// normals are.
+    grad_to_world: Mat3,
     /// Whether the caller wants each vertex's global id (bricks weld by them).
     want_ids: bool,
 }
@@ -230,7 +231,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             cells,
             to_world: g.index_to_world_linear(),
             origin: DVec3::from_array(g.origin),
-            grad_to_world: dir * inv_s,
+            grad_to_world: (dir * inv_s).as_mat3(),
             want_ids: true,
         }
     }
@@ -357,11 +358,11 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     }
 
     /// Central-difference gradient at a grid point in index units, one-sided at the border.
-    fn gradient(&self, p: [usize; 3]) -> DVec3 {
+    fn gradient(&self, p: [usize; 3]) -> Vec3 {
         let data = self.grid.data();
         let stride = [1, self.dims[0], self.dims[0] * self.dims[1]];
         let at = p[0] + p[1] * stride[1] + p[2] * stride[2];
-        let mut g = [0.0f64; 3];
+        let mut g = [0.0f32; 3];
         for a in 0..3 {
             let lo = if p[a] > 0 { at - stride[a] } else { at };
             let hi = if p[a] + 1 < self.dims[a] {
@@ -371,14 +372,16 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             };
             let span = (p[a] + 1).min(self.dims[a] - 1) - p[a].saturating_sub(1);
             if span > 0 {
-                g[a] = (data[hi].to_f32() as f64 - data[lo].to_f32() as f64) / span as f64;
+                g[a] = (data[hi].to_f32() - data[lo].to_f32()) / span as f32;
             }
         }
-        DVec3::from_array(g)
+        Vec3::from_array(g)
     }
 
     /// The vertex where the level crosses the edge from grid point `p` along `axis`: linear
     /// between the two values, with the two ends' gradients blended alike for the normal.
+    /// The fraction and the normal are taken in f32: the fraction's rounding moves the
+    /// vertex by well under a millionth of a voxel, and the normal is stored in f32 anyway.
     #[inline]
     fn vertex(&self, p: [usize; 3], axis: usize) -> ([f64; 3], [f32; 3]) {
         let [nx, ny, nz] = self.dims;
@@ -386,15 +389,15 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let data = self.grid.data();
         let at = p[0] + p[1] * nx + p[2] * stride[2];
         let at_q = at + stride[axis];
-        let (a, b) = (data[at].to_f32() as f64, data[at_q].to_f32() as f64);
-        let t = ((self.level as f64 - a) / (b - a)).clamp(0.0, 1.0);
+        let (a, b) = (data[at].to_f32(), data[at_q].to_f32());
+        let t = ((self.level - a) / (b - a)).clamp(0.0, 1.0);
         let o = self.offset;
         let mut idx = DVec3::new(
             (p[0] + o[0]) as f64,
             (p[1] + o[1]) as f64,
             (p[2] + o[2]) as f64,
         );
-        idx[axis] += t;
+        idx[axis] += t as f64;
         let pos = self.origin + self.to_world * idx;
         let mut q = p;
         q[axis] += 1;
@@ -414,9 +417,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let n = if len2 > 0.0 {
             g * (-1.0 / len2.sqrt())
         } else {
-            DVec3::ZERO
+            Vec3::ZERO
         };
-        (pos.to_array(), n.as_vec3().to_array())
+        (pos.to_array(), n.to_array())
     }
 
     /// The inputs of the vector vertex kernel.
@@ -893,9 +896,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
 /// `data[at + stride] - data[at - stride]` per axis (both neighbours must exist).
 #[inline(always)]
-fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> DVec3 {
-    let v = |i: usize| data[i].to_f32() as f64;
-    DVec3::new(
+fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> Vec3 {
+    let v = |i: usize| data[i].to_f32();
+    Vec3::new(
         v(at + 1) - v(at - 1),
         v(at + stride[1]) - v(at - stride[1]),
         v(at + stride[2]) - v(at - stride[2]),
