@@ -60,3 +60,11 @@ def test_color_modes_from_the_cli(tmp_path):
         assert r.returncode == 0, r.stderr
         img = np.asarray(PILImage.open(tmp_path / "c.png"))
         assert img.shape == (40, 40, 3) and img[20, 20].max() > 30 and img[0, 0].max() == 0
+
+
+def test_image_repr_names_mode_and_size_for_grey_and_colour():
+    vol = voxray.phantoms.ball(16)
+    grey = voxray.render(vol, "mip", size=(24, 16))
+    colour = voxray.render(vol, "dvr", size=(24, 16))
+    assert repr(grey) == "Image(mode='mip', size=24x16)"
+    assert repr(colour) == "Image(mode='dvr', size=24x16)"

@@ -78,7 +78,10 @@ def test_engine_dvr_skipping_changes_no_pixel(engine):
     cam = Camera(azimuth=30, elevation=20)
     a = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True)
     b = voxray.render(engine, "dvr", camera=cam, size=96, transfer_function=tf, shade=True, skipping=False)
-    assert np.array_equal(a.values, b.values) and a.values[..., 3].max() > 0.5
+    # The issue's bound; the skipped samples add exactly nothing, and only the grouping of the
+    # eight-sample chunks' sums (which follow the runs of visible bricks) differs in rounding.
+    assert a.values[..., 3].max() > 0.5
+    assert np.abs(a.values - b.values).max() <= 1e-5
 
 
 _WALK_SCRIPT = """

@@ -276,7 +276,7 @@ class Image:
         return buf.getvalue()
 
     def __repr__(self) -> str:
-        h, w = self.values.shape
+        h, w = self.values.shape[:2]
         return f"Image(mode={self.mode!r}, size={w}x{h})"
 
 

@@ -357,17 +357,17 @@ impl<T: Voxel> EdgeMaths<'_, T> {
     fn fraction_and_normal(&self, lanes: &Lanes) -> (__m256, [__m256; 3]) {
         let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
         let (a, b) = (lanes.a, lanes.b);
-        let t = _mm256_div_ps(_mm256_sub_ps(_mm256_set1_ps(self.level), a), _mm256_sub_ps(b, a));
+        let t = _mm256_div_ps(
+            _mm256_sub_ps(_mm256_set1_ps(self.level), a),
+            _mm256_sub_ps(b, a),
+        );
         // `t.clamp(0, 1)`: maxps and minps return their second operand unless the comparison
         // holds, which keeps a -0 as the clamp does.
         let t = _mm256_min_ps(_mm256_max_ps(zero, t), one);
         // (da (1 - t) + db t) / 2, then to world units.
         let u = _mm256_sub_ps(one, t);
         let g = [0, 1, 2].map(|c| {
-            let s = _mm256_add_ps(
-                _mm256_mul_ps(lanes.da[c], u),
-                _mm256_mul_ps(lanes.db[c], t),
-            );
+            let s = _mm256_add_ps(_mm256_mul_ps(lanes.da[c], u), _mm256_mul_ps(lanes.db[c], t));
             _mm256_mul_ps(s, _mm256_set1_ps(0.5))
         });
         let g = mat_vec8(&self.grad_to_world, g);

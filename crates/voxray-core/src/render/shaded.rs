@@ -15,7 +15,8 @@
 //!
 //! With skipping on, DVR steps over bricks whose value range the transfer function maps to
 //! zero opacity (a constant-time range-maximum over the lookup table); those samples would add
-//! exactly nothing, so the picture is the same. Iso steps over bricks whose largest value is
+//! exactly nothing, so the picture is the same up to the rounding of the eight-sample chunks'
+//! sums, which group the samples by the runs of visible bricks. Iso steps over bricks whose largest value is
 //! below the level.
 //!
 //! Iso finds the first sample at or above the level, refines the crossing by bisection of the
@@ -511,9 +512,10 @@ struct DvrRay<'r, 's, 'a, T> {
     vector: bool,
 }
 
-/// Chunks of eight samples whose values (and gradients) are taken before their colours.
+/// Chunks of eight samples whose values (and gradients) are taken before their colours: the
+/// chunks' gathers overlap (two chunks were a quarter slower than four on engine's faint DVR).
 #[cfg(target_arch = "x86_64")]
-const BATCH: usize = 2;
+const BATCH: usize = 4;
 
 /// The tables of a 1D function for one render.
 struct Tables {
@@ -700,7 +702,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             let stop = end.min(span.n - 1);
             #[cfg(target_arch = "x86_64")]
             if self.vector {
-                if self.interior8(tables, span, j, stop, acc) {
+                // SAFETY: `vector` is only set where AVX2 is available.
+                if unsafe { self.interior8(tables, span, j, stop, acc) } {
                     return;
                 }
                 j = stop;
@@ -752,7 +755,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     }
 
     /// Lay the premultiplied samples `j .. j + m` (`c[channel][lane]`) under what `acc`
-    /// holds, in order; true when the ray stopped. The same numbers as `add` lane by lane.
+    /// holds, in order; true when the ray stopped. The sums of `add` lane by lane, associated
+    /// as a scan ([`vector::under8`]), so within a few ulps of them.
     #[cfg(target_arch = "x86_64")]
     #[inline]
     fn composite8(
@@ -765,16 +769,15 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     ) -> bool {
         // The opacity only grows along the chunk, so unless it passes one half (for the depth)
         // or the stopping opacity by the chunk's end, the lanes go down without those checks.
-        let (mut rgb, mut trans) = (acc.rgb, acc.trans);
-        for lane in 0..m {
-            for k in 0..3 {
-                rgb[k] += trans * c[k][lane];
-            }
-            trans *= 1.0 - c[3][lane];
-        }
+        // SAFETY: `vector` (which brought the chunk here) is only set where AVX2 is available.
+        let (added, through) = unsafe { vector::under8(c, m) };
+        let trans = acc.trans * through;
         let alpha = 1.0 - trans;
         if alpha < self.dvr.early_stop && (alpha < 0.5 || !acc.depth.is_nan()) {
-            (acc.rgb, acc.trans) = (rgb, trans);
+            for k in 0..3 {
+                acc.rgb[k] += acc.trans * added[k];
+            }
+            acc.trans = trans;
             return false;
         }
         for lane in 0..m {
@@ -791,8 +794,12 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// compositing. Each stage's gathers for the batch's chunks are independent and overlap;
     /// one chunk's whole work at a time left each gather's memory latency exposed. True when
     /// the ray stopped.
+    ///
+    /// # Safety
+    /// AVX2 must be available (compiled for it, so the chunk kernels inline here).
     #[cfg(target_arch = "x86_64")]
-    fn interior8(
+    #[target_feature(enable = "avx2")]
+    unsafe fn interior8(
         &self,
         tables: &Tables,
         span: &Span,

@@ -65,6 +65,46 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
     out
 }
 
+/// What the first `m` lanes of a chunk of premultiplied samples add when laid one under the
+/// other, front to back: the colour they add under a transmittance of one, and the
+/// transmittance they let through. Lane `l`'s colour is weighted by the product of `1 - a`
+/// over the lanes before it, taken as a scan (three shifted multiplies) rather than a chain of
+/// eight dependent ones, so a ray's running state waits on one multiply per chunk.
+///
+/// # Safety
+/// AVX2 must be available.
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> ([f32; 3], f32) {
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m as i32), lanes));
+    let one = _mm256_set1_ps(1.0);
+    // Lanes past `m` let everything through and add nothing.
+    let pass = _mm256_blendv_ps(one, _mm256_sub_ps(one, load(&c[3])), live);
+    // Shift the lanes up by `k`, ones coming in.
+    let up = |x: __m256, k: i32| {
+        let from = _mm256_max_epi32(
+            _mm256_sub_epi32(lanes, _mm256_set1_epi32(k)),
+            _mm256_setzero_si256(),
+        );
+        let shifted = _mm256_permutevar8x32_ps(x, from);
+        let fill = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(k), lanes));
+        _mm256_blendv_ps(shifted, one, fill)
+    };
+    let inclusive = _mm256_mul_ps(pass, up(pass, 1));
+    let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 2));
+    let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 4));
+    let before = up(inclusive, 1);
+    let sum = |x: __m256| {
+        let h = _mm_add_ps(_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
+        let h = _mm_add_ps(h, _mm_movehl_ps(h, h));
+        let h = _mm_add_ss(h, _mm_shuffle_ps::<0b01>(h, h));
+        _mm_cvtss_f32(h)
+    };
+    let rgb = [0, 1, 2].map(|k| sum(_mm256_and_ps(live, _mm256_mul_ps(before, load(&c[k])))));
+    let through = _mm256_cvtss_f32(_mm256_permutevar8x32_ps(inclusive, _mm256_set1_epi32(7)));
+    (rgb, through)
+}
+
 /// The transpose of eight rows of eight: `out[c][l] = rows[l][c]`.
 #[inline]
 #[target_feature(enable = "avx2")]
@@ -214,6 +254,55 @@ mod tests {
                         assert_eq!(got[c][lane].to_bits(), want[c].to_bits(), "{}", v[lane]);
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn under8_equals_laying_the_lanes_one_by_one() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let mut seed = 5;
+        for round in 0..3000 {
+            let m = round % (LANES + 1);
+            let mut c = [[0f32; LANES]; 4];
+            for lane in 0..LANES {
+                // Premultiplied: colour at most the opacity; some lanes transparent, some
+                // nearly opaque, and the lanes past `m` hold garbage that must not count.
+                let a = match round % 4 {
+                    0 => rnd(&mut seed) * 0.02,
+                    1 => rnd(&mut seed),
+                    2 if lane % 3 == 0 => 0.0,
+                    _ => 0.999 * rnd(&mut seed),
+                };
+                c[3][lane] = if lane < m { a } else { 7.0 };
+                for k in 0..3 {
+                    c[k][lane] = if lane < m { a * rnd(&mut seed) } else { -3.0 };
+                }
+            }
+            let (mut rgb, mut trans) = ([0f32; 3], 1f32);
+            for lane in 0..m {
+                for k in 0..3 {
+                    rgb[k] += trans * c[k][lane];
+                }
+                trans *= 1.0 - c[3][lane];
+            }
+            // SAFETY: AVX2 was checked above.
+            let (got, through) = unsafe { under8(&c, m) };
+            assert!(
+                (through - trans).abs() <= 4.0 * f32::EPSILON,
+                "{through} vs {trans}"
+            );
+            for k in 0..3 {
+                assert!(
+                    (got[k] - rgb[k]).abs() <= 8.0 * f32::EPSILON,
+                    "{got:?} vs {rgb:?}"
+                );
+            }
+            if m == 0 {
+                assert_eq!((got, through), ([0.0; 3], 1.0));
             }
         }
     }
