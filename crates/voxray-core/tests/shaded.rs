@@ -184,7 +184,7 @@ fn iso_sphere_depth_silhouette_and_the_mesh_agree() {
 }
 
 #[test]
-fn dvr_skipping_leaves_the_picture_unchanged() {
+fn dvr_skipping_leaves_the_picture_unchanged_within_rounding() {
     // Mostly empty, with values the transfer function leaves transparent, and a NaN.
     let d = [70usize, 60, 50];
     let mut data = vec![0.05f32; d[0] * d[1] * d[2]];
@@ -232,11 +232,18 @@ fn dvr_skipping_leaves_the_picture_unchanged() {
                     render_rgba(&v, &cam, &on, &look).unwrap(),
                     render_rgba(&v, &cam, &off, &look).unwrap(),
                 );
+                // Skipped samples add exactly nothing; only the grouping of the eight-sample
+                // chunks' sums (which follow the runs of visible bricks) differs in rounding.
+                let worst = a
+                    .rgba
+                    .iter()
+                    .zip(&b.rgba)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0f32, f32::max);
+                assert!(worst <= 1e-5, "skipping moved a channel by {worst}");
+                assert!(a.rgba.iter().any(|&x| x > 0.2), "the picture is not empty");
                 let bits = |i: &voxray_core::RgbaImage| {
-                    (
-                        i.rgba.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                        i.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                    )
+                    i.depth.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
                 };
                 assert_eq!(bits(&a), bits(&b));
             }
