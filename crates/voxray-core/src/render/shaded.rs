@@ -814,7 +814,19 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             let chunks = n.div_ceil(L);
             let at = |k: usize| (j + (k * L) as i64, (n - k * L).min(L));
             let mut values = [[0f32; L]; BATCH];
+            // Lit chunks deep inside a u8 grid keep the rows their values read, which their
+            // central differences read again.
+            let mut deep: [Option<avx2::DeepRows>; BATCH] = std::array::from_fn(|_| None);
+            let s = self.field.sampler;
             for (k, v) in values.iter_mut().enumerate().take(chunks) {
+                if self.lights.is_some() {
+                    // SAFETY: `vector` is only set where AVX2 is available and the grid is
+                    // gatherable.
+                    deep[k] = unsafe { s.deep_values8(span.a, span.delta, at(k).0, last, v) };
+                    if deep[k].is_some() {
+                        continue;
+                    }
+                }
                 self.values8(span, at(k).0, last, v);
             }
             match &self.lights {
@@ -838,8 +850,13 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         let (jk, m) = at(k);
                         // Transparent chunks need no gradient (and add nothing).
                         live[k] = colours[k][3].iter().take(m).any(|&a| a > 0.0);
-                        if live[k] {
-                            self.gradients8(span, jk, last, m, &mut grads[k]);
+                        match (&deep[k], live[k]) {
+                            // SAFETY: as above, on the rows `deep_values8` left.
+                            (Some(rows), true) => unsafe {
+                                s.deep_differences8(rows, &mut grads[k])
+                            },
+                            (None, true) => self.gradients8(span, jk, last, m, &mut grads[k]),
+                            (_, false) => {}
                         }
                     }
                     for k in (0..chunks).filter(|&k| live[k]) {

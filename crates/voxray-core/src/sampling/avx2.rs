@@ -441,6 +441,170 @@ impl<T: Voxel> Sampler<'_, T> {
     }
 }
 
+/// What a lit chunk's values leave for its central differences on a `u8` grid whose samples
+/// all lie a voxel or more inside ([`Sampler::deep_values8`]): the four rows of four bytes
+/// (from x = cx - 1) that the values read, which the differences read again, and the cells.
+pub(crate) struct DeepRows {
+    /// Per axis: the cell corner and the fraction, as [`Sampler::axis8`] gives them.
+    cells: [(__m256i, __m256); 3],
+    /// Per axis: the position less the offset.
+    q: [__m256; 3],
+    /// Element index of voxel (cx - 1, cy, cz).
+    base: __m256i,
+    /// The words at rows (cy + dy, cz + dz): `core[dz][dy]`.
+    core: [[__m256i; 2]; 2],
+}
+
+/// Byte `K` of each lane's word, as f32.
+#[inline]
+#[target_feature(enable = "avx2")]
+fn byte<const SHIFT: i32>(w: __m256i) -> __m256 {
+    _mm256_cvtepi32_ps(_mm256_and_si256(
+        _mm256_srli_epi32::<SHIFT>(w),
+        _mm256_set1_epi32(0xFF),
+    ))
+}
+
+impl<T: Voxel> Sampler<'_, T> {
+    /// [`Self::trilinear8`] for `u8` grids when every lane lies at least one voxel inside
+    /// the grid on every axis (so that all the reads of its central differences stay inside
+    /// too, without clamps or checks): the same values, and the rows they read kept for
+    /// [`Self::deep_differences8`], which then needs eight more gathers instead of sixteen.
+    /// `None` (and `out` untouched) otherwise.
+    ///
+    /// # Safety
+    /// AVX2 must be available and [`Sampler::gatherable`] true.
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn deep_values8(
+        &self,
+        a: [f32; 3],
+        delta: [f32; 3],
+        j0: i64,
+        last: i64,
+        out: &mut [f32; LANES],
+    ) -> Option<DeepRows> {
+        if T::KIND != VoxelKind::U8 {
+            return None;
+        }
+        let p = positions(a, delta, j0, last);
+        let q = [0, 1, 2].map(|k| _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k])));
+        // 1 <= q < n - 2 on every axis: the cells' corners c satisfy 1 <= c <= n - 3, so the
+        // reads at c - 1 ..= c + 2 lie inside the grid, and the clamps of `axis8` do nothing.
+        let mut deep = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+        for k in 0..3 {
+            let ge = _mm256_cmp_ps::<_CMP_GE_OQ>(q[k], _mm256_set1_ps(1.0));
+            let lt = _mm256_cmp_ps::<_CMP_LT_OQ>(q[k], _mm256_set1_ps(self.hi[k] - 1.0));
+            deep = _mm256_and_ps(deep, _mm256_and_ps(ge, lt));
+        }
+        if _mm256_movemask_ps(deep) != 0xFF {
+            return None;
+        }
+        let cells = [0, 1, 2].map(|k| self.axis8(k, p[k]));
+        let one = _mm256_set1_epi32(1);
+        let base = self.index8([_mm256_sub_epi32(cells[0].0, one), cells[1].0, cells[2].0]);
+        let (sy, sz) = (self.stride[1] as i32, self.stride[2] as i32);
+        let ptr = self.data.as_ptr() as *const i32;
+        // SAFETY: every lane's row (cy + dy, cz + dz), dy, dz in 0..2, holds x = cx - 1 ..=
+        // cx + 2 inside the grid (checked just now), and those are the four bytes read.
+        let row = |o: i32| unsafe {
+            _mm256_i32gather_epi32::<1>(ptr, _mm256_add_epi32(base, _mm256_set1_epi32(o)))
+        };
+        let core = [[row(0), row(sy)], [row(sz), row(sy + sz)]];
+        // The corners' values, as `trilinear_lanes` takes them: bytes 1 and 2 are cx, cx + 1.
+        let fx = cells[0].1;
+        let x = |w: __m256i| lerp(byte::<8>(w), byte::<16>(w), fx);
+        let (x00, x10) = (x(core[0][0]), x(core[0][1]));
+        let (x01, x11) = (x(core[1][0]), x(core[1][1]));
+        let (fy, fz) = (cells[1].1, cells[2].1);
+        let v = lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz);
+        // SAFETY: `out` holds eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+        Some(DeepRows {
+            cells,
+            q,
+            base,
+            core,
+        })
+    }
+
+    /// [`Self::central_difference8`] of the chunk that [`Self::deep_values8`] left `rows`
+    /// from: every lane, equal to [`Sampler::central_difference`] to the bit. The rows each
+    /// axis's three-voxel lines need are those of the values plus eight more; a lane's lines
+    /// start one voxel below its cell or at it (`floor(q - 1/2)`), which a blend picks.
+    ///
+    /// # Safety
+    /// As for [`Self::deep_values8`], on whose output it runs.
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn deep_differences8(&self, rows: &DeepRows, out: &mut [[f32; LANES]; 3]) {
+        let (sy, sz) = (self.stride[1] as i32, self.stride[2] as i32);
+        let ptr = self.data.as_ptr() as *const i32;
+        // SAFETY: rows cy - 1 ..= cy + 2 and cz - 1 ..= cz + 2 with x = cx - 1 ..= cx + 2 lie
+        // inside the grid for every lane (`deep_values8` checked it).
+        let row = |dy: i32, dz: i32| unsafe {
+            _mm256_i32gather_epi32::<1>(
+                ptr,
+                _mm256_add_epi32(rows.base, _mm256_set1_epi32(dy * sy + dz * sz)),
+            )
+        };
+        let c = rows.core;
+        let [(cx, fx), (cy, fy), (cz, fz)] = rows.cells;
+        // Per axis, where the lines start (`lo`'s cell, as `central_difference8` takes it)
+        // and the fraction beyond.
+        let start = |k: usize| {
+            let lo = _mm256_sub_ps(rows.q[k], _mm256_set1_ps(0.5));
+            let c = _mm256_cvttps_epi32(lo);
+            (c, _mm256_sub_ps(lo, _mm256_cvtepi32_ps(c)))
+        };
+        let line = |v0: __m256, v1: __m256, v2: __m256, t: __m256| {
+            lerp(_mm256_sub_ps(v1, v0), _mm256_sub_ps(v2, v1), t)
+        };
+        let one = _mm256_set1_epi32(1);
+        // x: the word from cx - 1 holds the line from either start; shift it to the start.
+        let (c0, t0) = start(0);
+        let shift = _mm256_slli_epi32::<3>(_mm256_sub_epi32(c0, _mm256_sub_epi32(cx, one)));
+        let gx = |w: __m256i| {
+            let w = _mm256_srlv_epi32(w, shift);
+            line(byte::<0>(w), byte::<8>(w), byte::<16>(w), t0)
+        };
+        let (d00, d10, d01, d11) = (gx(c[0][0]), gx(c[0][1]), gx(c[1][0]), gx(c[1][1]));
+        let g0 = lerp(lerp(d00, d10, fy), lerp(d01, d11, fy), fz);
+        // y: rows cy - 1 ..= cy + 2 at each z; lanes starting below their cell take the lower
+        // three.
+        let (c1, t1) = start(1);
+        let below_y = _mm256_cmpeq_epi32(c1, _mm256_sub_epi32(cy, one));
+        let pick = |hi: __m256i, lo: __m256i, below: __m256i| _mm256_blendv_epi8(hi, lo, below);
+        let gy = |ys: [__m256i; 4]| {
+            let w = [0, 1, 2].map(|i| pick(ys[i + 1], ys[i], below_y));
+            (
+                line(byte::<8>(w[0]), byte::<8>(w[1]), byte::<8>(w[2]), t1),
+                line(byte::<16>(w[0]), byte::<16>(w[1]), byte::<16>(w[2]), t1),
+            )
+        };
+        let (e00, e01) = gy([row(-1, 0), c[0][0], c[0][1], row(2, 0)]);
+        let (e10, e11) = gy([row(-1, 1), c[1][0], c[1][1], row(2, 1)]);
+        // u = z, v = x.
+        let g1 = lerp(lerp(e00, e10, fz), lerp(e01, e11, fz), fx);
+        // z: rows cz - 1 ..= cz + 2 at each y.
+        let (c2, t2) = start(2);
+        let below_z = _mm256_cmpeq_epi32(c2, _mm256_sub_epi32(cz, one));
+        let gz = |zs: [__m256i; 4]| {
+            let w = [0, 1, 2].map(|i| pick(zs[i + 1], zs[i], below_z));
+            (
+                line(byte::<8>(w[0]), byte::<8>(w[1]), byte::<8>(w[2]), t2),
+                line(byte::<16>(w[0]), byte::<16>(w[1]), byte::<16>(w[2]), t2),
+            )
+        };
+        let (f00, f10) = gz([row(0, -1), c[0][0], c[1][0], row(0, 2)]);
+        let (f01, f11) = gz([row(1, -1), c[0][1], c[1][1], row(1, 2)]);
+        // u = x, v = y.
+        let g2 = lerp(lerp(f00, f10, fx), lerp(f01, f11, fx), fy);
+        for (k, g) in [g0, g1, g2].into_iter().enumerate() {
+            // SAFETY: `out[k]` holds eight f32.
+            unsafe { _mm256_storeu_ps(out[k].as_mut_ptr(), g) };
+        }
+    }
+}
+
 impl<T: Voxel> Sampler<'_, T> {
     /// For MIP (`MAX`) and MinIP: the lanes, of samples `j0 .. j0 + m` (`m <= 8`), whose cell
     /// bound can beat `best`: strictly, or by a tie at a sample before `best_j`. `bounds` holds
@@ -581,6 +745,61 @@ mod tests {
         // Chunks that cross a face keep their interior lanes.
         assert!(partial_diffs > 100, "{partial_diffs}");
         assert!(face_lanes > 1000, "{face_lanes}");
+    }
+
+    /// The deep-interior pair gives the values and central differences of the one-sample
+    /// methods to the bit, and refuses chunks with a lane too near a face (or not `u8`).
+    #[test]
+    fn deep_values_and_differences_equal_scalar() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let dims = [20usize, 17, 15];
+        let data: Vec<u8> = (0..dims.iter().product::<usize>())
+            .map(|i| ((i * 37 + 11) % 251) as u8)
+            .collect();
+        let g = Grid::new(&data, dims).unwrap();
+        let mut seed = 23u64;
+        let (mut deep, mut refused) = (0, 0);
+        for offset in [[0usize; 3], [3, 2, 5]] {
+            let s = Sampler::with_offset(&g, offset);
+            for _ in 0..4000 {
+                let a = [0, 1, 2]
+                    .map(|k| offset[k] as f32 + 0.5 + rnd(&mut seed) * (dims[k] - 1) as f32);
+                let delta = [0, 1, 2].map(|_| (rnd(&mut seed) - 0.5) * 0.5);
+                let last = (rnd(&mut seed) * 9.0) as i64;
+                let mut v = [f32::NAN; LANES];
+                // SAFETY: AVX2 was checked above; the grid is tiny.
+                let Some(rows) = (unsafe { s.deep_values8(a, delta, 0, last, &mut v) }) else {
+                    refused += 1;
+                    continue;
+                };
+                let mut d = [[f32::NAN; LANES]; 3];
+                // SAFETY: as above, on `deep_values8`'s rows.
+                unsafe { s.deep_differences8(&rows, &mut d) };
+                deep += 1;
+                for lane in 0..LANES {
+                    let j = (lane as i64).min(last) as f32;
+                    let p = [0, 1, 2].map(|k| a[k] + j * delta[k]);
+                    let q = [0, 1, 2].map(|k| p[k] - offset[k] as f32);
+                    assert!((0..3).all(|k| q[k] >= 1.0 && q[k] < (dims[k] - 3) as f32 + 1.0));
+                    assert_eq!(v[lane].to_bits(), s.trilinear(p).to_bits(), "{p:?}");
+                    let want = s.central_difference(p);
+                    for k in 0..3 {
+                        assert_eq!(d[k][lane].to_bits(), want[k].to_bits(), "{p:?} {k}");
+                    }
+                }
+            }
+        }
+        assert!(deep > 2000 && refused > 500, "{deep} {refused}");
+        // Other voxel types go the general way.
+        let wide: Vec<u16> = data.iter().map(|&x| x as u16).collect();
+        let gw = Grid::new(&wide, dims).unwrap();
+        let mut v = [0f32; LANES];
+        // SAFETY: as above.
+        let none = unsafe { Sampler::new(&gw).deep_values8([9.0; 3], [0.1; 3], 0, 7, &mut v) };
+        assert!(none.is_none());
     }
 
     /// The lanes `beyond8` returns are exactly those whose cell bound beats the holder.
