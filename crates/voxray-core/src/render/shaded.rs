@@ -809,6 +809,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     ) -> bool {
         const L: usize = avx2::LANES;
         let last = stop - 1;
+        // A run a voxel or more inside needs no clamps or read checks.
+        let inside = self
+            .field
+            .sampler
+            .segment_inside([span.pos(j), span.pos(last)], span.margin);
         while j < stop {
             let n = ((stop - j) as usize).min(BATCH * L);
             let chunks = n.div_ceil(L);
@@ -827,7 +832,13 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         continue;
                     }
                 }
-                self.values8(span, at(k).0, last, v);
+                if inside {
+                    // SAFETY: `vector` is only set where AVX2 is available and the grid is
+                    // gatherable; `inside` holds for every sample of the run.
+                    unsafe { s.trilinear8_inside(span.a, span.delta, at(k).0, last, v) };
+                } else {
+                    self.values8(span, at(k).0, last, v);
+                }
             }
             match &self.lights {
                 None => {

@@ -229,6 +229,51 @@ impl<T: Voxel> Sampler<'_, T> {
         unsafe { self.trilinear_lanes(p, out) }
     }
 
+    /// Whether every position `p` with `1 + margin <= p - offset < n - 2 - margin` on every
+    /// axis holds at both given points: then, the box being convex, every sample between them
+    /// (rounded by at most `margin`) lies a voxel or more inside, where [`Self::trilinear8_inside`]
+    /// may take it.
+    pub(crate) fn segment_inside(&self, ends: [[f32; 3]; 2], margin: f32) -> bool {
+        ends.iter().all(|p| {
+            (0..3).all(|k| {
+                let q = p[k] - self.offset[k];
+                q >= 1.0 + margin && q < self.hi[k] - 1.0 - margin
+            })
+        })
+    }
+
+    /// [`Self::trilinear8`] for samples that all lie a voxel or more inside the grid
+    /// ([`Self::segment_inside`]): the clamps change nothing there and every read stays inside,
+    /// so neither is done; the same values to the bit.
+    ///
+    /// # Safety
+    /// As for [`Self::trilinear8`], and every lane's position (sample `j0 + lane`, or `last`)
+    /// must lie inside as [`Self::segment_inside`] says.
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn trilinear8_inside(
+        &self,
+        a: [f32; 3],
+        delta: [f32; 3],
+        j0: i64,
+        last: i64,
+        out: &mut [f32; LANES],
+    ) {
+        let p = positions(a, delta, j0, last);
+        // `axis8` without its clamps, which hold no lane here: 1 <= q < n - 2.
+        let cell = |k: usize| {
+            let q = _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k]));
+            let c = _mm256_cvttps_epi32(q);
+            (c, _mm256_sub_ps(q, _mm256_cvtepi32_ps(c)))
+        };
+        let ((cx, fx), (cy, fy), (cz, fz)) = (cell(0), cell(1), cell(2));
+        let base = self.index8([cx, cy, cz]);
+        // SAFETY: corners c <= n - 3 on every axis, so each read (a corner plus `next`, plus
+        // a gather's overread of at most three elements along x) lies inside the grid.
+        let v = unsafe { self.blend8(base, [fx, fy, fz]) };
+        // SAFETY: `out` holds eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+    }
+
     /// Trilinear values at eight given positions (`p[axis][lane]`), equal to
     /// [`Sampler::trilinear`] lane by lane; `false` (and `out` untouched) when a read would
     /// come too close to the end of the data.
@@ -266,10 +311,27 @@ impl<T: Voxel> Sampler<'_, T> {
         }
         // SAFETY: every read is `base + o` with `o <= nx + ny + nz`, and `refuse` checked
         // that this plus the gather's overread stays below the length.
+        let v = unsafe { self.blend8(base, [fx, fy, fz]) };
+        // SAFETY: `out` holds eight f32.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
+        true
+    }
+
+    /// The trilinear blend of the eight corners from element `base` (the lower corner of
+    /// each lane's cell) with fractions `f` per axis, as [`Sampler::trilinear`] takes it.
+    ///
+    /// # Safety
+    /// AVX2 must be available, and every read, `base + o` with `o <= nx + ny + nz` plus the
+    /// gather's overread, must lie inside the data.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn blend8(&self, base: __m256i, [fx, fy, fz]: [__m256; 3]) -> __m256 {
+        let [nx, ny, nz] = self.next.map(|n| n as i32);
+        // SAFETY (every read below): the caller's contract.
         let at = |o: i32| unsafe { load(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o))) };
-        let v = if nx == 1 {
+        if nx == 1 {
             // The x neighbours are adjacent: one gather per pair. The reads end at
-            // `base + ny + nz + 1 + overread`, within what `refuse` checked.
+            // `base + ny + nz + 1 + overread`, within the caller's bound.
             // SAFETY: as for `at`.
             let pair = |o: i32| unsafe {
                 load_pair(self.data, _mm256_add_epi32(base, _mm256_set1_epi32(o)))
@@ -287,10 +349,7 @@ impl<T: Voxel> Sampler<'_, T> {
             let x01 = lerp(at(nz), at(nx + nz), fx);
             let x11 = lerp(at(ny + nz), at(nx + ny + nz), fx);
             lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
-        };
-        // SAFETY: `out` holds eight f32.
-        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), v) };
-        true
+        }
     }
 
     /// The form [`Sampler::central_difference`] takes near a face, on the samples of
@@ -689,6 +748,7 @@ mod tests {
         let g = Grid::new(&data, dims).unwrap();
         let mut seed = 7u64;
         let (mut vec_values, mut vec_diffs, mut partial_diffs, mut face_lanes) = (0, 0, 0, 0);
+        let mut inside = 0;
         for offset in [[0usize; 3], [3, 2, 5]] {
             let s = Sampler::with_offset(&g, offset);
             for _ in 0..3000 {
@@ -706,6 +766,22 @@ mod tests {
                         s.central_difference8(a, delta, j0, last, &mut d),
                     )
                 };
+                let ends = [0, 1, 2].map(|k| a[k] + j0 as f32 * delta[k]);
+                let ends = [
+                    ends,
+                    [0, 1, 2].map(|k| a[k] + last.max(j0) as f32 * delta[k]),
+                ];
+                if s.segment_inside(ends, 1e-4) {
+                    let mut w = [f32::NAN; LANES];
+                    // SAFETY: as above; every lane lies between the two ends.
+                    unsafe { s.trilinear8_inside(a, delta, j0, last.max(j0), &mut w) };
+                    for (lane, &got) in w.iter().enumerate() {
+                        let j = (j0 + lane as i64).min(last.max(j0)) as f32;
+                        let p = [0, 1, 2].map(|k| a[k] + j * delta[k]);
+                        assert_eq!(got.to_bits(), s.trilinear(p).to_bits(), "{p:?}");
+                    }
+                    inside += 1;
+                }
                 let mut apart = [[f32::NAN; LANES]; 3];
                 // SAFETY: as above.
                 let ok_apart =
@@ -745,10 +821,13 @@ mod tests {
         // Chunks that cross a face keep their interior lanes.
         assert!(partial_diffs > 100, "{partial_diffs}");
         assert!(face_lanes > 1000, "{face_lanes}");
+        // Some chunks lie a voxel or more inside and take the clamp-free kernel.
+        assert!(inside > 50, "{inside}");
     }
 
     /// The deep-interior pair gives the values and central differences of the one-sample
-    /// methods to the bit, and refuses chunks with a lane too near a face (or not `u8`).
+    /// methods to the bit, and refuses chunks with a lane too near a face (or not `u8`); so
+    /// does the clamp-free trilinear on segments found inside.
     #[test]
     fn deep_values_and_differences_equal_scalar() {
         if !available() {
@@ -761,7 +840,7 @@ mod tests {
             .collect();
         let g = Grid::new(&data, dims).unwrap();
         let mut seed = 23u64;
-        let (mut deep, mut refused) = (0, 0);
+        let (mut deep, mut refused, mut inside) = (0, 0, 0);
         for offset in [[0usize; 3], [3, 2, 5]] {
             let s = Sampler::with_offset(&g, offset);
             for _ in 0..4000 {
@@ -775,6 +854,15 @@ mod tests {
                     refused += 1;
                     continue;
                 };
+                // A chunk inside by the segment test takes the clamp-free values too.
+                let ends = [a, [0, 1, 2].map(|k| a[k] + last as f32 * delta[k])];
+                if s.segment_inside(ends, 1e-4) {
+                    let mut w = [f32::NAN; LANES];
+                    // SAFETY: as above; every lane lies between the two ends.
+                    unsafe { s.trilinear8_inside(a, delta, 0, last, &mut w) };
+                    assert_eq!(w.map(f32::to_bits), v.map(f32::to_bits));
+                    inside += 1;
+                }
                 let mut d = [[f32::NAN; LANES]; 3];
                 // SAFETY: as above, on `deep_values8`'s rows.
                 unsafe { s.deep_differences8(&rows, &mut d) };
@@ -792,7 +880,10 @@ mod tests {
                 }
             }
         }
-        assert!(deep > 2000 && refused > 500, "{deep} {refused}");
+        assert!(
+            deep > 2000 && refused > 500 && inside > 1000,
+            "{deep} {refused} {inside}"
+        );
         // Other voxel types go the general way.
         let wide: Vec<u16> = data.iter().map(|&x| x as u16).collect();
         let gw = Grid::new(&wide, dims).unwrap();
