@@ -758,7 +758,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// holds, in order; true when the ray stopped. The sums of `add` lane by lane, associated
     /// as a scan ([`vector::under8`]), so within a few ulps of them.
     #[cfg(target_arch = "x86_64")]
-    #[inline]
+    #[inline(always)]
     fn composite8(
         &self,
         span: &Span,

@@ -73,6 +73,7 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
 ///
 /// # Safety
 /// AVX2 must be available.
+#[inline]
 #[target_feature(enable = "avx2")]
 pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> ([f32; 3], f32) {
     let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
