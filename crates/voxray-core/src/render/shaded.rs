@@ -16,8 +16,8 @@
 //! With skipping on, DVR steps over bricks whose value range the transfer function maps to
 //! zero opacity (a constant-time range-maximum over the lookup table); those samples would add
 //! exactly nothing, so the picture is the same up to the rounding of the eight-sample chunks'
-//! sums, which group the samples by the runs of visible bricks. Iso steps over bricks whose largest value is
-//! below the level.
+//! sums, which group the samples by the runs of visible bricks. Iso steps over bricks whose
+//! largest value is below the level.
 //!
 //! Iso finds the first sample at or above the level, refines the crossing by bisection of the
 //! trilinear field, and shades it, the normal from the field's gradient (central differences,
@@ -512,8 +512,9 @@ struct DvrRay<'r, 's, 'a, T> {
     vector: bool,
 }
 
-/// Chunks of eight samples whose values (and gradients) are taken before their colours: the
-/// chunks' gathers overlap (two chunks were a quarter slower than four on engine's faint DVR).
+/// Chunks of eight samples whose values (and gradients) are taken before their colours, so
+/// that the chunks' gathers overlap (on engine's faint DVR one chunk at a time was a quarter
+/// slower than two, and four gain a few per cent more).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 4;
 
