@@ -555,6 +555,45 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         rows
     }
 
+    /// How many vertices [`Self::edge_rows`] finds on the edges a slab numbers (the x and y
+    /// edges of its owned planes and its z edges), counted from the masks without building
+    /// the rows: the same words, popcounted as they are made.
+    fn count_edges(&self, masks: &[u64], k_start: usize, k_end: usize) -> usize {
+        let (ny, words) = (self.dims[1], self.words());
+        let (c0, c1) = self.cells;
+        let (keep_cells, keep_points) = self.keep();
+        let planes = k_end + 1 - k_start;
+        let owned = self.owned_planes(k_start, k_end);
+        let mask = |pk: usize, j: usize| &masks[(pk * ny + j) * words..][..words];
+        let ones = |a: &[u64], b: &[u64], keep: &[u64]| -> usize {
+            (0..words)
+                .map(|w| ((a[w] ^ b[w]) & keep[w]).count_ones() as usize)
+                .sum()
+        };
+        let mut n = 0;
+        for pk in 0..planes {
+            for j in c0[1]..=c1[1] {
+                let m = mask(pk, j);
+                if pk < owned {
+                    n += (0..words)
+                        .map(|w| {
+                            let next = m.get(w + 1).copied().unwrap_or(0);
+                            ((m[w] ^ ((m[w] >> 1) | (next << 63))) & keep_cells[w]).count_ones()
+                                as usize
+                        })
+                        .sum::<usize>();
+                    if j < c1[1] {
+                        n += ones(m, mask(pk, j + 1), &keep_points);
+                    }
+                }
+                if pk + 1 < planes {
+                    n += ones(m, mask(pk + 1, j), &keep_points);
+                }
+            }
+        }
+        n
+    }
+
     /// Grid planes of a slab whose x and y edges it numbers: all but its last, which the
     /// next slab numbers first, unless there is no next slab.
     fn owned_planes(&self, k_start: usize, k_end: usize) -> usize {
@@ -584,15 +623,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     fn count_here(&self, s: usize) -> SlabCount {
         let (k_start, k_end) = self.layers(s);
         let masks = self.plane_masks(k_start, k_end);
-        let rows = self.edge_rows(&masks, k_start, k_end);
-        let owned = self.owned_planes(k_start, k_end);
-        let ones = |r: std::ops::Range<usize>| -> usize {
-            rows.bits[r.start * rows.words..r.end * rows.words]
-                .iter()
-                .map(|w| w.count_ones() as usize)
-                .sum()
-        };
-        let edges = ones(0..rows.xy(owned, 0, 0)) + ones(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
+        let edges = self.count_edges(&masks, k_start, k_end);
         let mut count = SlabCount {
             edges,
             centres: 0,
