@@ -273,7 +273,7 @@ mod tests {
                 })
                 .collect();
             for (p, l) in ps {
-                assert!(!p.is_null() && p as usize % 64 == 0);
+                assert!(!p.is_null() && (p as usize).is_multiple_of(64));
                 a.dealloc(p, l);
             }
             let (len, bytes, sum) = a

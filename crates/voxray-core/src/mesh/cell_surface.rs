@@ -208,10 +208,9 @@ pub(super) fn quick_surfaces() -> &'static [QuickSurface] {
     &tables().quick
 }
 
-/// `[triangles, centres]` of [`cell_surface`]`(case, joined)`.
-#[inline]
-pub(super) fn cell_counts(case: u8, joined: u8) -> [u8; 2] {
-    tables().counts[surface_index(case, joined) as usize]
+/// `[triangles, centres]` of every cell surface, by [`surface_index`].
+pub(super) fn cell_counts_table() -> &'static [[u8; 2]] {
+    &tables().counts
 }
 
 /// Where the first centre goes in a cell's vertex list: after its 12 edges.

@@ -39,12 +39,12 @@ use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
 use crate::mesh::cell_surface::{
-    all_surfaces, cell_counts, quick_surfaces, surface_index, AMBIGUOUS, CENTRE, CORNER, EDGES,
-    EDGE_DX, FACES,
+    all_surfaces, cell_counts_table, quick_surfaces, surface_index, AMBIGUOUS, CENTRE, CORNER,
+    EDGES, EDGE_DX, FACES,
 };
 #[cfg(target_arch = "x86_64")]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
-use crate::mesh::{row_mask, Mesh};
+use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh};
 use crate::volume::{Geometry, Grid, Voxel};
 
 /// Options of [`isosurface`].
@@ -209,6 +209,9 @@ struct Ctx<'g, 'a, T> {
     grad_to_world: Mat3,
     /// Whether the caller wants each vertex's global id (bricks weld by them).
     want_ids: bool,
+    /// Whether the AVX-512 kernels run ([`crate::mesh::avx512`]; the tests also mesh
+    /// without them, to compare).
+    wide: bool,
 }
 
 impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
@@ -233,6 +236,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             origin: DVec3::from_array(g.origin),
             grad_to_world: (dir * inv_s).as_mat3(),
             want_ids: true,
+            wide: crate::mesh::avx512(),
         }
     }
 
@@ -602,11 +606,16 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
     /// What slab `s` adds to the mesh, and each mixed cell's case for [`Self::fill`].
     fn count(&self, s: usize) -> SlabCount {
+        #[cfg(target_arch = "x86_64")]
+        if popcnt() && self.wide {
+            // SAFETY: `count_avx512` only needs the CPU features checked just now.
+            return unsafe { self.count_avx512(s) };
+        }
         if popcnt() {
             // SAFETY: `count_popcnt` only needs the CPU to have POPCNT, checked just now.
             return unsafe { self.count_popcnt(s) };
         }
-        self.count_here(s)
+        self.count_here::<false>(s)
     }
 
     /// [`Self::count`] compiled for POPCNT: numbering vertices by counting bits is a good
@@ -616,11 +625,21 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// The CPU must have POPCNT.
     #[target_feature(enable = "popcnt")]
     unsafe fn count_popcnt(&self, s: usize) -> SlabCount {
-        self.count_here(s)
+        self.count_here::<false>(s)
+    }
+
+    /// [`Self::count`] with the cells' cases taken 64 at a time ([`cell_cases::cases64`]).
+    ///
+    /// # Safety
+    /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "popcnt,bmi2,avx512f,avx512bw,avx512vbmi,avx512vbmi2,gfni")]
+    unsafe fn count_avx512(&self, s: usize) -> SlabCount {
+        self.count_here::<true>(s)
     }
 
     #[inline(always)]
-    fn count_here(&self, s: usize) -> SlabCount {
+    fn count_here<const VECTOR: bool>(&self, s: usize) -> SlabCount {
         let (k_start, k_end) = self.layers(s);
         let masks = self.plane_masks(k_start, k_end);
         let edges = self.count_edges(&masks, k_start, k_end);
@@ -631,57 +650,92 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             cases: Vec::new(),
             masks: Vec::new(),
         };
-        let data = self.grid.data();
-        let [nx, ny, _] = self.dims;
+        let ny = self.dims[1];
         let words = self.words();
+        let (c0, c1) = self.cells;
+        let keep = self.keep().0;
+        let table = cell_counts_table();
         let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
-        let mut cell_row = (usize::MAX, usize::MAX);
-        let mut quad: [&[u64]; 4] = [&[]; 4];
-        for [i, j, k] in self.mixed_cells(&masks, k_start, k_end) {
-            if (j, k) != cell_row {
-                cell_row = (j, k);
-                quad = [
+        let mut mixed = vec![0u64; words];
+        let mut cases = [0u8; 64];
+        for k in k_start..k_end {
+            for j in c0[1]..c1[1] {
+                let quad = [
                     mask(j, k),
                     mask(j + 1, k),
                     mask(j, k + 1),
                     mask(j + 1, k + 1),
                 ];
-            }
-            // Corner c is voxel i + (c & 1) of row c >> 1 of the quad.
-            let (w0, b0, w1, b1) = (i / 64, i % 64, (i + 1) / 64, (i + 1) % 64);
-            let mut case = 0u8;
-            for (r, row) in quad.iter().enumerate() {
-                let two = (row[w0] >> b0 & 1) | (row[w1] >> b1 & 1) << 1;
-                case |= (two as u8) << (2 * r);
-            }
-            // The asymptotic decider on the faces with four crossings.
-            let mut joined = 0u8;
-            let ambiguous = AMBIGUOUS[case as usize];
-            if ambiguous != 0 {
-                let v: [f32; 8] = std::array::from_fn(|c| {
-                    let (y, z) = (j + (c >> 1 & 1), k + (c >> 2));
-                    data[(z * ny + y) * nx + i + (c & 1)].to_f32()
-                });
-                for (f, face) in FACES.iter().enumerate() {
-                    if ambiguous & (1 << f) != 0 {
-                        // The two cells of a face list its corners in opposite senses (b and d
-                        // swap); both forms below are symmetric in b and d, so they decide
-                        // alike to the last bit.
-                        let [a, b, c, d] = face.map(|c| v[c] as f64);
-                        let denom = (a + c) - (b + d);
-                        if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
-                            joined |= 1 << f;
-                        }
+                mixed_cells(quad, words, &mut mixed);
+                for w in 0..words {
+                    let cells = mixed[w] & keep[w];
+                    if cells == 0 {
+                        continue;
                     }
+                    let rows = cell_cases::corner_rows(quad, w);
+                    #[cfg(target_arch = "x86_64")]
+                    if VECTOR {
+                        // SAFETY: only `count_avx512` sets VECTOR, compiled for what
+                        // `cases64` needs.
+                        unsafe { cell_cases::cases64(&rows, cells, &mut cases) };
+                    } else {
+                        cell_cases::cases_portable(&rows, cells, &mut cases);
+                    }
+                    #[cfg(not(target_arch = "x86_64"))]
+                    cell_cases::cases_portable(&rows, cells, &mut cases);
+                    let n = cells.count_ones() as usize;
+                    let mut entries = [0u16; 64];
+                    for (m, (&case, entry)) in cases[..n].iter().zip(&mut entries).enumerate() {
+                        let ambiguous = AMBIGUOUS[case as usize];
+                        let mut joined = 0u8;
+                        if ambiguous != 0 {
+                            // The asymptotic decider on the faces with four crossings, for
+                            // the cell of the m-th set bit (a rare case: found by skipping
+                            // the bits before it).
+                            let mut before = cells;
+                            for _ in 0..m {
+                                before &= before - 1;
+                            }
+                            let i = 64 * w + before.trailing_zeros() as usize;
+                            joined = self.decide(ambiguous, [i, j, k]);
+                        }
+                        let index = surface_index(case, joined);
+                        let [triangles, centres] = table[index as usize];
+                        count.triangles += triangles as usize;
+                        count.centres += centres as usize;
+                        *entry = index;
+                    }
+                    count.cases.extend_from_slice(&entries[..n]);
                 }
             }
-            let [triangles, centres] = cell_counts(case, joined);
-            count.triangles += triangles as usize;
-            count.centres += centres as usize;
-            count.cases.push(surface_index(case, joined));
         }
         count.masks = masks;
         count
+    }
+
+    /// The asymptotic decider's verdicts on the ambiguous faces (`ambiguous`, bits by
+    /// [`FACES`]) of cell `c`: bit `f` set when the above-level corners join across face `f`.
+    fn decide(&self, ambiguous: u8, [i, j, k]: [usize; 3]) -> u8 {
+        let [nx, ny, _] = self.dims;
+        let data = self.grid.data();
+        let v: [f32; 8] = std::array::from_fn(|c| {
+            let (y, z) = (j + (c >> 1 & 1), k + (c >> 2));
+            data[(z * ny + y) * nx + i + (c & 1)].to_f32()
+        });
+        let mut joined = 0u8;
+        for (f, face) in FACES.iter().enumerate() {
+            if ambiguous & (1 << f) != 0 {
+                // The two cells of a face list its corners in opposite senses (b and d swap);
+                // both forms below are symmetric in b and d, so they decide alike to the last
+                // bit.
+                let [a, b, c, d] = face.map(|c| v[c] as f64);
+                let denom = (a + c) - (b + d);
+                if denom != 0.0 && (a * c - b * d) / denom > self.level as f64 {
+                    joined |= 1 << f;
+                }
+            }
+        }
+        joined
     }
 
     /// The cells in range of layers `[k_start, k_end)` with corners on both sides of the
@@ -760,11 +814,16 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// crossed z edges (layer by layer, row by row), then the centres of its loops that have
     /// one, in cell order. Every slot of `out` is written once; this asserts as much.
     fn fill(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+        #[cfg(target_arch = "x86_64")]
+        if popcnt() && self.wide {
+            // SAFETY: `fill_avx512` only needs the CPU features checked just now.
+            return unsafe { self.fill_avx512(s, count, firsts, out) };
+        }
         if popcnt() {
             // SAFETY: `fill_popcnt` only needs the CPU to have POPCNT, checked just now.
             return unsafe { self.fill_popcnt(s, count, firsts, out) };
         }
-        self.fill_here(s, count, firsts, out)
+        self.fill_here::<false>(s, count, firsts, out)
     }
 
     /// [`Self::fill`] compiled for POPCNT (see [`Self::count_popcnt`]).
@@ -773,11 +832,27 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// The CPU must have POPCNT.
     #[target_feature(enable = "popcnt")]
     unsafe fn fill_popcnt(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
-        self.fill_here(s, count, firsts, out)
+        self.fill_here::<false>(s, count, firsts, out)
+    }
+
+    /// [`Self::fill`] with the cells' vertex numbers and triangles taken by [`edge_ids`].
+    ///
+    /// # Safety
+    /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "popcnt,avx2,avx512f,avx512vpopcntdq")]
+    unsafe fn fill_avx512(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+        self.fill_here::<true>(s, count, firsts, out)
     }
 
     #[inline(always)]
-    fn fill_here(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
+    fn fill_here<const VECTOR: bool>(
+        &self,
+        s: usize,
+        count: &SlabCount,
+        firsts: [u32; 2],
+        out: SlabOut<'_>,
+    ) {
         let (k_start, k_end) = self.layers(s);
         let masks = &count.masks;
         let mut rows = self.edge_rows(masks, k_start, k_end);
@@ -797,6 +872,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let [nx, ny, nz] = self.dims;
         #[cfg(target_arch = "x86_64")]
         let mut batch = Batch::new();
+
         for r in owned_rows {
             let (pk, j, axis) = rows.whose(r);
             let k = k_start + pk;
@@ -840,10 +916,17 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         // Per cell edge, where its bit row starts, for the current row of cells.
         let mut cell_row = (usize::MAX, usize::MAX);
         let mut edge_rows = [0usize; 12];
+        // With AVX-512: the edge rows' words of the current word of cells, and which word.
+        #[cfg(target_arch = "x86_64")]
+        let mut word_rows: Option<(usize, edge_ids::WordRows)> = None;
         for [i, j, k] in self.mixed_cells(masks, k_start, k_end) {
             let code = count.cases[case_no] as usize;
             case_no += 1;
             if (j, k) != cell_row {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    word_rows = None;
+                }
                 cell_row = (j, k);
                 for (e, &(lo, axis)) in EDGES.iter().enumerate() {
                     let off = CORNER[lo as usize];
@@ -853,6 +936,30 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     };
                     debug_assert_eq!(off[0], EDGE_DX[e]);
                     edge_rows[e] = r * words;
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            if VECTOR {
+                let (w, b) = (i / 64, (i % 64) as u32);
+                let q = &quick[code];
+                if b < 63 && q.suffices() && t + 4 <= out.triangles.len() {
+                    if word_rows.as_ref().is_none_or(|r| r.0 != w) {
+                        // SAFETY: only `fill_avx512` sets VECTOR, compiled for AVX-512 F.
+                        let r = unsafe {
+                            edge_ids::WordRows::load(&edge_rows, w, &rows.bits, &rows.first)
+                        };
+                        word_rows = Some((w, r));
+                    }
+                    if let Some((_, r)) = &word_rows {
+                        // SAFETY: as above (and VPOPCNTDQ); slots `t .. t + 4` exist, checked
+                        // just now: twelve u32.
+                        unsafe {
+                            let at = out.triangles[t..].as_mut_ptr() as *mut u32;
+                            edge_ids::write_triangles(q, r.ids(b), at);
+                        }
+                    }
+                    t += q.triangles as usize;
+                    continue;
                 }
             }
             // The numbers of all twelve edges' vertices (the uncrossed ones' are not used): a
@@ -1192,6 +1299,67 @@ mod tests {
             }
         }
         assert!(compared > 500, "{compared}");
+    }
+
+    /// The mesh of `data` with and without the AVX-512 kernels, the same to the bit.
+    fn wide_equals_narrow<T: Voxel>(data: &[T], dims: [usize; 3], level: f32) -> usize {
+        let grid = Grid::new(data, dims).unwrap();
+        let g = Geometry::new(
+            [0.7, 1.3, 2.1],
+            [-4.0, 2.5, 10.0],
+            Geometry::default().direction,
+        )
+        .unwrap();
+        let cells = ([0; 3], [dims[0] - 1, dims[1] - 1, dims[2] - 1]);
+        let ctx = |wide| Ctx {
+            wide,
+            ..Ctx::new(&grid, &g, level, [0; 3], dims, cells)
+        };
+        let (a, ids_a) = ctx(true).run(Some(2)).unwrap();
+        let (b, ids_b) = ctx(false).run(Some(2)).unwrap();
+        assert_eq!(a, b, "level {level}");
+        assert_eq!(ids_a, ids_b);
+        a.triangles.len()
+    }
+
+    #[test]
+    fn avx512_kernels_give_the_same_mesh() {
+        if !crate::mesh::avx512() {
+            eprintln!(
+                "no AVX-512 with GFNI here: the wide marching-cubes kernels are not exercised"
+            );
+            return;
+        }
+        // Noise (every case, many ambiguous faces, cells at x = 63 and 64 of a word) and a
+        // smooth ball, in rows of 130 voxels (three words, the last partial).
+        let dims = [130usize, 7, 19];
+        let n = dims.iter().product::<usize>();
+        let mut seed = 5u64;
+        let noise: Vec<u8> = (0..n)
+            .map(|_| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                (seed % 256) as u8
+            })
+            .collect();
+        let ball: Vec<u16> = (0..n)
+            .map(|i| {
+                let (x, y, z) = (i % dims[0], i / dims[0] % dims[1], i / dims[0] / dims[1]);
+                let d2 = (x as f64 - 64.0).powi(2)
+                    + (3.0 * (y as f64 - 3.0)).powi(2)
+                    + (z as f64 - 9.0).powi(2);
+                (1000.0 - 60.0 * d2.sqrt()).max(0.0) as u16
+            })
+            .collect();
+        let mut triangles = 0;
+        for level in [40.5, 127.5, 200.0] {
+            triangles += wide_equals_narrow(&noise, dims, level);
+        }
+        triangles += wide_equals_narrow(&ball, dims, 500.0);
+        let floats: Vec<f32> = noise.iter().map(|&v| v as f32 * 0.5 - 3.0).collect();
+        triangles += wide_equals_narrow(&floats, dims, 10.25);
+        assert!(triangles > 50_000, "{triangles}");
     }
 
     #[test]

@@ -18,7 +18,7 @@ use crate::volume::AnyVolume;
 /// `front` over `back`, premultiplied RGBA of equal size: `front + (1 - front.a) * back`.
 pub fn over(front: &[f32], back: &[f32]) -> Result<Vec<f32>> {
     ensure_param!(
-        front.len() == back.len() && front.len() % 4 == 0,
+        front.len() == back.len() && front.len().is_multiple_of(4),
         "images",
         "must be RGBA of the same size, got {} and {} values",
         front.len(),
