@@ -30,6 +30,11 @@
 //! kept and nothing is joined afterwards. The numbering depends on the data only, so the mesh
 //! does not depend on the thread count.
 //!
+//! The first pass keeps the slab's masks, the words of its mixed cells and their cases for the
+//! second. Where the CPU has AVX-512 with GFNI, a word of 64 cells' cases is one bit transpose
+//! (`cell_cases.rs`) and a cell's twelve vertex numbers and triangles a few vector operations
+//! (`edge_ids.rs`); the mesh is the same to the bit either way.
+//!
 //! The cell tables are in `cell_surface.rs`.
 
 use std::mem::MaybeUninit;
@@ -649,6 +654,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             triangles: 0,
             cases: Vec::new(),
             masks: Vec::new(),
+            mixed: Vec::new(),
         };
         let ny = self.dims[1];
         let words = self.words();
@@ -656,7 +662,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let keep = self.keep().0;
         let table = cell_counts_table();
         let mask = |j: usize, k: usize| &masks[((k - k_start) * ny + j) * words..][..words];
-        let mut mixed = vec![0u64; words];
+        let rows_of_cells = c1[1].saturating_sub(c0[1]);
+        count.mixed = vec![0u64; (k_end - k_start) * rows_of_cells * words];
+        let mut stored = count.mixed.chunks_exact_mut(words.max(1));
         let mut cases = [0u8; 64];
         for k in k_start..k_end {
             for j in c0[1]..c1[1] {
@@ -666,9 +674,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     mask(j, k + 1),
                     mask(j + 1, k + 1),
                 ];
-                mixed_cells(quad, words, &mut mixed);
+                let Some(mixed) = stored.next() else {
+                    unreachable!("a row of words per row of cells");
+                };
+                mixed_cells(quad, words, mixed);
                 for w in 0..words {
-                    let cells = mixed[w] & keep[w];
+                    mixed[w] &= keep[w];
+                    let cells = mixed[w];
                     if cells == 0 {
                         continue;
                     }
@@ -738,25 +750,20 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         joined
     }
 
-    /// The cells in range of layers `[k_start, k_end)` with corners on both sides of the
-    /// level, in order of z, then y, then x (an iterator rather than a callback, so that the
-    /// callers' loop bodies are compiled with their target features).
+    /// The mixed cells of slab `s` that [`Self::count`] found (`count.mixed`), in order of z,
+    /// then y, then x (an iterator rather than a callback, so that the callers' loop bodies
+    /// are compiled with their target features).
     #[inline(always)]
-    fn mixed_cells<'m>(&self, masks: &'m [u64], k_start: usize, k_end: usize) -> MixedCells<'m> {
-        let words = self.words();
+    fn mixed_cells<'m>(&self, s: usize, count: &'m SlabCount) -> MixedCells<'m> {
         let (c0, c1) = self.cells;
         MixedCells {
-            masks,
-            ny: self.dims[1],
-            words,
-            k_start,
-            k_end,
+            mixed: &count.mixed,
+            words: self.words(),
             rows: (c0[1], c1[1]),
-            keep: self.keep().0,
-            mixed: vec![0; words],
-            at: (k_start, c0[1]),
-            w: words,
-            bits: 0,
+            at: (self.layers(s).0, c0[1]),
+            row: 0,
+            w: 0,
+            bits: count.mixed.first().copied().unwrap_or(0),
         }
     }
 
@@ -919,7 +926,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         // With AVX-512: the edge rows' words of the current word of cells, and which word.
         #[cfg(target_arch = "x86_64")]
         let mut word_rows: Option<(usize, edge_ids::WordRows)> = None;
-        for [i, j, k] in self.mixed_cells(masks, k_start, k_end) {
+        for [i, j, k] in self.mixed_cells(s, count) {
             let code = count.cases[case_no] as usize;
             case_no += 1;
             if (j, k) != cell_row {
@@ -1045,18 +1052,15 @@ fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> Ve
 
 /// The iterator of [`Ctx::mixed_cells`].
 struct MixedCells<'m> {
-    masks: &'m [u64],
-    ny: usize,
+    /// Per row of cells in order, its words of mixed cells in range.
+    mixed: &'m [u64],
     words: usize,
-    k_start: usize,
-    k_end: usize,
     /// Rows of cells `[lo, hi)`.
     rows: (usize, usize),
-    keep: Mask,
-    /// The mixed cells of the current row of cells `at` (layer, row).
-    mixed: Mask,
+    /// The current row of cells (layer, row), its place in `mixed`, the word being read and
+    /// its unread bits.
     at: (usize, usize),
-    /// The word of `mixed` being read (`words`: the row is done), and its unread bits.
+    row: usize,
     w: usize,
     bits: u64,
 }
@@ -1072,35 +1076,21 @@ impl Iterator for MixedCells<'_> {
                 self.bits &= self.bits - 1;
                 return Some([i, self.at.1, self.at.0]);
             }
-            if self.w + 1 < self.words {
-                self.w += 1;
-                self.bits = self.mixed[self.w] & self.keep[self.w];
-                continue;
-            }
-            // The next row of cells (the first, on the first call).
-            let (mut k, mut j) = self.at;
-            if self.w < self.words {
-                j += 1;
-                if j == self.rows.1 {
-                    (k, j) = (k + 1, self.rows.0);
+            self.w += 1;
+            if self.w >= self.words {
+                // The next row of cells.
+                self.w = 0;
+                self.row += 1;
+                self.at.1 += 1;
+                if self.at.1 == self.rows.1 {
+                    self.at = (self.at.0 + 1, self.rows.0);
                 }
             }
-            if k >= self.k_end || self.rows.0 >= self.rows.1 {
+            let at = self.row * self.words + self.w;
+            if at >= self.mixed.len() {
                 return None;
             }
-            self.at = (k, j);
-            let (ny, words) = (self.ny, self.words);
-            let mask =
-                |j: usize, k: usize| &self.masks[((k - self.k_start) * ny + j) * words..][..words];
-            let quad = [
-                mask(j, k),
-                mask(j + 1, k),
-                mask(j, k + 1),
-                mask(j + 1, k + 1),
-            ];
-            mixed_cells(quad, words, &mut self.mixed);
-            self.w = 0;
-            self.bits = self.mixed[0] & self.keep[0];
+            self.bits = self.mixed[at];
         }
     }
 }
@@ -1112,15 +1102,17 @@ fn popcnt() -> bool {
 }
 
 /// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), per mixed
-/// cell in order its entry in the surface table (from its case and decider verdicts), and the masks of its
-/// grid planes (kept for the second pass, so that the data is read once: in all, a little
-/// over one bit per voxel).
+/// cell in order its entry in the surface table (from its case and decider verdicts), the
+/// masks of its grid planes and the words of its mixed cells (kept for the second pass, so
+/// that the data is read once: in all, a little over one bit per voxel).
 struct SlabCount {
     edges: usize,
     centres: usize,
     triangles: usize,
     cases: Vec<u16>,
     masks: Mask,
+    /// Per row of cells (layer by layer), its words of mixed cells in range.
+    mixed: Mask,
 }
 
 /// A slab's piece of the output.
