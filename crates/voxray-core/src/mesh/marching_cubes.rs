@@ -37,6 +37,8 @@
 //!
 //! The cell tables are in `cell_surface.rs`.
 
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 use std::mem::MaybeUninit;
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
@@ -429,6 +431,26 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             Vec3::ZERO
         };
         (pos.to_array(), n.to_array())
+    }
+
+    /// Ask for grid row `(j, k)` to be brought into the cache, if the grid has it: the rows
+    /// of the plane ahead, which the vertex kernel's gathers reach first (the rows behind them
+    /// were read for the rows before), a couple of rows before they are needed. Without it
+    /// those gathers waited on memory: they were half the vertex kernel's time.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn prefetch_row(&self, j: usize, k: usize) {
+        let [nx, ny, nz] = self.dims;
+        if j >= ny || k >= nz {
+            return;
+        }
+        let row = &self.grid.data()[(k * ny + j) * nx..][..nx];
+        let from = row.as_ptr() as *const i8;
+        for line in (0..std::mem::size_of_val(row)).step_by(64) {
+            // SAFETY: a prefetch never faults and reads nothing architecturally; the address
+            // lies inside the row besides.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(from.wrapping_add(line)) };
+        }
     }
 
     /// The inputs of the vector vertex kernel.
@@ -890,6 +912,10 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             let inner_row = j > 0 && k > 0 && j + 1 + dy < ny && k + 1 + dz < nz;
             let x_end = nx.saturating_sub(1 + (axis == 0) as usize);
             let row_at = (k * ny + j) * nx;
+            #[cfg(target_arch = "x86_64")]
+            if axis != 1 {
+                self.prefetch_row(j + 4, k + 1 + dz);
+            }
             for (w, &word) in row.iter().enumerate() {
                 let mut bits = word;
                 while bits != 0 {
