@@ -46,8 +46,8 @@ use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
 use crate::mesh::cell_surface::{
-    all_surfaces, cell_counts_table, quick_surfaces, surface_index, AMBIGUOUS, CENTRE, CORNER,
-    EDGES, EDGE_DX, FACES,
+    all_surfaces, cell_counts_table, quick_surfaces, surface_index, CellSurface, AMBIGUOUS, CENTRE,
+    CORNER, EDGES, EDGE_DX, FACES,
 };
 #[cfg(target_arch = "x86_64")]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
@@ -772,23 +772,6 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         joined
     }
 
-    /// The mixed cells of slab `s` that [`Self::count`] found (`count.mixed`), in order of z,
-    /// then y, then x (an iterator rather than a callback, so that the callers' loop bodies
-    /// are compiled with their target features).
-    #[inline(always)]
-    fn mixed_cells<'m>(&self, s: usize, count: &'m SlabCount) -> MixedCells<'m> {
-        let (c0, c1) = self.cells;
-        MixedCells {
-            mixed: &count.mixed,
-            words: self.words(),
-            rows: (c0[1], c1[1]),
-            at: (self.layers(s).0, c0[1]),
-            row: 0,
-            w: 0,
-            bits: count.mixed.first().copied().unwrap_or(0),
-        }
-    }
-
     /// The vertex on the edge from `p` along `axis` into slot `o` of `out` (and its id,
     /// when ids are wanted).
     #[inline(always)]
@@ -798,6 +781,59 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         out.normals[o].write(nrm);
         if let Some(slot) = out.ids.get_mut(o) {
             slot.write(self.edge_id(p, axis));
+        }
+    }
+
+    /// The triangles of a cell whose surface the quick form does not hold (more than four
+    /// triangles, or loops with centre vertices, which it places), from slot `t` of
+    /// `out.triangles`; centres go from vertex slot `edges + centre_no` on (numbered from
+    /// `first`). Rare, so kept out of the cell loop.
+    #[inline(never)]
+    fn put_surface(
+        &self,
+        cell: Cell<'_>,
+        edges: usize,
+        first: u32,
+        out: &mut SlabOut<'_>,
+        t: &mut usize,
+        centre_no: &mut usize,
+    ) {
+        let Cell {
+            at: [i, j, k],
+            surface,
+            mut ids,
+        } = cell;
+        if surface.centres > 0 {
+            let mut c = CENTRE as usize;
+            let mut start = 0;
+            for lp in &surface.loops {
+                let n = lp.n as usize;
+                start += n;
+                if lp.apex.is_some() {
+                    continue;
+                }
+                // A centre vertex: the mean of the loop's vertices and of their normals.
+                let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
+                for &(lo, axis) in &surface.edges()[start - n..start] {
+                    let off = CORNER[lo as usize];
+                    let (v, m) = self.vertex([i + off[0], j + off[1], k + off[2]], axis as usize);
+                    pos += DVec3::from_array(v);
+                    nrm += DVec3::from_array(m.map(|x| x as f64));
+                }
+                let slot = edges + *centre_no;
+                out.vertices[slot].write((pos / n as f64).to_array());
+                out.normals[slot].write(nrm.normalize_or_zero().as_vec3().to_array());
+                if let Some(id) = out.ids.get_mut(slot) {
+                    id.write(self.centre_id([i, j, k], lp.id as usize));
+                }
+                ids[c] = first + slot as u32;
+                c += 1;
+                *centre_no += 1;
+            }
+        }
+        for tri in surface.tris() {
+            out.triangles[*t].write(tri.map(|e| ids[e as usize & 15]));
+            *t += 1;
         }
     }
 
@@ -946,108 +982,95 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let mut t = 0;
         let mut case_no = 0;
         let (surfaces, quick) = (all_surfaces(), quick_surfaces());
-        // Per cell edge, where its bit row starts, for the current row of cells.
-        let mut cell_row = (usize::MAX, usize::MAX);
-        let mut edge_rows = [0usize; 12];
-        // With AVX-512: the edge rows' words of the current word of cells, and which word.
-        #[cfg(target_arch = "x86_64")]
-        let mut word_rows: Option<(usize, edge_ids::WordRows)> = None;
-        for [i, j, k] in self.mixed_cells(s, count) {
-            let code = count.cases[case_no] as usize;
-            case_no += 1;
-            if (j, k) != cell_row {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    word_rows = None;
-                }
-                cell_row = (j, k);
-                for (e, &(lo, axis)) in EDGES.iter().enumerate() {
-                    let off = CORNER[lo as usize];
-                    let r = match axis {
-                        2 => rows.z(k - k_start, j + off[1]),
-                        a => rows.xy(k + off[2] - k_start, j + off[1], a as usize),
-                    };
-                    debug_assert_eq!(off[0], EDGE_DX[e]);
-                    edge_rows[e] = r * words;
-                }
+        let (c0, c1) = self.cells;
+        let (mut j, mut k) = (c0[1], k_start);
+        for row_words in count.mixed.chunks_exact(words) {
+            let (jj, kk) = (j, k);
+            j += 1;
+            if j == c1[1] {
+                (j, k) = (c0[1], k + 1);
             }
-            #[cfg(target_arch = "x86_64")]
-            if VECTOR {
-                let (w, b) = (i / 64, (i % 64) as u32);
-                let q = &quick[code];
-                if b < 63 && q.suffices() && t + 4 <= out.triangles.len() {
-                    if word_rows.as_ref().is_none_or(|r| r.0 != w) {
-                        // SAFETY: only `fill_avx512` sets VECTOR, compiled for AVX-512 F.
-                        let r = unsafe {
-                            edge_ids::WordRows::load(&edge_rows, w, &rows.bits, &rows.first)
-                        };
-                        word_rows = Some((w, r));
-                    }
-                    if let Some((_, r)) = &word_rows {
-                        // SAFETY: as above (and VPOPCNTDQ); slots `t .. t + 4` exist, checked
-                        // just now: twelve u32.
-                        unsafe {
-                            let at = out.triangles[t..].as_mut_ptr() as *mut u32;
-                            edge_ids::write_triangles(q, r.ids(b), at);
-                        }
-                    }
-                    t += q.triangles as usize;
-                    continue;
-                }
-            }
-            // The numbers of all twelve edges' vertices (the uncrossed ones' are not used): a
-            // fixed amount of work, where taking only the crossed edges would branch on the
-            // case. Edges at x `i` and at `i + 1` find theirs in these words, below these bits.
-            let word = [i / 64, (i + 1) / 64];
-            let below = [(1u64 << (i % 64)) - 1, (1u64 << ((i + 1) % 64)) - 1];
-            let mut ids = [0u32; CENTRE as usize + 4];
-            for (e, id) in ids.iter_mut().take(12).enumerate() {
-                let at = edge_rows[e] + word[EDGE_DX[e]];
-                *id = rows.first[at] + (rows.bits[at] & below[EDGE_DX[e]]).count_ones();
-            }
-            let q = &quick[code];
-            if q.suffices() && t + 4 <= out.triangles.len() {
-                // Four triangles whatever the count (those past it are overwritten by the
-                // next cell's, or never counted): no branch on the case's triangle count.
-                for (slot, tri) in out.triangles[t..t + 4].iter_mut().zip(&q.tris) {
-                    slot.write(tri.map(|e| ids[e as usize & 15]));
-                }
-                t += q.triangles as usize;
+            if row_words.iter().all(|&w| w == 0) {
                 continue;
             }
-            let surface = &surfaces[code];
-            if surface.centres > 0 {
-                let mut c = CENTRE as usize;
-                let mut start = 0;
-                for lp in &surface.loops {
-                    let n = lp.n as usize;
-                    start += n;
-                    if lp.apex.is_some() {
+            let (j, k) = (jj, kk);
+            // Per cell edge, where its bit row starts, for this row of cells.
+            let edge_rows: [usize; 12] = std::array::from_fn(|e| {
+                let (lo, axis) = EDGES[e];
+                let off = CORNER[lo as usize];
+                let r = match axis {
+                    2 => rows.z(k - k_start, j + off[1]),
+                    a => rows.xy(k + off[2] - k_start, j + off[1], a as usize),
+                };
+                debug_assert_eq!(off[0], EDGE_DX[e]);
+                r * words
+            });
+            for (w, &cells) in row_words.iter().enumerate() {
+                if cells == 0 {
+                    continue;
+                }
+                // With AVX-512: the edge rows' words at this word, for all its cells.
+                #[cfg(target_arch = "x86_64")]
+                let word_rows = VECTOR.then(|| {
+                    // SAFETY: only `fill_avx512` sets VECTOR, compiled for AVX-512 F.
+                    unsafe { edge_ids::WordRows::load(&edge_rows, w, &rows.bits, &rows.first) }
+                });
+                let mut bits = cells;
+                while bits != 0 {
+                    let b = bits.trailing_zeros();
+                    bits &= bits - 1;
+                    let i = 64 * w + b as usize;
+                    let code = count.cases[case_no] as usize;
+                    case_no += 1;
+                    let q = &quick[code];
+                    #[cfg(target_arch = "x86_64")]
+                    if let Some(r) = &word_rows {
+                        if b < 63 && q.suffices() && t + 4 <= out.triangles.len() {
+                            // SAFETY: as above (and VPOPCNTDQ); slots `t .. t + 4` exist,
+                            // checked just now: twelve u32.
+                            unsafe {
+                                let at = out.triangles[t..].as_mut_ptr() as *mut u32;
+                                edge_ids::write_triangles(q, r.ids(b), at);
+                            }
+                            t += q.triangles as usize;
+                            continue;
+                        }
+                    }
+                    // The numbers of all twelve edges' vertices (the uncrossed ones' are not
+                    // used): a fixed amount of work, where taking only the crossed edges
+                    // would branch on the case. Edges at x `i` and at `i + 1` find theirs in
+                    // these words, below these bits.
+                    let word = [i / 64, (i + 1) / 64];
+                    let below = [(1u64 << (i % 64)) - 1, (1u64 << ((i + 1) % 64)) - 1];
+                    let mut ids = [0u32; CENTRE as usize + 4];
+                    for (e, id) in ids.iter_mut().take(12).enumerate() {
+                        let at = edge_rows[e] + word[EDGE_DX[e]];
+                        *id = rows.first[at] + (rows.bits[at] & below[EDGE_DX[e]]).count_ones();
+                    }
+                    if q.suffices() && t + 4 <= out.triangles.len() {
+                        // Four triangles whatever the count (those past it are overwritten by
+                        // the next cell's, or never counted): no branch on the case's
+                        // triangle count.
+                        for (slot, tri) in out.triangles[t..t + 4].iter_mut().zip(&q.tris) {
+                            slot.write(tri.map(|e| ids[e as usize & 15]));
+                        }
+                        t += q.triangles as usize;
                         continue;
                     }
-                    // A centre vertex: the mean of the loop's vertices and of their normals.
-                    let (mut pos, mut nrm) = (DVec3::ZERO, DVec3::ZERO);
-                    for &(lo, axis) in &surface.edges()[start - n..start] {
-                        let off = CORNER[lo as usize];
-                        let (v, m) =
-                            self.vertex([i + off[0], j + off[1], k + off[2]], axis as usize);
-                        pos += DVec3::from_array(v);
-                        nrm += DVec3::from_array(m.map(|x| x as f64));
-                    }
-                    let slot = count.edges + centre_no;
-                    out.vertices[slot].write((pos / n as f64).to_array());
-                    out.normals[slot].write(nrm.normalize_or_zero().as_vec3().to_array());
-                    if let Some(id) = out.ids.get_mut(slot) {
-                        id.write(self.centre_id([i, j, k], lp.id as usize));
-                    }
-                    ids[c] = firsts[0] + slot as u32;
-                    c += 1;
-                    centre_no += 1;
+                    let cell = Cell {
+                        at: [i, j, k],
+                        surface: &surfaces[code],
+                        ids,
+                    };
+                    self.put_surface(
+                        cell,
+                        count.edges,
+                        firsts[0],
+                        &mut out,
+                        &mut t,
+                        &mut centre_no,
+                    );
                 }
-            }
-            for tri in surface.tris() {
-                out.triangles[t].write(tri.map(|e| ids[e as usize & 15]));
-                t += 1;
             }
         }
         assert_eq!(case_no, count.cases.len(), "mixed cells as counted");
@@ -1076,51 +1099,6 @@ fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> Ve
     )
 }
 
-/// The iterator of [`Ctx::mixed_cells`].
-struct MixedCells<'m> {
-    /// Per row of cells in order, its words of mixed cells in range.
-    mixed: &'m [u64],
-    words: usize,
-    /// Rows of cells `[lo, hi)`.
-    rows: (usize, usize),
-    /// The current row of cells (layer, row), its place in `mixed`, the word being read and
-    /// its unread bits.
-    at: (usize, usize),
-    row: usize,
-    w: usize,
-    bits: u64,
-}
-
-impl Iterator for MixedCells<'_> {
-    type Item = [usize; 3];
-
-    #[inline(always)]
-    fn next(&mut self) -> Option<[usize; 3]> {
-        loop {
-            if self.bits != 0 {
-                let i = 64 * self.w + self.bits.trailing_zeros() as usize;
-                self.bits &= self.bits - 1;
-                return Some([i, self.at.1, self.at.0]);
-            }
-            self.w += 1;
-            if self.w >= self.words {
-                // The next row of cells.
-                self.w = 0;
-                self.row += 1;
-                self.at.1 += 1;
-                if self.at.1 == self.rows.1 {
-                    self.at = (self.at.0 + 1, self.rows.0);
-                }
-            }
-            let at = self.row * self.words + self.w;
-            if at >= self.mixed.len() {
-                return None;
-            }
-            self.bits = self.mixed[at];
-        }
-    }
-}
-
 /// Whether the bit counts may use POPCNT: the CPU has it, and the vector kernels are not
 /// switched off (`VOXRAY_SIMD=0` takes the portable path everywhere, for comparison).
 fn popcnt() -> bool {
@@ -1139,6 +1117,14 @@ struct SlabCount {
     masks: Mask,
     /// Per row of cells (layer by layer), its words of mixed cells in range.
     mixed: Mask,
+}
+
+/// A mixed cell for [`Ctx::put_surface`]: its place, its surface, and the numbers of its
+/// twelve edges' vertices (the rest of the array for its centres).
+struct Cell<'s> {
+    at: [usize; 3],
+    surface: &'s CellSurface,
+    ids: [u32; CENTRE as usize + 4],
 }
 
 /// A slab's piece of the output.
