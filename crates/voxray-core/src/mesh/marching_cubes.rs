@@ -718,8 +718,11 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     #[cfg(not(target_arch = "x86_64"))]
                     cell_cases::cases_portable(&rows, cells, &mut cases);
                     let n = cells.count_ones() as usize;
-                    let mut entries = [0u16; 64];
-                    for (m, (&case, entry)) in cases[..n].iter().zip(&mut entries).enumerate() {
+                    // Room for the word's cells first, so that the pushes never grow the
+                    // vector (a copy of each word's entries instead called `memmove` per word:
+                    // 2 % of the time).
+                    count.cases.reserve(n);
+                    for (m, &case) in cases[..n].iter().enumerate() {
                         let ambiguous = AMBIGUOUS[case as usize];
                         let mut joined = 0u8;
                         if ambiguous != 0 {
@@ -737,9 +740,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                         let [triangles, centres] = table[index as usize];
                         count.triangles += triangles as usize;
                         count.centres += centres as usize;
-                        *entry = index;
+                        count.cases.push(index);
                     }
-                    count.cases.extend_from_slice(&entries[..n]);
                 }
             }
         }
