@@ -299,6 +299,12 @@ impl Footprints {
         );
     }
 
+    /// Whether no listed brick's footprint meets tile `t`: for first hits, that no ray of
+    /// the tile meets a visible brick.
+    pub(crate) fn misses(&self, t: usize) -> bool {
+        self.lists[t].is_empty()
+    }
+
     /// For each pixel of tile `t` (rows from `r0`, columns `c0..c0 + cols`, spans row-major,
     /// `None` for a miss), the first sample that lies in a listed brick, or the span's `j1`
     /// when none does. The lists run front to back, and a ray meets bricks in that order, so

@@ -6,6 +6,8 @@
 //! it has met the brick's largest value. Ties keep the first sample, so the skipped and the
 //! plain picture are identical, depth included.
 
+use std::ops::ControlFlow;
+
 use crate::minmax::{CellBounds, MinMaxGrid};
 use crate::render::{Mode, RenderSettings};
 #[cfg(target_arch = "x86_64")]
@@ -64,6 +66,15 @@ impl Span {
         hi - lo
     }
 }
+
+/// A long run of kept bricks goes to its visitor in pieces of whole multiples of this many
+/// samples (see [`Context::walk_runs`]), so that a visitor working in chunks of eight samples,
+/// or batches of four chunks, gets full ones.
+pub(crate) const RUN_QUANTUM: i64 = 32;
+
+/// The fewest samples a walk gathers in fine bricks before it hands a piece of a long run
+/// over (twice that in coarse bricks): pieces cost a visit each.
+const MIN_RUN: i64 = 32;
 
 /// Per ray, what the brick walk needs: where sample 0 sits in the brick's index space, the
 /// reciprocal steps, and `eps`, a bound (in samples) on how far a computed face crossing and a
@@ -355,8 +366,14 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     /// [`Self::walk_bricks`] for stateless `keep` (one that does not depend on what was
     /// visited): consecutive kept bricks make one run, so `visit(j, end)` is called once per
     /// run of kept bricks and a run's end is worked out only where it meets a skipped brick.
-    /// The samples visited are those the brick-by-brick walk visits. `visit` returns true to
-    /// stop the walk; so does this function then.
+    /// The samples visited are those the brick-by-brick walk visits. `visit` breaks to stop
+    /// the walk (this function breaks then too), or goes on with its horizon: the number of
+    /// samples within which it surely will not stop (`horizon` before the first visit).
+    ///
+    /// A run longer than the horizon (and than `min_run`) is handed over in pieces of whole
+    /// [`RUN_QUANTUM`]s as the walk reaches them: a ray that may soon stop should not walk
+    /// the rest of a long run of kept bricks first (an opaque surface's rays did, through
+    /// twenty bricks each, to stop in the first few).
     ///
     /// Written for a short dependency chain from brick to brick (the walk is serial): the
     /// faces are exact float integers stepped by whole bricks, the nearest face is found by
@@ -371,8 +388,13 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         (j0, j1): (i64, i64),
         level: Level,
         keep: &impl Fn(BrickRef) -> bool,
-        visit: &mut impl FnMut(i64, i64) -> bool,
-    ) -> bool {
+        mut horizon: i64,
+        visit: &mut impl FnMut(i64, i64) -> ControlFlow<(), i64>,
+    ) -> ControlFlow<(), i64> {
+        let min_run = match level {
+            Level::Fine => MIN_RUN,
+            Level::Coarse => 2 * MIN_RUN,
+        };
         let sh = mm.shift;
         let side = (1i32 << sh) as f32;
         let c = self.sampler.cell(span.pos(j0));
@@ -424,9 +446,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                     // The kept run reaches `eps` past its last brick's exit.
                     let end = ceil_to(t_entry + walk.eps, j1);
                     if end > j {
-                        if visit(j, end) {
-                            return true;
-                        }
+                        horizon = visit(j, end)?;
                         j = end;
                     }
                 }
@@ -442,6 +462,14 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             if !t_exit.is_finite() || reach > last {
                 break;
             }
+            if kept && reach - j as f32 > horizon.max(min_run) as f32 {
+                let end = ceil_to(t_exit + walk.eps, j1);
+                let end = j + (end - j) / RUN_QUANTUM * RUN_QUANTUM;
+                if end > j {
+                    horizon = visit(j, end)?;
+                    j = end;
+                }
+            }
             t_entry = t_exit;
             b[a] = b[a].wrapping_add_signed(db[a]);
             ahead[a] += dface[a];
@@ -451,23 +479,41 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 (ahead[a] - walk.start[a]) * walk.inv_delta[a]
             };
         }
-        run && j1 > j && visit(j, j1)
+        if run && j1 > j {
+            horizon = visit(j, j1)?;
+        }
+        ControlFlow::Continue(horizon)
     }
 
     /// The two-level walk of [`Self::walk`] in runs ([`Self::runs_in`]): `visit(j, end)` once
-    /// per run of kept fine bricks inside a run of kept coarse bricks; true when `visit`
-    /// stopped it.
+    /// per run of kept fine bricks inside a run of kept coarse bricks (or per piece of a run
+    /// longer than the visitor's horizon); true when `visit` stopped it.
     #[inline(always)]
     pub(crate) fn walk_runs(
         &self,
         (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
         span: &Span,
         keep: impl Fn(BrickRef) -> bool,
-        mut visit: impl FnMut(i64, i64) -> bool,
+        horizon: i64,
+        mut visit: impl FnMut(i64, i64) -> ControlFlow<(), i64>,
     ) -> bool {
         let walk = Walk::new(span, self.sampler.offset());
+        let mut ahead = horizon;
         let mut inner = |j: i64, end: i64| {
-            self.runs_in(fine, span, &walk, (j, end), Level::Fine, &keep, &mut visit)
+            let flow = self.runs_in(
+                fine,
+                span,
+                &walk,
+                (j, end),
+                Level::Fine,
+                &keep,
+                ahead,
+                &mut visit,
+            );
+            if let ControlFlow::Continue(h) = flow {
+                ahead = h;
+            }
+            flow
         };
         self.runs_in(
             coarse,
@@ -476,8 +522,10 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             (span.j0, span.j1),
             Level::Coarse,
             &keep,
+            horizon,
             &mut inner,
         )
+        .is_break()
     }
 
     /// Sum of samples `[j, end)`.
@@ -827,14 +875,18 @@ mod tests {
             );
             let mut in_runs = vec![false; span.n as usize];
             let mut last_end = span.j0;
-            let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, |j, end| {
+            // Horizons from none to endless: long runs come in pieces, or whole.
+            let horizons = [0, 40, i64::MAX];
+            let mut h = trial / 5 % 3;
+            let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, horizons[h], |j, end| {
                 assert!(
                     j >= last_end && end > j && end <= span.j1,
                     "{j} {end} {last_end}"
                 );
                 last_end = end;
                 (j..end).for_each(|k| in_runs[k as usize] = true);
-                false
+                h = (h + 1) % 3;
+                ControlFlow::Continue(horizons[h])
             });
             assert!(!stopped);
             assert_eq!(by_brick, in_runs, "{span:?}");
@@ -874,9 +926,9 @@ mod tests {
         let span = loop {
             if let Some(s) = span_through(dims, &mut seed) {
                 let mut runs = 0;
-                ctx.walk_runs((&fine, &coarse), &s, keep, |_, _| {
+                ctx.walk_runs((&fine, &coarse), &s, keep, i64::MAX, |_, _| {
                     runs += 1;
-                    false
+                    ControlFlow::Continue(i64::MAX)
                 });
                 if runs > 2 {
                     break s;
@@ -884,10 +936,65 @@ mod tests {
             }
         };
         let mut calls = 0;
-        let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, |_, _| {
+        let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, i64::MAX, |_, _| {
             calls += 1;
-            true
+            ControlFlow::Break(())
         });
         assert!(stopped && calls == 1);
+    }
+
+    /// A visitor that may stop soon gets a long run of kept bricks in pieces of whole
+    /// quanta, in order and together the run; one that cannot gets it whole.
+    #[test]
+    fn long_runs_come_in_pieces_within_the_horizon() {
+        let dims = [64usize, 64, 64];
+        let data = vec![1u8; 64 * 64 * 64];
+        let grid = Grid::new(&data, dims).unwrap();
+        let sampler = Sampler::new(&grid);
+        let fine = MinMaxGrid::build(&grid);
+        let coarse = fine.coarsen(COARSE_SHIFT);
+        let settings = RenderSettings::default();
+        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        let mut seed = 9u64;
+        let mut split = 0;
+        for _ in 0..200 {
+            let Some(span) = span_through(dims, &mut seed) else {
+                continue;
+            };
+            for horizon in [0, i64::MAX] {
+                let mut pieces = Vec::new();
+                let stopped = ctx.walk_runs(
+                    (&fine, &coarse),
+                    &span,
+                    |_| true,
+                    horizon,
+                    |j, end| {
+                        pieces.push((j, end));
+                        ControlFlow::Continue(horizon)
+                    },
+                );
+                assert!(!stopped);
+                if span.j1 <= span.j0 {
+                    assert!(pieces.is_empty());
+                    continue;
+                }
+                assert_eq!(pieces[0].0, span.j0);
+                assert_eq!(pieces[pieces.len() - 1].1, span.j1);
+                for w in pieces.windows(2) {
+                    assert_eq!(w[0].1, w[1].0, "{pieces:?}");
+                    assert_eq!((w[0].1 - w[0].0) % RUN_QUANTUM, 0, "{pieces:?}");
+                }
+                if horizon == i64::MAX {
+                    assert_eq!(pieces.len(), 1);
+                } else {
+                    // No piece runs more than a brick's samples past the quantum it needed.
+                    let longest = pieces.iter().map(|p| p.1 - p.0).max().unwrap();
+                    let brick = (8.0 * 3f64.sqrt() / span.step).ceil() as i64;
+                    assert!(longest <= 2 * MIN_RUN + brick + RUN_QUANTUM, "{pieces:?}");
+                    split += (pieces.len() > 1) as usize;
+                }
+            }
+        }
+        assert!(split > 50, "{split}");
     }
 }

@@ -24,6 +24,7 @@
 //! in world units).
 
 use std::cell::Cell;
+use std::ops::ControlFlow;
 
 use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
@@ -332,14 +333,12 @@ fn shade_brick<T: Voxel>(
                 }
                 _ => None,
             };
-            let visible = grids.map(|grids| {
-                let alpha = match (&tables, &dvr.classify) {
-                    (Some(t), _) => t.base.alpha_range(),
-                    (None, Classify::Value(tf)) => tf.alpha_range(),
-                    (None, Classify::ValueGradient(tf)) => tf.alpha_range(),
-                };
-                Visible::new(grids, &alpha)
-            });
+            let alpha = match (&tables, &dvr.classify) {
+                (Some(t), _) => t.base.alpha_range(),
+                (None, Classify::Value(tf)) => tf.alpha_range(),
+                (None, Classify::ValueGradient(tf)) => tf.alpha_range(),
+            };
+            let visible = grids.map(|grids| Visible::new(grids, &alpha));
             if let (Some(v), Some((fine, _)), false, true) =
                 (&visible, grids, rc.perspective, object_order())
             {
@@ -360,6 +359,11 @@ fn shade_brick<T: Voxel>(
                 pre,
                 tables,
                 vector: sampler.vector_kernels(settings.interpolation),
+                stop: Stopping::new(
+                    alpha.peak(),
+                    (step / dvr.reference_step) as f32,
+                    dvr.early_stop,
+                ),
             };
             Box::new(move |span: &Span| match (grids, &visible) {
                 (Some(grids), Some(visible)) => ray.skipping(&ctx, grids, visible, span),
@@ -397,6 +401,11 @@ fn shade_brick<T: Voxel>(
                 let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
                 for tx in 0..tiles_x {
+                    let t = ty * tiles_x + tx;
+                    // No visible brick's footprint meets the tile: every ray misses.
+                    if fp.misses(t) {
+                        continue;
+                    }
                     let c0 = tx * TILE;
                     let cols = (c0 + TILE).min(w) - c0;
                     spans.clear();
@@ -407,7 +416,6 @@ fn shade_brick<T: Voxel>(
                             spans.push(hit.map(|(span, _)| span));
                         }
                     }
-                    let t = ty * tiles_x + tx;
                     let first = fp.first_hits(t, (r0, c0), cols, &spans, sampler.offset());
                     for (i, (span, first)) in spans.iter().zip(first).enumerate() {
                         // Samples before the first hit lie in bricks the transfer function
@@ -510,6 +518,56 @@ struct DvrRay<'r, 's, 'a, T> {
     tables: Option<Tables>,
     /// Interior samples go through the vector kernels (trilinear, and the CPU has them).
     vector: bool,
+    stop: Stopping,
+}
+
+/// How soon a DVR ray can reach its stopping opacity: every sample of one step lets at least
+/// `1 - a_max` through (opacity correction and gradient opacity only lower a sample's
+/// opacity, shading leaves it alone, and a pre-integrated piece is no more opaque than a
+/// constant one at the largest opacity).
+#[derive(Clone, Copy)]
+struct Stopping {
+    /// `ln(1 - a_max)` for one step: zero when no sample has opacity, `-inf` when one can be
+    /// opaque.
+    log_through: f32,
+    /// The transmittance at which a ray stops, `1 - early_stop`.
+    stop_at: f32,
+}
+
+impl Stopping {
+    fn new(peak: f32, ratio: f32, early_stop: f32) -> Self {
+        let through = (1.0 - peak.clamp(0.0, 1.0)).powf(ratio);
+        Stopping {
+            log_through: through.ln(),
+            stop_at: 1.0 - early_stop,
+        }
+    }
+
+    /// About the number of samples within which a ray of transmittance `trans` does not
+    /// stop, the largest `n` with `T (1 - a_max)^n > 1 - early_stop` (off by up to
+    /// `0.06 / |ln(1 - a_max)|` from the rough logarithm, and end samples may stand for up to
+    /// one and a half steps). Only how the walk hands runs over depends on it, not the
+    /// picture.
+    #[inline]
+    fn horizon(&self, trans: f32) -> i64 {
+        if self.stop_at <= 0.0 || self.log_through == 0.0 {
+            return i64::MAX;
+        }
+        if trans <= self.stop_at {
+            return 0;
+        }
+        // Both logs are negative; the cast saturates (and takes -inf steps to 0).
+        (rough_ln(self.stop_at / trans) / self.log_through) as i64
+    }
+}
+
+/// `ln x` for positive normal `x` within 0.06, from the float's bits (the exponent and the
+/// mantissa read as a straight line between powers of two): no library call per visit, and
+/// the horizon needs no more.
+#[inline]
+fn rough_ln(x: f32) -> f32 {
+    let log2 = x.to_bits() as f32 * (1.0 / (1u32 << 23) as f32) - 127.0;
+    log2 * std::f32::consts::LN_2
 }
 
 /// Chunks of eight samples whose values (and gradients) are taken before their colours, so
@@ -943,9 +1001,14 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             grids,
             span,
             |b| visible.get(b),
+            self.stop.horizon(acc.trans),
             |j, end| {
                 self.composite(span, j, end, &mut acc);
-                acc.done
+                if acc.done {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(self.stop.horizon(acc.trans))
+                }
             },
         );
         acc.pixel()
@@ -1006,4 +1069,51 @@ fn iso_ray<T: Voxel>(
     }
     let c = lights.color(color, normal(field.gradient(at(t_hit))));
     ([c[0], c[1], c[2], 1.0], t_hit as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rough_ln_is_within_its_bound() {
+        for k in 0..20000 {
+            let x = 1e-6f32 * 1.001f32.powi(k);
+            assert!((rough_ln(x) - x.ln()).abs() < 0.06, "{x}");
+        }
+    }
+
+    /// Compositing samples of the largest opacity one by one from any transmittance, the ray
+    /// stops just past the horizon (give or take the rough logarithm's error).
+    #[test]
+    fn the_horizon_bounds_when_a_ray_can_stop() {
+        for (peak, ratio, early) in [
+            (0.5f32, 1.0f32, 0.99f32),
+            (0.02, 0.5, 0.99),
+            (0.9, 0.5, 0.95),
+        ] {
+            let stop = Stopping::new(peak, ratio, early);
+            let a = 1.0 - (1.0 - peak).powf(ratio);
+            for start in [1.0f32, 0.5, 0.1, 0.02] {
+                let h = stop.horizon(start);
+                let mut trans = start;
+                let mut n = 0i64;
+                while 1.0 - trans < early {
+                    trans *= 1.0 - a;
+                    n += 1;
+                }
+                // n samples reach the stopping opacity, n - 1 do not; the rough logarithm
+                // is off by up to 0.06 / |ln(1 - a)| samples.
+                let slack = 1 + (0.06 / (1.0 - a).ln().abs()).ceil() as i64;
+                assert!(
+                    (h - (n - 1)).abs() <= slack,
+                    "{peak} {ratio} {early} {start}: {h} vs {n}"
+                );
+            }
+        }
+        assert_eq!(Stopping::new(0.0, 1.0, 0.99).horizon(1.0), i64::MAX);
+        assert_eq!(Stopping::new(0.5, 1.0, 1.0).horizon(1.0), i64::MAX);
+        assert_eq!(Stopping::new(1.0, 1.0, 0.99).horizon(1.0), 0);
+        assert_eq!(Stopping::new(0.5, 1.0, 0.99).horizon(0.005), 0);
+    }
 }

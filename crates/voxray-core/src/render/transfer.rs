@@ -435,6 +435,11 @@ impl AlphaRange {
         }
     }
 
+    /// The largest opacity the table gives any value.
+    pub fn peak(&self) -> f32 {
+        self.levels[0].iter().fold(0.0, |m, &a| m.max(a))
+    }
+
     /// The largest opacity the table gives any value in `[lo, hi]`.
     #[inline]
     pub fn max_alpha(&self, lo: f32, hi: f32) -> f32 {
