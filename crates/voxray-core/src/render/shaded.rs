@@ -393,10 +393,14 @@ fn shade_brick<T: Voxel>(
         })
     };
     if let Some(fp) = &first_hits {
-        // A band of tile rows per task, each tile's pixels written in place.
+        // A band of tile rows per task, each tile's pixels written in place. One task per
+        // band, as marching cubes has one per slab: rayon would otherwise hand each worker a
+        // contiguous half of the bands and split further only when one runs dry, while the
+        // work sits in the bands the volume's middle projects to.
         rgba.par_chunks_mut(w * TILE * 4)
             .zip(depth.par_chunks_mut(w * TILE))
             .enumerate()
+            .with_max_len(1)
             .for_each(|(ty, (band, dband))| {
                 let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
