@@ -818,8 +818,9 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     }
 
     /// Lay the premultiplied samples `j .. j + m` (`c[channel][lane]`) under what `acc`
-    /// holds, in order; true when the ray stopped. The sums of `add` lane by lane, associated
-    /// as a scan ([`vector::under8`]), so within a few ulps of them.
+    /// holds (its colour partly in `sums`), in order; true when the ray stopped. The sums of
+    /// `add` lane by lane, associated as a scan ([`vector::under8`]) and summed per lane
+    /// ([`vector::LaneSums`]), so within a few ulps of them.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn composite8(
@@ -829,17 +830,17 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         m: usize,
         c: &vector::Rgba8,
         acc: &mut Accum,
+        sums: &mut vector::LaneSums,
     ) -> bool {
         // The opacity only grows along the chunk, so unless it passes one half (for the depth)
         // or the stopping opacity by the chunk's end, the lanes go down without those checks.
         // SAFETY: `vector` (which brought the chunk here) is only set where AVX2 is available.
-        let (added, through) = unsafe { vector::under8(c, m) };
-        let trans = acc.trans * through;
+        let under = unsafe { vector::under8(c, m) };
+        let trans = acc.trans * under.through;
         let alpha = 1.0 - trans;
         if alpha < self.dvr.early_stop && (alpha < 0.5 || !acc.depth.is_nan()) {
-            for k in 0..3 {
-                acc.rgb[k] += acc.trans * added[k];
-            }
+            // SAFETY: as above.
+            unsafe { sums.add(&under, c, acc.trans) };
             acc.trans = trans;
             return false;
         }
@@ -866,9 +867,34 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         &self,
         tables: &Tables,
         span: &Span,
+        j: i64,
+        stop: i64,
+        acc: &mut Accum,
+    ) -> bool {
+        let mut sums = vector::LaneSums::new();
+        // SAFETY: AVX2 is available (this function's contract).
+        let stopped = unsafe { self.interior8_sums(tables, span, j, stop, acc, &mut sums) };
+        let rgb = sums.total();
+        for k in 0..3 {
+            acc.rgb[k] += rgb[k];
+        }
+        stopped
+    }
+
+    /// [`Self::interior8`], the colour the fast chunks add kept in `sums`.
+    ///
+    /// # Safety
+    /// As for [`Self::interior8`].
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn interior8_sums(
+        &self,
+        tables: &Tables,
+        span: &Span,
         mut j: i64,
         stop: i64,
         acc: &mut Accum,
+        sums: &mut vector::LaneSums,
     ) -> bool {
         const L: usize = avx2::LANES;
         let last = stop - 1;
@@ -909,7 +935,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         // SAFETY: `vector` is only set where AVX2 is available.
                         let c = unsafe { vector::lookup8(&tables.interior, v) };
                         let (jk, m) = at(k);
-                        if self.composite8(span, jk, m, &c, acc) {
+                        if self.composite8(span, jk, m, &c, acc, sums) {
                             return true;
                         }
                     }
@@ -939,7 +965,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                             vector::light8(lights, &self.field.to_world, &grads[k], &mut colours[k])
                         };
                         let (jk, m) = at(k);
-                        if self.composite8(span, jk, m, &colours[k], acc) {
+                        if self.composite8(span, jk, m, &colours[k], acc, sums) {
                             return true;
                         }
                     }

@@ -65,17 +65,24 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
     out
 }
 
-/// What the first `m` lanes of a chunk of premultiplied samples add when laid one under the
-/// other, front to back: the colour they add under a transmittance of one, and the
-/// transmittance they let through. Lane `l`'s colour is weighted by the product of `1 - a`
-/// over the lanes before it, taken as a scan (three shifted multiplies) rather than a chain of
-/// eight dependent ones, so a ray's running state waits on one multiply per chunk.
+/// The first `m` lanes of a chunk of premultiplied samples laid one under the other, front to
+/// back: the transmittance each lane's sample sees within the chunk (the product of `1 - a`
+/// over the lanes before it, 0 past `m`) and the transmittance the chunk lets through. Taken
+/// as a scan (three shifted multiplies) rather than a chain of eight dependent ones, so a
+/// ray's running state waits on one multiply per chunk.
+pub(crate) struct Under8 {
+    before: __m256,
+    /// The product of `1 - a` over the `m` lanes.
+    pub through: f32,
+}
+
+/// [`Under8`] of `c`'s first `m` lanes.
 ///
 /// # Safety
 /// AVX2 must be available.
 #[inline]
 #[target_feature(enable = "avx2")]
-pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> ([f32; 3], f32) {
+pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> Under8 {
     let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m as i32), lanes));
     let one = _mm256_set1_ps(1.0);
@@ -94,16 +101,53 @@ pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> ([f32; 3], f32) {
     let inclusive = _mm256_mul_ps(pass, up(pass, 1));
     let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 2));
     let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 4));
-    let before = up(inclusive, 1);
-    let sum = |x: __m256| {
-        let h = _mm_add_ps(_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
-        let h = _mm_add_ps(h, _mm_movehl_ps(h, h));
-        let h = _mm_add_ss(h, _mm_shuffle_ps::<0b01>(h, h));
-        _mm_cvtss_f32(h)
-    };
-    let rgb = [0, 1, 2].map(|k| sum(_mm256_and_ps(live, _mm256_mul_ps(before, load(&c[k])))));
-    let through = _mm256_cvtss_f32(_mm256_permutevar8x32_ps(inclusive, _mm256_set1_epi32(7)));
-    (rgb, through)
+    Under8 {
+        before: _mm256_and_ps(live, up(inclusive, 1)),
+        through: _mm256_cvtss_f32(_mm256_permutevar8x32_ps(inclusive, _mm256_set1_epi32(7))),
+    }
+}
+
+/// A ray's colour as per-lane partial sums: each chunk adds its lanes' weighted colours
+/// lane-wise, and the lanes are summed once, when the ray's run of chunks ends, instead of
+/// three horizontal sums a chunk.
+pub(crate) struct LaneSums([__m256; 3]);
+
+impl LaneSums {
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn new() -> Self {
+        LaneSums([_mm256_setzero_ps(); 3])
+    }
+
+    /// Add the chunk `c` (scanned as `under`) laid under transmittance `trans`.
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn add(&mut self, under: &Under8, c: &Rgba8, trans: f32) {
+        let w = _mm256_mul_ps(under.before, _mm256_set1_ps(trans));
+        for (k, sum) in self.0.iter_mut().enumerate() {
+            *sum = _mm256_add_ps(*sum, _mm256_mul_ps(w, load(&c[k])));
+        }
+    }
+
+    /// The colour summed over the lanes.
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn total(&self) -> [f32; 3] {
+        self.0.map(|x| {
+            let h = _mm_add_ps(_mm256_castps256_ps128(x), _mm256_extractf128_ps::<1>(x));
+            let h = _mm_add_ps(h, _mm_movehl_ps(h, h));
+            let h = _mm_add_ss(h, _mm_shuffle_ps::<0b01>(h, h));
+            _mm_cvtss_f32(h)
+        })
+    }
 }
 
 /// The transpose of eight rows of eight: `out[c][l] = rows[l][c]`.
@@ -260,7 +304,7 @@ mod tests {
     }
 
     #[test]
-    fn under8_equals_laying_the_lanes_one_by_one() {
+    fn under8_and_lane_sums_equal_laying_the_lanes_one_by_one() {
         if !available() {
             eprintln!("no AVX2 here: the vector kernels are not exercised");
             return;
@@ -291,7 +335,12 @@ mod tests {
                 trans *= 1.0 - c[3][lane];
             }
             // SAFETY: AVX2 was checked above.
-            let (got, through) = unsafe { under8(&c, m) };
+            let (got, through) = unsafe {
+                let under = under8(&c, m);
+                let mut sums = LaneSums::new();
+                sums.add(&under, &c, 1.0);
+                (sums.total(), under.through)
+            };
             assert!(
                 (through - trans).abs() <= 4.0 * f32::EPSILON,
                 "{through} vs {trans}"
