@@ -49,18 +49,43 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
     let f = _mm256_sub_ps(x, _mm256_cvtepi32_ps(k));
     let nan = _mm256_cmp_ps::<_CMP_UNORD_Q>(v, v);
     let mut at = [0i32; LANES];
-    // SAFETY: `at` holds eight i32.
-    unsafe { _mm256_storeu_si256(at.as_mut_ptr() as *mut __m256i, k) };
+    let mut t = [0f32; LANES];
+    // SAFETY: `at` and `t` hold eight each.
+    unsafe {
+        _mm256_storeu_si256(at.as_mut_ptr() as *mut __m256i, k);
+        _mm256_storeu_ps(t.as_mut_ptr(), f);
+    }
     let p = lut.as_ptr() as *const f32;
-    // Per lane, entries k and k + 1 are eight consecutive floats: one load each, then a
-    // transpose puts each channel of each entry in a register (cheaper than eight gathers).
+    // Lanes l and l + 4 share a register, one per 128-bit half: entries k and k + 1 (four
+    // floats each) load straight into the halves, each lane's fraction is broadcast into its
+    // half, and the blend is done per entry; a 4 x 4 transpose within the halves then puts
+    // each channel of the eight lanes in a register. (Loading both entries of a lane as one
+    // row and transposing eight rows took three times the shuffles.)
     // SAFETY: 0 <= k <= len - 2, so both entries (four f32 each) lie inside `lut`.
-    let rows: [__m256; LANES] =
-        std::array::from_fn(|l| unsafe { _mm256_loadu_ps(p.add(4 * at[l] as usize)) });
-    let [r0, g0, b0, a0, r1, g1, b1, a1] = transpose8(rows);
+    let entry = |l: usize, next: usize| unsafe {
+        _mm256_loadu2_m128(
+            p.add(4 * (at[l + 4] as usize + next)),
+            p.add(4 * (at[l] as usize + next)),
+        )
+    };
+    let blended: [__m256; 4] = std::array::from_fn(|l| {
+        let w = _mm256_set_m128(_mm_set1_ps(t[l + 4]), _mm_set1_ps(t[l]));
+        lerp(entry(l, 0), entry(l, 1), w)
+    });
+    // Rows: lanes (0, 4), (1, 5), (2, 6), (3, 7) as r g b a | r g b a.
+    let t0 = _mm256_unpacklo_ps(blended[0], blended[1]); // r0 r1 g0 g1 | r4 r5 g4 g5
+    let t1 = _mm256_unpackhi_ps(blended[0], blended[1]); // b0 b1 a0 a1 | b4 b5 a4 a5
+    let t2 = _mm256_unpacklo_ps(blended[2], blended[3]); // r2 r3 g2 g3 | r6 r7 g6 g7
+    let t3 = _mm256_unpackhi_ps(blended[2], blended[3]); // b2 b3 a2 a3 | b6 b7 a6 a7
+    let channels = [
+        _mm256_shuffle_ps::<0b01_00_01_00>(t0, t2),
+        _mm256_shuffle_ps::<0b11_10_11_10>(t0, t2),
+        _mm256_shuffle_ps::<0b01_00_01_00>(t1, t3),
+        _mm256_shuffle_ps::<0b11_10_11_10>(t1, t3),
+    ];
     let mut out = [[0f32; LANES]; 4];
-    for (lane, (e0, e1)) in out.iter_mut().zip([(r0, r1), (g0, g1), (b0, b1), (a0, a1)]) {
-        store(_mm256_andnot_ps(nan, lerp(e0, e1, f)), lane);
+    for (lane, c) in out.iter_mut().zip(channels) {
+        store(_mm256_andnot_ps(nan, c), lane);
     }
     out
 }
@@ -148,38 +173,6 @@ impl LaneSums {
             _mm_cvtss_f32(h)
         })
     }
-}
-
-/// The transpose of eight rows of eight: `out[c][l] = rows[l][c]`.
-#[inline]
-#[target_feature(enable = "avx2")]
-fn transpose8(r: [__m256; LANES]) -> [__m256; LANES] {
-    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
-    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
-    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
-    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
-    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
-    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
-    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
-    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
-    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
-    let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
-    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
-    let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
-    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
-    let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
-    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
-    let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
-    [
-        _mm256_permute2f128_ps::<0x20>(s0, s4),
-        _mm256_permute2f128_ps::<0x20>(s1, s5),
-        _mm256_permute2f128_ps::<0x20>(s2, s6),
-        _mm256_permute2f128_ps::<0x20>(s3, s7),
-        _mm256_permute2f128_ps::<0x31>(s0, s4),
-        _mm256_permute2f128_ps::<0x31>(s1, s5),
-        _mm256_permute2f128_ps::<0x31>(s2, s6),
-        _mm256_permute2f128_ps::<0x31>(s3, s7),
-    ]
 }
 
 /// Light eight samples: `rgba` holds straight colour and opacity, `gradient` the index-space
