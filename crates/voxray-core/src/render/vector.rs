@@ -112,22 +112,24 @@ pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> Under8 {
     let live = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(m as i32), lanes));
     let one = _mm256_set1_ps(1.0);
     // Lanes past `m` let everything through and add nothing.
-    let pass = _mm256_blendv_ps(one, _mm256_sub_ps(one, load(&c[3])), live);
-    // Shift the lanes up by `k`, ones coming in.
-    let up = |x: __m256, k: i32| {
+    let pass = _mm256_sub_ps(one, _mm256_and_ps(live, load(&c[3])));
+    // Shift the lanes up by 1, 2 or 4, ones coming in (blends by immediates: the lanes below
+    // the shift).
+    let shift = |x: __m256, k: i32| {
         let from = _mm256_max_epi32(
             _mm256_sub_epi32(lanes, _mm256_set1_epi32(k)),
             _mm256_setzero_si256(),
         );
-        let shifted = _mm256_permutevar8x32_ps(x, from);
-        let fill = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(k), lanes));
-        _mm256_blendv_ps(shifted, one, fill)
+        _mm256_permutevar8x32_ps(x, from)
     };
-    let inclusive = _mm256_mul_ps(pass, up(pass, 1));
-    let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 2));
-    let inclusive = _mm256_mul_ps(inclusive, up(inclusive, 4));
+    let up1 = |x: __m256| _mm256_blend_ps::<0b0000_0001>(shift(x, 1), one);
+    let up2 = |x: __m256| _mm256_blend_ps::<0b0000_0011>(shift(x, 2), one);
+    let up4 = |x: __m256| _mm256_blend_ps::<0b0000_1111>(shift(x, 4), one);
+    let inclusive = _mm256_mul_ps(pass, up1(pass));
+    let inclusive = _mm256_mul_ps(inclusive, up2(inclusive));
+    let inclusive = _mm256_mul_ps(inclusive, up4(inclusive));
     Under8 {
-        before: _mm256_and_ps(live, up(inclusive, 1)),
+        before: _mm256_and_ps(live, up1(inclusive)),
         through: _mm256_cvtss_f32(_mm256_permutevar8x32_ps(inclusive, _mm256_set1_epi32(7))),
     }
 }
