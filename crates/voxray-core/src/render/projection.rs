@@ -428,11 +428,17 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         }
         let last = (j1 - 1) as f32;
         let (mut j, mut run, mut t_entry) = (j0, false, f32::NEG_INFINITY);
+        let stride = [1, mm.bricks[0], mm.bricks[0] * mm.bricks[1]];
+        let mut id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
         loop {
-            let a01 = (tn[1] < tn[0]) as usize;
-            let a = if tn[2] < tn[a01] { 2 } else { a01 };
-            let t_exit = tn[a];
-            let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
+            // The nearest face (the lowest axis among equals), as one-hot flags: the state
+            // below is then updated on every axis by selects, in registers, where indexing
+            // it by the axis sent it through memory on the walk's dependency chain.
+            let m01 = tn[1] < tn[0];
+            let t01 = if m01 { tn[1] } else { tn[0] };
+            let on2 = tn[2] < t01;
+            let t_exit = if on2 { tn[2] } else { t01 };
+            let crossing = [!m01 && !on2, m01 && !on2, on2];
             let kept = keep(BrickRef {
                 level,
                 id,
@@ -471,13 +477,18 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
                 }
             }
             t_entry = t_exit;
-            b[a] = b[a].wrapping_add_signed(db[a]);
-            ahead[a] += dface[a];
-            tn[a] = if b[a] == end_brick[a] {
-                f32::INFINITY
-            } else {
-                (ahead[a] - walk.start[a]) * walk.inv_delta[a]
-            };
+            for k in 0..3 {
+                let on = crossing[k];
+                b[k] = b[k].wrapping_add_signed(if on { db[k] } else { 0 });
+                id = id.wrapping_add_signed(if on { db[k] * stride[k] as isize } else { 0 });
+                ahead[k] += if on { dface[k] } else { 0.0 };
+                let t = if b[k] == end_brick[k] {
+                    f32::INFINITY
+                } else {
+                    (ahead[k] - walk.start[k]) * walk.inv_delta[k]
+                };
+                tn[k] = if on { t } else { tn[k] };
+            }
         }
         if run && j1 > j {
             horizon = visit(j, j1)?;
