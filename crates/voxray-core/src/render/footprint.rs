@@ -20,6 +20,7 @@
 //! which the walk would skip anyway, so starting there changes no pixel.
 
 use glam::{DMat3, DVec3};
+use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::minmax::MinMaxGrid;
@@ -37,6 +38,17 @@ struct Piece {
     hi: [f32; 3],
     /// Pixels whose rays can meet it: columns `c0..=c1`, rows `r0..=r1`.
     rect: [usize; 4],
+}
+
+/// The order of [`Footprints::build`]'s lists as one integer: `key` (by `total_cmp`), then
+/// `rank`, then the piece's number, which the low 32 bits keep.
+fn sort_key(key: f32, rank: i64, piece: u32) -> u128 {
+    // `total_cmp`'s order: flip the magnitude bits of negatives, then the sign bit of all.
+    let bits = key.to_bits() as i32;
+    let ordered = ((bits ^ (((bits >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000;
+    // Ranks are sums of three brick coordinates (within +-2^40 by far).
+    let rank = (rank + (1 << 62)) as u64;
+    (ordered as u128) << 96 | (rank as u128) << 32 | piece as u128
 }
 
 /// Per tile, the bricks that can matter to it, best first.
@@ -89,7 +101,7 @@ impl Footprints {
     pub(crate) fn visible(
         layout: &Layout<'_>,
         camera: &ResolvedCamera,
-        visible: impl Fn(usize) -> bool,
+        visible: impl Fn(usize) -> bool + Sync,
     ) -> Self {
         Self::build(layout, camera, |id, _| visible(id).then_some((0.0, 0.0)))
     }
@@ -99,7 +111,7 @@ impl Footprints {
     fn build(
         layout: &Layout<'_>,
         camera: &ResolvedCamera,
-        select: impl Fn(usize, (f32, f32)) -> Option<(f32, f32)>,
+        select: impl Fn(usize, (f32, f32)) -> Option<(f32, f32)> + Sync,
     ) -> Self {
         debug_assert!(!camera.perspective);
         let &Layout {
@@ -126,12 +138,13 @@ impl Footprints {
         let nb = mm.bricks;
         let largest = global_dims.iter().fold(1.0f64, |m, &n| m.max(n as f64));
         let slack = 1e-3 + 64.0 * f32::EPSILON as f64 * largest;
-        let mut order: Vec<(f32, i64, u32)> = Vec::new();
-        let mut pieces = Vec::new();
         // The rays' direction in index space: along it a brick's rank orders bricks front to
         // back.
         let dir = to_world.inverse() * camera.forward;
-        for bz in 0..nb[2] {
+        // The bricks of each slab along z in parallel, gathered in slab order: the pieces are
+        // numbered as a serial loop numbers them.
+        let slab = |bz: usize| {
+            let mut found = Vec::new();
             for by in 0..nb[1] {
                 for bx in 0..nb[0] {
                     let b = [bx, by, bz];
@@ -184,24 +197,46 @@ impl Footprints {
                     let rank: f64 = (0..3)
                         .map(|a| (b[a] as f64) * dir[a].signum() * (dir[a] != 0.0) as u8 as f64)
                         .sum();
-                    order.push((key, rank as i64, pieces.len() as u32));
-                    pieces.push(Piece {
-                        edge,
-                        lo,
-                        hi,
-                        rect: [c0 as usize, c1 as usize, r0 as usize, r1 as usize],
-                    });
+                    found.push((
+                        key,
+                        rank as i64,
+                        Piece {
+                            edge,
+                            lo,
+                            hi,
+                            rect: [c0 as usize, c1 as usize, r0 as usize, r1 as usize],
+                        },
+                    ));
                 }
             }
+            found
+        };
+        let slabs: Vec<Vec<(f32, i64, Piece)>> = (0..nb[2]).into_par_iter().map(slab).collect();
+        let total: usize = slabs.iter().map(Vec::len).sum();
+        let mut order: Vec<u128> = Vec::with_capacity(total);
+        let mut pieces = Vec::with_capacity(total);
+        for (key, rank, piece) in slabs.into_iter().flatten() {
+            order.push(sort_key(key, rank, pieces.len() as u32));
+            pieces.push(piece);
         }
-        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-        let mut lists = vec![Vec::new(); tiles_x * tiles_y];
-        for &(_, _, p) in &order {
-            let [c0, c1, r0, r1] = pieces[p as usize].rect;
-            for ty in r0 / tile..=r1 / tile {
-                for tx in c0 / tile..=c1 / tile {
-                    lists[ty * tiles_x + tx].push(p);
-                }
+        order.sort_unstable();
+        // Each tile's list sized first, then filled in order.
+        let tiles_of = |p: &Piece| {
+            let [c0, c1, r0, r1] = p.rect;
+            (r0 / tile..=r1 / tile)
+                .flat_map(move |ty| (c0 / tile..=c1 / tile).map(move |tx| ty * tiles_x + tx))
+        };
+        let mut sizes = vec![0usize; tiles_x * tiles_y];
+        for p in &pieces {
+            for t in tiles_of(p) {
+                sizes[t] += 1;
+            }
+        }
+        let mut lists: Vec<Vec<u32>> = sizes.iter().map(|&n| Vec::with_capacity(n)).collect();
+        for &k in &order {
+            let p = k as u32;
+            for t in tiles_of(&pieces[p as usize]) {
+                lists[t].push(p);
             }
         }
         Footprints { pieces, lists }
@@ -353,5 +388,45 @@ impl Footprints {
             }
         }
         first
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The packed key orders as `(key.total_cmp, rank, piece)` does.
+    #[test]
+    fn sort_keys_order_as_the_comparisons() {
+        let keys = [
+            f32::NEG_INFINITY,
+            -3.5,
+            -1e-30,
+            -0.0,
+            0.0,
+            1e-30,
+            2.0,
+            2.5,
+            255.0,
+            f32::INFINITY,
+        ];
+        let mut items = Vec::new();
+        let mut n = 0u32;
+        for &k in &keys {
+            for rank in [-70_000i64, -3, 0, 5, 1 << 30] {
+                for _ in 0..2 {
+                    items.push((k, rank, n));
+                    n = n.wrapping_mul(2_654_435_761).wrapping_add(12_345);
+                }
+            }
+        }
+        let mut by_cmp = items.clone();
+        by_cmp.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        let mut by_key = items.clone();
+        by_key.sort_by_key(|&(k, r, p)| sort_key(k, r, p));
+        assert_eq!(by_cmp, by_key);
+        for &(k, r, p) in &items {
+            assert_eq!(sort_key(k, r, p) as u32, p);
+        }
     }
 }

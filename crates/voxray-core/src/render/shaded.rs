@@ -380,8 +380,14 @@ fn shade_brick<T: Voxel>(
             Box::new(move |span: &Span| iso_ray(field, ctx, grids, span, *level, *color, &lights))
         }
     };
-    let mut rgba = vec![0f32; w * h * 4];
-    let mut depth = vec![f32::NAN; w * h];
+    // Cleared band by band in the parallel loops below, not here: a serial pass over the
+    // image was a few per cent of a two-thread render.
+    let mut rgba: Vec<f32> = Vec::with_capacity(w * h * 4);
+    let mut depth: Vec<f32> = Vec::with_capacity(w * h);
+    let (rgba_out, depth_out) = (
+        &mut rgba.spare_capacity_mut()[..w * h * 4],
+        &mut depth.spare_capacity_mut()[..w * h],
+    );
     let t_max = |row: usize, col: usize| {
         far.map_or(f64::INFINITY, |f| {
             let t = f[row * w + col];
@@ -397,11 +403,13 @@ fn shade_brick<T: Voxel>(
         // band, as marching cubes has one per slab: rayon would otherwise hand each worker a
         // contiguous half of the bands and split further only when one runs dry, while the
         // work sits in the bands the volume's middle projects to.
-        rgba.par_chunks_mut(w * TILE * 4)
-            .zip(depth.par_chunks_mut(w * TILE))
+        rgba_out
+            .par_chunks_mut(w * TILE * 4)
+            .zip(depth_out.par_chunks_mut(w * TILE))
             .enumerate()
             .with_max_len(1)
             .for_each(|(ty, (band, dband))| {
+                let (band, dband) = (filled(band, 0.0), filled(dband, f32::NAN));
                 let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
                 for tx in 0..tiles_x {
@@ -438,10 +446,12 @@ fn shade_brick<T: Voxel>(
                 }
             });
     } else {
-        rgba.par_chunks_mut(w * 4)
-            .zip(depth.par_chunks_mut(w))
+        rgba_out
+            .par_chunks_mut(w * 4)
+            .zip(depth_out.par_chunks_mut(w))
             .enumerate()
             .for_each(|(row, (line, dline))| {
+                let (line, dline) = (filled(line, 0.0), filled(dline, f32::NAN));
                 for col in 0..w {
                     let s = sample_offset(settings.jitter_seed, row * w + col);
                     let Some((span, _)) = setup.span(rc, row, col, s, t_max(row, col)) else {
@@ -453,11 +463,28 @@ fn shade_brick<T: Voxel>(
                 }
             });
     }
+    // SAFETY: the loops above cut the first `w h 4` (`w h`) slots of the spare capacity into
+    // bands (rows) and fill each whole before anything else (`filled`); a panic in them
+    // propagates before this point, leaving both vectors empty.
+    unsafe {
+        rgba.set_len(w * h * 4);
+        depth.set_len(w * h);
+    }
     RgbaImage {
         rgba,
         depth,
         camera: *rc,
     }
+}
+
+/// `slots`, every one set to `v`.
+fn filled(slots: &mut [std::mem::MaybeUninit<f32>], v: f32) -> &mut [f32] {
+    for x in slots.iter_mut() {
+        x.write(v);
+    }
+    // SAFETY: every element was initialised just now, and `MaybeUninit<f32>` has the layout
+    // of `f32`.
+    unsafe { &mut *(slots as *mut [std::mem::MaybeUninit<f32>] as *mut [f32]) }
 }
 
 /// Per render, which bricks of the two skipping grids the transfer function leaves visible:
