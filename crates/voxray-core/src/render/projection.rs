@@ -73,7 +73,9 @@ impl Span {
 pub(crate) const RUN_QUANTUM: i64 = 32;
 
 /// The fewest samples a walk gathers in fine bricks before it hands a piece of a long run
-/// over (twice that in coarse bricks): pieces cost a visit each.
+/// over: pieces cost a visit each. Runs of coarse bricks are not cut: where a coarse run
+/// starts depends on where the ray's walk started (a DVR ray in object order starts at its
+/// first visible fine brick), and the pieces, whose chunks round their sums, must not.
 const MIN_RUN: i64 = 32;
 
 /// Per ray, what the brick walk needs: where sample 0 sits in the brick's index space, the
@@ -370,8 +372,8 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     /// the walk (this function breaks then too), or goes on with its horizon: the number of
     /// samples within which it surely will not stop (`horizon` before the first visit).
     ///
-    /// A run longer than the horizon (and than `min_run`) is handed over in pieces of whole
-    /// [`RUN_QUANTUM`]s as the walk reaches them: a ray that may soon stop should not walk
+    /// A run of fine bricks longer than the horizon (and than [`MIN_RUN`]) is handed over in
+    /// pieces of whole [`RUN_QUANTUM`]s, counted from the run's start, as the walk reaches them: a ray that may soon stop should not walk
     /// the rest of a long run of kept bricks first (an opaque surface's rays did, through
     /// twenty bricks each, to stop in the first few).
     ///
@@ -393,7 +395,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     ) -> ControlFlow<(), i64> {
         let min_run = match level {
             Level::Fine => MIN_RUN,
-            Level::Coarse => 2 * MIN_RUN,
+            Level::Coarse => i64::MAX,
         };
         let sh = mm.shift;
         let side = (1i32 << sh) as f32;
@@ -1001,7 +1003,7 @@ mod tests {
                     // No piece runs more than a brick's samples past the quantum it needed.
                     let longest = pieces.iter().map(|p| p.1 - p.0).max().unwrap();
                     let brick = (8.0 * 3f64.sqrt() / span.step).ceil() as i64;
-                    assert!(longest <= 2 * MIN_RUN + brick + RUN_QUANTUM, "{pieces:?}");
+                    assert!(longest <= MIN_RUN + brick + RUN_QUANTUM, "{pieces:?}");
                     split += (pieces.len() > 1) as usize;
                 }
             }
