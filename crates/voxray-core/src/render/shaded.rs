@@ -971,22 +971,28 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                     let mut colours = [[[0f32; L]; 4]; BATCH];
                     let mut grads = [[[0f32; L]; 3]; BATCH];
                     let mut live = [false; BATCH];
+                    let gradient = |k: usize, grads: &mut [[f32; L]; 3]| match &deep[k] {
+                        // SAFETY: as above, on the rows `deep_values8` left.
+                        Some(rows) => unsafe { s.deep_differences8(rows, grads) },
+                        None => self.gradients8(span, at(k).0, last, at(k).1, grads),
+                    };
+                    // The chunks the ray surely gets through take their gradients together,
+                    // their gathers overlapping; past them, chunk by chunk, so that a ray
+                    // stopping in a chunk takes no gradients for the chunks after it.
+                    let sure = (self.stop.horizon(acc.trans) as usize / L).min(chunks);
                     for k in 0..chunks {
                         // SAFETY: as above.
                         colours[k] = unsafe { vector::lookup8(&tables.interior, &values[k]) };
-                        let (jk, m) = at(k);
                         // Transparent chunks need no gradient (and add nothing).
-                        live[k] = colours[k][3].iter().take(m).any(|&a| a > 0.0);
-                        match (&deep[k], live[k]) {
-                            // SAFETY: as above, on the rows `deep_values8` left.
-                            (Some(rows), true) => unsafe {
-                                s.deep_differences8(rows, &mut grads[k])
-                            },
-                            (None, true) => self.gradients8(span, jk, last, m, &mut grads[k]),
-                            (_, false) => {}
+                        live[k] = colours[k][3].iter().take(at(k).1).any(|&a| a > 0.0);
+                        if live[k] && k < sure {
+                            gradient(k, &mut grads[k]);
                         }
                     }
                     for k in (0..chunks).filter(|&k| live[k]) {
+                        if k >= sure {
+                            gradient(k, &mut grads[k]);
+                        }
                         // SAFETY: as above.
                         unsafe {
                             vector::light8(lights, &self.field.to_world, &grads[k], &mut colours[k])
