@@ -33,12 +33,20 @@ pub(crate) struct VertexSlots<'o> {
     pub normals: &'o mut [MaybeUninit<[f32; 3]>],
 }
 
+/// `[f(0), f(1), f(2)]`. Unlike `[0, 1, 2].map(f)`, whose generic body LLVM may leave out of
+/// line (where a vector closure compiled for AVX2 cannot be inlined into it), this is always
+/// inlined into the kernel, and `f` with it.
+#[inline(always)]
+pub(crate) fn each3<R>(mut f: impl FnMut(usize) -> R) -> [R; 3] {
+    [f(0), f(1), f(2)]
+}
+
 /// `m * v` as glam computes it: `x_axis * v.x + y_axis * v.y + z_axis * v.z`, per component.
 #[inline]
 #[target_feature(enable = "avx2")]
 fn mat_vec(m: &DMat3, v: [__m256d; 3]) -> [__m256d; 3] {
     let c = m.to_cols_array();
-    [0, 1, 2].map(|i| {
+    each3(|i| {
         let s = _mm256_set1_pd;
         let r = _mm256_mul_pd(s(c[i]), v[0]);
         let r = _mm256_add_pd(r, _mm256_mul_pd(s(c[3 + i]), v[1]));
@@ -51,7 +59,7 @@ fn mat_vec(m: &DMat3, v: [__m256d; 3]) -> [__m256d; 3] {
 #[target_feature(enable = "avx2")]
 fn mat_vec8(m: &Mat3, v: [__m256; 3]) -> [__m256; 3] {
     let c = m.to_cols_array();
-    [0, 1, 2].map(|i| {
+    each3(|i| {
         let s = _mm256_set1_ps;
         let r = _mm256_mul_ps(s(c[i]), v[0]);
         let r = _mm256_add_ps(r, _mm256_mul_ps(s(c[3 + i]), v[1]));
@@ -245,9 +253,9 @@ impl<T: Voxel> EdgeMaths<'_, T> {
             _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
         );
         let fill = |v: __m256i, first: i32| _mm256_blendv_epi8(_mm256_set1_epi32(first), v, live);
-        let p = [0, 1, 2].map(|c| fill(load_i(&batch.p[c]), batch.p[c][0]));
+        let p = each3(|c| fill(load_i(&batch.p[c]), batch.p[c][0]));
         let axis = fill(load_i(&batch.axis), batch.axis[0]);
-        let along = [0, 1, 2].map(|c| _mm256_cmpeq_epi32(axis, _mm256_set1_epi32(c)));
+        let along = each3(|c| _mm256_cmpeq_epi32(axis, _mm256_set1_epi32(c as i32)));
         // Interior: both neighbours on every axis at both ends, 1 <= p and p + along <= n - 2
         // (along is -1 on the edge's axis).
         let dims = [nx, ny, nz];
@@ -319,8 +327,10 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         let (t, n8) = self.fraction_and_normal(&lanes);
         pos[..3].copy_from_slice(&self.half_positions::<0>(&lanes, t));
         pos[3..].copy_from_slice(&self.half_positions::<1>(&lanes, t));
-        nrm[..3].copy_from_slice(&interleave3_ps(n8.map(|v| _mm256_castps256_ps128(v))));
-        nrm[3..].copy_from_slice(&interleave3_ps(n8.map(|v| _mm256_extractf128_ps::<1>(v))));
+        nrm[..3].copy_from_slice(&interleave3_ps(each3(|c| _mm256_castps256_ps128(n8[c]))));
+        nrm[3..].copy_from_slice(&interleave3_ps(each3(|c| {
+            _mm256_extractf128_ps::<1>(n8[c])
+        })));
         if n == LANES {
             let to_p = slots.positions.as_mut_ptr() as *mut f64;
             let to_n = slots.normals.as_mut_ptr() as *mut f32;
@@ -366,7 +376,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         let t = _mm256_min_ps(_mm256_max_ps(zero, t), one);
         // (da (1 - t) + db t) / 2, then to world units.
         let u = _mm256_sub_ps(one, t);
-        let g = [0, 1, 2].map(|c| {
+        let g = each3(|c| {
             let s = _mm256_add_ps(_mm256_mul_ps(lanes.da[c], u), _mm256_mul_ps(lanes.db[c], t));
             _mm256_mul_ps(s, _mm256_set1_ps(0.5))
         });
@@ -377,7 +387,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         );
         let r = _mm256_div_ps(_mm256_set1_ps(-1.0), _mm256_sqrt_ps(len2));
         let lit = _mm256_cmp_ps::<_CMP_GT_OQ>(len2, zero);
-        (t, g.map(|c| _mm256_and_ps(lit, _mm256_mul_ps(c, r))))
+        (t, each3(|c| _mm256_and_ps(lit, _mm256_mul_ps(g[c], r))))
     }
 
     /// Lanes `4 HIGH .. 4 HIGH + 4` of [`Self::vertices8`]'s positions, at fractions `t`
@@ -388,7 +398,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         let t = half::<HIGH>(t);
         // The grid point (global index), plus `t` along the edge's axis.
         let wide = |v: __m256i| _mm256_cvtepi32_pd(_mm256_extracti128_si256::<HIGH>(v));
-        let idx = [0, 1, 2].map(|c| {
+        let idx = each3(|c| {
             let p = _mm256_add_pd(wide(lanes.p[c]), _mm256_set1_pd(self.offset[c] as f64));
             let along = _mm256_castsi256_pd(_mm256_cvtepi32_epi64(
                 _mm256_extracti128_si256::<HIGH>(lanes.along[c]),
@@ -397,7 +407,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         });
         let lin = mat_vec(&self.to_world, idx);
         let o = self.origin.to_array();
-        interleave3([0, 1, 2].map(|c| _mm256_add_pd(_mm256_set1_pd(o[c]), lin[c])))
+        interleave3(each3(|c| _mm256_add_pd(_mm256_set1_pd(o[c]), lin[c])))
     }
 }
 

@@ -32,8 +32,9 @@
 //!
 //! The first pass keeps the slab's masks, the words of its mixed cells and their cases for the
 //! second. Where the CPU has AVX-512 with GFNI, a word of 64 cells' cases is one bit transpose
-//! (`cell_cases.rs`) and a cell's twelve vertex numbers and triangles a few vector operations
-//! (`edge_ids.rs`); the mesh is the same to the bit either way.
+//! (`cell_cases.rs`), a cell's twelve vertex numbers and triangles a few vector operations
+//! (`edge_ids.rs`), and the slab's crossed edges are listed first, then their vertices made
+//! sixteen at a time (`edge_list.rs`); the mesh is the same to the bit either way.
 //!
 //! The cell tables are in `cell_surface.rs`.
 
@@ -49,6 +50,8 @@ use crate::mesh::cell_surface::{
     all_surfaces, cell_counts_table, quick_surfaces, surface_index, CellSurface, AMBIGUOUS, CENTRE,
     CORNER, EDGES, EDGE_DX, FACES,
 };
+#[cfg(target_arch = "x86_64")]
+use crate::mesh::edge_list::{EdgeList, WIDE};
 #[cfg(target_arch = "x86_64")]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
 use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh};
@@ -839,6 +842,86 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         }
     }
 
+    /// The slab's crossed edges that it numbers, in order (this thread's list, taken from
+    /// [`EDGE_LIST`]; put it back when done).
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F, BW and VBMI2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vbmi2")]
+    unsafe fn list_edges(
+        &self,
+        rows: &EdgeRows,
+        owned: usize,
+        k_start: usize,
+        edges: usize,
+    ) -> EdgeList {
+        let [nx, ny, _] = self.dims;
+        let words = rows.words;
+        let mut list = EDGE_LIST.take();
+        list.reset(edges);
+        let mut row = |r: usize, j: usize, k: usize, axis: usize| {
+            let row_at = (k * ny + j) * nx;
+            for (w, &bits) in rows.bits[r * words..][..words].iter().enumerate() {
+                if bits != 0 {
+                    // SAFETY: the caller has the CPU features.
+                    unsafe { list.push_word(bits, 64 * w, [j, k, axis], row_at) };
+                }
+            }
+        };
+        // The numbering's order: owned planes' x and y edge rows, then z edge rows.
+        for pk in 0..owned {
+            for j in 0..ny {
+                for axis in 0..2 {
+                    row(rows.xy(pk, j, axis), j, k_start + pk, axis);
+                }
+            }
+        }
+        for lk in 0..rows.planes - 1 {
+            for j in 0..ny {
+                row(rows.z(lk, j), j, k_start + lk, 2);
+            }
+        }
+        list
+    }
+
+    /// The vertices of edges `o .. o + n` of `list` into the same slots of `out`; returns
+    /// the slot after.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512 F and DQ.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn put_wide(
+        &self,
+        m: &EdgeMaths<'_, T>,
+        list: &EdgeList,
+        o: usize,
+        n: usize,
+        out: &mut SlabOut<'_>,
+    ) -> usize {
+        let slots = VertexSlots {
+            positions: &mut out.vertices[o..o + n],
+            normals: &mut out.normals[o..o + n],
+        };
+        // SAFETY: the caller has the CPU features; `maths` is only made where the kernel is
+        // usable.
+        if unsafe { m.vertices16(list, o, slots) } {
+            if !out.ids.is_empty() {
+                for i in o..o + n {
+                    let (p, axis) = list.edge(i);
+                    out.ids[i].write(self.edge_id(p, axis));
+                }
+            }
+        } else {
+            for i in o..o + n {
+                let (p, axis) = list.edge(i);
+                self.put_vertex(p, axis, i, out);
+            }
+        }
+        o + n
+    }
+
     /// The batch's vertices into slots `o..` of `out`, emptying it; returns the slot after.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
@@ -907,7 +990,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// # Safety
     /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "popcnt,avx2,avx512f,avx512vpopcntdq")]
+    #[target_feature(enable = "popcnt,avx2,avx512f,avx512bw,avx512dq,avx512vbmi2,avx512vpopcntdq")]
     unsafe fn fill_avx512(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
         self.fill_here::<true>(s, count, firsts, out)
     }
@@ -940,7 +1023,25 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         #[cfg(target_arch = "x86_64")]
         let mut batch = Batch::new();
 
-        for r in owned_rows {
+        // With AVX-512: the edges listed first, then their vertices sixteen at a time.
+        #[cfg(target_arch = "x86_64")]
+        let listed = if let (true, Some(m)) = (VECTOR, &maths) {
+            // SAFETY: only `fill_avx512` sets VECTOR, compiled for what `list_edges` needs.
+            let list = unsafe { self.list_edges(&rows, owned, k_start, count.edges) };
+            let n = list.len();
+            while o < n {
+                // SAFETY: as above (VECTOR: compiled for AVX-512 F and DQ).
+                o = unsafe { self.put_wide(m, &list, o, (n - o).min(WIDE), &mut out) };
+            }
+            EDGE_LIST.set(list);
+            true
+        } else {
+            false
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let listed = false;
+        // Otherwise edge by edge, in batches of eight with AVX2.
+        for r in owned_rows.filter(|_| !listed) {
             let (pk, j, axis) = rows.whose(r);
             let k = k_start + pk;
             let row = &rows.bits[r * words..][..words];
@@ -1151,6 +1252,12 @@ struct EdgeRows {
     first: Vec<u32>,
 }
 
+#[cfg(target_arch = "x86_64")]
+thread_local! {
+    /// This thread's edge list: a slab's is a few hundred KiB, zeroed once.
+    static EDGE_LIST: std::cell::Cell<EdgeList> = const { std::cell::Cell::new(EdgeList::new()) };
+}
+
 thread_local! {
     /// The buffers of this thread's last [`EdgeRows`]: a slab's are a few hundred KiB, which
     /// fresh from the allocator would cost a page fault per 4 KiB on every slab.
@@ -1305,6 +1412,113 @@ mod tests {
             }
         }
         assert!(compared > 500, "{compared}");
+    }
+
+    /// The sixteen-lane kernel, on lists of every length from one to sixteen edges across
+    /// rows and axes, gives every interior vertex to the bit of the one-vertex code, and
+    /// refuses a list with an edge that is not interior.
+    fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
+        if !crate::mesh::avx512() {
+            eprintln!("no AVX-512 here: the sixteen-lane vertex kernel is not exercised");
+            return;
+        }
+        let dims = [13usize, 9, 8];
+        let data: Vec<T> = (0..dims.iter().product::<usize>() as u64)
+            .map(make)
+            .collect();
+        let grid = Grid::new(&data, dims).unwrap();
+        let (c, s) = (0.6f64, 0.8f64);
+        let g = Geometry::new(
+            [1.1, 0.4, 2.7],
+            [3.0, -7.5, 1.0],
+            [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]],
+        )
+        .unwrap();
+        let at = |[x, j, k]: [usize; 3]| x + (k * dims[1] + j) * dims[0];
+        let mut compared = 0;
+        for level in [data[7].to_f32() + 0.25, data[50].to_f32() - 0.5] {
+            let ctx = Ctx::new(&grid, &g, level, [2, 0, 5], [30, 30, 30], ([0; 3], dims));
+            let m = ctx.edge_maths();
+            // Every interior edge, axis after axis, row after row.
+            let mut edges = Vec::new();
+            for axis in 0..3 {
+                for k in 1..dims[2] - 1 {
+                    for j in 1..dims[1] - 1 {
+                        for x in 1..dims[0] - 1 {
+                            if m.interior([x, j, k], axis) {
+                                edges.push(([x, j, k], axis));
+                            }
+                        }
+                    }
+                }
+            }
+            let mut start = 0;
+            for n in (1..=WIDE).cycle() {
+                if start + n > edges.len() {
+                    break;
+                }
+                let some = &edges[start..start + n];
+                start += n;
+                // Listed after a few edges of another list, as in a slab's list.
+                let mut list = EdgeList::new();
+                list.reset(64);
+                for &(p, axis) in edges[..3].iter().chain(some) {
+                    list.push(p, axis, at(p));
+                }
+                let mut pos = vec![MaybeUninit::uninit(); n];
+                let mut nrm = vec![MaybeUninit::uninit(); n];
+                let slots = VertexSlots {
+                    positions: &mut pos,
+                    normals: &mut nrm,
+                };
+                assert!(m.usable());
+                // SAFETY: the CPU features were checked above, and the grid is usable.
+                assert!(
+                    unsafe { m.vertices16(&list, 3, slots) },
+                    "{n} edges from {start}"
+                );
+                for (l, &(p, axis)) in some.iter().enumerate() {
+                    // SAFETY: `vertices16` wrote every slot, as it returned true.
+                    let got = unsafe { (pos[l].assume_init(), nrm[l].assume_init()) };
+                    let bits =
+                        |v: ([f64; 3], [f32; 3])| (v.0.map(f64::to_bits), v.1.map(f32::to_bits));
+                    assert_eq!(bits(got), bits(ctx.vertex(p, axis)), "{p:?} {axis}");
+                    compared += 1;
+                }
+            }
+            // An edge on the grid's side among interior ones is refused, nothing written.
+            let sides = [
+                ([0, 3, 3], 1),
+                ([dims[0] - 2, 3, 3], 0),
+                ([4, dims[1] - 2, 3], 1),
+                ([4, 3, dims[2] - 2], 2),
+            ];
+            for (side, axis) in sides {
+                let mut list = EdgeList::new();
+                list.reset(16);
+                for &(p, axis) in &edges[..5] {
+                    list.push(p, axis, at(p));
+                }
+                list.push(side, axis, at(side));
+                let mut pos = vec![MaybeUninit::uninit(); 6];
+                let mut nrm = vec![MaybeUninit::uninit(); 6];
+                let slots = VertexSlots {
+                    positions: &mut pos,
+                    normals: &mut nrm,
+                };
+                assert!(!m.interior(side, axis));
+                // SAFETY: as above.
+                assert!(!unsafe { m.vertices16(&list, 0, slots) }, "{side:?} {axis}");
+            }
+        }
+        assert!(compared > 1000, "{compared}");
+    }
+
+    #[test]
+    fn wide_vertices_equal_scalar_for_integer_voxels() {
+        wide_vertices_equal_scalar(|i| ((i * 37 + 11) % 251) as u8);
+        wide_vertices_equal_scalar(|i| ((i * 7919 + 3) % 65521) as u16);
+        wide_vertices_equal_scalar(|i| (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3));
     }
 
     /// The mesh of `data` with and without the AVX-512 kernels, the same to the bit.

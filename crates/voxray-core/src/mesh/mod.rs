@@ -4,6 +4,8 @@ mod cell_cases;
 mod cell_surface;
 mod edge_ids;
 #[cfg(target_arch = "x86_64")]
+mod edge_list;
+#[cfg(target_arch = "x86_64")]
 mod edge_vertices;
 pub mod marching_cubes;
 pub mod raster;
@@ -15,7 +17,7 @@ pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 
 /// Whether the AVX-512 kernels of marching cubes run here ([`cell_cases`], [`edge_ids`]): the
-/// CPU has AVX2, AVX-512 (F, BW, VBMI, VBMI2, VPOPCNTDQ) and GFNI, and `VOXRAY_SIMD` is not
+/// CPU has AVX2, AVX-512 (F, BW, DQ, VBMI, VBMI2, VPOPCNTDQ) and GFNI, and `VOXRAY_SIMD` is not
 /// `0` (checked once per process).
 fn avx512() -> bool {
     use std::sync::atomic::{AtomicU8, Ordering};
@@ -35,6 +37,7 @@ fn avx512() -> bool {
 fn avx512_detected() -> bool {
     is_x86_feature_detected!("avx512f")
         && is_x86_feature_detected!("avx512bw")
+        && is_x86_feature_detected!("avx512dq")
         && is_x86_feature_detected!("avx512vbmi")
         && is_x86_feature_detected!("avx512vbmi2")
         && is_x86_feature_detected!("avx512vpopcntdq")
