@@ -4,7 +4,12 @@ its oblique slices against scipy.ndimage.map_coordinates, on the real volumes.
 Same data, same level, normals on for every contender. Times are medians of rounds in which
 every contender runs once, in an order shuffled each round. The thread counts apply to voxray and to VTK's SMP tools.
 
-Run: python benchmarks/bench_geometry.py [--data ../shared/data] [--out BENCHMARKS.md]
+The machines here are shared, and their speed drifts over minutes, not only from round to
+round: one run can catch voxray in a slow minute and scikit-image in a quiet one. ``--runs N``
+repeats the whole measurement N times, one after another, and reports per volume the median
+over the runs of each time and of each run's ratios, with the ratios' range.
+
+Run: python benchmarks/bench_geometry.py [--runs 9] [--data ../shared/data] [--out BENCHMARKS.md]
 """
 
 from __future__ import annotations
@@ -75,20 +80,25 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "BENCHMARKS.md"))
+    ap.add_argument("--runs", type=int, default=1, help="whole measurements to take the median over")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        sys.exit("bench: --runs must be at least 1")
     import vtk
     from scipy.ndimage import map_coordinates
     from skimage.measure import marching_cubes
 
     smp = vtk.vtkSMPTools()
+    runs = (f" in each of {args.runs} runs; the table gives the medians over the runs, of the times and of "
+            "each run's ratios, with the lowest and highest run's ratio in parentheses") if args.runs > 1 else ""
     lines = ["", "## Isosurfaces", "",
-             "Produced by `python benchmarks/bench_geometry.py`. Median of "
-             f"{ROUNDS} rounds, each running every contender once in a shuffled order; triangles as "
-             "each contender counts them.", "",
+             f"Produced by `python benchmarks/bench_geometry.py{f' --runs {args.runs}' if args.runs > 1 else ''}`. "
+             f"Median of {ROUNDS} rounds{runs}, each round running every contender once in a shuffled "
+             "order; triangles as each contender counts them.", "",
              "| volume | level | voxray 1 thr (ms) | voxray 2 thr (ms) | Flying Edges 2 thr (ms) | vtkMarchingCubes (ms) "
              "| skimage (ms) | FE / voxray | skimage / voxray | voxray triangles | FE triangles |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    ratios = []
+    cases = []
     for name, level in CASES:
         path = Path(args.data) / name
         if not path.exists():
@@ -97,22 +107,38 @@ def main(argv=None):
         if level is None:
             lo, hi = vol.value_range()
             level = 0.5 * (lo + hi)
-        img = vtk_image(vol)
-        smp.Initialize(2)
-        c = {
-            "v1": lambda: voxray.isosurface(vol, level, threads=1),
-            "v2": lambda: voxray.isosurface(vol, level, threads=2),
-            "fe": vtk_filter("fe", img, level),
-            "mc": vtk_filter("mc", img, level),
-            "sk": lambda: marching_cubes(vol.data, level, spacing=vol.spacing),
-        }
-        t = rounds(c, ROUNDS)
-        ntri = len(voxray.isosurface(vol, level).faces)
-        nfe = c["fe"]()
-        ratios.append((t['fe'] / t['v2'], t['sk'] / t['v2'], t['v1'] / t['v2']))
+        cases.append((name, level, vol, vtk_image(vol)))
+    smp.Initialize(2)
+    # Per volume, per run: the contenders' median times.
+    per_run = {name: [] for name, *_ in cases}
+    counts = {}
+    for run in range(args.runs):
+        for name, level, vol, img in cases:
+            c = {
+                "v1": lambda: voxray.isosurface(vol, level, threads=1),
+                "v2": lambda: voxray.isosurface(vol, level, threads=2),
+                "fe": vtk_filter("fe", img, level),
+                "mc": vtk_filter("mc", img, level),
+                "sk": lambda: marching_cubes(vol.data, level, spacing=vol.spacing),
+            }
+            per_run[name].append(rounds(c, ROUNDS))
+            counts[name] = (len(voxray.isosurface(vol, level).faces), c["fe"]())
+        if args.runs > 1:
+            print(f"run {run + 1} of {args.runs} done", file=sys.stderr)
+    ratios = []
+    med = statistics.median
+    for name, level, *_ in cases:
+        ts = per_run[name]
+        t = {k: med(r[k] for r in ts) for k in ts[0]}
+        each = [(r["fe"] / r["v2"], r["sk"] / r["v2"], r["v1"] / r["v2"]) for r in ts]
+        r = tuple(med(e[i] for e in each) for i in range(3))
+        spread = tuple((min(e[i] for e in each), max(e[i] for e in each)) for i in range(3))
+        ratios.append((r, spread))
+        rng = (lambda i, f: f" ({spread[i][0]:{f}}-{spread[i][1]:{f}})") if args.runs > 1 else (lambda i, f: "")
+        ntri, nfe = counts[name]
         lines.append(f"| {name} | {level:g} | {t['v1'] * 1e3:.0f} | {t['v2'] * 1e3:.0f} | {t['fe'] * 1e3:.0f} | "
-                     f"{t['mc'] * 1e3:.0f} | {t['sk'] * 1e3:.0f} | {t['fe'] / t['v2']:.2f}x | {t['sk'] / t['v2']:.1f}x | "
-                     f"{ntri} | {nfe} |")
+                     f"{t['mc'] * 1e3:.0f} | {t['sk'] * 1e3:.0f} | {r[0]:.2f}x{rng(0, '.2f')} | "
+                     f"{r[1]:.1f}x{rng(1, '.1f')} | {ntri} | {nfe} |")
     # Oblique slices.
     vol = voxray.load(Path(args.data) / "engine.nii.gz")
     normal = np.array([0.3, -0.5, 0.81])
@@ -129,14 +155,17 @@ def main(argv=None):
         "v1": lambda: voxray.slice(vol, point=vol.center, normal=normal, pixel_size=0.5, size=512),
         "mc": lambda: map_coordinates(data64, coords, order=1, mode="nearest"),
     }, ROUNDS)
-    fe = min(r[0] for r in ratios)
-    sk = min(r[1] for r in ratios)
-    sc = min(r[2] for r in ratios)
+    fe = min(r[0] for r, _ in ratios)
+    sk = min(r[1] for r, _ in ratios)
+    sc = min(r[2] for r, _ in ratios)
     verdict = lambda ok: "met" if ok else "not met"  # noqa: E731
-    lines += ["", f"Thread scaling 1 -> 2 threads: {', '.join(f'{r[2]:.2f}x' for r in ratios)}.", "",
+    scaling = ", ".join(f"{r[2]:.2f}x" + (f" ({s[2][0]:.2f}-{s[2][1]:.2f})" if args.runs > 1 else "")
+                        for r, s in ratios)
+    worst = "worst volume's median over the runs" if args.runs > 1 else "worst"
+    lines += ["", f"Thread scaling 1 -> 2 threads: {scaling}.", "",
               "Targets (issue: meshes and slices): at least 2x faster than Flying Edges with 2 threads "
-              f"(worst {fe:.2f}x: {verdict(fe >= 2)}), 20x faster than scikit-image (worst {sk:.1f}x: "
-              f"{verdict(sk >= 20)}), 1 -> 2 threads at least 1.8x (worst {sc:.2f}x: {verdict(sc >= 1.8)}).",
+              f"({worst} {fe:.2f}x: {verdict(fe >= 2)}), 20x faster than scikit-image ({worst} {sk:.1f}x: "
+              f"{verdict(sk >= 20)}), 1 -> 2 threads at least 1.8x ({worst} {sc:.2f}x: {verdict(sc >= 1.8)}).",
               "", "## Slices", "",
               f"512 x 512 oblique trilinear slice of engine.nii.gz: voxray {t['v1'] * 1e3:.1f} ms, "
               f"scipy.ndimage.map_coordinates(order=1) {t['mc'] * 1e3:.1f} ms: {t['mc'] / t['v1']:.2f}x "
