@@ -16,12 +16,15 @@ Also: what each acceleration (early termination, empty-space skipping) gives on 
 and heptane, and how long rebuilding the skipping structure takes after a transfer function
 change.
 
-Run: python benchmarks/bench_dvr.py [--data ../shared/data] [--out BENCHMARKS.md]
+Run: python benchmarks/bench_dvr.py [--runs 5] [--data ../shared/data] [--out BENCHMARKS.md]
+(`--runs N` repeats the timings N times and reports medians over the runs: the machine's speed
+drifts over minutes, so one run can catch voxray slow and VTK quick, or the other way round.)
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from pathlib import Path
 
@@ -162,7 +165,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DEFAULT_DATA))
     ap.add_argument("--out", default=str(DEFAULT_OUT))
+    ap.add_argument("--runs", type=int, default=1,
+                    help="whole timings to take the median over (the machine's speed drifts over minutes)")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        sys.exit("bench: --runs must be at least 1")
     data = Path(args.data)
     if not (data / "engine.nii.gz").exists():
         sys.exit(f"bench: {data / 'engine.nii.gz'} is absent")
@@ -183,7 +190,18 @@ def main(argv=None):
         contenders[("vtk", name, shade)] = fn
         windows[(name, shade)] = win
     contenders[("voxray1", "opaque", True)] = ours(OPAQUE, True, threads=1)
-    med = rounds(contenders, REPEAT)
+    # Per run, every contender's median; the table gives the medians over the runs, of the times
+    # and of each run's ratios (with their range when there are several runs).
+    per_run = []
+    for run in range(args.runs):
+        per_run.append(rounds(contenders, REPEAT))
+        if args.runs > 1:
+            print(f"run {run + 1} of {args.runs} done", file=sys.stderr)
+    med = {k: statistics.median(r[k] for r in per_run) for k in contenders}
+
+    def ratio(name, shade):
+        each = [r[("vtk", name, shade)] / r[("voxray", name, shade)] for r in per_run]
+        return statistics.median(each), min(each), max(each)
 
     sub = np.ix_(np.arange(SUB // 2, SIZE, SUB), np.arange(SUB // 2, SIZE, SUB))
     quality = {}
@@ -197,13 +215,16 @@ def main(argv=None):
     lines = [
         "## Direct volume rendering",
         "",
-        "Produced by `python benchmarks/bench_dvr.py` (see its docstring for the setup).",
+        f"Produced by `python benchmarks/bench_dvr.py{f' --runs {args.runs}' if args.runs > 1 else ''}` "
+        "(see its docstring for the setup).",
         "",
         machine_line(),
         "",
         f"`engine.nii.gz`, {SIZE} x {SIZE}, orthographic, azimuth 30, elevation 20, trilinear, sample distance "
         f"{STEP} voxel, 2 threads each, early termination at 0.99 (voxray; VTK's own), Blinn-Phong "
-        f"{LIGHTING} under a headlight when shaded. Median of {REPEAT} interleaved rounds (order shuffled each round). PSNR (dB) of RGB "
+        f"{LIGHTING} under a headlight when shaded. Median of {REPEAT} interleaved rounds (order shuffled each round)"
+        + (f" in each of {args.runs} runs; times and ratios are the medians over the runs, the ratios' lowest and "
+           "highest run in parentheses" if args.runs > 1 else "") + ". PSNR (dB) of RGB "
         f"against the float64 reference at step {STEP / 8}.",
         "",
         "| transfer function | shading | voxray (ms) | VTK FixedPoint (ms) | VTK / voxray | PSNR voxray | PSNR VTK |",
@@ -212,10 +233,12 @@ def main(argv=None):
     for name, shade in cases:
         t, vt = med[("voxray", name, shade)], med[("vtk", name, shade)]
         q = quality[(name, shade)]
-        lines.append(f"| {name} | {'on' if shade else 'off'} | {t * 1e3:.0f} | {vt * 1e3:.0f} | {vt / t:.2f}x | "
+        r, lo, hi = ratio(name, shade)
+        spread = f" ({lo:.2f}-{hi:.2f})" if args.runs > 1 else ""
+        lines.append(f"| {name} | {'on' if shade else 'off'} | {t * 1e3:.0f} | {vt * 1e3:.0f} | {r:.2f}x{spread} | "
                      f"{q[0]:.1f} | {q[1]:.1f} |")
-    r_opaque = min(med[("vtk", "opaque", s)] / med[("voxray", "opaque", s)] for s in (False, True))
-    r_faint = min(med[("vtk", "faint", s)] / med[("voxray", "faint", s)] for s in (False, True))
+    r_opaque = min(ratio("opaque", s)[0] for s in (False, True))
+    r_faint = min(ratio("faint", s)[0] for s in (False, True))
     lines += [
         "",
         f"Targets (issue: DVR): at least 4x faster than VTK with the opaque function (measured {r_opaque:.2f}x, "
