@@ -1,7 +1,7 @@
 //! voxray-core: the rendering engine of voxray, in pure Rust.
 //!
 //! A [`Volume`] is a borrowed grid of voxels ([`Grid`]) placed in world space by a
-//! [`Geometry`]; a [`Camera`] says how it is seen; [`render`] casts one ray per pixel and
+//! [`Geometry`]; a [`Camera`] says how it is seen; [`render()`] casts one ray per pixel and
 //! returns an [`Image`] of float values. Renders are pure functions of their inputs: the same
 //! inputs give bit-identical images whatever the thread count.
 //!

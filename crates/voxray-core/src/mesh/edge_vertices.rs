@@ -229,7 +229,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
     }
 
     /// Position and unit normal of the vertices on the batch's edges, every one
-    /// [`Self::interior`], into `slots` (one per edge). Returns false, writing nothing, if
+    /// interior (both neighbours on every axis at both ends), into `slots` (one per edge). Returns false, writing nothing, if
     /// an edge is not interior or the batch's voxels lie too far apart for `i32` offsets (the
     /// caller then takes the one-vertex code).
     ///
@@ -411,7 +411,7 @@ impl<T: Voxel> EdgeMaths<'_, T> {
     }
 }
 
-/// A batch's voxel values and grid points, lane by lane, for [`EdgeMaths::half_maths`].
+/// A batch's voxel values and grid points, lane by lane, for [`EdgeMaths::vertices8`].
 struct Lanes {
     /// The values at the edges' two ends.
     a: __m256,
