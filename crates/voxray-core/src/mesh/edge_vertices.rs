@@ -228,10 +228,10 @@ impl<T: Voxel> EdgeMaths<'_, T> {
         p[0] > 0 && p[1] > 0 && p[2] > 0 && q[0] + 1 < nx && q[1] + 1 < ny && q[2] + 1 < nz
     }
 
-    /// Position and unit normal of the vertices on the batch's edges, every one
-    /// interior (both neighbours on every axis at both ends), into `slots` (one per edge). Returns false, writing nothing, if
-    /// an edge is not interior or the batch's voxels lie too far apart for `i32` offsets (the
-    /// caller then takes the one-vertex code).
+    /// Position and unit normal of the vertices on the batch's edges, every one interior
+    /// (both neighbours on every axis at both ends), into `slots` (one per edge). Returns
+    /// false, writing nothing, if an edge is not interior or the batch's voxels lie too far
+    /// apart for `i32` offsets (the caller then takes the one-vertex code).
     ///
     /// # Safety
     /// AVX2 must be available, and [`Self::usable`] true.
