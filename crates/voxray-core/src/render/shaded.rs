@@ -925,6 +925,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     ) -> bool {
         const L: usize = avx2::LANES;
         let last = stop - 1;
+        let clear = tables.interior.clear_bounds();
         // A run a voxel or more inside needs no clamps or read checks.
         let inside = self
             .field
@@ -959,7 +960,12 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             match &self.lights {
                 None => {
                     for (k, v) in values.iter().enumerate().take(chunks) {
+                        // A chunk of transparent values adds nothing: no lookup, no scan.
                         // SAFETY: `vector` is only set where AVX2 is available.
+                        if unsafe { vector::clear8(v, clear) } {
+                            continue;
+                        }
+                        // SAFETY: as above.
                         let c = unsafe { vector::lookup8(&tables.interior, v) };
                         let (jk, m) = at(k);
                         if self.composite8(span, jk, m, &c, acc, sums) {
@@ -981,6 +987,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                     // stopping in a chunk takes no gradients for the chunks after it.
                     let sure = (self.stop.horizon(acc.trans) as usize / L).min(chunks);
                     for k in 0..chunks {
+                        // Transparent values: no lookup, no gradient, nothing added.
+                        // SAFETY: as above.
+                        if unsafe { vector::clear8(&values[k], clear) } {
+                            continue;
+                        }
                         // SAFETY: as above.
                         colours[k] = unsafe { vector::lookup8(&tables.interior, &values[k]) };
                         // Transparent chunks need no gradient (and add nothing).

@@ -181,6 +181,9 @@ const STEP_TABLE_PER_PIECE: f32 = 64.0;
 pub(crate) struct StepTable {
     axis: Axis,
     lut: Vec<glam::Vec4>,
+    /// Values below the first or above the second look up to exactly zero (see
+    /// [`Self::clear_bounds`]).
+    clear: (f32, f32),
 }
 
 impl StepTable {
@@ -209,8 +212,41 @@ impl StepTable {
                 let m = if premultiply { a } else { 1.0 };
                 glam::Vec4::new(c[0] * m, c[1] * m, c[2] * m, a)
             })
-            .collect();
-        StepTable { axis, lut }
+            .collect::<Vec<_>>();
+        let clear = Self::clear_of(axis, &lut);
+        StepTable { axis, lut, clear }
+    }
+
+    /// The bounds of [`Self::clear_bounds`] for `lut`: the interpolated lookup of a value
+    /// reads two neighbouring entries, so every value whose bracket lies within the leading
+    /// (trailing) run of zero entries gives zero. The bounds stay one entry inside those runs,
+    /// which covers the rounding of the value-to-entry conversion many times over.
+    fn clear_of(axis: Axis, lut: &[glam::Vec4]) -> (f32, f32) {
+        let zero = |c: &&glam::Vec4| **c == glam::Vec4::ZERO;
+        let (lead, trail) = (
+            lut.iter().take_while(zero).count(),
+            lut.iter().rev().take_while(zero).count(),
+        );
+        let n = lut.len();
+        let below = if lead >= 3 && lead < n {
+            axis.value(lead - 2)
+        } else {
+            f32::NEG_INFINITY
+        };
+        let above = if trail >= 3 && trail < n {
+            axis.value(n - trail + 1)
+        } else {
+            f32::INFINITY
+        };
+        (below, above)
+    }
+
+    /// `(below, above)`: every value `v < below` or `v > above` looks up to exactly zero
+    /// (`-inf` and `inf` when the table has no such run), so a chunk of such values adds
+    /// nothing and needs no lookup.
+    #[inline]
+    pub(crate) fn clear_bounds(&self) -> (f32, f32) {
+        self.clear
     }
 
     /// The table's first value, entries per value unit, and entries (for the vector lookup).
@@ -614,6 +650,50 @@ mod tests {
             assert!(got >= scan, "{lo}..{hi}: {got} < {scan}");
             assert_eq!(got == 0.0, scan == 0.0, "{lo}..{hi}");
         }
+    }
+
+    #[test]
+    fn clear_bounds_enclose_only_values_that_look_up_to_zero() {
+        // Zero opacity on [0, 70] and on [200, 255]: the bounds must sit within half a value
+        // unit of those ends (so the chunks they clear are the transparent ones), and every
+        // value beyond them must look up to exactly zero.
+        let tf = TransferFunction::from_points(&[
+            (0.0, [0.0; 4]),
+            (70.0, [0.3, 0.3, 0.3, 0.0]),
+            (90.0, [0.8, 0.5, 0.3, 0.3]),
+            (180.0, [0.9, 0.8, 0.7, 0.6]),
+            (200.0, [1.0, 1.0, 1.0, 0.0]),
+            (255.0, [1.0, 1.0, 1.0, 0.0]),
+        ])
+        .unwrap();
+        for (ratio, premultiply) in [(0.5, true), (0.5, false), (2.0, true)] {
+            let table = tf.for_step(ratio, premultiply);
+            let (below, above) = table.clear_bounds();
+            assert!(below > 69.5 && below <= 70.0, "below {below}");
+            assert!((200.0..200.5).contains(&above), "above {above}");
+            let mut v = -20.0f32;
+            while v < below {
+                assert_eq!(table.lookup(v), [0.0; 4], "{v}");
+                v += 0.0137;
+            }
+            let mut v = 300.0f32;
+            while v > above {
+                assert_eq!(table.lookup(v), [0.0; 4], "{v}");
+                v -= 0.0137;
+            }
+            // The floats next to the bounds, on their clear side.
+            assert_eq!(table.lookup(below.next_down()), [0.0; 4]);
+            assert_eq!(table.lookup(above.next_up()), [0.0; 4]);
+            // Just inside the visible piece the lookup is not zero.
+            assert!(table.lookup(70.5)[3] > 0.0 && table.lookup(199.5)[3] > 0.0);
+        }
+        // No zero run at either end: nothing is cleared.
+        let ramp = TransferFunction::from_points(&[(0.0, [1.0, 1.0, 1.0, 0.1]), (10.0, [1.0; 4])])
+            .unwrap();
+        assert_eq!(
+            ramp.for_step(1.0, true).clear_bounds(),
+            (f32::NEG_INFINITY, f32::INFINITY)
+        );
     }
 
     #[test]

@@ -90,6 +90,20 @@ pub(crate) unsafe fn lookup8(table: &StepTable, values: &[f32; LANES]) -> Rgba8 
     out
 }
 
+/// Whether every one of the eight `values` lies below `below` or above `above` (the bounds of
+/// [`StepTable::clear_bounds`]): then the chunk's lookup is all zero. A NaN lane is not clear.
+///
+/// # Safety
+/// AVX2 must be available.
+#[inline]
+#[target_feature(enable = "avx2")]
+pub(crate) unsafe fn clear8(values: &[f32; LANES], (below, above): (f32, f32)) -> bool {
+    let v = load(values);
+    let lo = _mm256_cmp_ps::<_CMP_LT_OQ>(v, _mm256_set1_ps(below));
+    let hi = _mm256_cmp_ps::<_CMP_GT_OQ>(v, _mm256_set1_ps(above));
+    _mm256_movemask_ps(_mm256_or_ps(lo, hi)) == 0xFF
+}
+
 /// The first `m` lanes of a chunk of premultiplied samples laid one under the other, front to
 /// back: the transmittance each lane's sample sees within the chunk (the product of `1 - a`
 /// over the lanes before it, 0 past `m`) and the transmittance the chunk lets through. Taken
@@ -264,6 +278,46 @@ mod tests {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         (*seed >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    #[test]
+    fn clear8_holds_exactly_when_every_lane_is_outside_the_bounds() {
+        if !available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let bounds = (30.0f32, 80.0f32);
+        let mut seed = 11;
+        let (mut clear, mut not) = (0, 0);
+        for round in 0..4000 {
+            // Mostly-outside chunks, so that both answers come up often.
+            let mut v = [0f32; LANES].map(|_| {
+                let x = rnd(&mut seed);
+                if x < 0.45 {
+                    x * 60.0
+                } else if x < 0.9 {
+                    80.0 + (x - 0.45) * 100.0
+                } else {
+                    30.0 + (x - 0.9) * 500.0
+                }
+            });
+            if round % 7 == 0 {
+                v[round % LANES] = f32::NAN;
+            }
+            if round % 11 == 0 {
+                v[(round / 11) % LANES] = bounds.0;
+            }
+            let want = v.iter().all(|&x| x < bounds.0 || x > bounds.1);
+            // SAFETY: AVX2 was checked above.
+            let got = unsafe { clear8(&v, bounds) };
+            assert_eq!(got, want, "{v:?}");
+            if want {
+                clear += 1;
+            } else {
+                not += 1;
+            }
+        }
+        assert!(clear > 100 && not > 100, "{clear} clear, {not} not");
     }
 
     #[test]
