@@ -932,7 +932,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             .sampler
             .segment_inside([span.pos(j), span.pos(last)], span.margin);
         while j < stop {
-            let n = ((stop - j) as usize).min(BATCH * L);
+            // A ray that may stop soon takes the values of fewer chunks: those past its stop
+            // would be gathered for nothing (a fifth of the opaque function's chunks on
+            // engine). Two at least, so that gathers still overlap.
+            let cap = (self.stop.horizon(acc.trans).max(0) as usize / L + 2).min(BATCH);
+            let n = ((stop - j) as usize).min(cap * L);
             let chunks = n.div_ceil(L);
             let at = |k: usize| (j + (k * L) as i64, (n - k * L).min(L));
             let mut values = [[0f32; L]; BATCH];
