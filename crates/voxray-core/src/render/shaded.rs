@@ -563,15 +563,27 @@ struct Stopping {
     log_through: f32,
     /// The transmittance at which a ray stops, `1 - early_stop`.
     stop_at: f32,
+    /// Above this transmittance a ray surely gets through two chunks (`stop_at / (1 -
+    /// a_max)^16`), so its next batch is a whole one: a compare per batch instead of the
+    /// horizon's division, which on the faint function was a few per cent of a render.
+    through_batch: f32,
 }
 
 impl Stopping {
     fn new(peak: f32, ratio: f32, early_stop: f32) -> Self {
         let through = (1.0 - peak.clamp(0.0, 1.0)).powf(ratio);
+        let (log_through, stop_at) = (through.ln(), 1.0 - early_stop);
         Stopping {
-            log_through: through.ln(),
-            stop_at: 1.0 - early_stop,
+            log_through,
+            stop_at,
+            through_batch: stop_at * (-log_through * 16.0).exp(),
         }
+    }
+
+    /// Whether a ray of transmittance `trans` surely gets through the next sixteen samples.
+    #[inline(always)]
+    fn batch_through(&self, trans: f32) -> bool {
+        trans > self.through_batch
     }
 
     /// About the number of samples within which a ray of transmittance `trans` does not
@@ -935,7 +947,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             // A ray that may stop soon takes the values of fewer chunks: those past its stop
             // would be gathered for nothing (a fifth of the opaque function's chunks on
             // engine). Two at least, so that gathers still overlap.
-            let cap = (self.stop.horizon(acc.trans).max(0) as usize / L + 2).min(BATCH);
+            let cap = if self.stop.batch_through(acc.trans) {
+                BATCH
+            } else {
+                (self.stop.horizon(acc.trans).max(0) as usize / L + 2).min(BATCH)
+            };
             let n = ((stop - j) as usize).min(cap * L);
             let chunks = n.div_ceil(L);
             let at = |k: usize| (j + (k * L) as i64, (n - k * L).min(L));
