@@ -289,3 +289,62 @@ fn iso_skipping_leaves_the_picture_unchanged() {
         }
     }
 }
+
+#[test]
+fn colour_renders_do_not_depend_on_thread_count() {
+    // u8, so that the deep-row kernels run too; a transfer function clear below 40, so that
+    // transparent chunks are passed over; bands of tiles are taken heaviest first, in an order
+    // that depends on the timing, which must not show in the picture.
+    let (blob, d) = blob();
+    let data: Vec<u8> = blob.iter().map(|&x| (x * 230.0) as u8).collect();
+    let v = AnyVolume::U8(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    let tf = TransferFunction::from_points(&[
+        (0.0, [0.0; 4]),
+        (40.0, [0.0; 4]),
+        (90.0, [1.0, 0.6, 0.2, 0.4]),
+        (255.0, [1.0, 1.0, 1.0, 0.9]),
+    ])
+    .unwrap();
+    let looks = [
+        Look::Dvr(Dvr::new(tf.clone(), 1.0)),
+        Look::Dvr(Dvr {
+            lighting: Some(Lighting::default()),
+            ..Dvr::new(tf, 1.0)
+        }),
+        Look::Iso {
+            level: 120.0,
+            color: [0.9, 0.8, 0.7],
+            lighting: Lighting::default(),
+        },
+    ];
+    let cam = Camera::orbit(31.0, 17.0, 150, 130);
+    for look in &looks {
+        for skipping in [true, false] {
+            let images: Vec<_> = [1, 2, 3]
+                .iter()
+                .map(|&t| {
+                    let s = RenderSettings {
+                        threads: Some(t),
+                        step: Some(0.5),
+                        skipping,
+                        jitter_seed: Some(5),
+                        ..Default::default()
+                    };
+                    render_rgba(&v, &cam, &s, look).unwrap()
+                })
+                .collect();
+            assert!(
+                images[0].rgba.iter().any(|&x| x > 0.2),
+                "the picture is empty"
+            );
+            for other in &images[1..] {
+                let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&images[0].rgba), bits(&other.rgba));
+                assert_eq!(bits(&images[0].depth), bits(&other.depth));
+            }
+        }
+    }
+}

@@ -340,6 +340,12 @@ impl Footprints {
         self.lists[t].is_empty()
     }
 
+    /// How many listed bricks meet tile `t`: a rough measure of its rays' work, to schedule
+    /// the heaviest first.
+    pub(crate) fn weight(&self, t: usize) -> usize {
+        self.lists[t].len()
+    }
+
     /// For each pixel of tile `t` (rows from `r0`, columns `c0..c0 + cols`, spans row-major,
     /// `None` for a miss), the first sample that lies in a listed brick, or the span's `j1`
     /// when none does. The lists run front to back, and a ray meets bricks in that order, so

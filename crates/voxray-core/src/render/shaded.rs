@@ -399,16 +399,26 @@ fn shade_brick<T: Voxel>(
         })
     };
     if let Some(fp) = &first_hits {
-        // A band of tile rows per task, each tile's pixels written in place. One task per
-        // band, as marching cubes has one per slab: rayon would otherwise hand each worker a
-        // contiguous half of the bands and split further only when one runs dry, while the
-        // work sits in the bands the volume's middle projects to.
-        rgba_out
-            .par_chunks_mut(w * TILE * 4)
-            .zip(depth_out.par_chunks_mut(w * TILE))
+        // A band of tile rows per task, each tile's pixels written in place, the heaviest
+        // bands first and each worker taking the next: the work sits in the bands the
+        // volume's middle projects to (one of them was an eighth of a worker's share), and
+        // a heavy band taken last left the other worker idle.
+        let mut bands: Vec<_> = rgba_out
+            .chunks_mut(w * TILE * 4)
+            .zip(depth_out.chunks_mut(w * TILE))
             .enumerate()
-            .with_max_len(1)
-            .for_each(|(ty, (band, dband))| {
+            .collect();
+        let weight = |ty: usize| {
+            (0..tiles_x)
+                .map(|tx| fp.weight(ty * tiles_x + tx))
+                .sum::<usize>()
+        };
+        // Lightest first, so that popping takes the heaviest; ties by band, for a fixed order.
+        bands.sort_by_key(|(ty, _)| (weight(*ty), std::cmp::Reverse(*ty)));
+        let queue = std::sync::Mutex::new(bands);
+        let next = || queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
+        rayon::broadcast(|_| {
+            while let Some((ty, (band, dband))) = next() {
                 let (band, dband) = (filled(band, 0.0), filled(dband, f32::NAN));
                 let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
@@ -444,7 +454,8 @@ fn shade_brick<T: Voxel>(
                         dband[at] = d;
                     }
                 }
-            });
+            }
+        });
     } else {
         rgba_out
             .par_chunks_mut(w * 4)
