@@ -626,9 +626,10 @@ fn rough_ln(x: f32) -> f32 {
 
 /// Chunks of eight samples whose values (and gradients) are taken before their colours, so
 /// that the chunks' gathers overlap (on engine's faint DVR one chunk at a time was a quarter
-/// slower than two, and four gain a few per cent more).
+/// slower than two; six were about 7 % quicker than four, eight no quicker than six). Rays
+/// that may stop soon take fewer (see `interior8_sums`).
 #[cfg(target_arch = "x86_64")]
-const BATCH: usize = 4;
+const BATCH: usize = 6;
 
 /// The tables of a 1D function for one render.
 struct Tables {
