@@ -35,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import voxray  # noqa: E402
 from voxray import Camera, TransferFunction  # noqa: E402
 
-from common import (DEFAULT_DATA, DEFAULT_OUT, machine_line, psnr, rounds, vtk_image_data,  # noqa: E402
-                    vtk_pixels, vtk_window, write_section)
+from common import (DEFAULT_DATA, DEFAULT_OUT, machine_line, over_runs, psnr, rounds,  # noqa: E402
+                    runs_of_rounds, vtk_image_data, vtk_pixels, vtk_window, write_section)
 
 SIZE = 512
 STEP = 0.5
@@ -192,16 +192,11 @@ def main(argv=None):
     contenders[("voxray1", "opaque", True)] = ours(OPAQUE, True, threads=1)
     # Per run, every contender's median; the table gives the medians over the runs, of the times
     # and of each run's ratios (with their range when there are several runs).
-    per_run = []
-    for run in range(args.runs):
-        per_run.append(rounds(contenders, REPEAT))
-        if args.runs > 1:
-            print(f"run {run + 1} of {args.runs} done", file=sys.stderr)
+    per_run = runs_of_rounds(contenders, REPEAT, args.runs)
     med = {k: statistics.median(r[k] for r in per_run) for k in contenders}
 
     def ratio(name, shade):
-        each = [r[("vtk", name, shade)] / r[("voxray", name, shade)] for r in per_run]
-        return statistics.median(each), min(each), max(each)
+        return over_runs(r[("vtk", name, shade)] / r[("voxray", name, shade)] for r in per_run)
 
     sub = np.ix_(np.arange(SUB // 2, SIZE, SUB), np.arange(SUB // 2, SIZE, SUB))
     quality = {}

@@ -7,17 +7,17 @@ medians of repeated renders in this one process. Quality is PSNR against a float
 computed here with scipy.ndimage.map_coordinates at a ten times finer step on a 128 x 128 subset
 of the pixels (every fourth row and column).
 
-Run: python benchmarks/bench_projection.py [--data ../shared/data] [--out BENCHMARKS.md]
+Run: python benchmarks/bench_projection.py [--runs 5] [--data ../shared/data] [--out BENCHMARKS.md]
+(`--runs N` repeats the timings N times and reports medians over the runs, with the range of the
+ratios: the machine's speed drifts over minutes, so one run can catch voxray slow and VTK quick,
+or the other way round.)
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -25,23 +25,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import voxray  # noqa: E402
-from common import write_section  # noqa: E402
-from voxray import Camera
+from common import (DEFAULT_DATA, DEFAULT_OUT, machine_line, over_runs, psnr, runs_of_rounds,  # noqa: E402
+                    vtk_image_data, vtk_pixels, vtk_window, write_section)
+from voxray import Camera  # noqa: E402
 
 SIZE = 512
 STEP = 0.5
 REPEAT = 9
 SUB = 4  # reference on every SUB-th pixel
-
-
-def median_time(fn, repeat=REPEAT):
-    fn()  # warm-up
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 # -- reference ---------------------------------------------------------------------------------
@@ -91,28 +82,15 @@ def reference(vol, img, mode, step):
     return acc.reshape(rows.size, cols.size), (rows, cols)
 
 
-def psnr(img, ref, peak):
-    mse = float(np.mean((np.asarray(img, np.float64) - ref) ** 2))
-    return float("inf") if mse == 0 else 10 * np.log10(peak * peak / mse)
-
-
 # -- VTK -----------------------------------------------------------------------------------------
 
-def vtk_setup(vol, cam_info, threads):
+def vtk_mip(vol, camera: dict, threads: int):
+    """VTK's fixed-point ray caster in MIP blend, through voxray's camera: a render function and
+    the window."""
     import vtk
-    from vtk.util import numpy_support
 
-    vtk.vtkObject.GlobalWarningDisplayOff()
-    image = vtk.vtkImageData()
-    nx, ny, nz = vol.dims
-    image.SetDimensions(nx, ny, nz)
-    image.SetSpacing(*vol.spacing_xyz)
-    image.SetOrigin(*vol.origin)
-    image.GetPointData().SetScalars(
-        numpy_support.numpy_to_vtk(vol.data.ravel(), deep=True, array_type=vtk.VTK_UNSIGNED_CHAR)
-    )
     mapper = vtk.vtkFixedPointVolumeRayCastMapper()
-    mapper.SetInputData(image)
+    mapper.SetInputData(vtk_image_data(vol))
     mapper.SetBlendModeToMaximumIntensity()
     mapper.SetAutoAdjustSampleDistances(0)
     mapper.SetLockSampleDistanceToInputSpacing(0)
@@ -132,110 +110,104 @@ def vtk_setup(vol, cam_info, threads):
     actor = vtk.vtkVolume()
     actor.SetMapper(mapper)
     actor.SetProperty(prop)
-    ren = vtk.vtkRenderer()
-    ren.AddVolume(actor)
-    win = vtk.vtkRenderWindow()
-    win.SetOffScreenRendering(1)
-    win.AddRenderer(ren)
-    win.SetSize(SIZE, SIZE)
-    cam = ren.GetActiveCamera()
-    cam.ParallelProjectionOn()
-    center = vol.center
-    cam.SetFocalPoint(*center)
-    cam.SetPosition(*(center - np.asarray(cam_info["forward"]) * 1000))
-    cam.SetViewUp(*cam_info["up"])
-    cam.SetParallelScale(cam_info["pixel"] * SIZE / 2)
-    ren.ResetCameraClippingRange()
-    return vtk, win, ren
+    win, ren = vtk_window(actor, vol, camera, SIZE)
+    win.Render()
 
-def vtk_image(vtk, win):
-    from vtk.util import numpy_support
+    def render():
+        ren.GetActiveCamera().Modified()  # force a new frame
+        win.Render()
 
-    grab = vtk.vtkWindowToImageFilter()
-    grab.SetInput(win)
-    grab.Update()
-    out = numpy_support.vtk_to_numpy(grab.GetOutput().GetPointData().GetScalars())
-    return out.reshape(SIZE, SIZE, -1)[::-1, :, 0].astype(np.float64)
+    return render, win
+
+
+def vtk_grey(win):
+    """The window's red channel in 0..255 (the MIP is grey), row 0 at the top."""
+    return vtk_pixels(win, SIZE)[..., 0] * 255.0
 
 
 # -- main ----------------------------------------------------------------------------------------
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "shared" / "data"))
-    ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "BENCHMARKS.md"))
+    ap.add_argument("--data", default=str(DEFAULT_DATA))
+    ap.add_argument("--out", default=str(DEFAULT_OUT))
+    ap.add_argument("--runs", type=int, default=1,
+                    help="whole timings to take the median over (the machine's speed drifts over minutes)")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        sys.exit("bench: --runs must be at least 1")
     path = Path(args.data) / "engine.nii.gz"
     if not path.exists():
         sys.exit(f"bench: {path} is absent")
     vol = voxray.load(path)
     cam = Camera(azimuth=30, elevation=20)
-    quality = {}
-    # Every contender gets one render per round, in turn, so that the machine's noise falls on
-    # all of them alike; medians over the rounds.
     contenders = {}
     for mode in ("mip", "xray"):
         for threads in (1, 2):
             contenders[("voxray", mode, threads)] = (
-                lambda mode=mode, threads=threads: voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP, threads=threads)
+                lambda mode=mode, threads=threads: voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP,
+                                                                 threads=threads)
             )
     img = voxray.render(vol, "mip", camera=cam, size=SIZE, step=STEP)
     windows = {}
     for threads in (1, 2):
-        vtk, win, ren = vtk_setup(vol, img.camera, threads)
-        win.Render()
-        windows[threads] = (win, ren)
+        contenders[("vtk", "mip", threads)], windows[threads] = vtk_mip(vol, img.camera, threads)
+    # Per run, every contender's median over interleaved rounds; the table gives the medians over
+    # the runs, of the times and of each run's ratios (with their range when there are several).
+    per_run = runs_of_rounds(contenders, REPEAT, args.runs)
+    med = {k: statistics.median(r[k] for r in per_run) for k in contenders}
 
-        def vtk_render(win=win, ren=ren):
-            ren.GetActiveCamera().Modified()  # force a new frame
-            win.Render()
+    def ratio(threads):
+        return over_runs(r[("vtk", "mip", threads)] / r[("voxray", "mip", threads)] for r in per_run)
 
-        contenders[("vtk", "mip", threads)] = vtk_render
-    times = {k: [] for k in contenders}
-    for fn in contenders.values():
-        fn()  # warm-up
-    for _ in range(REPEAT):
-        for k, fn in contenders.items():
-            t = time.perf_counter()
-            fn()
-            times[k].append(time.perf_counter() - t)
-    med = {k: statistics.median(v) for k, v in times.items()}
+    def scaling(mode):
+        return over_runs(r[("voxray", mode, 1)] / r[("voxray", mode, 2)] for r in per_run)
+
+    several = args.runs > 1
+    spread = (lambda lo, hi: f" ({lo:.2f}-{hi:.2f})") if several else (lambda lo, hi: "")
+    quality = {}
     for mode in ("mip", "xray"):
         img = voxray.render(vol, mode, camera=cam, size=SIZE, step=STEP)
         ref, (ri, ci) = reference(vol, img, mode, STEP / 10)
         peak = float(ref.max())
         quality[(mode, "voxray")] = psnr(img.values[np.ix_(ri, ci)], ref, peak)
         if mode == "mip":
-            quality[(mode, "vtk")] = psnr(vtk_image(vtk, windows[1][0])[np.ix_(ri, ci)], ref, peak)
-    rows = [(m, t, med[("voxray", m, t)], med.get(("vtk", m, t))) for m in ("mip", "xray") for t in (1, 2)]
-    base = {(m, t): med[("voxray", m, t)] for m in ("mip", "xray") for t in (1, 2)}
+            windows[1].Render()
+            quality[(mode, "vtk")] = psnr(vtk_grey(windows[1])[np.ix_(ri, ci)], ref, peak)
     lines = [
         "## Projections",
         "",
-        "Produced by `python benchmarks/bench_projection.py` (see its docstring for the setup).",
+        f"Produced by `python benchmarks/bench_projection.py{f' --runs {args.runs}' if several else ''}` "
+        "(see its docstring for the setup).",
         "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-        f"numpy {np.__version__}; VTK {__import__('vtk').vtkVersion.GetVTKVersion()}.",
+        machine_line(),
         "",
         f"`engine.nii.gz` (256 x 256 x 128 uint8), {SIZE} x {SIZE} pixels, orthographic, azimuth 30, elevation 20, "
-        f"trilinear, sample distance {STEP} voxel. Median of {REPEAT} rounds; each round renders every "
-        "contender once, in turn.",
+        f"trilinear, sample distance {STEP} voxel. Median of {REPEAT} rounds, each rendering every contender once in "
+        "an order shuffled each round"
+        + (f", in each of {args.runs} runs; times and ratios are the medians over the runs, the ratios' lowest and "
+           "highest run in parentheses" if several else "") + ".",
         "",
         "| mode | threads | voxray (ms) | VTK FixedPoint (ms) | VTK / voxray |",
         "| --- | --- | --- | --- | --- |",
     ]
-    for mode, threads, t, vt in rows:
-        ratio = f"{vt / t:.2f}x" if vt else "n/a"
-        vts = f"{vt * 1e3:.1f}" if vt else "n/a (no line-integral blend in the fixed-point mapper)"
-        lines.append(f"| {mode} | {threads} | {t * 1e3:.1f} | {vts} | {ratio} |")
-    ratio2 = med[("vtk", "mip", 2)] / med[("voxray", "mip", 2)]
+    for mode in ("mip", "xray"):
+        for threads in (1, 2):
+            t = med[("voxray", mode, threads)]
+            if mode == "mip":
+                r, lo, hi = ratio(threads)
+                vts, rs = f"{med[('vtk', mode, threads)] * 1e3:.1f}", f"{r:.2f}x{spread(lo, hi)}"
+            else:
+                vts, rs = "n/a (no line-integral blend in the fixed-point mapper)", "n/a"
+            lines.append(f"| {mode} | {threads} | {t * 1e3:.1f} | {vts} | {rs} |")
+    ratio2 = ratio(2)[0]
     lines += [
         "",
         f"Target (issue: core engine): MIP at least 3x faster than VTK with equal settings; measured "
         f"{ratio2:.2f}x with 2 threads, {'met' if ratio2 >= 3 else 'not met yet'}.",
         "",
         "Thread scaling (1 -> 2 threads): "
-        + ", ".join(f"{m} {base[(m, 1)] / base[(m, 2)]:.2f}x" for m in ("mip", "xray")),
+        + ", ".join(f"{m} {scaling(m)[0]:.2f}x{spread(*scaling(m)[1:])}" for m in ("mip", "xray")),
         "",
         "Image quality, PSNR (dB) against the float64 reference at step "
         f"{STEP / 10} (peak: the reference's maximum; VTK's image is 8-bit):",

@@ -7,6 +7,7 @@ import os
 import platform
 import random
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -33,6 +34,23 @@ def rounds(contenders: dict, repeat: int) -> dict:
             contenders[k]()
             times[k].append(time.perf_counter() - t)
     return {k: statistics.median(v) for k, v in times.items()}
+
+
+def runs_of_rounds(contenders: dict, repeat: int, runs: int) -> list[dict]:
+    """:func:`rounds` taken ``runs`` times over, one dict of medians per run: the machine's speed
+    drifts over minutes, so a report takes the medians over the runs (see :func:`over_runs`)."""
+    per_run = []
+    for run in range(runs):
+        per_run.append(rounds(contenders, repeat))
+        if runs > 1:
+            print(f"run {run + 1} of {runs} done", file=sys.stderr)
+    return per_run
+
+
+def over_runs(values) -> tuple[float, float, float]:
+    """The median, lowest and highest of one quantity's per-run values."""
+    values = list(values)
+    return statistics.median(values), min(values), max(values)
 
 
 def psnr(img, ref, peak: float = 1.0) -> float:
