@@ -600,8 +600,9 @@ impl Stopping {
     /// About the number of samples within which a ray of transmittance `trans` does not
     /// stop, the largest `n` with `T (1 - a_max)^n > 1 - early_stop` (off by up to
     /// `0.06 / |ln(1 - a_max)|` from the rough logarithm, and end samples may stand for up to
-    /// one and a half steps). Only how the walk hands runs over depends on it, not the
-    /// picture.
+    /// one and a half steps). Only how the walk hands runs over and how many chunks a batch
+    /// gathers depend on it: no sample's colour, only (through the runs' pieces) the grouping
+    /// of the chunks' sums, so the picture within float rounding, and never the thread count.
     #[inline]
     fn horizon(&self, trans: f32) -> i64 {
         if self.stop_at <= 0.0 || self.log_through == 0.0 {
