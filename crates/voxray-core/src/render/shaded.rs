@@ -400,9 +400,13 @@ fn shade_brick<T: Voxel>(
     };
     if let Some(fp) = &first_hits {
         // A band of tile rows per task, each tile's pixels written in place, the heaviest
-        // bands first and each worker taking the next: the work sits in the bands the
-        // volume's middle projects to (one of them was an eighth of a worker's share), and
-        // a heavy band taken last left the other worker idle.
+        // bands first: the work sits in the bands the volume's middle projects to (one band
+        // was an eighth of a worker's share), and a heavy band taken last leaves the other
+        // worker idle. One task per band, as marching cubes has one per slab, so that a
+        // worker that runs dry steals a band, not half the image. (A queue that every worker
+        // of the pool pulled from, by `rayon::broadcast`, rendered no faster and made a
+        // render wait for every worker of the pool, busy or not: the viewer's frames,
+        // rendered while others were, took two to three times as long to reach the page.)
         let mut bands: Vec<_> = rgba_out
             .chunks_mut(w * TILE * 4)
             .zip(depth_out.chunks_mut(w * TILE))
@@ -413,12 +417,12 @@ fn shade_brick<T: Voxel>(
                 .map(|tx| fp.weight(ty * tiles_x + tx))
                 .sum::<usize>()
         };
-        // Lightest first, so that popping takes the heaviest; ties by band, for a fixed order.
-        bands.sort_by_key(|(ty, _)| (weight(*ty), std::cmp::Reverse(*ty)));
-        let queue = std::sync::Mutex::new(bands);
-        let next = || queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
-        rayon::broadcast(|_| {
-            while let Some((ty, (band, dband))) = next() {
+        // Heaviest first; ties by band, for a fixed order.
+        bands.sort_by_key(|(ty, _)| (std::cmp::Reverse(weight(*ty)), *ty));
+        bands
+            .into_par_iter()
+            .with_max_len(1)
+            .for_each(|(ty, (band, dband))| {
                 let (band, dband) = (filled(band, 0.0), filled(dband, f32::NAN));
                 let r0 = ty * TILE;
                 let mut spans = Vec::with_capacity(TILE * TILE);
@@ -454,8 +458,7 @@ fn shade_brick<T: Voxel>(
                         dband[at] = d;
                     }
                 }
-            }
-        });
+            });
     } else {
         rgba_out
             .par_chunks_mut(w * 4)
