@@ -6,7 +6,9 @@ the server's own render and encode times. On the page: Debian's chromium (Playwr
 the mouse across the view; the page records, per frame, the time from sending the request to
 showing the frame.
 
-Run: python benchmarks/bench_viewer.py [--data ../shared/data] [--out BENCHMARKS.md]
+Run: python benchmarks/bench_viewer.py [--runs 3] [--data ../shared/data] [--out BENCHMARKS.md]
+(`--runs N` repeats the drags N times and reports the medians over the runs, with their range:
+the machine's speed drifts over minutes.)
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import DEFAULT_DATA, DEFAULT_OUT, write_section  # noqa: E402
+from common import DEFAULT_DATA, DEFAULT_OUT, over_runs, write_section  # noqa: E402
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -90,38 +92,56 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(DEFAULT_DATA))
     ap.add_argument("--out", default=str(DEFAULT_OUT))
+    ap.add_argument("--runs", type=int, default=1,
+                    help="whole drags to take the median over (the machine's speed drifts over minutes)")
     args = ap.parse_args(argv)
+    if args.runs < 1:
+        sys.exit("bench: --runs must be at least 1")
     path = Path(args.data) / "engine.nii.gz"
     if not path.exists():
         sys.exit(f"bench: {path} is absent")
     proc, port, token, url = start(path)
+    # Per mode, per run: (server interactive, server full, page interactive, page full, frames).
+    per_run = {"mip": [], "dvr": []}
     try:
-        rows = []
-        for mode in ("mip", "dvr"):
-            server = asyncio.run(server_side(port, token, mode))
-            page = on_page(url, mode)
-            rows.append((mode, server, page))
+        for run in range(args.runs):
+            for mode in per_run:
+                server = asyncio.run(server_side(port, token, mode))
+                page = on_page(url, mode)
+                per_run[mode].append((server[True], server[False], *page))
+            if args.runs > 1:
+                print(f"run {run + 1} of {args.runs} done", file=sys.stderr)
     finally:
         proc.terminate()
         proc.wait()
+    several = args.runs > 1
+    # Per mode, per quantity: (median, lowest, highest) over the runs.
+    rows = [(mode, [over_runs(r[i] for r in runs) for i in range(5)]) for mode, runs in per_run.items()]
+
+    def cell(stat, digits=0):
+        m, lo, hi = stat
+        return f"{m:.{digits}f}" + (f" ({lo:.{digits}f}-{hi:.{digits}f})" if several else "")
+
     lines = [
         "## Viewer frames",
         "",
-        "Produced by `python benchmarks/bench_viewer.py` (see its docstring for the setup).",
+        f"Produced by `python benchmarks/bench_viewer.py{f' --runs {args.runs}' if several else ''}` "
+        "(see its docstring for the setup).",
         "",
         f"`engine.nii.gz` in `voxray view`, 512 x 512 (interactive frames 256 x 256 at twice the step), DVR with the "
         f"grey preset and shading. Medians over a {STEPS}-step drag. Server: render plus PNG encoding. Page: from "
-        "sending the request to showing the frame in chromium.",
+        "sending the request to showing the frame in chromium."
+        + (f" Medians over {args.runs} runs, their lowest and highest in parentheses." if several else ""),
         "",
         "| mode | server, interactive (ms) | server, full (ms) | page, interactive (ms) | page, full (ms) | "
         "interactive frames shown |",
         "| --- | --- | --- | --- | --- | --- |",
     ]
-    for mode, server, (pi, pf, n) in rows:
-        lines.append(f"| {mode} | {server[True]:.0f} | {server[False]:.0f} | {pi:.0f} | {pf:.0f} | {n} |")
-    worst_i = max(r[1][True] for r in rows)
-    worst_f = max(r[1][False] for r in rows)
-    worst_p = max(r[2][0] for r in rows)
+    for mode, stats in rows:
+        lines.append(f"| {mode} | " + " | ".join(cell(x) for x in stats) + " |")
+    worst_i = max(stats[0][0] for _, stats in rows)
+    worst_f = max(stats[1][0] for _, stats in rows)
+    worst_p = max(stats[2][0] for _, stats in rows)
     lines += ["", f"Targets (issue: viewer): interactive frames under 50 ms (worst {worst_i:.0f} ms: "
               f"{'met' if worst_i < 50 else 'not met'}), full-quality under 300 ms (worst {worst_f:.0f} ms: "
               f"{'met' if worst_f < 300 else 'not met'}), request to page under 100 ms at the median (worst "
