@@ -270,7 +270,8 @@ def main(argv=None):
         "",
         f"Rebuilding after a transfer function change (the 65536-entry lookup table, the compact interpolated "
         f"tables a render reads and the range-maximum tables the skipping reads): {rebuild * 1e3:.2f} ms (median "
-        "of 21). The per-volume min/max bricks do not depend on the transfer function.",
+        "of 21). The per-volume min/max bricks do not depend on the transfer function: a volume builds them "
+        "on its first render and keeps them (`Volume.modified()` drops them).",
     ]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_dvr", text)

@@ -186,6 +186,7 @@ def render(
         [tuple(c) for c in volume.direction.T],
         camera._core_args(width, height),
         settings,
+        volume._prepared(),
     )
     return Image(
         values=out["values"],
@@ -404,6 +405,7 @@ def _render_color(volume, mode, camera, width, height, settings, look, backgroun
     rgba, depth, cam = _core.render_rgba(
         volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
         camera._core_args(width, height), dict(settings, mode="xray", depth=False), look, behind, bool(box),
+        volume._prepared(),
     )
     return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
                  background=background)

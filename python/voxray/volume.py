@@ -93,6 +93,7 @@ class Volume:
         self._lazy = data if lazy else None
         self._shape = shape
         self._data = None if lazy else np.ascontiguousarray(_convert(np.asarray(data)))
+        self._kept = None
         self.spacing = _triple("spacing", spacing)
         self.origin = _triple("origin", origin)
         if direction is None:
@@ -115,11 +116,50 @@ class Volume:
 
     @property
     def data(self) -> np.ndarray:
-        """The voxels, ``(Z, Y, X)``, C-contiguous; read now if the volume was opened lazily."""
+        """The voxels, ``(Z, Y, X)``, C-contiguous; read now if the volume was opened lazily.
+        After changing them in place, call :meth:`modified`."""
         if self._data is None:
             self._data = np.ascontiguousarray(_convert(np.asarray(self._lazy[...])))
             self._lazy = None
         return self._data
+
+    def modified(self) -> None:
+        """Say that the voxels changed in place: renders rebuild what they keep from them.
+
+        Renders of a volume keep the structures that depend on its voxels alone (the min/max
+        bricks of empty-space skipping), as VTK's mappers do until ``Modified()``. The volume
+        cannot see writes to its voxels (``vol.data``, which is the array it was made from
+        when that needed no conversion), so call this after such a write; until then renders
+        may skip the changed voxels.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import voxray
+        >>> arr = np.zeros((16, 16, 16), np.uint8)
+        >>> vol = voxray.Volume(arr)
+        >>> float(voxray.render(vol, "mip", size=8).values.max())
+        0.0
+        >>> arr[4:12, 4:12, 4:12] = 200
+        >>> vol.modified()
+        >>> float(voxray.render(vol, "mip", size=8).values.max())
+        200.0
+        """
+        self._kept = None
+
+    def _prepared(self):
+        """The structures this volume's renders keep (built by the core on first use)."""
+        if self._kept is None:
+            from voxray import _core
+
+            self._kept = _core.Prepared()
+        return self._kept
+
+    def __getstate__(self) -> dict:
+        # What renders keep is rebuilt where the volume goes (it does not pickle).
+        state = self.__dict__.copy()
+        state["_kept"] = None
+        return state
 
     def read_block(self, lo: Sequence[int], hi: Sequence[int]) -> np.ndarray:
         """Voxels ``[lo, hi)`` per axis ``(z, y, x)``, C-contiguous, read without loading the

@@ -1,5 +1,6 @@
 //! Time DVR of a raw uint8 volume with the benchmark's transfer functions:
-//! `cargo run --release --example time_dvr -- FILE NX NY NZ (opaque|faint) (shade|flat) THREADS`.
+//! `cargo run --release --example time_dvr -- FILE NX NY NZ (opaque|faint) (shade|flat) THREADS`
+//! (env: REPS, SKIP=0, EARLY=0, SIDE, PREPARED=0).
 //! A profiling aid for the colour kernels (`benchmarks/bench_dvr.py` is the real benchmark).
 
 use std::time::Instant;
@@ -8,7 +9,7 @@ use std::time::Instant;
 #[global_allocator]
 static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{
-    render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, Lighting, Look, RenderSettings,
+    render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, Lighting, Look, Prepared, RenderSettings,
     TransferFunction, Volume,
 };
 
@@ -21,7 +22,14 @@ fn main() {
     let data = std::fs::read(&a[1]).expect("read the raw file");
     let dims = [2, 3, 4].map(|i| a[i].parse().unwrap());
     let grid = Grid::new(&data, dims).expect("dims match the file");
-    let volume = AnyVolume::U8(Volume::new(grid, Geometry::default()));
+    // PREPARED=0: every render builds its own skipping bricks, as before volumes kept them.
+    let prepared = Prepared::new();
+    let volume = Volume::new(grid, Geometry::default());
+    let volume = AnyVolume::U8(if std::env::var("PREPARED").is_ok_and(|v| v == "0") {
+        volume
+    } else {
+        volume.with_prepared(&prepared)
+    });
     let scale = if a[5] == "faint" { 0.02 / 0.9 } else { 1.0 };
     let points = [
         (0.0, [0.0, 0.0, 0.0, 0.0]),

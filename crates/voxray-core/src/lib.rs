@@ -28,6 +28,7 @@ pub mod contour;
 pub mod error;
 pub mod mesh;
 pub mod minmax;
+pub mod prepared;
 pub mod ray;
 pub mod render;
 pub mod resample;
@@ -44,6 +45,7 @@ pub use mesh::{
     isosurface, isosurface_brick, isosurface_slab_times, render_mesh, IsoSettings, Mesh, MeshImage,
     MeshStats, Shading,
 };
+pub use prepared::{BrickLevels, Prepared};
 pub use render::brick::front_to_back;
 pub use render::lighting::Lighting;
 pub use render::overlay::{draw_box, over, render_with_mesh, BoxStyle};

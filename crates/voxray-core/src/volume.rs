@@ -9,6 +9,7 @@
 use glam::{DMat3, DVec3};
 
 use crate::error::{Error, Result};
+use crate::prepared::Prepared;
 
 /// Largest number of voxels along one axis: index arithmetic stays exact in `f32` and `i32`.
 pub const MAX_AXIS_VOXELS: usize = 1 << 20;
@@ -274,12 +275,27 @@ pub struct Volume<'a, T> {
     pub grid: Grid<'a, T>,
     /// Their placement.
     pub geometry: Geometry,
+    /// Structures kept across renders of these voxels (none: each render builds its own).
+    pub prepared: Option<&'a Prepared>,
 }
 
 impl<'a, T: Voxel> Volume<'a, T> {
     /// A volume of `grid` placed by `geometry`.
     pub fn new(grid: Grid<'a, T>, geometry: Geometry) -> Self {
-        Volume { grid, geometry }
+        Volume {
+            grid,
+            geometry,
+            prepared: None,
+        }
+    }
+
+    /// This volume, its renders keeping what they build from the voxels in `prepared` (see
+    /// [`Prepared`]: it must not outlive a change to the voxels).
+    pub fn with_prepared(self, prepared: &'a Prepared) -> Self {
+        Volume {
+            prepared: Some(prepared),
+            ..self
+        }
     }
 }
 
@@ -310,6 +326,11 @@ macro_rules! with_volume {
 }
 
 impl AnyVolume<'_> {
+    /// The structures its renders keep, if any ([`Volume::with_prepared`]).
+    pub fn prepared(&self) -> Option<&Prepared> {
+        with_volume!(self, v => v.prepared)
+    }
+
     /// `[nx, ny, nz]`.
     pub fn dims(&self) -> [usize; 3] {
         with_volume!(self, v => v.grid.dims())

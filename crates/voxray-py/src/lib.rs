@@ -39,6 +39,17 @@ pub(crate) fn camera_dict<'py>(
     Ok(cam)
 }
 
+/// `volume` keeping its structures in `prepared` when given.
+fn with_prepared<'a, T: voxray_core::Voxel>(
+    volume: Volume<'a, T>,
+    prepared: Option<&'a voxray_core::Prepared>,
+) -> Volume<'a, T> {
+    match prepared {
+        Some(p) => volume.with_prepared(p),
+        None => volume,
+    }
+}
+
 /// Borrowed voxels of one of the supported numpy dtypes.
 pub(crate) enum Voxels<'py> {
     U8(PyReadonlyArray3<'py, u8>),
@@ -82,9 +93,39 @@ pub(crate) fn slice_of<'a, T: numpy::Element>(
     Ok((data, dims))
 }
 
+/// What renders of one volume keep between them ([`voxray_core::Prepared`]): a Python
+/// `Volume` holds one and passes it with its voxels, and drops it when they change.
+#[pyclass(frozen, name = "Prepared", module = "voxray._core")]
+#[derive(Default)]
+struct PyPrepared(voxray_core::Prepared);
+
+#[pymethods]
+impl PyPrepared {
+    #[new]
+    fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether the skipping bricks have been built.
+    #[getter]
+    fn is_built(&self) -> bool {
+        self.0.is_built()
+    }
+}
+
+/// The core's view of `prepared`, if any.
+fn prepared_of<'a>(
+    prepared: &'a Option<Bound<'_, PyPrepared>>,
+) -> Option<&'a voxray_core::Prepared> {
+    prepared.as_ref().map(|p| &p.get().0)
+}
+
 /// Render a projection. `spacing` and `origin` in world (x, y, z) order, `direction` as three
-/// columns; `camera` and `settings` are dicts (see `convert.rs`). Returns a dict.
+/// columns; `camera` and `settings` are dicts (see `convert.rs`); `prepared` the volume's kept
+/// structures. Returns a dict.
 #[pyfunction]
+#[pyo3(signature = (data, spacing, origin, direction, camera, settings, prepared=None))]
+#[allow(clippy::too_many_arguments)]
 fn render<'py>(
     py: Python<'py>,
     data: &Bound<'py, PyAny>,
@@ -93,7 +134,9 @@ fn render<'py>(
     direction: [[f64; 3]; 3],
     camera: CameraArgs,
     settings: SettingsArgs,
+    prepared: Option<Bound<'py, PyPrepared>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let prepared = prepared_of(&prepared);
     let camera = camera.to_core().map_err(|e| core_error(py, e))?;
     let settings = settings.to_core().map_err(|e| core_error(py, e))?;
     let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
@@ -103,7 +146,8 @@ fn render<'py>(
             let (slice, dims) = slice_of(py, $arr)?;
             detach_catching(py, move || {
                 let grid = Grid::new(slice, dims)?;
-                let volume = AnyVolume::$variant(Volume::new(grid, geometry));
+                let volume =
+                    AnyVolume::$variant(with_prepared(Volume::new(grid, geometry), prepared));
                 voxray_core::render(&volume, &camera, &settings)
             })?
         }};
@@ -404,9 +448,9 @@ fn render_mesh<'py>(
 
 /// A colour render (dvr or iso): returns ((H, W, 4) premultiplied RGBA, (H, W) depth, camera).
 /// `behind` (RGBA, depth) is geometry the volume is composited over by depth; `draw_box`
-/// draws the bounding box and axes over the result.
+/// draws the bounding box and axes over the result; `prepared` is the volume's kept structures.
 #[pyfunction]
-#[pyo3(signature = (data, spacing, origin, direction, camera, settings, look, behind=None, draw_box=false))]
+#[pyo3(signature = (data, spacing, origin, direction, camera, settings, look, behind=None, draw_box=false, prepared=None))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn render_rgba<'py>(
     py: Python<'py>,
@@ -422,11 +466,13 @@ fn render_rgba<'py>(
         numpy::PyReadonlyArray2<'py, f32>,
     )>,
     draw_box: bool,
+    prepared: Option<Bound<'py, PyPrepared>>,
 ) -> PyResult<(
     Bound<'py, numpy::PyArray3<f32>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, PyDict>,
 )> {
+    let prepared = prepared_of(&prepared);
     let camera = camera.to_core().map_err(|e| core_error(py, e))?;
     let settings = settings.to_core().map_err(|e| core_error(py, e))?;
     let look = look.to_core().map_err(|e| core_error(py, e))?;
@@ -460,7 +506,8 @@ fn render_rgba<'py>(
             let behind = &behind;
             detach_catching(py, move || {
                 let grid = Grid::new(slice, dims)?;
-                let volume = AnyVolume::$variant(Volume::new(grid, geometry));
+                let volume =
+                    AnyVolume::$variant(with_prepared(Volume::new(grid, geometry), prepared));
                 let mut img = match behind {
                     None => voxray_core::render_rgba(&volume, &camera, &settings, &look)?,
                     Some(m) => {
@@ -557,6 +604,7 @@ fn _panic_for_tests(py: Python<'_>) -> PyResult<()> {
 /// The compiled core of voxray.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyPrepared>()?;
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::render_brick, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::combine_partials, m)?)?;

@@ -180,8 +180,9 @@ pub fn render(volume: &AnyVolume<'_>, camera: &Camera, settings: &RenderSettings
         dims: volume.dims(),
         geometry: *volume.geometry(),
     };
-    let partial =
-        with_volume!(volume, v => render_brick(&Brick::whole(v.grid), &global, camera, settings))?;
+    let partial = with_volume!(volume, v => render_part(
+        &Brick::whole(v.grid), &global, camera, settings, v.prepared
+    ))?;
     Ok(partial.finish(settings.background))
 }
 
@@ -192,9 +193,21 @@ pub fn render_brick<T: crate::Voxel>(
     camera: &Camera,
     settings: &RenderSettings,
 ) -> Result<Partial> {
+    render_part(brick, global, camera, settings, None)
+}
+
+/// [`render_brick`], the skipping bricks taken from `prepared` when given (the brick is then
+/// the whole volume).
+fn render_part<T: crate::Voxel>(
+    brick: &Brick<'_, T>,
+    global: &GlobalGrid,
+    camera: &Camera,
+    settings: &RenderSettings,
+    prepared: Option<&crate::Prepared>,
+) -> Result<Partial> {
     settings.validate()?;
     brick.validate(global)?;
     let step = settings.resolve_step(global)?;
     let resolved = camera.resolve(&global.geometry.box_corners(global.dims))?;
-    tiles::render_tiles(brick, global, &resolved, settings, step)
+    tiles::render_tiles(brick, global, &resolved, settings, step, prepared)
 }

@@ -31,7 +31,8 @@ use rayon::prelude::*;
 
 use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
-use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::minmax::MinMaxGrid;
+use crate::prepared::{BrickLevels, Prepared};
 use crate::render::footprint::{Footprints, Layout};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{BrickRef, Context, Level, Span};
@@ -193,8 +194,12 @@ pub fn render_rgba_until(
             rc.height
         );
     }
-    let run = || with_volume!(volume, v => shade_brick(&Brick::whole(v.grid), &global, &rc, settings, look, step, far));
-    crate::threads::with_threads(settings.threads, run)
+    let run = || {
+        with_volume!(volume, v => shade_brick(
+            &Brick::whole(v.grid), &global, &rc, settings, look, step, far, v.prepared
+        ))
+    };
+    crate::threads::with_threads(settings.threads, run)?
 }
 
 /// Ghost voxels a colour brick needs around what it owns (central differences of the
@@ -233,8 +238,8 @@ pub fn render_rgba_brick<T: Voxel>(
         }),
         other => other.clone(),
     };
-    let run = || shade_brick(brick, global, &rc, settings, &look, step, None);
-    crate::threads::with_threads(settings.threads, run)
+    let run = || shade_brick(brick, global, &rc, settings, &look, step, None, None);
+    crate::threads::with_threads(settings.threads, run)?
 }
 
 fn validate_look(look: &Look) -> Result<()> {
@@ -279,6 +284,8 @@ fn normal(g: Vec3) -> Vec3 {
     (-g).normalize_or_zero()
 }
 
+/// Render `brick` in colour; the skipping bricks from `prepared` when given (it must be the
+/// brick's, which is then the whole volume).
 #[allow(clippy::too_many_arguments)]
 fn shade_brick<T: Voxel>(
     brick: &Brick<'_, T>,
@@ -288,7 +295,8 @@ fn shade_brick<T: Voxel>(
     look: &Look,
     step: f64,
     far: Option<&[f32]>,
-) -> RgbaImage {
+    prepared: Option<&Prepared>,
+) -> Result<RgbaImage> {
     let geometry = &global.geometry;
     let grid = &brick.grid;
     let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, rc);
@@ -305,9 +313,15 @@ fn shade_brick<T: Voxel>(
             Look::Dvr(d) => !d.back_to_front,
             Look::Iso { .. } => true,
         };
-    let fine = want_grids.then(|| MinMaxGrid::build(grid));
-    let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
-    let grids = fine.as_ref().zip(coarse.as_ref());
+    let built;
+    let grids = match (want_grids, prepared) {
+        (false, _) => None,
+        (true, Some(p)) => Some(p.bricks(grid)?.pair()),
+        (true, None) => {
+            built = BrickLevels::build(grid);
+            Some(built.pair())
+        }
+    };
     let ctx = Context::new(&sampler, grids, None, settings);
     let (w, h) = (rc.width, rc.height);
     let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
@@ -484,11 +498,11 @@ fn shade_brick<T: Voxel>(
         rgba.set_len(w * h * 4);
         depth.set_len(w * h);
     }
-    RgbaImage {
+    Ok(RgbaImage {
         rgba,
         depth,
         camera: *rc,
-    }
+    })
 }
 
 /// `slots`, every one set to `v`.
@@ -579,8 +593,12 @@ struct Stopping {
     stop_at: f32,
     /// Above this transmittance a ray surely gets through two chunks (`stop_at / (1 -
     /// a_max)^16`), so its next batch is a whole one: a compare per batch instead of the
-    /// horizon's division, which on the faint function was a few per cent of a render.
+    /// horizon, which on the faint function was a few per cent of a render.
     through_batch: f32,
+    /// `ln stop_at` and `1 / log_through`: the horizon takes a subtraction and a multiply
+    /// where two divisions were 2.5 % of an opaque render (on the chain from chunk to chunk).
+    ln_stop: f32,
+    per_log: f32,
 }
 
 impl Stopping {
@@ -591,6 +609,8 @@ impl Stopping {
             log_through,
             stop_at,
             through_batch: stop_at * (-log_through * 16.0).exp(),
+            ln_stop: stop_at.ln(),
+            per_log: 1.0 / log_through,
         }
     }
 
@@ -614,8 +634,9 @@ impl Stopping {
         if trans <= self.stop_at {
             return 0;
         }
-        // Both logs are negative; the cast saturates (and takes -inf steps to 0).
-        (rough_ln(self.stop_at / trans) / self.log_through) as i64
+        // ln(stop_at / trans) and ln(1 - a_max) are negative (`per_log` is -0 when a sample
+        // can be opaque); the cast saturates.
+        ((self.ln_stop - rough_ln(trans)) * self.per_log) as i64
     }
 }
 
@@ -634,6 +655,30 @@ fn rough_ln(x: f32) -> f32 {
 /// that may stop soon take fewer (see `interior8_sums`).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 6;
+
+/// What the lit stages of a batch leave for the next (see `DvrRay::interior8_sums`),
+/// cleared once per run: clearing them per batch was 2-3 % of a lit render. A batch writes
+/// each entry it reads first: the rows of its `chunks` chunks, the colours and gradients of
+/// those it marks live.
+#[cfg(target_arch = "x86_64")]
+struct LitBatch {
+    /// Lit chunks deep inside a u8 grid keep the rows their values read, which their central
+    /// differences read again.
+    deep: [Option<avx2::DeepRows>; BATCH],
+    colours: [vector::Rgba8; BATCH],
+    grads: [[[f32; avx2::LANES]; 3]; BATCH],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl LitBatch {
+    fn new() -> Self {
+        LitBatch {
+            deep: std::array::from_fn(|_| None),
+            colours: [[[0.0; avx2::LANES]; 4]; BATCH],
+            grads: [[[0.0; avx2::LANES]; 3]; BATCH],
+        }
+    }
+}
 
 /// The tables of a 1D function for one render.
 struct Tables {
@@ -927,8 +972,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         acc: &mut Accum,
     ) -> bool {
         let mut sums = vector::LaneSums::new();
+        // Only lit runs clear the lit stages' outputs.
+        let mut lit = self.lights.is_some().then(LitBatch::new);
         // SAFETY: AVX2 is available (this function's contract).
-        let stopped = unsafe { self.interior8_sums(tables, span, j, stop, acc, &mut sums) };
+        let stopped =
+            unsafe { self.interior8_sums(tables, span, j, stop, acc, &mut sums, lit.as_mut()) };
         let rgb = sums.total();
         for k in 0..3 {
             acc.rgb[k] += rgb[k];
@@ -936,12 +984,14 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         stopped
     }
 
-    /// [`Self::interior8`], the colour the fast chunks add kept in `sums`.
+    /// [`Self::interior8`], the colour the fast chunks add kept in `sums`; `lit` (given when
+    /// the samples are lit) holds the lit stages' outputs.
     ///
     /// # Safety
     /// As for [`Self::interior8`].
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     unsafe fn interior8_sums(
         &self,
         tables: &Tables,
@@ -950,15 +1000,20 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         stop: i64,
         acc: &mut Accum,
         sums: &mut vector::LaneSums,
+        mut lit: Option<&mut LitBatch>,
     ) -> bool {
         const L: usize = avx2::LANES;
         let last = stop - 1;
         let clear = tables.interior.clear_bounds();
-        // A run a voxel or more inside needs no clamps or read checks.
-        let inside = self
+        // A run a voxel or more inside needs no clamps or read checks; nor does a batch of a
+        // run that ends near a face (as opaque rays' runs often do, long after they stop).
+        let run_inside = self
             .field
             .sampler
             .segment_inside([span.pos(j), span.pos(last)], span.margin);
+        // Cleared once per run rather than per batch; a batch writes the values of its
+        // `chunks` chunks before reading them.
+        let mut values = [[0f32; L]; BATCH];
         while j < stop {
             // A ray that may stop soon takes the values of fewer chunks: those past its stop
             // would be gathered for nothing (a fifth of the opaque function's chunks on
@@ -970,18 +1025,21 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             };
             let n = ((stop - j) as usize).min(cap * L);
             let chunks = n.div_ceil(L);
+            // Every lane of the batch lies between samples `j` and `j + n - 1` (a last chunk
+            // cut short repeats sample `last`, which is then `j + n - 1`).
+            let inside = run_inside
+                || self
+                    .field
+                    .sampler
+                    .segment_inside([span.pos(j), span.pos(j + n as i64 - 1)], span.margin);
             let at = |k: usize| (j + (k * L) as i64, (n - k * L).min(L));
-            let mut values = [[0f32; L]; BATCH];
-            // Lit chunks deep inside a u8 grid keep the rows their values read, which their
-            // central differences read again.
-            let mut deep: [Option<avx2::DeepRows>; BATCH] = std::array::from_fn(|_| None);
             let s = self.field.sampler;
             for (k, v) in values.iter_mut().enumerate().take(chunks) {
-                if self.lights.is_some() {
+                if let Some(lit) = lit.as_deref_mut() {
                     // SAFETY: `vector` is only set where AVX2 is available and the grid is
                     // gatherable.
-                    deep[k] = unsafe { s.deep_values8(span.a, span.delta, at(k).0, last, v) };
-                    if deep[k].is_some() {
+                    lit.deep[k] = unsafe { s.deep_values8(span.a, span.delta, at(k).0, last, v) };
+                    if lit.deep[k].is_some() {
                         continue;
                     }
                 }
@@ -993,8 +1051,9 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                     self.values8(span, at(k).0, last, v);
                 }
             }
-            match &self.lights {
-                None => {
+            debug_assert_eq!(self.lights.is_some(), lit.is_some());
+            match (&self.lights, lit.as_deref_mut()) {
+                (None, _) | (_, None) => {
                     for (k, v) in values.iter().enumerate().take(chunks) {
                         // A chunk of transparent values adds nothing: no lookup, no scan.
                         // SAFETY: `vector` is only set where AVX2 is available.
@@ -1009,9 +1068,12 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         }
                     }
                 }
-                Some(lights) => {
-                    let mut colours = [[[0f32; L]; 4]; BATCH];
-                    let mut grads = [[[0f32; L]; 3]; BATCH];
+                (Some(lights), Some(lit)) => {
+                    let LitBatch {
+                        deep,
+                        colours,
+                        grads,
+                    } = lit;
                     let mut live = [false; BATCH];
                     let gradient = |k: usize, grads: &mut [[f32; L]; 3]| match &deep[k] {
                         // SAFETY: as above, on the rows `deep_values8` left.

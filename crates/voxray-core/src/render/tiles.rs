@@ -9,7 +9,8 @@ use rayon::prelude::*;
 use crate::camera::ResolvedCamera;
 use crate::clip::{clip_interval, Clipping};
 use crate::error::Result;
-use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
+use crate::minmax::CellBounds;
+use crate::prepared::{BrickLevels, Prepared};
 use crate::ray::intersect_box_inv;
 use crate::render::brick::{Brick, GlobalGrid, Partial};
 use crate::render::footprint::{Footprints, Layout};
@@ -203,19 +204,29 @@ impl Setup {
     }
 }
 
-/// Render `brick` into a partial image, tiles in parallel.
+/// Render `brick` into a partial image, tiles in parallel; the skipping bricks from
+/// `prepared` when given (it must be the brick's, which is then the whole volume).
 pub(crate) fn render_tiles<T: Voxel>(
     brick: &Brick<'_, T>,
     global: &GlobalGrid,
     camera: &ResolvedCamera,
     settings: &RenderSettings,
     step: f64,
+    prepared: Option<&Prepared>,
 ) -> Result<Partial> {
     let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, camera);
-    let run = || {
-        let fine = settings.skipping.then(|| MinMaxGrid::build(&brick.grid));
-        let coarse = fine.as_ref().map(|f| f.coarsen(COARSE_SHIFT));
-        let mm = fine.as_ref().zip(coarse.as_ref());
+    let run = || -> Result<Partial> {
+        let built;
+        let levels = match (settings.skipping, prepared) {
+            (false, _) => None,
+            (true, Some(p)) => Some(p.bricks(&brick.grid)?),
+            (true, None) => {
+                built = BrickLevels::build(&brick.grid);
+                Some(&built)
+            }
+        };
+        let mm = levels.map(BrickLevels::pair);
+        let fine = mm.map(|(f, _)| f);
         let extreme = matches!(settings.mode, Mode::Mip | Mode::Minip);
         let cells =
             (settings.skipping && extreme && settings.interpolation == Interpolation::Trilinear)
@@ -225,7 +236,7 @@ pub(crate) fn render_tiles<T: Voxel>(
         let (w, h) = (camera.width, camera.height);
         let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
         // MIP and MinIP under parallel rays go brick by brick (see `footprint`).
-        let footprints = match (fine.as_ref(), settings.mode) {
+        let footprints = match (fine, settings.mode) {
             (Some(fine), Mode::Mip | Mode::Minip) if !camera.perspective && object_order() => {
                 let layout = Layout {
                     mm: fine,
@@ -298,16 +309,16 @@ pub(crate) fn render_tiles<T: Voxel>(
         let depth = pixels.par_iter().map(|p| p.1).collect();
         let chord = pixels.par_iter().map(|p| p.2).collect();
         let want_depth = settings.depth && matches!(settings.mode, Mode::Mip | Mode::Minip);
-        Partial {
+        Ok(Partial {
             mode: settings.mode,
             camera: *camera,
             step,
             value,
             depth: want_depth.then_some(depth),
             chord,
-        }
+        })
     };
-    crate::threads::with_threads(settings.threads, run)
+    crate::threads::with_threads(settings.threads, run)?
 }
 
 /// The pixels of `tiles` (each row-major over its tile, tiles row-major over the image) in

@@ -1,0 +1,155 @@
+//! What every render of one volume can share: the structures that depend on its voxels
+//! alone, not on the camera, the mode or the transfer function.
+//!
+//! Empty-space skipping reads a min/max brick grid of the volume (see [`crate::minmax`]).
+//! Building it reads every voxel, which costs as much as a light render: 1-2 ms for a
+//! 256 x 256 x 128 `u8` volume, tens of milliseconds for a 512^3 CT. A [`Prepared`] attached to
+//! a [`Volume`](crate::Volume) builds it on the first render that skips and keeps it for the
+//! next, as VTK's mappers keep theirs until the data are marked modified.
+//!
+//! Nothing here can see the voxels change: the owner of a `Prepared` must drop it (or make a
+//! new one) whenever the voxels it was built from are written. The Python `Volume` drops its
+//! own in `Volume.modified()`.
+
+use std::sync::OnceLock;
+
+use crate::error::{Error, Result};
+use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::volume::{Grid, Voxel, VoxelKind};
+
+/// The two levels of the skipping walk: bricks of [`crate::minmax::BRICK`] voxels and the
+/// coarse bricks that group `2^COARSE_SHIFT` of them per axis.
+#[derive(Debug, Clone)]
+pub struct BrickLevels {
+    /// The fine bricks.
+    pub fine: MinMaxGrid,
+    /// The coarse bricks, each the union of the fine ones it covers.
+    pub coarse: MinMaxGrid,
+}
+
+impl BrickLevels {
+    /// Both levels of `grid`.
+    pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Self {
+        let fine = MinMaxGrid::build(grid);
+        let coarse = fine.coarsen(COARSE_SHIFT);
+        BrickLevels { fine, coarse }
+    }
+
+    /// `(fine, coarse)`, as the walks take them.
+    pub fn pair(&self) -> (&MinMaxGrid, &MinMaxGrid) {
+        (&self.fine, &self.coarse)
+    }
+}
+
+/// The grid a [`Prepared`] was first used with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Shape {
+    dims: [usize; 3],
+    kind: VoxelKind,
+}
+
+/// Per-volume structures, each built on first use and kept (safe to share between threads:
+/// two renders that need one at once build it once).
+///
+/// A `Prepared` belongs to the first grid it is used with; using it with a grid of other
+/// dimensions or voxel type is an error. It cannot tell whether that grid's voxels changed
+/// since: see the module documentation.
+///
+/// ```
+/// use voxray_core::{render, AnyVolume, Camera, Geometry, Grid, Mode, Prepared, RenderSettings, Volume};
+///
+/// let data = vec![1u8; 16 * 16 * 16];
+/// let prepared = Prepared::new();
+/// let grid = Grid::new(&data, [16, 16, 16]).unwrap();
+/// let volume = AnyVolume::U8(Volume::new(grid, Geometry::default()).with_prepared(&prepared));
+/// let settings = RenderSettings { mode: Mode::Mip, ..Default::default() };
+/// let first = render(&volume, &Camera::orbit(30.0, 20.0, 32, 32), &settings).unwrap();
+/// assert!(prepared.is_built());
+/// // The second render reuses the bricks and gives the same picture.
+/// let second = render(&volume, &Camera::orbit(30.0, 20.0, 32, 32), &settings).unwrap();
+/// assert_eq!(first.values, second.values);
+/// ```
+#[derive(Debug, Default)]
+pub struct Prepared {
+    bricks: OnceLock<(Shape, BrickLevels)>,
+}
+
+impl Prepared {
+    /// An empty cache, bound to a grid on first use.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Whether the min/max bricks have been built.
+    pub fn is_built(&self) -> bool {
+        self.bricks.get().is_some()
+    }
+
+    /// The min/max bricks of `grid`: built now on first use (in the current rayon pool), kept
+    /// after. An error if they were built for a grid of other dimensions or voxel type.
+    pub fn bricks<T: Voxel>(&self, grid: &Grid<'_, T>) -> Result<&BrickLevels> {
+        let shape = Shape {
+            dims: grid.dims(),
+            kind: T::KIND,
+        };
+        let (built, levels) = self
+            .bricks
+            .get_or_init(|| (shape, BrickLevels::build(grid)));
+        if *built != shape {
+            return Err(Error::Volume(format!(
+                "the prepared structures were built for a {:?} {} grid, not this {:?} {} one \
+                 (make a new Prepared for each volume)",
+                built.dims,
+                kind_name(built.kind),
+                shape.dims,
+                T::NAME
+            )));
+        }
+        Ok(levels)
+    }
+}
+
+fn kind_name(kind: VoxelKind) -> &'static str {
+    match kind {
+        VoxelKind::U8 => "uint8",
+        VoxelKind::U16 => "uint16",
+        VoxelKind::I16 => "int16",
+        VoxelKind::F32 => "float32",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bricks_are_built_once_and_equal_a_fresh_build() {
+        let data: Vec<u8> = (0..20 * 17 * 9).map(|i| (i * 37 % 251) as u8).collect();
+        let grid = Grid::new(&data, [20, 17, 9]).unwrap();
+        let p = Prepared::new();
+        assert!(!p.is_built());
+        let first = p.bricks(&grid).unwrap() as *const BrickLevels;
+        let second = p.bricks(&grid).unwrap();
+        assert!(
+            std::ptr::eq(first, second),
+            "the second call rebuilt the bricks"
+        );
+        let fresh = BrickLevels::build(&grid);
+        assert_eq!(second.fine.ranges, fresh.fine.ranges);
+        assert_eq!(second.coarse.ranges, fresh.coarse.ranges);
+        assert_eq!(second.fine.bricks, fresh.fine.bricks);
+    }
+
+    #[test]
+    fn another_grid_is_refused() {
+        let a = vec![0u8; 8 * 8 * 8];
+        let b = vec![0u8; 8 * 8 * 9];
+        let c = vec![0u16; 8 * 8 * 8];
+        let p = Prepared::new();
+        p.bricks(&Grid::new(&a, [8, 8, 8]).unwrap()).unwrap();
+        let e = p.bricks(&Grid::new(&b, [8, 8, 9]).unwrap()).unwrap_err();
+        assert!(e.to_string().contains("[8, 8, 8] uint8"), "{e}");
+        let e = p.bricks(&Grid::new(&c, [8, 8, 8]).unwrap()).unwrap_err();
+        assert!(e.to_string().contains("uint16"), "{e}");
+    }
+}
