@@ -656,10 +656,11 @@ fn rough_ln(x: f32) -> f32 {
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 6;
 
-/// What the lit stages of a batch leave for the next (see `DvrRay::interior8_sums`),
-/// cleared once per run: clearing them per batch was 2-3 % of a lit render. A batch writes
-/// each entry it reads first: the rows of its `chunks` chunks, the colours and gradients of
-/// those it marks live.
+/// What the lit stages of a batch leave for the next (see `DvrRay::interior8_sums`): one
+/// per thread, never cleared. A batch writes each entry it reads first (the rows of its
+/// `chunks` chunks, the colours and gradients of those it marks live), so nothing of an
+/// earlier run or ray is read. Clearing it per batch was 2-3 % of a lit render; building it
+/// per run (some 4 KB cleared, then moved into place) about as much again.
 #[cfg(target_arch = "x86_64")]
 struct LitBatch {
     /// Lit chunks deep inside a u8 grid keep the rows their values read, which their central
@@ -671,13 +672,16 @@ struct LitBatch {
 
 #[cfg(target_arch = "x86_64")]
 impl LitBatch {
-    fn new() -> Self {
-        LitBatch {
-            deep: std::array::from_fn(|_| None),
-            colours: [[[0.0; avx2::LANES]; 4]; BATCH],
-            grads: [[[0.0; avx2::LANES]; 3]; BATCH],
-        }
-    }
+    const EMPTY: Self = LitBatch {
+        deep: [const { None }; BATCH],
+        colours: [[[0.0; avx2::LANES]; 4]; BATCH],
+        grads: [[[0.0; avx2::LANES]; 3]; BATCH],
+    };
+}
+
+#[cfg(target_arch = "x86_64")]
+thread_local! {
+    static LIT_BATCH: std::cell::RefCell<LitBatch> = const { std::cell::RefCell::new(LitBatch::EMPTY) };
 }
 
 /// The tables of a 1D function for one render.
@@ -852,6 +856,15 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// [`Self::composite`] for a 1D function read from its tables: the end samples one by
     /// one, the interior in chunks of eight through the vector kernels where they run.
     fn composite_tabled(&self, tables: &Tables, span: &Span, j: i64, end: i64, acc: &mut Accum) {
+        #[cfg(target_arch = "x86_64")]
+        if self.vector {
+            // The end samples go through the chunks too, their lanes patched (see
+            // `end_lanes`): one by one, their gradients (six clamped trilinears each, at the
+            // face) and values were a tenth of a shaded render on engine.
+            // SAFETY: `vector` is only set where AVX2 is available.
+            unsafe { self.interior8(tables, span, j, end, acc) };
+            return;
+        }
         let mut j = j;
         while j < end {
             if j == 0 || j == span.n - 1 {
@@ -863,15 +876,6 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             }
             // Interior samples [j, stop).
             let stop = end.min(span.n - 1);
-            #[cfg(target_arch = "x86_64")]
-            if self.vector {
-                // SAFETY: `vector` is only set where AVX2 is available.
-                if unsafe { self.interior8(tables, span, j, stop, acc) } {
-                    return;
-                }
-                j = stop;
-                continue;
-            }
             for k in j..stop {
                 if self.add(self.sample(span, k), span.t(k), acc) {
                     return;
@@ -953,6 +957,44 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         false
     }
 
+    /// Give the end samples among lanes `0..m` of the chunk from sample `jk` (values `v`,
+    /// colours `c` from the interior table) their own colours: opacity from the function
+    /// itself, corrected for the length each stands for, premultiplied unless lit (the
+    /// lighting then multiplies), as [`Self::sample`] has them.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn end_lanes(
+        &self,
+        tables: &Tables,
+        span: &Span,
+        jk: i64,
+        m: usize,
+        v: &[f32; avx2::LANES],
+        c: &mut vector::Rgba8,
+    ) {
+        if jk > 0 && jk + (m as i64) < span.n - 1 {
+            return;
+        }
+        for j in [0, span.n - 1] {
+            if j < jk || j >= jk + m as i64 {
+                continue;
+            }
+            let lane = (j - jk) as usize;
+            let b = tables.base.lookup(v[lane]);
+            let (rgb, a) = if b[3] <= 0.0 {
+                ([0.0; 3], 0.0)
+            } else {
+                let ratio = span.weight(j) / self.dvr.reference_step;
+                ([b[0], b[1], b[2]], 1.0 - (1.0 - b[3]).powf(ratio as f32))
+            };
+            let m = if self.lights.is_some() { 1.0 } else { a };
+            for k in 0..3 {
+                c[k][lane] = rgb[k] * m;
+            }
+            c[3][lane] = a;
+        }
+    }
+
     /// Interior samples `[j, stop)` in batches of chunks: the values of a batch first, then
     /// (when lit) the gradients of its chunks that are not transparent, then lighting and
     /// compositing. Each stage's gathers for the batch's chunks are independent and overlap;
@@ -972,11 +1014,12 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         acc: &mut Accum,
     ) -> bool {
         let mut sums = vector::LaneSums::new();
-        // Only lit runs clear the lit stages' outputs.
-        let mut lit = self.lights.is_some().then(LitBatch::new);
-        // SAFETY: AVX2 is available (this function's contract).
-        let stopped =
-            unsafe { self.interior8_sums(tables, span, j, stop, acc, &mut sums, lit.as_mut()) };
+        // One call site: with two, `trilinear8_inside` was no longer inlined into it.
+        let stopped = LIT_BATCH.with_borrow_mut(|scratch| {
+            let lit = self.lights.is_some().then_some(scratch);
+            // SAFETY: AVX2 is available (this function's contract).
+            unsafe { self.interior8_sums(tables, span, j, stop, acc, &mut sums, lit) }
+        });
         let rgb = sums.total();
         for k in 0..3 {
             acc.rgb[k] += rgb[k];
@@ -1061,8 +1104,9 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                             continue;
                         }
                         // SAFETY: as above.
-                        let c = unsafe { vector::lookup8(&tables.interior, v) };
+                        let mut c = unsafe { vector::lookup8(&tables.interior, v) };
                         let (jk, m) = at(k);
+                        self.end_lanes(tables, span, jk, m, v, &mut c);
                         if self.composite8(span, jk, m, &c, acc, sums) {
                             return true;
                         }
@@ -1092,6 +1136,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         }
                         // SAFETY: as above.
                         colours[k] = unsafe { vector::lookup8(&tables.interior, &values[k]) };
+                        let (jk, m) = at(k);
+                        self.end_lanes(tables, span, jk, m, &values[k], &mut colours[k]);
                         // Transparent chunks need no gradient (and add nothing).
                         live[k] = colours[k][3].iter().take(at(k).1).any(|&a| a > 0.0);
                         if live[k] && k < sure {

@@ -111,11 +111,21 @@ fn check_points<const N: usize>(points: &[(f32, [f32; N])], name: &'static str) 
 }
 
 /// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct TransferFunction {
     points: Vec<(f32, [f32; 4])>,
     axis: Axis,
-    lut: Vec<[f32; 4]>,
+    /// Sampled on first use: the 1D renders read compact per-step tables
+    /// ([`Self::for_step`]) instead, and building this megabyte was a few per cent of each
+    /// render's time from Python (which converts the function per call).
+    lut: std::sync::OnceLock<Vec<[f32; 4]>>,
+}
+
+/// The table follows from the points.
+impl PartialEq for TransferFunction {
+    fn eq(&self, other: &Self) -> bool {
+        self.points == other.points
+    }
 }
 
 impl TransferFunction {
@@ -127,13 +137,19 @@ impl TransferFunction {
             check_rgba(c)?;
         }
         let axis = Axis::new(points[0].0, points[points.len() - 1].0, LUT_SIZE);
-        let lut = (0..LUT_SIZE)
-            .map(|k| interpolate(points, axis.value(k)))
-            .collect();
         Ok(TransferFunction {
             points: points.to_vec(),
             axis,
-            lut,
+            lut: std::sync::OnceLock::new(),
+        })
+    }
+
+    /// The nearest-entry table, sampled on first use.
+    fn lut(&self) -> &[[f32; 4]] {
+        self.lut.get_or_init(|| {
+            (0..LUT_SIZE)
+                .map(|k| interpolate(&self.points, self.axis.value(k)))
+                .collect()
         })
     }
 
@@ -143,7 +159,7 @@ impl TransferFunction {
         if v.is_nan() {
             return [0.0; 4];
         }
-        self.lut[self.axis.index(v)]
+        self.lut()[self.axis.index(v)]
     }
 
     /// The table for samples that stand for `ratio` reference steps: opacity corrected to
@@ -155,7 +171,7 @@ impl TransferFunction {
     /// The skipping structure: the largest opacity over any value range. Rebuilt on every
     /// change of the function; it must stay cheap (benchmarks time it).
     pub fn alpha_range(&self) -> AlphaRange {
-        AlphaRange::new(self.axis, self.lut.iter().map(|c| c[3]).collect())
+        AlphaRange::new(self.axis, self.lut().iter().map(|c| c[3]).collect())
     }
 
     /// Build what a render of this function builds for samples `ratio` reference steps long
