@@ -1086,10 +1086,17 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         continue;
                     }
                 }
-                if inside {
+                // A batch that reaches a face (or starts at one, with its end sample) has
+                // most of its chunks inside all the same: half the clamped chunks of an
+                // opaque render, four fifths of a faint one's.
+                let (jk, m) = at(k);
+                if inside
+                    || s.segment_inside([span.pos(jk), span.pos(jk + m as i64 - 1)], span.margin)
+                {
                     // SAFETY: `vector` is only set where AVX2 is available and the grid is
-                    // gatherable; `inside` holds for every sample of the run.
-                    unsafe { s.trilinear8_inside(span.a, span.delta, at(k).0, last, v) };
+                    // gatherable; every sample of the chunk lies inside (a short chunk
+                    // repeats its last, `jk + m - 1`).
+                    unsafe { s.trilinear8_inside(span.a, span.delta, jk, last, v) };
                 } else {
                     self.values8(span, at(k).0, last, v);
                 }
