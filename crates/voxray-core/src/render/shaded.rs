@@ -524,9 +524,11 @@ struct Visible {
 
 impl Visible {
     fn new((fine, coarse): (&MinMaxGrid, &MinMaxGrid), alpha: &AlphaRange) -> Self {
+        // In parallel: serial, the fine flags were a per cent of an opaque render.
         let flags = |g: &MinMaxGrid| {
             g.ranges
-                .iter()
+                .par_iter()
+                .with_min_len(1024)
                 .map(|r| alpha.max_alpha(r.0, r.1) > 0.0)
                 .collect()
         };
