@@ -276,7 +276,9 @@ impl<T: Voxel> Field<'_, '_, T> {
 }
 
 /// One ray's colour and depth, from its span.
-type RayShader<'a> = Box<dyn Fn(&Span) -> ([f32; 4], f32) + Sync + 'a>;
+/// One ray's colour and depth, from its span and whether the span starts in a visible
+/// brick (its first hit, see `footprint`).
+type RayShader<'a> = Box<dyn Fn(&Span, bool) -> ([f32; 4], f32) + Sync + 'a>;
 
 /// The shading normal from a gradient: toward lower values, unit length (zero if flat).
 #[inline]
@@ -379,8 +381,8 @@ fn shade_brick<T: Voxel>(
                     dvr.early_stop,
                 ),
             };
-            Box::new(move |span: &Span| match (grids, &visible) {
-                (Some(grids), Some(visible)) => ray.skipping(&ctx, grids, visible, span),
+            Box::new(move |span: &Span, hit: bool| match (grids, &visible) {
+                (Some(grids), Some(visible)) => ray.skipping(&ctx, grids, visible, span, hit),
                 _ => ray.plain(span),
             })
         }
@@ -391,7 +393,9 @@ fn shade_brick<T: Voxel>(
         } => {
             let lights = Lights::new(lighting, rc.forward);
             let (field, ctx) = (&field, &ctx);
-            Box::new(move |span: &Span| iso_ray(field, ctx, grids, span, *level, *color, &lights))
+            Box::new(move |span: &Span, _| {
+                iso_ray(field, ctx, grids, span, *level, *color, &lights)
+            })
         }
     };
     // Cleared band by band in the parallel loops below, not here: a serial pass over the
@@ -463,10 +467,13 @@ fn shade_brick<T: Voxel>(
                         let Some(span) = span.filter(|s| first < s.j1) else {
                             continue;
                         };
-                        let (px, d) = ray_shader(&Span {
-                            j0: first.max(span.j0),
-                            ..span
-                        });
+                        let (px, d) = ray_shader(
+                            &Span {
+                                j0: first.max(span.j0),
+                                ..span
+                            },
+                            true,
+                        );
                         let at = (i / cols) * w + c0 + i % cols;
                         band[at * 4..at * 4 + 4].copy_from_slice(&px);
                         dband[at] = d;
@@ -485,7 +492,7 @@ fn shade_brick<T: Voxel>(
                     let Some((span, _)) = setup.span(rc, row, col, s, t_max(row, col)) else {
                         continue;
                     };
-                    let (px, d) = ray_shader(&span);
+                    let (px, d) = ray_shader(&span, false);
                     line[col * 4..col * 4 + 4].copy_from_slice(&px);
                     dline[col] = d;
                 }
@@ -657,6 +664,10 @@ fn rough_ln(x: f32) -> f32 {
 /// that may stop soon take fewer (see `interior8_sums`).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 6;
+
+/// Samples a ray that can stop soon takes straight from its first hit (see
+/// `DvrRay::skipping`).
+const WINDOW: i64 = 48;
 
 /// What the lit stages of a batch leave for the next (see `DvrRay::interior8_sums`): one
 /// per thread, never cleared. A batch writes each entry it reads first (the rows of its
@@ -1220,10 +1231,24 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         grids: (&MinMaxGrid, &MinMaxGrid),
         visible: &Visible,
         span: &Span,
+        hit: bool,
     ) -> ([f32; 4], f32) {
         // Skipped samples add exactly nothing; the runs of visible bricks are composited
         // in order, in batches of chunks.
         let mut acc = Self::start();
+        let mut rest = *span;
+        if hit && self.tables.is_some() && self.pre.is_none() && self.stop.horizon(1.0) < WINDOW {
+            // A ray that can stop soon, at its first visible brick, takes the samples there
+            // straight (those in transparent bricks add exactly nothing): most stop within
+            // them, and walking the bricks cost more than it saved.
+            let end = (span.j0 + WINDOW).min(span.j1);
+            self.composite(span, span.j0, end, &mut acc);
+            if acc.done || end >= span.j1 {
+                return acc.pixel();
+            }
+            rest.j0 = end;
+        }
+        let span = &rest;
         ctx.walk_runs(
             grids,
             span,
