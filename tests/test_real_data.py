@@ -108,7 +108,9 @@ def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine, shared_data, t
     """Orthographic MIP and MinIP take the bricks best first, and DVR rays start at the first
     visible brick found from the bricks' footprints; ``VOXRAY_OBJECT_ORDER=0`` walks each ray
     through the bricks instead (the path perspective cameras take). MIP and MinIP must be the
-    plain loop's picture, depth included; DVR the walk's picture exactly."""
+    plain loop's picture, depth included; DVR the walk's picture within float rounding (a ray
+    that can stop soon takes its first samples from the first hit straight, grouping its
+    chunks' sums otherwise than the walk does)."""
     import os
     import subprocess
     import sys
@@ -127,7 +129,8 @@ def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine, shared_data, t
                 assert np.array_equal(got, plain.values), (mode, az, el)
             for got in (ordered.depth, walked[f"{mode}{az}{el}depth"]):
                 assert np.array_equal(got, plain.depth, equal_nan=True), (mode, az, el)
-    # DVR rays start at their first visible brick: the same samples, so the same picture.
+    # DVR rays start at their first visible brick: the same samples, so the same picture (but
+    # for the rounding of sums grouped otherwise).
     tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
     for az, el in ((30, 20), (90, 0)):
         for shade in (False, True):
@@ -135,7 +138,7 @@ def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine, shared_data, t
             kw = dict(camera=cam, size=80, transfer_function=tf, shade=shade)
             ordered = voxray.render(engine, "dvr", **kw).values
             assert ordered[..., 3].max() > 0.5
-            assert np.array_equal(ordered, walked[f"dvr{az}{el}{shade}"]), (az, el, shade)
+            assert np.abs(ordered - walked[f"dvr{az}{el}{shade}"]).max() < 1e-5, (az, el, shade)
             plain = voxray.render(engine, "dvr", skipping=False, **kw).values
             assert np.abs(ordered - plain).max() < 1e-5
     # Perspective rays always walk.

@@ -7,11 +7,18 @@
 //! a [`Volume`](crate::Volume) builds it on the first render that skips and keeps it for the
 //! next, as VTK's mappers keep theirs until the data are marked modified.
 //!
+//! DVR of a `u8` volume also reads an edge-padded copy of it ([`Padded`]), so that no sample
+//! near a face needs the clamped kernels; it costs the volume's size again, as VTK's cached
+//! normals cost three bytes a voxel.
+//!
 //! Nothing here can see the voxels change: the owner of a `Prepared` must drop it (or make a
 //! new one) whenever the voxels it was built from are written. The Python `Volume` drops its
 //! own in `Volume.modified()`.
 
+use std::any::Any;
 use std::sync::OnceLock;
+
+use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
@@ -69,9 +76,53 @@ struct Shape {
 /// let second = render(&volume, &Camera::orbit(30.0, 20.0, 32, 32), &settings).unwrap();
 /// assert_eq!(first.values, second.values);
 /// ```
-#[derive(Debug, Default)]
+#[derive(Default)]
 pub struct Prepared {
     bricks: OnceLock<(Shape, BrickLevels)>,
+    /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]).
+    padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>)>,
+}
+
+impl std::fmt::Debug for Prepared {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Prepared")
+            .field("bricks", &self.bricks.get().map(|b| b.0))
+            .field("padded", &self.padded.get().map(|p| p.0))
+            .finish()
+    }
+}
+
+/// Voxels a [`Padded`] copy adds before and after each axis.
+pub const PAD: usize = 2;
+
+/// A grid's voxels with [`PAD`] more on each side of each axis, each a copy of the nearest
+/// voxel of the grid: the unclamped trilinear field of the copy, within `PAD - 1/2` voxels
+/// of the grid's box, is the clamped field of the grid, and its central differences reach
+/// their voxels without clamps.
+pub struct Padded;
+
+impl Padded {
+    /// The padded voxels of `grid` (dims `n + 2 PAD`), slices in parallel.
+    pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Vec<T> {
+        let [nx, ny, nz] = grid.dims();
+        let [px, py, pz] = [nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD];
+        let src = grid.data();
+        let clamp = |i: usize, n: usize| i.saturating_sub(PAD).min(n - 1);
+        let mut out = vec![src[0]; px * py * pz];
+        out.par_chunks_mut(px * py)
+            .enumerate()
+            .for_each(|(z, slice)| {
+                let sz = clamp(z, nz);
+                for (y, row) in slice.chunks_mut(px).enumerate() {
+                    let line = &src[(sz * ny + clamp(y, ny)) * nx..][..nx];
+                    row[PAD..PAD + nx].copy_from_slice(line);
+                    let (first, last) = (line[0], line[nx - 1]);
+                    row[..PAD].fill(first);
+                    row[PAD + nx..].fill(last);
+                }
+            });
+        out
+    }
 }
 
 impl Prepared {
@@ -109,6 +160,44 @@ impl Prepared {
     }
 }
 
+impl Prepared {
+    /// The padded copy of `grid` ([`Padded`]), built on first use; `None` where the copy
+    /// would exceed a grid's limits.
+    ///
+    /// # Errors
+    /// As [`Self::bricks`], for a grid of other dims or voxel type than the first.
+    pub fn padded<T: Voxel>(&self, grid: &Grid<'_, T>) -> Result<Option<Grid<'_, T>>> {
+        let shape = Shape {
+            dims: grid.dims(),
+            kind: T::KIND,
+        };
+        if grid
+            .dims()
+            .iter()
+            .any(|&n| n + 2 * PAD > crate::volume::MAX_AXIS_VOXELS)
+        {
+            return Ok(None);
+        }
+        let (built, data) = self
+            .padded
+            .get_or_init(|| (shape, Box::new(Padded::build(grid))));
+        if *built != shape {
+            return Err(Error::Volume(format!(
+                "the prepared structures were built for a {:?} {} grid, not this {:?} {} one \
+                 (make a new Prepared for each volume)",
+                built.dims,
+                kind_name(built.kind),
+                shape.dims,
+                T::NAME
+            )));
+        }
+        let data = data
+            .downcast_ref::<Vec<T>>()
+            .expect("a padded copy holds the voxel type of its shape");
+        Ok(Grid::new(data, grid.dims().map(|n| n + 2 * PAD)).ok())
+    }
+}
+
 fn kind_name(kind: VoxelKind) -> &'static str {
     match kind {
         VoxelKind::U8 => "uint8",
@@ -138,6 +227,41 @@ mod tests {
         assert_eq!(second.fine.ranges, fresh.fine.ranges);
         assert_eq!(second.coarse.ranges, fresh.coarse.ranges);
         assert_eq!(second.fine.bricks, fresh.fine.bricks);
+    }
+
+    #[test]
+    fn the_padded_copy_repeats_the_nearest_voxel() {
+        let d = [5usize, 4, 3];
+        let data: Vec<u16> = (0..d[0] * d[1] * d[2])
+            .map(|i| (i * 7919 % 1009) as u16)
+            .collect();
+        let grid = Grid::new(&data, d).unwrap();
+        let p = Prepared::new();
+        let padded = p.padded(&grid).unwrap().expect("small grids are padded");
+        assert_eq!(padded.dims(), [5 + 2 * PAD, 4 + 2 * PAD, 3 + 2 * PAD]);
+        let [px, py, pz] = padded.dims();
+        for z in 0..pz {
+            for y in 0..py {
+                for x in 0..px {
+                    // The voxel of the grid nearest to (x, y, z) - PAD, by clamping each axis.
+                    let near = |i: usize, n: usize| {
+                        (i as i64 - PAD as i64).clamp(0, n as i64 - 1) as usize
+                    };
+                    let want = data[(near(z, d[2]) * d[1] + near(y, d[1])) * d[0] + near(x, d[0])];
+                    assert_eq!(padded.data()[(z * py + y) * px + x], want, "at {x} {y} {z}");
+                }
+            }
+        }
+        let again = p.padded(&grid).unwrap().unwrap();
+        assert!(
+            std::ptr::eq(again.data(), padded.data()),
+            "the copy was built twice"
+        );
+        let other = vec![0u16; 6 * 4 * 3];
+        let e = p
+            .padded(&Grid::new(&other, [6, 4, 3]).unwrap())
+            .unwrap_err();
+        assert!(e.to_string().contains("[5, 4, 3] uint16"), "{e}");
     }
 
     #[test]

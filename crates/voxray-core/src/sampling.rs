@@ -54,6 +54,15 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         }
     }
 
+    /// A sampler over `padded`, the [`crate::prepared::Padded`] copy of a whole grid, in the
+    /// grid's index space (its voxel `(0, 0, 0)` sits at `-pad`). Positions shift by `pad`
+    /// in `f32`, so values may differ from the grid's sampler in the last bits.
+    pub(crate) fn padded(padded: &Grid<'a, T>, pad: usize) -> Self {
+        let mut s = Self::with_offset(padded, [0; 3]);
+        s.offset = [-(pad as f32); 3];
+        s
+    }
+
     #[inline(always)]
     fn raw(&self, idx: usize) -> T {
         debug_assert!(idx < self.data.len());

@@ -3,7 +3,7 @@
 use glam::DVec3;
 use voxray_core::{
     isosurface, render_mesh, render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, IsoSettings,
-    Lighting, Look, RenderSettings, Shading, TransferFunction, Volume,
+    Lighting, Look, Prepared, RenderSettings, Shading, TransferFunction, Volume,
 };
 
 fn dvr(a: f32, back_to_front: bool) -> Look {
@@ -249,6 +249,90 @@ fn dvr_skipping_leaves_the_picture_unchanged_within_rounding() {
             }
         }
     }
+}
+
+#[test]
+fn dvr_through_the_padded_copy_equals_the_clamped_field() {
+    // A u8 volume whose material reaches every face (and corner), where the kept volume's
+    // padded copy stands in for the clamped reads: rays that enter or leave through material,
+    // samples and central differences within a voxel of a face.
+    let d = [41usize, 36, 29];
+    let mut data = vec![0u8; d[0] * d[1] * d[2]];
+    for k in 0..d[2] {
+        for j in 0..d[1] {
+            for i in 0..d[0] {
+                let wave =
+                    ((i as f32 * 0.41).sin() + (j as f32 * 0.29).cos() + k as f32 * 0.07) * 60.0;
+                let face =
+                    i == 0 || j == 0 || k == 0 || i == d[0] - 1 || j == d[1] - 1 || k == d[2] - 1;
+                // Faces of varying material, so that a copy that repeated the wrong voxel
+                // would show.
+                let v = if face {
+                    130.0 + ((i * 3 + j * 5 + k * 7) % 120) as f32
+                } else {
+                    90.0 + wave
+                };
+                data[(k * d[1] + j) * d[0] + i] = v.clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    let grid = Grid::new(&data, d).unwrap();
+    let prepared = Prepared::new();
+    let kept = AnyVolume::U8(Volume::new(grid, Geometry::default()).with_prepared(&prepared));
+    let plain = AnyVolume::U8(Volume::new(grid, Geometry::default()));
+    let tf = |peak: f32| {
+        TransferFunction::from_points(&[
+            (60.0, [0.0; 4]),
+            (120.0, [1.0, 0.6, 0.2, 0.4 * peak]),
+            (255.0, [1.0, 1.0, 1.0, peak]),
+        ])
+        .unwrap()
+    };
+    let mut seen_lit = false;
+    for peak in [0.9, 0.02] {
+        for lighting in [None, Some(Lighting::default())] {
+            let look = Look::Dvr(Dvr {
+                lighting,
+                ..Dvr::new(tf(peak), 1.0)
+            });
+            for cam in [
+                Camera::orbit(30.0, 20.0, 64, 56),
+                Camera::orbit(-140.0, 65.0, 64, 56),
+            ] {
+                let settings = RenderSettings {
+                    step: Some(0.5),
+                    ..Default::default()
+                };
+                let (a, b) = (
+                    render_rgba(&kept, &cam, &settings, &look).unwrap(),
+                    render_rgba(&plain, &cam, &settings, &look).unwrap(),
+                );
+                let worst = a
+                    .rgba
+                    .iter()
+                    .zip(&b.rgba)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0f32, f32::max);
+                // Unlit, only the positions' rounding differs (they shift by the padding in
+                // f32). Lit, the differences at a face differ too: the clamped form takes two
+                // trilinear values of about 200 and subtracts them (rounding of about 1e-5 in
+                // the gradient), the padded one the voxels' differences, exact for u8; the
+                // specular power magnifies that where the gradient is small.
+                let bound = if lighting.is_some() { 1e-4 } else { 1e-6 };
+                assert!(
+                    worst <= bound,
+                    "the padded copy moved a channel by {worst} (peak {peak}, lit {})",
+                    lighting.is_some()
+                );
+                assert!(a.rgba.iter().any(|&x| x > 0.1), "the picture is not empty");
+                seen_lit |= lighting.is_some();
+            }
+        }
+    }
+    assert!(
+        seen_lit && prepared.is_built(),
+        "the kept volume rendered through its bricks"
+    );
 }
 
 #[test]

@@ -32,7 +32,7 @@ use rayon::prelude::*;
 use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
 use crate::minmax::MinMaxGrid;
-use crate::prepared::{BrickLevels, Prepared};
+use crate::prepared::{BrickLevels, Prepared, PAD};
 use crate::render::footprint::{Footprints, Layout};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::projection::{BrickRef, Context, Level, Span};
@@ -47,7 +47,7 @@ use crate::render::{Brick, GlobalGrid};
 #[cfg(target_arch = "x86_64")]
 use crate::sampling::avx2;
 use crate::sampling::{Interpolation, Sampler};
-use crate::volume::{AnyVolume, Voxel};
+use crate::volume::{AnyVolume, Voxel, VoxelKind};
 use crate::with_volume;
 
 /// How DVR classifies a sample.
@@ -303,8 +303,17 @@ fn shade_brick<T: Voxel>(
     let grid = &brick.grid;
     let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, rc);
     let sampler = Sampler::with_offset(grid, brick.offset);
+    // DVR of a u8 volume reads its padded copy (see `prepared::Padded`): no chunk near a
+    // face takes the clamped kernels. The walk and the footprints keep the grid's sampler.
+    let padded = match (prepared, look, T::KIND) {
+        (Some(p), Look::Dvr(_), VoxelKind::U8) if brick.offset == [0; 3] && padded_copies() => {
+            p.padded(grid)?
+        }
+        _ => None,
+    };
+    let padded_sampler = padded.as_ref().map(|g| Sampler::padded(g, PAD));
     let field = Field {
-        sampler: &sampler,
+        sampler: padded_sampler.as_ref().unwrap_or(&sampler),
         interpolation: settings.interpolation,
         to_world: (DMat3::from_cols_array_2d(&geometry.direction)
             * DMat3::from_diagonal(DVec3::from_array(geometry.spacing).recip()))
@@ -374,7 +383,7 @@ fn shade_brick<T: Voxel>(
                 lights: dvr.lighting.map(|l| Lights::new(&l, rc.forward)),
                 pre,
                 tables,
-                vector: sampler.vector_kernels(settings.interpolation),
+                vector: field.sampler.vector_kernels(settings.interpolation),
                 stop: Stopping::new(
                     alpha.peak(),
                     (step / dvr.reference_step) as f32,
@@ -510,6 +519,13 @@ fn shade_brick<T: Voxel>(
         depth,
         camera: *rc,
     })
+}
+
+/// Whether DVR of a kept `u8` volume reads its padded copy: yes unless `VOXRAY_PADDED=0`
+/// (read once), for comparing the two paths.
+fn padded_copies() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("VOXRAY_PADDED").map_or(true, |v| v != "0"))
 }
 
 /// `slots`, every one set to `v`.
