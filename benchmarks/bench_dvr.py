@@ -268,10 +268,12 @@ def main(argv=None):
     rebuild = voxray._core._time_transfer_function(OPAQUE._core_look()["points"], 21)
     lines += [
         "",
-        f"Rebuilding after a transfer function change (the 65536-entry lookup table, the compact interpolated "
-        f"tables a render reads and the range-maximum tables the skipping reads): {rebuild * 1e3:.2f} ms (median "
-        "of 21). The per-volume min/max bricks do not depend on the transfer function: a volume builds them "
-        "on its first render and keeps them (`Volume.modified()` drops them).",
+        f"Rebuilding after a transfer function change (the compact interpolated tables a render reads and "
+        f"the range-maximum tables the skipping reads; the 65536-entry nearest-entry table is built only by "
+        f"the paths that read it): {rebuild * 1e3:.2f} ms (median of 21). Each render then flags the bricks "
+        "the function leaves visible, in parallel, inside its own time. The per-volume min/max bricks (and, "
+        "for a uint8 volume's DVR, its padded copy) do not depend on the transfer function: a volume builds "
+        "them on its first render and keeps them (`Volume.modified()` drops them).",
     ]
     text = "\n".join(lines) + "\n"
     write_section(Path(args.out), "bench_dvr", text)

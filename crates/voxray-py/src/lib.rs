@@ -537,8 +537,9 @@ fn render_rgba<'py>(
     Ok((rgba.into_pyarray(py), depth.into_pyarray(py), cam))
 }
 
-/// Median seconds to rebuild what a transfer-function change costs: the lookup table and the
-/// skipping table over it (for benchmarks).
+/// Median seconds to rebuild what a transfer-function change costs a 1D-function render: the
+/// function, its two compact per-step tables and the skipping table over them (for
+/// benchmarks; the big nearest-entry table is built only by the paths that read it).
 #[pyfunction]
 fn _time_transfer_function(
     py: Python<'_>,
@@ -550,7 +551,6 @@ fn _time_transfer_function(
         for _ in 0..repeat.max(1) {
             let t = std::time::Instant::now();
             let tf = voxray_core::TransferFunction::from_points(&points)?;
-            std::hint::black_box(tf.alpha_range().max_alpha(0.0, 1.0));
             std::hint::black_box(tf.build_render_tables(0.5));
             times.push(t.elapsed().as_secs_f64());
         }
