@@ -1160,10 +1160,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         Some(rows) => unsafe { s.deep_differences8(rows, grads) },
                         None => self.gradients8(span, at(k).0, last, at(k).1, grads),
                     };
-                    // The chunks the ray surely gets through take their gradients together,
-                    // their gathers overlapping; past them, chunk by chunk, so that a ray
-                    // stopping in a chunk takes no gradients for the chunks after it.
-                    let sure = (self.stop.horizon(acc.trans) as usize / L).min(chunks);
+                    // Every live chunk of the batch takes its gradient before any is lit, the
+                    // gathers overlapping, even those past where the ray stops: taking the
+                    // gradients past the horizon one by one, to spare them, left each chunk's
+                    // lighting waiting on its own gathers (5-10 % of an opaque shaded render);
+                    // the batch is already cut short where the ray can stop soon.
                     for k in 0..chunks {
                         // Transparent values: no lookup, no gradient, nothing added.
                         // SAFETY: as above.
@@ -1176,14 +1177,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                         self.end_lanes(tables, span, jk, m, &values[k], &mut colours[k]);
                         // Transparent chunks need no gradient (and add nothing).
                         live[k] = colours[k][3].iter().take(at(k).1).any(|&a| a > 0.0);
-                        if live[k] && k < sure {
+                        if live[k] {
                             gradient(k, &mut grads[k]);
                         }
                     }
                     for k in (0..chunks).filter(|&k| live[k]) {
-                        if k >= sure {
-                            gradient(k, &mut grads[k]);
-                        }
                         // SAFETY: as above.
                         unsafe {
                             vector::light8(lights, &self.field.to_world, &grads[k], &mut colours[k])
