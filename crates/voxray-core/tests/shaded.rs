@@ -252,6 +252,40 @@ fn dvr_skipping_leaves_the_picture_unchanged_within_rounding() {
 }
 
 #[test]
+fn a_ray_stopped_below_one_half_has_no_depth() {
+    // Each sample lets 0.75 through: the opacity goes 0.25, 0.44, 0.58, ... A stopping
+    // opacity of 0.3 stops the rays at their second sample, before they reach one half
+    // (which the third would, in the same chunk), so no pixel has a depth.
+    let d = [24usize, 24, 24];
+    let data = vec![1.0f32; d[0] * d[1] * d[2]];
+    let v = AnyVolume::F32(Volume::new(
+        Grid::new(&data, d).unwrap(),
+        Geometry::default(),
+    ));
+    let a = 1.0 - 0.75f32 * 0.75; // per reference step (1); samples are half a step long
+    let tf =
+        TransferFunction::from_points(&[(0.0, [1.0, 1.0, 1.0, 0.0]), (1.0, [1.0, 1.0, 1.0, a])])
+            .unwrap();
+    let look = Look::Dvr(Dvr {
+        early_stop: 0.3,
+        ..Dvr::new(tf, 1.0)
+    });
+    let settings = RenderSettings {
+        step: Some(0.5),
+        ..Default::default()
+    };
+    let img = render_rgba(&v, &Camera::orbit(0.0, 0.0, 16, 16), &settings, &look).unwrap();
+    let centre = 8 * 16 + 8;
+    let alpha = img.rgba[centre * 4 + 3];
+    assert!((0.3..0.5).contains(&alpha), "alpha {alpha}");
+    assert!(
+        img.depth.iter().all(|d| d.is_nan()),
+        "a pixel got a depth: {:?}",
+        img.depth[centre]
+    );
+}
+
+#[test]
 fn dvr_through_the_padded_copy_equals_the_clamped_field() {
     // A u8 volume whose material reaches every face (and corner), where the kept volume's
     // padded copy stands in for the clamped reads: rays that enter or leave through material,

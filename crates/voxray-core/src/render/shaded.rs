@@ -953,7 +953,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// Lay the premultiplied samples `j .. j + m` (`c[channel][lane]`) under what `acc`
     /// holds (its colour partly in `sums`), in order; true when the ray stopped. The sums of
     /// `add` lane by lane, associated as a scan ([`vector::under8`]) and summed per lane
-    /// ([`vector::LaneSums`]), so within a few ulps of them.
+    /// ([`vector::LaneSums`]), so within a few ulps of them; the depth's lane and the stop's
+    /// are found on the scan's transmittances, with `add`'s tests.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     fn composite8(
@@ -977,12 +978,34 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             acc.trans = trans;
             return false;
         }
-        for lane in 0..m {
-            let px = [c[0][lane], c[1][lane], c[2][lane], c[3][lane]];
-            if self.add(px, span.t(j + lane as i64), acc) {
-                return true;
-            }
+        // Where the opacity reaches one half and the stopping opacity, from the scan's
+        // transmittances (lane by lane through `add`, this was a few per cent of an opaque
+        // render: every ray passes here once or twice).
+        // SAFETY: as above.
+        let (half, stops) = unsafe { under.reaching(acc.trans, self.dvr.early_stop, m) };
+        // A ray that stops takes no lane past its stop (which, for a stopping opacity below
+        // one half, may come before the depth's lane).
+        let taken = if stops != 0 {
+            (2u32 << stops.trailing_zeros()) - 1
+        } else {
+            u32::MAX
+        };
+        if acc.depth.is_nan() && half & taken != 0 {
+            acc.depth = span.t(j + (half & taken).trailing_zeros() as i64) as f32;
         }
+        if stops != 0 {
+            let last = stops.trailing_zeros() as usize;
+            // SAFETY: as above.
+            unsafe {
+                sums.add(&under.cut_after(last), c, acc.trans);
+                acc.trans = under.trans_after(acc.trans, last);
+            }
+            acc.done = true;
+            return true;
+        }
+        // SAFETY: as above.
+        unsafe { sums.add(&under, c, acc.trans) };
+        acc.trans = trans;
         false
     }
 

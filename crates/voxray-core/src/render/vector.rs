@@ -111,8 +111,60 @@ pub(crate) unsafe fn clear8(values: &[f32; LANES], (below, above): (f32, f32)) -
 /// ray's running state waits on one multiply per chunk.
 pub(crate) struct Under8 {
     before: __m256,
+    /// The transmittance after each lane (the product of `1 - a` up to it, that of all `m`
+    /// lanes past `m`).
+    after: __m256,
     /// The product of `1 - a` over the `m` lanes.
     pub through: f32,
+}
+
+impl Under8 {
+    /// The chunk's lanes `0..m` laid under transmittance `trans`: bit `l` of the first mask
+    /// where the opacity after lane `l`, `1 - trans after[l]`, reaches one half, of the second
+    /// where it reaches `stop`, as [`crate::render::shaded`]'s one-sample `add` tests it.
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn reaching(&self, trans: f32, stop: f32, m: usize) -> (u32, u32) {
+        let t = _mm256_mul_ps(_mm256_set1_ps(trans), self.after);
+        let alpha = _mm256_sub_ps(_mm256_set1_ps(1.0), t);
+        let live = (1u32 << m) - 1;
+        let at = |x: f32| {
+            let ge = _mm256_cmp_ps::<_CMP_GE_OQ>(alpha, _mm256_set1_ps(x));
+            _mm256_movemask_ps(ge) as u32 & live
+        };
+        (at(0.5), at(stop))
+    }
+
+    /// The transmittance after lane `lane`, from `trans` at the chunk's start.
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn trans_after(&self, trans: f32, lane: usize) -> f32 {
+        let mut a = [0f32; LANES];
+        store(self.after, &mut a);
+        trans * a[lane]
+    }
+
+    /// The chunk cut after lane `last`: the lanes past it add nothing.
+    ///
+    /// # Safety
+    /// AVX2 must be available.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(crate) fn cut_after(&self, last: usize) -> Under8 {
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let keep = _mm256_cmpgt_epi32(_mm256_set1_epi32(last as i32 + 1), lanes);
+        Under8 {
+            before: _mm256_and_ps(_mm256_castsi256_ps(keep), self.before),
+            after: self.after,
+            through: self.through,
+        }
+    }
 }
 
 /// [`Under8`] of `c`'s first `m` lanes.
@@ -144,6 +196,7 @@ pub(crate) unsafe fn under8(c: &Rgba8, m: usize) -> Under8 {
     let inclusive = _mm256_mul_ps(inclusive, up4(inclusive));
     Under8 {
         before: _mm256_and_ps(live, up1(inclusive)),
+        after: inclusive,
         through: _mm256_cvtss_f32(_mm256_permutevar8x32_ps(inclusive, _mm256_set1_epi32(7))),
     }
 }
