@@ -528,7 +528,7 @@ impl<T: Voxel> Sampler<'_, T> {
     /// [`Self::trilinear8`] for `u8` grids when every lane lies at least one voxel inside
     /// the grid on every axis (so that all the reads of its central differences stay inside
     /// too, without clamps or checks): the same values, and the rows they read kept for
-    /// [`Self::deep_differences8`], which then needs eight more gathers instead of sixteen.
+    /// [`Self::deep_differences8`], which then needs four more gathers instead of sixteen.
     /// `None` (and `out` untouched) otherwise.
     ///
     /// # Safety
@@ -587,9 +587,10 @@ impl<T: Voxel> Sampler<'_, T> {
     }
 
     /// [`Self::central_difference8`] of the chunk that [`Self::deep_values8`] left `rows`
-    /// from: every lane, equal to [`Sampler::central_difference`] to the bit. The rows each
-    /// axis's three-voxel lines need are those of the values plus eight more; a lane's lines
-    /// start one voxel below its cell or at it (`floor(q - 1/2)`), which a blend picks.
+    /// from: every lane, equal to [`Sampler::central_difference`] to the bit. Each y and z line
+    /// of three voxels takes two rows of the values and one more: a lane's lines start one
+    /// voxel below its cell or at it (`floor(q - 1/2)`), so the extra row lies below or above
+    /// the values' two, and each lane's gather reads its own.
     ///
     /// # Safety
     /// As for [`Self::deep_values8`], on whose output it runs.
@@ -599,11 +600,8 @@ impl<T: Voxel> Sampler<'_, T> {
         let ptr = self.data.as_ptr() as *const i32;
         // SAFETY: rows cy - 1 ..= cy + 2 and cz - 1 ..= cz + 2 with x = cx - 1 ..= cx + 2 lie
         // inside the grid for every lane (`deep_values8` checked it).
-        let row = |dy: i32, dz: i32| unsafe {
-            _mm256_i32gather_epi32::<1>(
-                ptr,
-                _mm256_add_epi32(rows.base, _mm256_set1_epi32(dy * sy + dz * sz)),
-            )
+        let row = |o: __m256i| unsafe {
+            _mm256_i32gather_epi32::<1>(ptr, _mm256_add_epi32(rows.base, o))
         };
         let c = rows.core;
         let [(cx, fx), (cy, fy), (cz, fz)] = rows.cells;
@@ -627,34 +625,47 @@ impl<T: Voxel> Sampler<'_, T> {
         };
         let (d00, d10, d01, d11) = (gx(c[0][0]), gx(c[0][1]), gx(c[1][0]), gx(c[1][1]));
         let g0 = lerp(lerp(d00, d10, fy), lerp(d01, d11, fy), fz);
-        // y: rows cy - 1 ..= cy + 2 at each z; lanes starting below their cell take the lower
-        // three.
+        // y: a lane's three rows at each z are its two rows of the values and one more, below
+        // them (row cy - 1) when its line starts below its cell, else above (cy + 2): one
+        // gather a lane picks the row of, not two and a blend.
         let (c1, t1) = start(1);
         let below_y = _mm256_cmpeq_epi32(c1, _mm256_sub_epi32(cy, one));
         let pick = |hi: __m256i, lo: __m256i, below: __m256i| _mm256_blendv_epi8(hi, lo, below);
-        let gy = |ys: [__m256i; 4]| {
-            let w = [0, 1, 2].map(|i| pick(ys[i + 1], ys[i], below_y));
+        let beyond_y = pick(_mm256_set1_epi32(2 * sy), _mm256_set1_epi32(-sy), below_y);
+        let gy = |extra: __m256i, r0: __m256i, r1: __m256i| {
+            let w = [
+                pick(r0, extra, below_y),
+                pick(r1, r0, below_y),
+                pick(extra, r1, below_y),
+            ];
             (
                 line(byte::<8>(w[0]), byte::<8>(w[1]), byte::<8>(w[2]), t1),
                 line(byte::<16>(w[0]), byte::<16>(w[1]), byte::<16>(w[2]), t1),
             )
         };
-        let (e00, e01) = gy([row(-1, 0), c[0][0], c[0][1], row(2, 0)]);
-        let (e10, e11) = gy([row(-1, 1), c[1][0], c[1][1], row(2, 1)]);
+        let at_z1 = _mm256_set1_epi32(sz);
+        let (e00, e01) = gy(row(beyond_y), c[0][0], c[0][1]);
+        let (e10, e11) = gy(row(_mm256_add_epi32(beyond_y, at_z1)), c[1][0], c[1][1]);
         // u = z, v = x.
         let g1 = lerp(lerp(e00, e10, fz), lerp(e01, e11, fz), fx);
-        // z: rows cz - 1 ..= cz + 2 at each y.
+        // z: likewise, slice cz - 1 or cz + 2 at each y.
         let (c2, t2) = start(2);
         let below_z = _mm256_cmpeq_epi32(c2, _mm256_sub_epi32(cz, one));
-        let gz = |zs: [__m256i; 4]| {
-            let w = [0, 1, 2].map(|i| pick(zs[i + 1], zs[i], below_z));
+        let beyond_z = pick(_mm256_set1_epi32(2 * sz), _mm256_set1_epi32(-sz), below_z);
+        let gz = |extra: __m256i, r0: __m256i, r1: __m256i| {
+            let w = [
+                pick(r0, extra, below_z),
+                pick(r1, r0, below_z),
+                pick(extra, r1, below_z),
+            ];
             (
                 line(byte::<8>(w[0]), byte::<8>(w[1]), byte::<8>(w[2]), t2),
                 line(byte::<16>(w[0]), byte::<16>(w[1]), byte::<16>(w[2]), t2),
             )
         };
-        let (f00, f10) = gz([row(0, -1), c[0][0], c[1][0], row(0, 2)]);
-        let (f01, f11) = gz([row(1, -1), c[0][1], c[1][1], row(1, 2)]);
+        let at_y1 = _mm256_set1_epi32(sy);
+        let (f00, f10) = gz(row(beyond_z), c[0][0], c[1][0]);
+        let (f01, f11) = gz(row(_mm256_add_epi32(beyond_z, at_y1)), c[0][1], c[1][1]);
         // u = x, v = y.
         let g2 = lerp(lerp(f00, f10, fx), lerp(f01, f11, fx), fy);
         for (k, g) in [g0, g1, g2].into_iter().enumerate() {
