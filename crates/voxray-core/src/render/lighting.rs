@@ -70,6 +70,10 @@ impl Lighting {
 /// Entries of the table of `x^shininess` over `[0, 1]`.
 pub(crate) const SPECULAR_ENTRIES: usize = 4096;
 
+/// The smallest specular power kept (2^-100): far from `f32`'s subnormals (below 2^-126),
+/// interpolations and products of the table stay normal.
+const SPECULAR_FLOOR: f64 = 7.888_609_052_210_118e-31;
+
 /// Lighting fixed for one render: unit vectors toward the viewer, the light and halfway, and
 /// `x^shininess` tabled (a power per sample costs more than the rest of the shading).
 #[derive(Debug, Clone)]
@@ -92,7 +96,18 @@ impl Lights {
         let half = (view + light).normalize_or(view);
         let n = SPECULAR_ENTRIES;
         let specular = (0..=n + 1)
-            .map(|k| ((k.min(n) as f64 / n as f64).powf(lighting.shininess as f64)) as f32)
+            .map(|k| {
+                let p = (k.min(n) as f64 / n as f64).powf(lighting.shininess as f64);
+                // Powers this small (below 8e-31) are taken as zero: otherwise the low
+                // entries of a high shininess are subnormal, and every lit sample whose
+                // normal is far from the halfway vector paid a microcode assist on them
+                // (7 % of an opaque shaded render); they add nothing visible.
+                if p < SPECULAR_FLOOR {
+                    0.0
+                } else {
+                    p as f32
+                }
+            })
             .collect();
         Lights {
             lighting: *lighting,
@@ -174,6 +189,29 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_specular_table_holds_no_subnormals() {
+        for shininess in [1.0f32, 40.0, 128.0, 1000.0] {
+            let l = Lights::new(
+                &Lighting {
+                    shininess,
+                    ..Default::default()
+                },
+                DVec3::Z,
+            );
+            assert!(
+                l.specular.iter().all(|&p| p == 0.0 || p.is_normal()),
+                "{shininess}"
+            );
+            // Lerps between entries and the specular weight keep them normal.
+            for k in 0..=50_000 {
+                let p = l.power(k as f32 / 50_000.0) * 0.01;
+                assert!(p == 0.0 || p.is_normal(), "{shininess}: {p:e}");
+            }
+        }
+        assert_eq!(SPECULAR_FLOOR, 2f64.powi(-100));
     }
 
     #[test]
