@@ -358,36 +358,49 @@ impl Footprints {
         spans: &[Option<Span>],
         offset: [f32; 3],
     ) -> Vec<i64> {
+        debug_assert!(cols <= 64);
         let mut first: Vec<i64> = spans.iter().map(|s| s.map_or(0, |s| s.j1)).collect();
         let walks: Vec<Option<Walk>> = spans
             .iter()
             .map(|s| s.as_ref().map(|s| Walk::new(s, offset)))
             .collect();
-        let mut open: Vec<bool> = spans
-            .iter()
-            .map(|s| s.is_some_and(|s| s.j1 > s.j0))
-            .collect();
-        let mut left = open.iter().filter(|&&o| o).count();
         let rows = spans.len() / cols.max(1);
+        // The pixels still open, a bit per column in each row: a brick's rectangle visits
+        // only those (going over the closed ones too was a third of this function).
+        let mut open: Vec<u64> = (0..rows)
+            .map(|r| {
+                (0..cols)
+                    .filter(|&c| spans[r * cols + c].is_some_and(|s| s.j1 > s.j0))
+                    .fold(0u64, |m, c| m | 1 << c)
+            })
+            .collect();
+        let mut left: u32 = open.iter().map(|m| m.count_ones()).sum();
+        let bits_below = |n: usize| if n >= 64 { u64::MAX } else { (1u64 << n) - 1 };
         for &p in &self.lists[t] {
             if left == 0 {
                 break;
             }
             let piece = &self.pieces[p as usize];
             let [pc0, pc1, pr0, pr1] = piece.rect;
+            let (ca, cb) = (pc0.max(c0), (pc1 + 1).min(c0 + cols));
+            if ca >= cb {
+                continue;
+            }
+            let seg = bits_below(cb - c0) & !bits_below(ca - c0);
             for row in pr0.max(r0)..(pr1 + 1).min(r0 + rows) {
-                for col in pc0.max(c0)..(pc1 + 1).min(c0 + cols) {
-                    let i = (row - r0) * cols + (col - c0);
-                    if !open[i] {
-                        continue;
-                    }
+                let r = row - r0;
+                let mut m = open[r] & seg;
+                while m != 0 {
+                    let c = m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    let i = r * cols + c;
                     let (Some(span), Some(walk)) = (&spans[i], &walks[i]) else {
                         continue;
                     };
                     let (ja, jb) = walk.samples_in(span, piece.lo, piece.hi);
                     if ja < jb {
                         first[i] = ja;
-                        open[i] = false;
+                        open[r] &= !(1u64 << c);
                         left -= 1;
                     }
                 }
