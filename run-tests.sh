@@ -7,13 +7,20 @@ cd "$(dirname "$0")"
 status=0
 python=${PYTHON:-python3}
 
-echo "== Rust: cargo test (voxray-core)"
-log=$(mktemp)
-cargo test -p voxray-core --release >"$log" 2>&1
-rc=$?
-grep -E "^(test result|error|---- )" "$log"
-if [ $rc -ne 0 ]; then status=1; tail -60 "$log"; fi
-rm -f "$log"
+# The Rust suite, with the environment given (`VOXRAY_SIMD=0`: the portable path a CPU
+# without AVX2 takes; the build is reused).
+rust_suite() {
+  echo "== Rust: cargo test (voxray-core${1:+, $1})"
+  local log rc
+  log=$(mktemp)
+  env ${1:+"$1"} cargo test -p voxray-core --release >"$log" 2>&1
+  rc=$?
+  grep -E "^(test result|error|---- )" "$log"
+  if [ $rc -ne 0 ]; then status=1; tail -60 "$log"; fi
+  rm -f "$log"
+}
+rust_suite ""
+rust_suite VOXRAY_SIMD=0
 
 echo "== Browser: Debian's chromium for the viewer tests"
 if [ ! -x /usr/bin/chromium ]; then

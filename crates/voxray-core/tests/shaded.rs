@@ -352,7 +352,9 @@ fn dvr_through_the_padded_copy_equals_the_clamped_field() {
                 // trilinear values of about 200 and subtracts them (rounding of about 1e-5 in
                 // the gradient), the padded one the voxels' differences, exact for u8; the
                 // specular power magnifies that where the gradient is small.
-                let bound = if lighting.is_some() { 1e-4 } else { 1e-6 };
+                // (2e-6 unlit: sample by sample, without AVX2 or with `VOXRAY_SIMD=0`, the
+                // rounding reaches 1.1e-6.)
+                let bound = if lighting.is_some() { 1e-4 } else { 2e-6 };
                 assert!(
                     worst <= bound,
                     "the padded copy moved a channel by {worst} (peak {peak}, lit {})",

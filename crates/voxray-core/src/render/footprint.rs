@@ -376,6 +376,10 @@ impl Footprints {
             .collect();
         let mut left: u32 = open.iter().map(|m| m.count_ones()).sum();
         let bits_below = |n: usize| if n >= 64 { u64::MAX } else { (1u64 << n) - 1 };
+        // Eight rays at a time where the vector kernels run (the rays of a tile are parallel);
+        // `VOXRAY_SIMD=0` keeps the one-ray test, which the vector one equals.
+        #[cfg(target_arch = "x86_64")]
+        let lanes = crate::render::projection::Walks::new(spans, &walks);
         for &p in &self.lists[t] {
             if left == 0 {
                 break;
@@ -389,6 +393,29 @@ impl Footprints {
             let seg = bits_below(cb - c0) & !bits_below(ca - c0);
             for row in pr0.max(r0)..(pr1 + 1).min(r0 + rows) {
                 let r = row - r0;
+                #[cfg(target_arch = "x86_64")]
+                if let Some(lanes) = &lanes {
+                    let m = open[r] & seg;
+                    for base in (0..cols).step_by(8) {
+                        let want = (m >> base) as u32 & 0xFF;
+                        if want == 0 {
+                            continue;
+                        }
+                        // SAFETY: `Walks::new` checked AVX2; lanes `r cols + base ..+ 8` lie
+                        // within the rays plus eight.
+                        let (hits, starts) =
+                            unsafe { lanes.samples_in8(r * cols + base, piece.lo, piece.hi) };
+                        let mut hits = hits & want;
+                        while hits != 0 {
+                            let l = hits.trailing_zeros() as usize;
+                            hits &= hits - 1;
+                            first[r * cols + base + l] = starts[l] as i64;
+                            open[r] &= !(1u64 << (base + l));
+                            left -= 1;
+                        }
+                    }
+                    continue;
+                }
                 let mut m = open[r] & seg;
                 while m != 0 {
                     let c = m.trailing_zeros() as usize;

@@ -151,6 +151,128 @@ impl Walk {
     }
 }
 
+/// The [`Walk`]s of a tile's parallel rays laid out lane-wise, for [`Walks::samples_in8`]:
+/// one `inv_delta` (parallel rays share `delta`), per ray the start, `eps` and span ends.
+#[cfg(target_arch = "x86_64")]
+pub(crate) struct Walks {
+    start: [Vec<f32>; 3],
+    eps: Vec<f32>,
+    j0: Vec<f32>,
+    j1: Vec<f32>,
+    inv_delta: [f32; 3],
+    forward: [bool; 3],
+    /// Axes along which the rays do not move (`delta` zero).
+    flat: [bool; 3],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Walks {
+    /// The walks of `spans` (with `walks[i]` made from `spans[i]`), or `None` when AVX2 is
+    /// not there or the rays do not all share one `delta`. Lanes of missing rays hold zeros.
+    pub(crate) fn new(spans: &[Option<Span>], walks: &[Option<Walk>]) -> Option<Self> {
+        if !avx2::available() {
+            return None;
+        }
+        let first = spans.iter().flatten().next()?;
+        let delta = first.delta.map(f32::to_bits);
+        if spans
+            .iter()
+            .flatten()
+            .any(|s| s.delta.map(f32::to_bits) != delta)
+        {
+            return None;
+        }
+        let w0 = Walk::new(first, [0.0; 3]);
+        // Eight lanes may read past the last ray.
+        let n = spans.len() + avx2::LANES;
+        let mut out = Walks {
+            start: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+            eps: vec![0.0; n],
+            j0: vec![0.0; n],
+            j1: vec![0.0; n],
+            inv_delta: w0.inv_delta,
+            forward: w0.forward,
+            flat: first.delta.map(|d| d == 0.0),
+        };
+        for (i, (span, walk)) in spans.iter().zip(walks).enumerate() {
+            if let (Some(span), Some(walk)) = (span, walk) {
+                for a in 0..3 {
+                    out.start[a][i] = walk.start[a];
+                }
+                out.eps[i] = walk.eps;
+                // Exact: a ray has at most `MAX_SAMPLES_PER_RAY` (4e6 < 2^24) samples.
+                out.j0[i] = span.j0 as f32;
+                out.j1[i] = span.j1 as f32;
+            }
+        }
+        Some(out)
+    }
+
+    /// [`Walk::samples_in`] of the rays `i .. i + 8` for the box `[lo, hi)`, by the same
+    /// operations: the lanes whose run is not empty (bit `lane`) and each lane's first sample.
+    ///
+    /// # Safety
+    /// AVX2 must be available (checked by [`Walks::new`]); `i + 8` at most the number of
+    /// rays plus eight.
+    #[target_feature(enable = "avx2")]
+    pub(crate) unsafe fn samples_in8(
+        &self,
+        i: usize,
+        lo: [f32; 3],
+        hi: [f32; 3],
+    ) -> (u32, [i32; avx2::LANES]) {
+        use std::arch::x86_64::*;
+        debug_assert!(i + avx2::LANES <= self.eps.len());
+        // SAFETY: every vector holds the rays plus eight lanes, and `i + 8` is within them.
+        let at = |v: &[f32]| unsafe { _mm256_loadu_ps(v.as_ptr().add(i)) };
+        let f = _mm256_set1_ps;
+        let (mut t0, mut t1) = (f(f32::NEG_INFINITY), f(f32::INFINITY));
+        let mut ok = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
+        for a in 0..3 {
+            let s = at(&self.start[a]);
+            if self.flat[a] {
+                let inside = _mm256_and_ps(
+                    _mm256_cmp_ps::<_CMP_GE_OQ>(s, f(lo[a])),
+                    _mm256_cmp_ps::<_CMP_LT_OQ>(s, f(hi[a])),
+                );
+                ok = _mm256_and_ps(ok, inside);
+                continue;
+            }
+            let inv = f(self.inv_delta[a]);
+            let ta = _mm256_mul_ps(_mm256_sub_ps(f(lo[a]), s), inv);
+            let tb = _mm256_mul_ps(_mm256_sub_ps(f(hi[a]), s), inv);
+            let (near, far) = if self.forward[a] { (ta, tb) } else { (tb, ta) };
+            // Neither is NaN, so these are `f32::max` and `f32::min`.
+            t0 = _mm256_max_ps(t0, near);
+            t1 = _mm256_min_ps(t1, far);
+        }
+        let (j0, j1) = (at(&self.j0), at(&self.j1));
+        // `ceil_to`: NaN and negatives to 0, then at most j1, then up to an integer.
+        let ceil_to =
+            |t: __m256| _mm256_ceil_ps(_mm256_min_ps(_mm256_max_ps(t, _mm256_setzero_ps()), j1));
+        let start = _mm256_blendv_ps(
+            _mm256_max_ps(ceil_to(_mm256_sub_ps(t0, at(&self.eps))), j0),
+            j0,
+            _mm256_cmp_ps::<_CMP_EQ_OQ>(t0, f(f32::NEG_INFINITY)),
+        );
+        let end = _mm256_blendv_ps(
+            ceil_to(_mm256_add_ps(t1, at(&self.eps))),
+            j1,
+            _mm256_cmp_ps::<_CMP_EQ_OQ>(t1, f(f32::INFINITY)),
+        );
+        let hit = _mm256_and_ps(ok, _mm256_cmp_ps::<_CMP_LT_OQ>(start, end));
+        let mut first = [0i32; avx2::LANES];
+        // SAFETY: `first` holds eight i32.
+        unsafe {
+            _mm256_storeu_si256(
+                first.as_mut_ptr() as *mut __m256i,
+                _mm256_cvttps_epi32(start),
+            )
+        };
+        (_mm256_movemask_ps(hit) as u32, first)
+    }
+}
+
 /// Which grid of the two-level walk a brick belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Level {
@@ -1009,5 +1131,68 @@ mod tests {
             }
         }
         assert!(split > 50, "{split}");
+    }
+
+    /// Eight parallel rays at a time find the runs the one-ray test finds, lane by lane:
+    /// random rays (some along axes), shifted copies sharing `delta`, random boxes.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn eight_walks_at_once_equal_one_by_one() {
+        if !avx2::available() {
+            eprintln!("no AVX2 here: the vector kernels are not exercised");
+            return;
+        }
+        let dims = [23usize, 17, 12];
+        let mut seed = 5u64;
+        let (mut rays, mut hits) = (0, 0);
+        for _ in 0..400 {
+            let Some(base) = span_through(dims, &mut seed) else {
+                continue;
+            };
+            // Eleven rays: lanes past the last (and a missing ray) hold zeros.
+            let spans: Vec<Option<Span>> = (0..11)
+                .map(|k| {
+                    (k != 4).then(|| {
+                        let mut s = base;
+                        for a in 0..3 {
+                            s.a[a] += (rnd(&mut seed) * 6.0 - 3.0) as f32;
+                        }
+                        s.j0 = (rnd(&mut seed) * s.n as f64 * 0.5) as i64;
+                        s.j1 = s.j0 + (rnd(&mut seed) * (s.n - s.j0) as f64) as i64;
+                        s
+                    })
+                })
+                .collect();
+            let offset = [1.0, 0.0, 2.0];
+            let walks: Vec<Option<Walk>> = spans
+                .iter()
+                .map(|s| s.as_ref().map(|s| Walk::new(s, offset)))
+                .collect();
+            let lanes = Walks::new(&spans, &walks).expect("parallel rays");
+            for _ in 0..20 {
+                // Boxes about a sample of the base ray: the shifted rays hit some, miss some.
+                let p = base.pos((rnd(&mut seed) * base.n as f64) as i64);
+                let lo = [0, 1, 2].map(|k| p[k] - offset[k] - (rnd(&mut seed) * 5.0) as f32);
+                let hi = [0, 1, 2].map(|k| lo[k] + (rnd(&mut seed) * 9.0) as f32);
+                for i in [0, 8] {
+                    // SAFETY: AVX2 was checked; lanes up to 16 lie within 11 rays plus eight.
+                    let (mask, first) = unsafe { lanes.samples_in8(i, lo, hi) };
+                    for l in 0..8 {
+                        let Some(Some(span)) = spans.get(i + l) else {
+                            continue;
+                        };
+                        let walk = walks[i + l].as_ref().unwrap();
+                        let (ja, jb) = walk.samples_in(span, lo, hi);
+                        rays += 1;
+                        assert_eq!(mask >> l & 1 == 1, ja < jb, "{span:?} {lo:?} {hi:?}");
+                        if ja < jb {
+                            hits += 1;
+                            assert_eq!(first[l] as i64, ja, "{span:?} {lo:?} {hi:?}");
+                        }
+                    }
+                }
+            }
+        }
+        assert!(hits > 2000 && rays - hits > 2000, "{hits} of {rays}");
     }
 }
