@@ -127,12 +127,15 @@ impl Footprints {
         // World point -> (u, v, depth) in the camera frame; exact for any non-degenerate frame.
         let frame = DMat3::from_cols(camera.right, camera.up, camera.forward).inverse();
         let (w, h) = (camera.width as f64, camera.height as f64);
-        let pixel_of = |i: DVec3| -> (f64, f64) {
-            let q = frame * (origin + to_world * i - camera.eye);
-            (
-                q.x / camera.pixel + w / 2.0 - 0.5,
-                h / 2.0 - 0.5 - q.y / camera.pixel,
-            )
+        // The camera-frame (u, v) of index point i is affine in i: q0 + m i. Over a box, each
+        // row of m reaches its extremes at the corner each term picks (projecting the eight
+        // corners one by one was a quarter of a small render).
+        let (m, q0) = (frame * to_world, frame * (origin - camera.eye));
+        let extent = |row: DVec3, lo: &[f64; 3], hi: &[f64; 3]| {
+            (0..3).fold((0.0, 0.0), |(a, b): (f64, f64), k| {
+                let (p, q) = (row[k] * lo[k], row[k] * hi[k]);
+                (a + p.min(q), b + p.max(q))
+            })
         };
         let sh = mm.shift;
         let nb = mm.bricks;
@@ -174,16 +177,11 @@ impl Footprints {
                         flo[a] = (lo[a] as f64 + o).max(-0.5) - slack;
                         fhi[a] = (hi[a] as f64 + o).min(global_dims[a] as f64 - 0.5) + slack;
                     }
-                    let (mut c0, mut c1, mut r0, mut r1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-                    for corner in 0..8 {
-                        let i = DVec3::new(
-                            if corner & 1 == 0 { flo[0] } else { fhi[0] },
-                            if corner & 2 == 0 { flo[1] } else { fhi[1] },
-                            if corner & 4 == 0 { flo[2] } else { fhi[2] },
-                        );
-                        let (c, r) = pixel_of(i);
-                        (c0, c1, r0, r1) = (c0.min(c), c1.max(c), r0.min(r), r1.max(r));
-                    }
+                    let (u0, u1) = extent(m.row(0), &flo, &fhi);
+                    let (v0, v1) = extent(m.row(1), &flo, &fhi);
+                    let col = |u: f64| (q0.x + u) / camera.pixel + w / 2.0 - 0.5;
+                    let row = |v: f64| h / 2.0 - 0.5 - (q0.y + v) / camera.pixel;
+                    let (c0, c1, r0, r1) = (col(u0), col(u1), row(v1), row(v0));
                     // A pixel's ray meets the box only if its centre lies in the projection
                     // (of the box grown by the slack); one pixel more for the projection's own
                     // rounding.
