@@ -75,15 +75,58 @@ pub(crate) const SPECULAR_ENTRIES: usize = 4096;
 const SPECULAR_FLOOR: f64 = 7.888_609_052_210_118e-31;
 
 /// Lighting fixed for one render: unit vectors toward the viewer, the light and halfway, and
-/// `x^shininess` tabled (a power per sample costs more than the rest of the shading).
+/// `x^shininess`: by squaring for a whole shininess up to 64 (the usual ones; a few dependent
+/// multiplies, no lookup), else tabled (a general power per sample costs more than the rest
+/// of the shading).
 #[derive(Debug, Clone)]
 pub(crate) struct Lights {
     pub(crate) lighting: Lighting,
     pub(crate) view: Vec3,
     pub(crate) light: Vec3,
     pub(crate) half: Vec3,
-    /// `SPECULAR_ENTRIES + 2` entries: the last repeats 1 so an interpolation at 1 stays in.
+    /// `SPECULAR_ENTRIES + 2` entries: the last repeats 1 so an interpolation at 1 stays in
+    /// (none when `whole` is set).
     pub(crate) specular: Vec<f32>,
+    /// For a whole shininess `n` up to 64: `n` and the cutoff `2^(-100/n)` below which the
+    /// power is taken as zero; the power is then taken by squaring (see [`whole_power`]).
+    pub(crate) whole: Option<(u32, f32)>,
+}
+
+/// `x^n` by squaring (`n >= 1`), for `x` in `[cutoff, 1]` where `x^n >= 2^-100`: every
+/// product stays normal, and the relative error is about `n` ulps (under 4e-6 up to 64).
+/// [`crate::render::vector`]'s `light8` takes the same multiplications in the same order.
+#[inline(always)]
+pub(crate) fn whole_power(x: f32, mut n: u32) -> f32 {
+    let (mut acc, mut base) = (1.0f32, x);
+    loop {
+        if n & 1 == 1 {
+            acc *= base;
+        }
+        n >>= 1;
+        if n == 0 {
+            return acc;
+        }
+        base *= base;
+    }
+}
+
+/// `x^shininess` at `SPECULAR_ENTRIES + 2` points of `[0, 1]` (the last repeats 1).
+fn specular_table(shininess: f32) -> Vec<f32> {
+    let n = SPECULAR_ENTRIES;
+    (0..=n + 1)
+        .map(|k| {
+            let p = (k.min(n) as f64 / n as f64).powf(shininess as f64);
+            // Powers this small (below 8e-31) are taken as zero: otherwise the low
+            // entries of a high shininess are subnormal, and every lit sample whose
+            // normal is far from the halfway vector paid a microcode assist on them
+            // (7 % of an opaque shaded render); they add nothing visible.
+            if p < SPECULAR_FLOOR {
+                0.0
+            } else {
+                p as f32
+            }
+        })
+        .collect()
 }
 
 impl Lights {
@@ -94,34 +137,39 @@ impl Lights {
             .direction
             .map_or(view, |d| DVec3::from_array(d).normalize());
         let half = (view + light).normalize_or(view);
-        let n = SPECULAR_ENTRIES;
-        let specular = (0..=n + 1)
-            .map(|k| {
-                let p = (k.min(n) as f64 / n as f64).powf(lighting.shininess as f64);
-                // Powers this small (below 8e-31) are taken as zero: otherwise the low
-                // entries of a high shininess are subnormal, and every lit sample whose
-                // normal is far from the halfway vector paid a microcode assist on them
-                // (7 % of an opaque shaded render); they add nothing visible.
-                if p < SPECULAR_FLOOR {
-                    0.0
-                } else {
-                    p as f32
-                }
-            })
-            .collect();
+        let whole = (lighting.shininess.fract() == 0.0
+            && (1.0..=64.0).contains(&lighting.shininess))
+        .then(|| {
+            let n = lighting.shininess as u32;
+            // Rounded up, so that x >= cutoff keeps x^n >= 2^-100 (within rounding).
+            let cut = 2f64.powf(-100.0 / n as f64) as f32;
+            (n, cut.next_up())
+        });
+        let specular = match whole {
+            Some(_) => Vec::new(),
+            None => specular_table(lighting.shininess),
+        };
         Lights {
             lighting: *lighting,
             view: view.as_vec3(),
             light: light.as_vec3(),
             half: half.as_vec3(),
             specular,
+            whole,
         }
     }
 
-    /// `x^shininess` for `x` in `[0, 1]`, linear between table entries (error under 2e-4 for
-    /// shininess up to 128).
+    /// `x^shininess` for `x` in `[0, 1]`: squared (see [`whole_power`]), or linear between
+    /// table entries (error under 2e-4 for shininess from 1 to 128).
     #[inline(always)]
     fn power(&self, x: f32) -> f32 {
+        if let Some((n, cut)) = self.whole {
+            return if x >= cut {
+                whole_power(x.min(1.0), n)
+            } else {
+                0.0
+            };
+        }
         let f = x.clamp(0.0, 1.0) * SPECULAR_ENTRIES as f32;
         let i = f as usize;
         let t = f - i as f32;
@@ -173,7 +221,8 @@ mod tests {
 
     #[test]
     fn the_specular_table_matches_the_power() {
-        for shininess in [1.0f32, 8.0, 40.0, 128.0] {
+        // Fractional or above 64: tabled (whole ones up to 64 are squared).
+        for shininess in [1.5f32, 7.5, 40.5, 128.0] {
             let l = Lights::new(
                 &Lighting {
                     shininess,
@@ -193,7 +242,7 @@ mod tests {
 
     #[test]
     fn the_specular_table_holds_no_subnormals() {
-        for shininess in [1.0f32, 40.0, 128.0, 1000.0] {
+        for shininess in [0.5f32, 40.5, 128.0, 1000.0] {
             let l = Lights::new(
                 &Lighting {
                     shininess,
@@ -201,6 +250,7 @@ mod tests {
                 },
                 DVec3::Z,
             );
+            assert_eq!(l.specular.len(), SPECULAR_ENTRIES + 2);
             assert!(
                 l.specular.iter().all(|&p| p == 0.0 || p.is_normal()),
                 "{shininess}"
@@ -212,6 +262,40 @@ mod tests {
             }
         }
         assert_eq!(SPECULAR_FLOOR, 2f64.powi(-100));
+    }
+
+    #[test]
+    fn whole_shininess_is_squared_within_a_few_ulps() {
+        for n in 1..=64u32 {
+            let l = Lights::new(
+                &Lighting {
+                    shininess: n as f32,
+                    ..Default::default()
+                },
+                DVec3::Z,
+            );
+            assert_eq!(l.whole.map(|w| w.0), Some(n));
+            let mut worst = 0f64;
+            for k in 0..=20_000 {
+                let x = k as f32 / 20_000.0;
+                let want = (x as f64).powi(n as i32);
+                let got = l.power(x) as f64;
+                // Relative where the power reaches 1e-4; below the cutoff it is zero.
+                worst = worst.max((got - want).abs() / want.max(1e-4));
+                assert!(got == 0.0 || got >= 7e-31, "{n} {x}: {got:e}");
+            }
+            assert!(worst < 4e-6, "shininess {n}: {worst:e}");
+        }
+        for s in [0.5f32, 40.5, 65.0] {
+            let l = Lights::new(
+                &Lighting {
+                    shininess: s,
+                    ..Default::default()
+                },
+                DVec3::Z,
+            );
+            assert!(l.whole.is_none(), "{s} is tabled");
+        }
     }
 
     #[test]

@@ -289,6 +289,52 @@ pub(crate) unsafe fn light8(
     n = n.map(|c| _mm256_xor_ps(c, _mm256_and_ps(back, neg)));
     let ndl = _mm256_max_ps(dot(&n, lights.light), _mm256_setzero_ps());
     let ndh = _mm256_max_ps(dot(&n, lights.half), _mm256_setzero_ps());
+    let spec = match lights.whole {
+        Some((n, cut)) => specular_whole8(ndh, n, cut),
+        None => specular_tabled8(lights, ndh),
+    };
+    let spec = _mm256_and_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(ndl, _mm256_setzero_ps()), spec);
+    let l = &lights.lighting;
+    let k = _mm256_add_ps(s(l.ambient), _mm256_mul_ps(s(l.diffuse), ndl));
+    let sp = _mm256_mul_ps(s(l.specular), spec);
+    let a = load(&rgba[3]);
+    for c in rgba.iter_mut().take(3) {
+        let lit = _mm256_min_ps(_mm256_add_ps(_mm256_mul_ps(load(c), k), sp), s(1.0));
+        store(_mm256_mul_ps(lit, a), c);
+    }
+}
+
+/// [`crate::render::lighting::whole_power`] on eight lanes, zero below `cut` (and for NaN).
+///
+/// # Safety
+/// AVX2 must be available.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn specular_whole8(x: __m256, mut n: u32, cut: f32) -> __m256 {
+    let keep = _mm256_cmp_ps::<_CMP_GE_OQ>(x, _mm256_set1_ps(cut));
+    let (mut acc, mut base) = (_mm256_set1_ps(1.0), _mm256_min_ps(x, _mm256_set1_ps(1.0)));
+    // Lanes below the cutoff square toward subnormals: start them at zero instead.
+    base = _mm256_and_ps(keep, base);
+    loop {
+        if n & 1 == 1 {
+            acc = _mm256_mul_ps(acc, base);
+        }
+        n >>= 1;
+        if n == 0 {
+            return _mm256_and_ps(keep, acc);
+        }
+        base = _mm256_mul_ps(base, base);
+    }
+}
+
+/// The tabled power of eight lanes (see [`Lights::power`]).
+///
+/// # Safety
+/// AVX2 must be available.
+#[inline]
+#[target_feature(enable = "avx2")]
+unsafe fn specular_tabled8(lights: &Lights, ndh: __m256) -> __m256 {
+    let s = _mm256_set1_ps;
     let f = _mm256_mul_ps(
         _mm256_min_ps(_mm256_max_ps(ndh, _mm256_setzero_ps()), s(1.0)),
         s(SPECULAR_ENTRIES as f32),
@@ -304,18 +350,7 @@ pub(crate) unsafe fn light8(
             _mm256_i32gather_ps::<4>(table, _mm256_add_epi32(i, _mm256_set1_epi32(1))),
         )
     };
-    let spec = _mm256_and_ps(
-        _mm256_cmp_ps::<_CMP_GT_OQ>(ndl, _mm256_setzero_ps()),
-        lerp(p0, p1, t),
-    );
-    let l = &lights.lighting;
-    let k = _mm256_add_ps(s(l.ambient), _mm256_mul_ps(s(l.diffuse), ndl));
-    let sp = _mm256_mul_ps(s(l.specular), spec);
-    let a = load(&rgba[3]);
-    for c in rgba.iter_mut().take(3) {
-        let lit = _mm256_min_ps(_mm256_add_ps(_mm256_mul_ps(load(c), k), sp), s(1.0));
-        store(_mm256_mul_ps(lit, a), c);
-    }
+    lerp(p0, p1, t)
 }
 
 #[cfg(test)]
@@ -465,43 +500,48 @@ mod tests {
             eprintln!("no AVX2 here: the vector kernels are not exercised");
             return;
         }
-        let lighting = Lighting {
-            direction: Some([0.3, -0.5, 0.8]),
-            ..Default::default()
-        };
-        let lights = Lights::new(&lighting, DVec3::new(0.2, 0.1, 1.0).normalize());
-        let to_world = Mat3::from_diagonal(Vec3::new(1.0, 0.5, 1.0 / 3.0));
-        let mut seed = 11;
-        for _ in 0..2000 {
-            let mut grad = [[0f32; LANES]; 3];
-            for axis in grad.iter_mut() {
-                *axis = [0f32; LANES].map(|_| rnd(&mut seed) * 40.0 - 20.0);
-            }
-            for axis in grad.iter_mut() {
-                axis[2] = 0.0; // a flat field: ambient only
-            }
-            let mut rgba = [[0f32; LANES]; 4];
-            for c in rgba.iter_mut() {
-                *c = [0f32; LANES].map(|_| rnd(&mut seed));
-            }
-            let before = rgba;
-            // SAFETY: AVX2 was checked above.
-            unsafe { light8(&lights, &to_world, &grad, &mut rgba) };
-            for lane in 0..LANES {
-                let g = to_world * Vec3::new(grad[0][lane], grad[1][lane], grad[2][lane]);
-                let n = (-g).normalize_or_zero();
-                let c = [0, 1, 2].map(|k| before[k][lane]);
-                let lit = lights.color(c, n);
-                let a = before[3][lane];
-                for k in 0..3 {
-                    let want = lit[k] * a;
-                    assert!(
-                        (rgba[k][lane] - want).abs() <= 1e-6,
-                        "{} vs {want}",
-                        rgba[k][lane]
-                    );
+        // A whole shininess (squared) and a fractional one (tabled).
+        for (shininess, rounds) in [(40.0, 2000), (7.5, 500)] {
+            let lighting = Lighting {
+                direction: Some([0.3, -0.5, 0.8]),
+                shininess,
+                ..Default::default()
+            };
+            let lights = Lights::new(&lighting, DVec3::new(0.2, 0.1, 1.0).normalize());
+            assert_eq!(lights.whole.is_some(), shininess == 40.0);
+            let to_world = Mat3::from_diagonal(Vec3::new(1.0, 0.5, 1.0 / 3.0));
+            let mut seed = 11;
+            for _ in 0..rounds {
+                let mut grad = [[0f32; LANES]; 3];
+                for axis in grad.iter_mut() {
+                    *axis = [0f32; LANES].map(|_| rnd(&mut seed) * 40.0 - 20.0);
                 }
-                assert_eq!(rgba[3][lane], a);
+                for axis in grad.iter_mut() {
+                    axis[2] = 0.0; // a flat field: ambient only
+                }
+                let mut rgba = [[0f32; LANES]; 4];
+                for c in rgba.iter_mut() {
+                    *c = [0f32; LANES].map(|_| rnd(&mut seed));
+                }
+                let before = rgba;
+                // SAFETY: AVX2 was checked above.
+                unsafe { light8(&lights, &to_world, &grad, &mut rgba) };
+                for lane in 0..LANES {
+                    let g = to_world * Vec3::new(grad[0][lane], grad[1][lane], grad[2][lane]);
+                    let n = (-g).normalize_or_zero();
+                    let c = [0, 1, 2].map(|k| before[k][lane]);
+                    let lit = lights.color(c, n);
+                    let a = before[3][lane];
+                    for k in 0..3 {
+                        let want = lit[k] * a;
+                        assert!(
+                            (rgba[k][lane] - want).abs() <= 1e-6,
+                            "{} vs {want}",
+                            rgba[k][lane]
+                        );
+                    }
+                    assert_eq!(rgba[3][lane], a);
+                }
             }
         }
     }
