@@ -136,7 +136,13 @@ impl Lights {
         let light = lighting
             .direction
             .map_or(view, |d| DVec3::from_array(d).normalize());
-        let half = (view + light).normalize_or(view);
+        // A headlight's halfway vector is the view itself (exactly, not the rounding of
+        // normalising twice the view), which lets the vector kernel take one dot for all.
+        let half = if lighting.direction.is_none() {
+            view
+        } else {
+            (view + light).normalize_or(view)
+        };
         let whole = (lighting.shininess.fract() == 0.0
             && (1.0..=64.0).contains(&lighting.shininess))
         .then(|| {

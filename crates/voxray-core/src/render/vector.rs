@@ -260,8 +260,14 @@ pub(crate) unsafe fn light8(
     let s = _mm256_set1_ps;
     let d = gradient.each_ref().map(|g| load(g));
     let m = to_world.to_cols_array();
-    // World gradient, as `Mat3 * Vec3` (column by column).
+    // World gradient, as `Mat3 * Vec3` (column by column). An axis-aligned volume's matrix
+    // is diagonal: the products of its zeros would add only signed zeros, which change no
+    // colour.
+    let diagonal = [1, 2, 3, 5, 6, 7].iter().all(|&k| m[k] == 0.0);
     let g = [0, 1, 2].map(|r| {
+        if diagonal {
+            return _mm256_mul_ps(s(m[4 * r]), d[r]);
+        }
         let acc = _mm256_mul_ps(s(m[r]), d[0]);
         let acc = _mm256_add_ps(acc, _mm256_mul_ps(s(m[3 + r]), d[1]));
         _mm256_add_ps(acc, _mm256_mul_ps(s(m[6 + r]), d[2]))
@@ -285,10 +291,20 @@ pub(crate) unsafe fn light8(
         )
     };
     // Two-sided: the normal turned toward the viewer.
-    let back = _mm256_cmp_ps::<_CMP_LT_OQ>(dot(&n, lights.view), _mm256_setzero_ps());
-    n = n.map(|c| _mm256_xor_ps(c, _mm256_and_ps(back, neg)));
-    let ndl = _mm256_max_ps(dot(&n, lights.light), _mm256_setzero_ps());
-    let ndh = _mm256_max_ps(dot(&n, lights.half), _mm256_setzero_ps());
+    let toward = dot(&n, lights.view);
+    let (ndl, ndh) = if lights.light == lights.view && lights.half == lights.view {
+        // A headlight: the turned normal's dot with the light is |n . view| exactly (the
+        // rounding of a negated dot is the negated rounding), with the halfway vector too.
+        let d = _mm256_andnot_ps(neg, toward);
+        (d, d)
+    } else {
+        let back = _mm256_cmp_ps::<_CMP_LT_OQ>(toward, _mm256_setzero_ps());
+        n = n.map(|c| _mm256_xor_ps(c, _mm256_and_ps(back, neg)));
+        (
+            _mm256_max_ps(dot(&n, lights.light), _mm256_setzero_ps()),
+            _mm256_max_ps(dot(&n, lights.half), _mm256_setzero_ps()),
+        )
+    };
     let spec = match lights.whole {
         Some((n, cut)) => specular_whole8(ndh, n, cut),
         None => specular_tabled8(lights, ndh),
@@ -500,16 +516,25 @@ mod tests {
             eprintln!("no AVX2 here: the vector kernels are not exercised");
             return;
         }
-        // A whole shininess (squared) and a fractional one (tabled).
-        for (shininess, rounds) in [(40.0, 2000), (7.5, 500)] {
+        // A whole shininess (squared) and a fractional one (tabled); a light and the
+        // headlight; an axis-aligned volume and a rotated one.
+        let side = Some([0.3, -0.5, 0.8]);
+        let diagonal = Mat3::from_diagonal(Vec3::new(1.0, 0.5, 1.0 / 3.0));
+        let rotated = Mat3::from_rotation_y(0.4) * diagonal;
+        for (shininess, direction, to_world, rounds) in [
+            (40.0, side, diagonal, 2000),
+            (7.5, side, rotated, 500),
+            (40.0, None, diagonal, 1000),
+            (12.0, None, rotated, 500),
+        ] {
             let lighting = Lighting {
-                direction: Some([0.3, -0.5, 0.8]),
+                direction,
                 shininess,
                 ..Default::default()
             };
             let lights = Lights::new(&lighting, DVec3::new(0.2, 0.1, 1.0).normalize());
-            assert_eq!(lights.whole.is_some(), shininess == 40.0);
-            let to_world = Mat3::from_diagonal(Vec3::new(1.0, 0.5, 1.0 / 3.0));
+            assert_eq!(lights.whole.is_some(), shininess != 7.5);
+            assert_eq!(lights.half == lights.view, direction.is_none());
             let mut seed = 11;
             for _ in 0..rounds {
                 let mut grad = [[0f32; LANES]; 3];
