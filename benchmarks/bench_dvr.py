@@ -268,6 +268,12 @@ def main(argv=None):
     rebuild = voxray._core._time_transfer_function(OPAQUE._core_look()["points"], 21)
     lines += [
         "",
+        "Without skipping, a ray takes every sample of the empty space in front of the material, which "
+        "early termination cannot shorten: on bonsai and heptane, whose material fills little of the box, "
+        "that is most of the time, so early termination alone gives little there (within the noise of "
+        "these single sets of rounds). Once skipping has removed the empty space, it gives the ratio of "
+        "'skipping only' to 'both'.",
+        "",
         f"Rebuilding after a transfer function change (the compact interpolated tables a render reads and "
         f"the range-maximum tables the skipping reads; the 65536-entry nearest-entry table is built only by "
         f"the paths that read it): {rebuild * 1e3:.2f} ms (median of 21). Each render then flags the bricks "
