@@ -39,6 +39,36 @@ def test_iso_of_a_ball_has_the_analytic_depth():
     assert np.abs(img.depth[inside] - t[inside]).max() < 0.1
 
 
+def test_iso_of_a_ball_has_the_analytic_silhouette_and_normals():
+    """The ray-cast isosurface of a ball (issue: DVR): the silhouette's radius (from the area of
+    the hit pixels) within half a pixel of the analytic one, and the shading normal at the
+    centre pixel within 2 degrees of the direction to the camera. The field is the signed
+    distance ``r - |p - c|`` (level 0 is the sphere of radius r exactly; its gradient has no
+    voxelisation error, which a partial-volume ball's half-voxel differences have, up to 15
+    degrees), lit diffusely by the headlight alone, so each pixel is ``color * cos(angle)``
+    between its normal and the view: the normals across the disk are checked too."""
+    r, n, side = 18.0, 101, 48
+    z, y, x = np.mgrid[0:side, 0:side, 0:side].astype(np.float64)
+    c = np.full(3, (side - 1) / 2)
+    field = r - np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2)
+    vol = Volume(field.astype(np.float32))
+    # 101 pixels of 0.5 world units: the centre pixel's ray runs through the ball's centre.
+    cam = Camera.look_at(tuple(c + (0.0, 0.0, -200.0)), tuple(c), (0, -1, 0), view_width=50.5)
+    img = voxray.render(vol, "iso", camera=cam, size=n, level=0.0, lighting=(0.0, 1.0, 0.0, 1.0),
+                        color=(0.5, 0.5, 0.5))
+    assert img.camera["pixel"] == pytest.approx(0.5)
+    radius = np.sqrt(img.hit.sum() / np.pi)
+    assert abs(radius - r / 0.5) < 0.5, radius
+    shade = img.values[..., 0] / 0.5  # cos of the angle between normal and view
+    assert np.degrees(np.arccos(min(shade[n // 2, n // 2], 1.0))) < 2.0
+    rows, cols = np.mgrid[0:n, 0:n]
+    d = np.hypot(rows - n // 2, cols - n // 2) * 0.5
+    disk = d < 0.9 * r
+    want = np.degrees(np.arccos(np.sqrt(1 - (d[disk] / r) ** 2)))
+    got = np.degrees(np.arccos(np.clip(shade[disk], 0, 1)))
+    assert np.abs(got - want).max() < 0.5
+
+
 def test_transfer_function_json_and_errors(tmp_path):
     tf = TransferFunction.ramp(0, 1, 0.3)
     path = tf.save(tmp_path / "tf.json")
