@@ -1,4 +1,5 @@
-"""What a Volume's renders keep between them (the min/max bricks of empty-space skipping):
+"""What a Volume's renders keep between them (the min/max bricks of empty-space skipping, and
+MIP's and MinIP's cell bounds):
 kept renders equal renders that skip nothing, a change in place followed by
 ``Volume.modified()`` is seen, and a Volume still pickles (Dask sends volumes to workers)."""
 
@@ -38,7 +39,8 @@ def pixels(vol: Volume, mode: str, **kw) -> np.ndarray:
     return np.asarray(voxray.render(vol, mode, camera=CAM, size=64, threads=2, **kw).values, np.float64)
 
 
-@pytest.mark.parametrize("mode,kw", CASES)
+# MinIP too here (a bright box added in place, as below, would not change its picture).
+@pytest.mark.parametrize("mode,kw", CASES + [("minip", {})])
 def test_kept_bricks_render_what_no_skipping_renders(mode, kw):
     vol = Volume(blobs())
     first = pixels(vol, mode, **kw)

@@ -11,6 +11,9 @@
 //! near a face needs the clamped kernels; it costs the volume's size again, as VTK's cached
 //! normals cost three bytes a voxel.
 //!
+//! MIP and MinIP keep the bound of each trilinear cell ([`CellBounds`]), one voxel's size a
+//! cell, for the mode they render.
+//!
 //! Nothing here can see the voxels change: the owner of a `Prepared` must drop it (or make a
 //! new one) whenever the voxels it was built from are written. The Python `Volume` drops its
 //! own in `Volume.modified()`.
@@ -21,7 +24,7 @@ use std::sync::OnceLock;
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::minmax::{MinMaxGrid, COARSE_SHIFT};
+use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::volume::{Grid, Voxel, VoxelKind};
 
 /// The two levels of the skipping walk: bricks of [`crate::minmax::BRICK`] voxels and the
@@ -81,6 +84,8 @@ pub struct Prepared {
     bricks: OnceLock<(Shape, BrickLevels)>,
     /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]).
     padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>)>,
+    /// The `CellBounds<T>` of the grid's minima (MinIP) and maxima (MIP).
+    cells: [OnceLock<(Shape, Box<dyn Any + Send + Sync>)>; 2],
 }
 
 impl std::fmt::Debug for Prepared {
@@ -88,6 +93,10 @@ impl std::fmt::Debug for Prepared {
         f.debug_struct("Prepared")
             .field("bricks", &self.bricks.get().map(|b| b.0))
             .field("padded", &self.padded.get().map(|p| p.0))
+            .field(
+                "cells",
+                &self.cells.each_ref().map(|c| c.get().map(|c| c.0)),
+            )
             .finish()
     }
 }
@@ -146,16 +155,7 @@ impl Prepared {
         let (built, levels) = self
             .bricks
             .get_or_init(|| (shape, BrickLevels::build(grid)));
-        if *built != shape {
-            return Err(Error::Volume(format!(
-                "the prepared structures were built for a {:?} {} grid, not this {:?} {} one \
-                 (make a new Prepared for each volume)",
-                built.dims,
-                kind_name(built.kind),
-                shape.dims,
-                T::NAME
-            )));
-        }
+        same_shape::<T>(*built, shape)?;
         Ok(levels)
     }
 }
@@ -181,21 +181,49 @@ impl Prepared {
         let (built, data) = self
             .padded
             .get_or_init(|| (shape, Box::new(Padded::build(grid))));
-        if *built != shape {
-            return Err(Error::Volume(format!(
-                "the prepared structures were built for a {:?} {} grid, not this {:?} {} one \
-                 (make a new Prepared for each volume)",
-                built.dims,
-                kind_name(built.kind),
-                shape.dims,
-                T::NAME
-            )));
-        }
+        same_shape::<T>(*built, shape)?;
         let data = data
             .downcast_ref::<Vec<T>>()
             .expect("a padded copy holds the voxel type of its shape");
         Ok(Grid::new(data, grid.dims().map(|n| n + 2 * PAD)).ok())
     }
+}
+
+impl Prepared {
+    /// Per trilinear cell, the largest (`max`, for MIP) or smallest (MinIP) of its corners
+    /// ([`CellBounds`]), built on first use and kept: rebuilding them read every voxel on
+    /// every MIP render, a quarter of a 256 x 256 frame of engine. They cost one voxel's size
+    /// per cell.
+    ///
+    /// # Errors
+    /// As [`Self::bricks`], for a grid of other dims or voxel type than the first.
+    pub fn cell_bounds<T: Voxel>(&self, grid: &Grid<'_, T>, max: bool) -> Result<&CellBounds<T>> {
+        let shape = Shape {
+            dims: grid.dims(),
+            kind: T::KIND,
+        };
+        let (built, cells) = self.cells[max as usize]
+            .get_or_init(|| (shape, Box::new(CellBounds::build(grid, max))));
+        same_shape::<T>(*built, shape)?;
+        Ok(cells
+            .downcast_ref::<CellBounds<T>>()
+            .expect("cell bounds hold the voxel type of their shape"))
+    }
+}
+
+/// An error unless a structure built for `built` serves a grid of `shape`.
+fn same_shape<T: Voxel>(built: Shape, shape: Shape) -> Result<()> {
+    if built == shape {
+        return Ok(());
+    }
+    Err(Error::Volume(format!(
+        "the prepared structures were built for a {:?} {} grid, not this {:?} {} one \
+         (make a new Prepared for each volume)",
+        built.dims,
+        kind_name(built.kind),
+        shape.dims,
+        T::NAME
+    )))
 }
 
 fn kind_name(kind: VoxelKind) -> &'static str {
@@ -210,6 +238,31 @@ fn kind_name(kind: VoxelKind) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cell_bounds_are_built_once_per_kind_and_equal_a_fresh_build() {
+        let data: Vec<u16> = (0..13 * 11 * 7).map(|i| (i * 7919 % 4001) as u16).collect();
+        let grid = Grid::new(&data, [13, 11, 7]).unwrap();
+        let p = Prepared::new();
+        for max in [true, false] {
+            let first = p.cell_bounds(&grid, max).unwrap() as *const CellBounds<u16>;
+            let second = p.cell_bounds(&grid, max).unwrap();
+            assert!(std::ptr::eq(first, second), "the second call rebuilt them");
+            let fresh = CellBounds::build(&grid, max);
+            assert_eq!((second.dims, &second.values), (fresh.dims, &fresh.values));
+        }
+        let (hi, lo) = (
+            p.cell_bounds(&grid, true).unwrap(),
+            p.cell_bounds(&grid, false).unwrap(),
+        );
+        assert!(hi.values.iter().zip(&lo.values).all(|(h, l)| h >= l));
+        assert!(hi.values != lo.values, "maxima and minima are kept apart");
+        let other: Vec<u16> = vec![0; 5 * 5 * 5];
+        let err = p
+            .cell_bounds(&Grid::new(&other, [5, 5, 5]).unwrap(), true)
+            .unwrap_err();
+        assert!(err.to_string().contains("[13, 11, 7] uint16"), "{err}");
+    }
 
     #[test]
     fn bricks_are_built_once_and_equal_a_fresh_build() {

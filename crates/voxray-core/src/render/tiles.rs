@@ -228,11 +228,21 @@ pub(crate) fn render_tiles<T: Voxel>(
         let mm = levels.map(BrickLevels::pair);
         let fine = mm.map(|(f, _)| f);
         let extreme = matches!(settings.mode, Mode::Mip | Mode::Minip);
-        let cells =
-            (settings.skipping && extreme && settings.interpolation == Interpolation::Trilinear)
-                .then(|| CellBounds::build(&brick.grid, settings.mode == Mode::Mip));
+        let built_cells;
+        let max = settings.mode == Mode::Mip;
+        let cells = match (
+            settings.skipping && extreme && settings.interpolation == Interpolation::Trilinear,
+            prepared,
+        ) {
+            (false, _) => None,
+            (true, Some(p)) => Some(p.cell_bounds(&brick.grid, max)?),
+            (true, None) => {
+                built_cells = CellBounds::build(&brick.grid, max);
+                Some(&built_cells)
+            }
+        };
         let sampler = Sampler::with_offset(&brick.grid, brick.offset);
-        let ctx = projection::Context::new(&sampler, mm, cells.as_ref(), settings);
+        let ctx = projection::Context::new(&sampler, mm, cells, settings);
         let (w, h) = (camera.width, camera.height);
         let (tx, ty) = (w.div_ceil(TILE), h.div_ceil(TILE));
         // MIP and MinIP under parallel rays go brick by brick (see `footprint`).
