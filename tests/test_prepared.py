@@ -80,3 +80,50 @@ def test_a_volume_that_rendered_still_pickles():
     back = pickle.loads(pickle.dumps(vol))
     np.testing.assert_array_equal(back.data, vol.data)
     np.testing.assert_array_equal(pixels(back, "dvr", transfer_function=TF), want)
+
+
+_CONCURRENT = r'''
+import itertools, sys, threading
+import numpy as np
+import voxray
+from voxray import Camera, TransferFunction, Volume
+
+TF = TransferFunction([(0, 0, 0, 0, 0), (60, 0, 0, 0, 0), (120, 0.9, 0.6, 0.3, 0.5), (255, 1, 1, 1, 0.9)])
+rng = np.random.default_rng(3)
+arr = rng.integers(0, 40, size=(40, 48, 56), dtype=np.uint8)
+arr[8:20, 10:30, 12:40] = 200
+JOBS = {"mip": {}, "minip": {}, "xray": {}, "average": {}, "dvr": dict(transfer_function=TF, shade=True),
+        "iso": dict(level=100.0)}
+threads = None if sys.argv[1] == "all" else int(sys.argv[1])
+
+def px(vol, mode):
+    return np.asarray(voxray.render(vol, mode, camera=Camera(azimuth=30, elevation=20), size=48, threads=threads,
+                                    **JOBS[mode]).values)
+
+alone = {m: px(Volume(arr.copy()), m) for m in JOBS}
+for a, b in itertools.combinations_with_replacement(JOBS, 2):
+    vol, out = Volume(arr.copy()), {}
+    ts = [threading.Thread(target=lambda m=m, k=k: out.__setitem__(k, px(vol, m))) for k, m in enumerate((a, b))]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    for k, m in enumerate((a, b)):
+        assert np.array_equal(out[k], alone[m]), (a, b, m)
+print("ok")
+'''
+
+
+@pytest.mark.parametrize("threads", ["all", "2"])
+def test_first_renders_of_one_volume_at_once_finish_for_every_mode_pair(threads):
+    """Two Python threads rendering a fresh Volume at once, each the first to need its kept
+    structures, deadlocked in the pool; in a subprocess, so a hang fails instead of freezing."""
+    import subprocess
+    import sys
+
+    try:
+        run = subprocess.run([sys.executable, "-c", _CONCURRENT, threads], capture_output=True, text=True,
+                             timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("concurrent first renders did not finish in 120 s: deadlock")
+    assert run.returncode == 0 and run.stdout.strip() == "ok", run.stderr[-2000:]

@@ -324,6 +324,102 @@ def test_opening_files_stays_under_the_root(server, root):
     run_async(run)
 
 
+def _planted(root: Path) -> tuple[bytes, list[str]]:
+    """Files under the root whose voxels lie outside it (headers pointing out, a symlink) and a
+    FIFO; returns the secret's bytes and the names."""
+    outside = root.parent / "outside-the-root"
+    outside.mkdir(exist_ok=True)
+    secret = bytes(range(64))
+    (outside / "secret.raw").write_bytes(secret)
+    nhdr = "NRRD0004\ntype: uint8\ndimension: 3\nsizes: 4 4 4\nencoding: raw\ndata file: {}\n\n"
+    (root / "absolute.nhdr").write_text(nhdr.format(outside / "secret.raw"))
+    (root / "relative.nhdr").write_text(nhdr.format("../outside-the-root/secret.raw"))
+    (root / "escape.mhd").write_text("ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementType = MET_UCHAR\n"
+                                     "ElementDataFile = ../outside-the-root/secret.raw\n")
+    from voxray.io import save
+
+    save(voxray.phantoms.ball(8), outside / "ball.nii.gz")
+    for name in ("linked.nii.gz", "fifo.nii"):
+        if (root / name).exists() or (root / name).is_symlink():
+            (root / name).unlink()
+    (root / "linked.nii.gz").symlink_to(outside / "ball.nii.gz")
+    os.mkfifo(root / "fifo.nii")
+    return secret, ["absolute.nhdr", "relative.nhdr", "escape.mhd", "linked.nii.gz", "fifo.nii"]
+
+
+def test_no_file_outside_the_root_reaches_a_client(server, root):
+    """Headers naming data files outside the root, a symlink out of it and a FIFO: every open and
+    every mesh request is refused with one line, nothing hangs, and the secret never comes back."""
+    import urllib.error
+    import urllib.request
+
+    secret, names = _planted(root)
+
+    async def run():
+        session, ws = await _client(server)
+        try:
+            for name in names:
+                await ws.send_str(json.dumps({"type": "open", "path": name}))
+                reply = await _next(ws, timeout=20)
+                assert reply["type"] == "error", (name, reply)
+                assert re.search(r"outside the (folder being served|root)|not a regular file \(a FIFO\)",
+                                 reply["message"]), (name, reply)
+            # The connection still serves the first volume.
+            await ws.send_str(json.dumps({"type": "render", "id": 9, "scene": SCENE}))
+            assert (await _next(ws))["type"] == "frame"
+            assert (await _next(ws))[:8] == b"\x89PNG\r\n\x1a\n"
+        finally:
+            await session.close()
+
+    run_async(run)
+    for name in names:
+        url = f"{server['base']}/api/mesh.ply?volume={name}&level=1&token={server['token']}"
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(url, timeout=20).read()
+        body = e.value.read()
+        assert e.value.code == 400 and secret not in body, (name, body)
+    # Outside the viewer, the symlink and the headers still read (the user chose them); the
+    # FIFO is refused everywhere.
+    assert voxray.load(root / "relative.nhdr").data.tobytes() == secret
+    with pytest.raises(voxray.ReadError, match="not a regular file"):
+        voxray.load(root / "fifo.nii")
+
+
+def _handshake(server, headers) -> int:
+    """The HTTP status of a WebSocket upgrade with these extra headers (101 when accepted)."""
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", server["port"], timeout=20)
+    conn.putrequest("GET", f"/ws?token={server['token']}", skip_host="Host" in headers)
+    for k, v in {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Version": "13",
+                 "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ==", **headers}.items():
+        conn.putheader(k, v)
+    conn.endheaders()
+    status = conn.getresponse().status
+    conn.close()
+    return status
+
+
+def test_the_websocket_and_the_api_refuse_other_origins(server):
+    """The token cookie alone is not enough: a page on another site, or on another port of
+    127.0.0.1 (which shares the cookie), is refused, as is a rebound host name."""
+    import urllib.error
+    import urllib.request
+
+    own = f"http://127.0.0.1:{server['port']}"
+    assert _handshake(server, {"Origin": own}) == 101
+    assert _handshake(server, {}) == 101  # no Origin: not a browser page; the token decides
+    for bad in ("http://evil.example.com", f"http://127.0.0.1:{server['port'] + 1}", "null",
+                f"https://127.0.0.1:{server['port'] + 1}"):
+        assert _handshake(server, {"Origin": bad}) == 403, bad
+    assert _handshake(server, {"Host": f"evil.example.com:{server['port']}"}) == 403
+    req = urllib.request.Request(f"{server['base']}/api/mesh.ply?level=1&token={server['token']}",
+                                 headers={"Origin": "http://evil.example.com"})
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=20)
+    assert e.value.code == 403 and b"cross-origin" in e.value.read()
+
+
 def _rss_kib(pid: int) -> int:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):

@@ -14,6 +14,13 @@
 //! MIP and MinIP keep the bound of each trilinear cell ([`CellBounds`]), one voxel's size a
 //! cell, for the mode they render.
 //!
+//! Each structure is built with no lock held ([`get_or_build`]): a render that finds one
+//! missing builds it on its own pool and never waits for another render's build. Waiting
+//! inside a rayon job is what deadlocks: a worker waiting on a join runs other jobs meanwhile,
+//! and one of them may be a tile of a second render that waits on the same structure, which the
+//! first worker's own stack is building. Two first renders at once may both build; the first
+//! kept wins and the other copy is dropped.
+//!
 //! Nothing here can see the voxels change: the owner of a `Prepared` must drop it (or make a
 //! new one) whenever the voxels it was built from are written. The Python `Volume` drops its
 //! own in `Volume.modified()`.
@@ -152,9 +159,7 @@ impl Prepared {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        let (built, levels) = self
-            .bricks
-            .get_or_init(|| (shape, BrickLevels::build(grid)));
+        let (built, levels) = get_or_build(&self.bricks, || (shape, BrickLevels::build(grid)));
         same_shape::<T>(*built, shape)?;
         Ok(levels)
     }
@@ -178,9 +183,12 @@ impl Prepared {
         {
             return Ok(None);
         }
-        let (built, data) = self
-            .padded
-            .get_or_init(|| (shape, Box::new(Padded::build(grid))));
+        let (built, data) = get_or_build(&self.padded, || {
+            (
+                shape,
+                Box::new(Padded::build(grid)) as Box<dyn Any + Send + Sync>,
+            )
+        });
         same_shape::<T>(*built, shape)?;
         let data = data
             .downcast_ref::<Vec<T>>()
@@ -202,13 +210,29 @@ impl Prepared {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        let (built, cells) = self.cells[max as usize]
-            .get_or_init(|| (shape, Box::new(CellBounds::build(grid, max))));
+        let (built, cells) = get_or_build(&self.cells[max as usize], || {
+            (
+                shape,
+                Box::new(CellBounds::build(grid, max)) as Box<dyn Any + Send + Sync>,
+            )
+        });
         same_shape::<T>(*built, shape)?;
         Ok(cells
             .downcast_ref::<CellBounds<T>>()
             .expect("cell bounds hold the voxel type of their shape"))
     }
+}
+
+/// The value of `cell`, built by `build` first if the cell is empty. The build runs with no
+/// lock held (see the module docs); `OnceLock::set` only moves the finished value in, so the
+/// only wait left is for another thread's move.
+fn get_or_build<V>(cell: &OnceLock<V>, build: impl FnOnce() -> V) -> &V {
+    if let Some(v) = cell.get() {
+        return v;
+    }
+    // Another render may have set it meanwhile; then ours is dropped.
+    let _ = cell.set(build());
+    cell.get().expect("a OnceLock holds a value once set")
 }
 
 /// An error unless a structure built for `built` serves a grid of `shape`.

@@ -19,6 +19,7 @@ import numpy as np
 
 from voxray._errors import ReadError
 from voxray.io.load import check_voxel_count
+from voxray.io.paths import allowed
 from voxray.volume import Volume
 
 __all__ = ["SeriesInfo", "list_series", "read_dicom", "is_dicom_file"]
@@ -65,7 +66,7 @@ def _files(source: str | os.PathLike | Sequence[str | os.PathLike]) -> list[Path
     if isinstance(source, (str, os.PathLike)):
         p = Path(source)
         if p.is_dir():
-            return sorted(f for f in p.rglob("*") if f.is_file() and not f.name.startswith("."))
+            return sorted(f for f in p.rglob("*") if not f.name.startswith(".") and allowed(f))
         return [p]
     return [Path(f) for f in source]
 

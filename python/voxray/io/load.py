@@ -9,6 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from voxray._errors import LimitError, ParameterError, ReadError, VoxrayError
+from voxray.io.paths import checked
 from voxray.volume import Volume
 
 __all__ = ["load", "format_of", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX", "FORMATS"]
@@ -148,9 +149,11 @@ def load(
     if isinstance(path, (list, tuple)):
         from voxray.io.dicom import read_dicom
 
-        missing = [str(f) for f in path if not Path(f).is_file()]
+        missing = [str(f) for f in path if not Path(f).exists()]
         if missing:
             raise ReadError(f"cannot read {missing[0]!r}: no such file")
+        for f in path:
+            checked(f)
         return read_dicom([Path(f) for f in path], series=series, max_voxels=max_voxels)
     text = os.fspath(path)
     if isinstance(text, str) and text.startswith(SAMPLE_PREFIX):
@@ -167,6 +170,7 @@ def load(
     p = Path(text)
     if not p.exists():
         raise ReadError(f"cannot read {text!r}: no such file")
+    checked(p, folder=True)
     try:
         vol = _read(p, _kind(p), max_voxels=max_voxels, series=series, level=level)
     except VoxrayError:
@@ -257,10 +261,11 @@ def format_of(path: str | os.PathLike) -> str:
     p = Path(text)
     if not p.exists():
         raise ReadError(f"cannot read {text!r}: no such file")
-    return _kind(p)
+    return _kind(checked(p, folder=True))
 
 
 def _read_npy(path: Path, max_voxels: int) -> Volume:
+    checked(path)
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:

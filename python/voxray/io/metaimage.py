@@ -7,13 +7,14 @@ RAS+, so x and y are negated.
 
 from __future__ import annotations
 
-import zlib
 from pathlib import Path
 
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError
+from voxray.io.compressed import inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count
+from voxray.io.paths import checked
 from voxray.volume import Volume
 
 __all__ = ["read_metaimage", "ELEMENT_TYPES"]
@@ -28,7 +29,7 @@ _MAX_HEADER = 64 * 1024
 
 
 def _header(path: Path) -> tuple[dict[str, str], int]:
-    with open(path, "rb") as f:
+    with open(checked(path), "rb") as f:
         blob = f.read(_MAX_HEADER)
     fields: dict[str, str] = {}
     pos = 0
@@ -82,9 +83,11 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
     if source == "LOCAL":
         data_path, offset = path, data_start
     else:
-        data_path, offset = path.parent / source, 0
-        if not data_path.exists():
-            raise ReadError(f"cannot read {name!r}: its data file {str(data_path)!r} does not exist")
+        if source.upper().startswith("LIST") or " " in source:
+            raise ReadError(f"cannot read {name!r}: ElementDataFile lists and patterns ({source[:40]!r}) are not "
+                            f"supported")
+        data_path = Path(source) if Path(source).is_absolute() else path.parent / source
+        data_path, offset = checked(data_path, name), 0
     offset = int(fields.get("HeaderSize", offset)) if fields.get("HeaderSize", "-1") != "-1" else offset
     compressed = fields.get("CompressedData", "False").lower() == "true"
     if not compressed:
@@ -92,16 +95,13 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
     with open(data_path, "rb") as f:
         f.seek(offset)
         if compressed:
-            raw = f.read()
-            try:
-                buf = zlib.decompressobj().decompress(raw, nbytes + 1)
-            except zlib.error as e:
-                raise ReadError(f"cannot read {name!r}: compressed data is damaged ({e})") from None
+            arr = np.frombuffer(inflate_exact(f, "zlib", nbytes, name), dtype=dtype)
         else:
-            buf = f.read(nbytes + 1)
-    if len(buf) < nbytes:
-        raise ReadError(f"cannot read {name!r}: data holds {len(buf)} bytes, DimSize x {etype} needs {nbytes}")
-    arr = np.frombuffer(buf[:nbytes], dtype=dtype).reshape(dims[::-1])
+            arr = np.fromfile(f, dtype=dtype, count=count)
+    if arr.size < count:
+        raise ReadError(f"cannot read {name!r}: data holds {arr.size * dtype.itemsize} bytes, DimSize x {etype} "
+                        f"needs {nbytes}")
+    arr = arr.reshape(dims[::-1])
     arr = arr.astype(dtype.newbyteorder("="), copy=False)
     spacing = _floats(fields, "ElementSpacing", 3, path, [1.0, 1.0, 1.0])
     origin = _floats(fields, "Offset", 3, path) or _floats(fields, "Origin", 3, path) or \

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from voxray._errors import ReadError, VolumeError
+from voxray._errors import ReadError, VolumeError, VoxrayError
 from voxray.io.load import check_data_size, check_voxel_count, gzip_size
+from voxray.io.paths import checked
 from voxray.volume import Volume
 
 __all__ = ["read_nifti", "geometry_from_affine"]
@@ -41,7 +42,9 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
 
     name = str(path)
     try:
-        img = nib.load(name)
+        img = nib.load(checked(path))
+    except VoxrayError:
+        raise
     except Exception as e:  # nibabel raises many types for broken files
         raise ReadError(f"cannot read {name!r}: not a readable NIfTI file ({e})") from None
     if not isinstance(img, (nib.Nifti1Image, nib.Nifti2Image)):

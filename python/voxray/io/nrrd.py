@@ -6,8 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from voxray._errors import ReadError, VolumeError
+from voxray._errors import ReadError, VolumeError, VoxrayError
+from voxray.io.compressed import ENCODINGS, inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count
+from voxray.io.paths import checked
 from voxray.volume import Volume
 
 __all__ = ["read_nrrd", "write_nrrd", "SPACE_TO_RAS"]
@@ -26,29 +28,36 @@ SPACE_TO_RAS = {
 
 
 def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
-    """Read a 3D NRRD file; ``space`` is turned into RAS+ when it names an anatomical frame."""
+    """Read a 3D NRRD file; ``space`` is turned into RAS+ when it names an anatomical frame.
+
+    The header is parsed by pynrrd; the voxels are read here, so that a detached data file is
+    checked like any file a reader opens (:mod:`voxray.io.paths`) and compressed data is
+    decoded in a stream that stops at the size the header claims.
+    """
     import nrrd
 
     name = str(path)
     try:
-        header = nrrd.read_header(name)
+        with open(checked(path), "rb") as f:
+            header = nrrd.read_header(f)
+            data_start = f.tell()
+    except VoxrayError:
+        raise
     except Exception as e:
         raise ReadError(f"cannot read {name!r}: not a readable NRRD header ({e})") from None
     sizes = [int(n) for n in header.get("sizes", [])]
     if len(sizes) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D scalar image, found sizes {sizes}")
+    if min(sizes) <= 0:
+        raise ReadError(f"cannot read {name!r}: sizes must be positive, found {sizes}")
     check_voxel_count(name, sizes, max_voxels)
-    _check_raw_size(path, header, sizes)
-    try:
-        data, header = nrrd.read(name, index_order="C")
-    except Exception as e:
-        raise ReadError(f"cannot read {name!r}: the voxel data is damaged or truncated ({e})") from None
+    data = _read_voxels(path, header, data_start, sizes)
     space = str(header.get("space", "")).lower()
     flip = np.array(SPACE_TO_RAS.get(space, (1, 1, 1)), dtype=np.float64)
     dirs = header.get("space directions")
     if dirs is not None:
         lin = np.array([[np.nan] * 3 if d is None else d for d in dirs], dtype=np.float64).T  # columns i, j, k
-        if np.isnan(lin).any():
+        if lin.shape != (3, 3) or np.isnan(lin).any():
             raise ReadError(f"cannot read {name!r}: a space direction is 'none' on a spatial axis")
     else:
         spacings = header.get("spacings")
@@ -64,32 +73,82 @@ def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
 
 
-# NRRD type names (with their synonyms) and their sizes in bytes.
-_ITEMSIZE = {
-    **dict.fromkeys(["signed char", "int8", "int8 t", "uchar", "unsigned char", "uint8", "uint8 t"], 1),
-    **dict.fromkeys(["short", "short int", "signed short", "signed short int", "int16", "int16 t", "ushort",
-                     "unsigned short", "unsigned short int", "uint16", "uint16 t"], 2),
-    **dict.fromkeys(["int", "signed int", "int32", "int32 t", "uint", "unsigned int", "uint32", "uint32 t",
-                     "float"], 4),
-    **dict.fromkeys(["longlong", "long long", "long long int", "signed long long", "signed long long int", "int64",
-                     "int64 t", "ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64 t",
-                     "double"], 8),
+#: NRRD type names (with their synonyms) and their numpy types.
+_DTYPES = {
+    **dict.fromkeys(["signed char", "int8", "int8 t"], "i1"),
+    **dict.fromkeys(["uchar", "unsigned char", "uint8", "uint8 t"], "u1"),
+    **dict.fromkeys(["short", "short int", "signed short", "signed short int", "int16", "int16 t"], "i2"),
+    **dict.fromkeys(["ushort", "unsigned short", "unsigned short int", "uint16", "uint16 t"], "u2"),
+    **dict.fromkeys(["int", "signed int", "int32", "int32 t"], "i4"),
+    **dict.fromkeys(["uint", "unsigned int", "uint32", "uint32 t"], "u4"),
+    **dict.fromkeys(["longlong", "long long", "long long int", "signed long long", "signed long long int",
+                     "int64", "int64 t"], "i8"),
+    **dict.fromkeys(["ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64 t"], "u8"),
+    "float": "f4",
+    "double": "f8",
 }
+_TEXT = ("ascii", "text", "txt")
 
 
-def _check_raw_size(path: Path, header: dict, sizes: list[int]) -> None:
-    """For raw-encoded data, the header's claim against the bytes the data file holds."""
-    if str(header.get("encoding", "raw")).lower() != "raw":
-        return
-    itemsize = _ITEMSIZE.get(str(header.get("type", "")).lower().replace("_", " "))
-    if itemsize is None:
-        return  # pynrrd refuses the type itself
-    need = int(np.prod(sizes)) * itemsize
-    data_file = header.get("data file") or header.get("datafile")
-    target = (path.parent / data_file) if data_file else path
-    if target.exists():
-        # Inline data follows the header: the file holds at most its own size.
-        check_data_size(str(path), need, target.stat().st_size, "its data")
+def _read_voxels(path: Path, header: dict, data_start: int, sizes: list[int]) -> np.ndarray:
+    """The voxels, ``[z, y, x]``, from the file itself or the detached data file."""
+    name = str(path)
+    kind = str(header.get("type", "")).lower().replace("_", " ")
+    if kind not in _DTYPES:
+        raise ReadError(f"cannot read {name!r}: type {header.get('type')!r} is not a NRRD voxel type")
+    encoding = str(header.get("encoding", "raw")).lower()
+    if encoding not in ("raw", *_TEXT, *ENCODINGS):
+        raise ReadError(f"cannot read {name!r}: encoding {header.get('encoding')!r} is not raw, ascii, gzip or bzip2")
+    dtype = np.dtype(_DTYPES[kind])
+    if dtype.itemsize > 1 and encoding not in _TEXT:
+        endian = str(header.get("endian", "")).lower()
+        if endian not in ("little", "big"):
+            raise ReadError(f"cannot read {name!r}: a {kind} image needs 'endian: little' or 'big'")
+        dtype = dtype.newbyteorder("<" if endian == "little" else ">")
+    count = sizes[0] * sizes[1] * sizes[2]
+    need = count * dtype.itemsize
+    line_skip = int(header.get("line skip", header.get("lineskip", 0)))
+    byte_skip = int(header.get("byte skip", header.get("byteskip", 0)))
+    if line_skip < 0 or byte_skip < -1:
+        raise ReadError(f"cannot read {name!r}: line skip must be >= 0 and byte skip >= -1")
+    detached = header.get("data file", header.get("datafile"))
+    if detached is not None:
+        text = str(detached)
+        if text.upper().startswith("LIST") or " " in text.strip():
+            raise ReadError(f"cannot read {name!r}: data file lists and patterns ({text[:40]!r}) are not supported")
+        target = Path(text) if Path(text).is_absolute() else path.parent / text
+        source, start = checked(target, name), 0
+    else:
+        source, start = path, data_start
+    with open(source, "rb") as f:
+        f.seek(start)
+        for _ in range(line_skip):
+            f.readline()
+        if encoding in ENCODINGS:
+            skip = 0 if byte_skip == -1 else byte_skip
+            blob = inflate_exact(f, ENCODINGS[encoding], need, name, skip=skip)
+        elif encoding in _TEXT:
+            size = source.stat().st_size
+            arr = np.array(f.read(size).split()[:count + 1], dtype=np.float64) if size else np.zeros(0)
+            if arr.size != count:
+                raise ReadError(f"cannot read {name!r}: the text data holds {'more than ' if arr.size > count else ''}"
+                                f"{min(arr.size, count)} values, the header claims {count}")
+            return arr.astype(dtype).reshape(sizes[::-1])
+        else:
+            have = source.stat().st_size - f.tell()
+            if byte_skip == -1:
+                if have < need:
+                    check_data_size(name, need, have, "its data")
+                f.seek(-need, 2)
+            else:
+                f.seek(byte_skip, 1)
+                check_data_size(name, need, max(0, source.stat().st_size - f.tell()), "its data")
+            arr = np.fromfile(f, dtype=dtype, count=count)
+            if arr.size < count:
+                check_data_size(name, need, arr.size * dtype.itemsize, "its data")
+            return arr.reshape(sizes[::-1]).astype(dtype.newbyteorder("="), copy=False)
+    arr = np.frombuffer(blob, dtype=dtype).reshape(sizes[::-1])
+    return arr.astype(dtype.newbyteorder("="), copy=False)
 
 
 def write_nrrd(volume: Volume, path: Path) -> None:

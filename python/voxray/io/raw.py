@@ -13,6 +13,7 @@ import numpy as np
 
 from voxray._errors import ParameterError, ReadError
 from voxray.io.load import check_voxel_count
+from voxray.io.paths import checked
 from voxray.io.tiff import natural_key
 from voxray.volume import Volume
 
@@ -78,6 +79,7 @@ def read_raw(
 def _one(path: Path, shape, dt: np.dtype, offset: int) -> np.ndarray:
     if not path.exists():
         raise ReadError(f"cannot read {str(path)!r}: no such file")
+    checked(path)
     need = offset + int(np.prod(shape)) * dt.itemsize
     size = path.stat().st_size
     if size < need:
@@ -113,7 +115,7 @@ def read_raw_with_sidecar(path: Path, *, max_voxels: int) -> Volume:
     """Read a raw file written by :func:`write_raw`, geometry from its JSON sidecar."""
     side_path = Path(str(path) + ".json")
     try:
-        side = json.loads(side_path.read_text())
+        side = json.loads(checked(side_path, path).read_text())
         vol = read_raw(str(path), shape=side["shape"], dtype=side["dtype"], endian=side.get("endian", "little"),
                        spacing=side.get("spacing", (1, 1, 1)), max_voxels=max_voxels)
     except (OSError, ValueError, KeyError, TypeError) as e:

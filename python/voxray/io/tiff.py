@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from voxray._errors import ReadError
+from voxray._errors import ReadError, VoxrayError
 from voxray.io.load import check_data_size, check_voxel_count
+from voxray.io.paths import allowed, checked
 from voxray.volume import Volume
 
 __all__ = ["read_tiff", "read_slice_folder", "natural_key", "SLICE_SUFFIXES"]
@@ -62,7 +63,9 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
 
     name = str(path)
     try:
-        tif = tifffile.TiffFile(name)
+        tif = tifffile.TiffFile(checked(path))
+    except VoxrayError:
+        raise
     except Exception as e:
         raise ReadError(f"cannot read {name!r}: not a readable TIFF file ({e})") from None
     with tif:
@@ -91,7 +94,8 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
 def read_slice_folder(path: Path, *, max_voxels: int) -> Volume:
     """Read a folder of equally sized 2D slices (TIFF or PNG), in natural name order."""
     name = str(path)
-    files = sorted((f for f in path.iterdir() if f.suffix.lower() in SLICE_SUFFIXES), key=lambda f: natural_key(f.name))
+    files = sorted((f for f in path.iterdir() if f.suffix.lower() in SLICE_SUFFIXES and allowed(f)),
+                   key=lambda f: natural_key(f.name))
     if not files:
         raise ReadError(f"cannot read {name!r}: the folder holds no DICOM, TIFF or PNG slices")
     first = _read_slice(files[0])

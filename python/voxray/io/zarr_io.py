@@ -15,6 +15,7 @@ import numpy as np
 
 from voxray._errors import ParameterError, ReadError
 from voxray.io.load import check_voxel_count
+from voxray.io.paths import checked_tree
 from voxray.volume import Volume
 
 __all__ = ["read_zarr", "write_ome_zarr", "is_zarr"]
@@ -67,6 +68,7 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
     import zarr
 
     name = str(path)
+    checked_tree(path)
     try:
         node = zarr.open(name, mode="r")
     except Exception as e:

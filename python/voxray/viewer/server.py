@@ -1,8 +1,13 @@
 """The viewer's web server (aiohttp): static page, token check, a WebSocket per tab.
 
 Every request carries the per-run token (query ``token=`` or the cookie the page sets); without
-it the answer is 403. Only the package's own static files are served, by name from a fixed
-list, and volumes only from under ``root``. Each WebSocket connection keeps its own state; its
+it the answer is 403. A request with an ``Origin`` header must come from the server's own
+origin, and the ``Host`` it names must be this machine's loopback (unless the server listens on
+another address), as Jupyter checks: a page elsewhere, or on another port of 127.0.0.1 (which
+shares the cookie), cannot drive the viewer. Only the package's own static files are served,
+by name from a fixed list, and volumes only from under ``root``: every file a volume's reader
+opens, data files named by headers included, must resolve under it (see
+:mod:`voxray.io.paths`). Each WebSocket connection keeps its own state; its
 render, slice and pick requests are coalesced per kind, latest wins, so a fast drag never
 builds a queue. Rendering runs on worker threads (the core releases the GIL).
 """
@@ -24,6 +29,7 @@ STATIC = Path(__file__).with_name("static")
 #: takes up to TRANSPORT_LIMIT so that the reply can be sent instead of closing the socket.
 MAX_MESSAGE = 1 << 18
 TRANSPORT_LIMIT = 1 << 24
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
 
 
@@ -42,18 +48,26 @@ class Viewer:
         Threads per render (default: all cores).
     """
 
-    def __init__(self, source: str, root: Path, token: str | None = None, threads: int | None = None) -> None:
+    def __init__(self, source: str, root: Path, token: str | None = None, threads: int | None = None,
+                 host: str = "127.0.0.1") -> None:
         self.token = token or secrets.token_urlsafe(18)
         self.root = Path(root).resolve()
+        # Host names a request may use; None (listening on every address) takes any.
+        self.hosts = None if host in ("0.0.0.0", "::", "") else {host.lower(), *_LOOPBACK}
         self.threads = threads
         self.static = {p.name: p for p in STATIC.iterdir() if p.suffix in _TYPES}
         self.pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="voxray-render")
         self.volumes: dict[str, frames.Loaded] = {}
-        self.first = self._load(source)
+        self.first = self._load(source, confine=False)
 
-    def _load(self, source: str) -> frames.Loaded:
+    def _load(self, source: str, confine: bool = True) -> frames.Loaded:
+        """The volume ``source``, loaded once; files a client asked for are read confined to
+        the root (the first volume is the user's own choice, wherever its data lie)."""
+        from voxray.io.paths import confined
+
         if source not in self.volumes:
-            self.volumes[source] = frames.load(source, source)
+            with confined(self.root if confine else None):
+                self.volumes[source] = frames.load(source, source)
             if len(self.volumes) > 4:  # keep memory bounded: drop the oldest other volume
                 oldest = next(k for k in self.volumes if k != source)
                 del self.volumes[oldest]
@@ -83,6 +97,9 @@ class Viewer:
 
         @web.middleware
         async def guard(request, handler):
+            refused = self.refuse_origin(request.headers.get("Host"), request.headers.get("Origin"))
+            if refused:
+                return web.Response(status=403, text=f"voxray: {refused}\n")
             token = request.query.get("token") or request.cookies.get("voxray_token")
             if not token or not secrets.compare_digest(token, self.token):
                 return web.Response(status=403, text="voxray: a valid token is required\n")
@@ -95,6 +112,39 @@ class Viewer:
         app.router.add_get("/api/mesh.ply", self.mesh)
         app.on_shutdown.append(self._shutdown)
         return app
+
+    def refuse_origin(self, host: str | None, origin: str | None) -> str | None:
+        """Why a request with these ``Host`` and ``Origin`` headers is refused, or None.
+
+        Examples
+        --------
+        >>> from voxray.viewer.server import Viewer
+        >>> v = Viewer.__new__(Viewer); v.hosts = {"127.0.0.1", "localhost", "::1"}
+        >>> v.refuse_origin("127.0.0.1:8000", "http://127.0.0.1:8000") is None
+        True
+        >>> v.refuse_origin("127.0.0.1:8000", "http://127.0.0.1:9999")
+        "cross-origin request from 'http://127.0.0.1:9999' refused (this viewer is http://127.0.0.1:8000)"
+        """
+        from urllib.parse import urlsplit
+
+        if not host:
+            return "a request needs a Host header"
+        try:
+            hostname = urlsplit(f"//{host}").hostname or ""
+        except ValueError:
+            return f"bad Host header {host[:80]!r}"
+        if self.hosts is not None and hostname.lower() not in self.hosts:
+            return f"requests for host {hostname[:80]!r} are refused (this viewer serves {sorted(self.hosts)[0]})"
+        if origin is None:
+            return None  # not a browser's cross-site request: the token decides
+        try:
+            o = urlsplit(origin)
+            same = o.scheme in ("http", "https") and o.netloc.lower() == host.lower() and not o.path.strip("/")
+        except ValueError:
+            same = False
+        if not same:
+            return f"cross-origin request from {origin[:80]!r} refused (this viewer is http://{host[:80]})"
+        return None
 
     async def _shutdown(self, app) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
@@ -267,7 +317,7 @@ def serve(source: str, root: Path, host: str = "127.0.0.1", port: int = 0, open_
     """Run the viewer until interrupted (Ctrl-C stops it cleanly)."""
     from aiohttp import web
 
-    viewer = Viewer(source, root, token=token, threads=threads)
+    viewer = Viewer(source, root, token=token, threads=threads, host=host)
 
     async def main() -> None:
         runner = web.AppRunner(viewer.app(), handle_signals=True)
