@@ -172,15 +172,26 @@ def test_thread_count_does_not_change_the_image():
         assert np.array_equal(imgs[0].values, imgs[2].values)
 
 
-def test_threads_from_the_environment(monkeypatch):
+def test_threads_from_the_environment_read_once(monkeypatch):
+    from voxray._execution import default_execution
+
     vol = voxray.phantoms.ball(24)
     monkeypatch.setenv("VOXRAY_THREADS", "1")
-    a = voxray.render(vol, "xray", size=32)
-    monkeypatch.setenv("VOXRAY_THREADS", "zero")
-    with pytest.raises(voxray.ParameterError, match="VOXRAY_THREADS"):
-        voxray.render(vol, "xray", size=32)
-    monkeypatch.delenv("VOXRAY_THREADS")
-    assert np.array_equal(a.values, voxray.render(vol, "xray", size=32).values)
+    default_execution.cache_clear()
+    try:
+        assert default_execution().threads == 1
+        a = voxray.render(vol, "xray", size=32)
+        # Read once per process: a later change is not seen until the cache is cleared.
+        monkeypatch.setenv("VOXRAY_THREADS", "zero")
+        assert default_execution().threads == 1
+        default_execution.cache_clear()
+        with pytest.raises(voxray.ParameterError, match="VOXRAY_THREADS"):
+            voxray.render(vol, "xray", size=32)
+        monkeypatch.delenv("VOXRAY_THREADS")
+        default_execution.cache_clear()
+        assert np.array_equal(a.values, voxray.render(vol, "xray", size=32).values)
+    finally:
+        default_execution.cache_clear()
 
 
 def test_skipping_changes_nothing_on_a_sparse_volume():

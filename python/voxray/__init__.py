@@ -14,6 +14,7 @@ Arrays are indexed ``[z, y, x]``; world coordinates are ``(x, y, z)``. See
 
 from voxray import phantoms
 from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, VoxrayError
+from voxray._execution import Execution
 from voxray.camera import Camera
 from voxray.contours import Contour, contours
 from voxray.image import Image, over
@@ -28,6 +29,7 @@ from voxray.volume import Volume
 __all__ = [
     "Camera",
     "Contour",
+    "Execution",
     "Image",
     "LimitError",
     "Mesh",

@@ -85,9 +85,10 @@ def render_block(block: np.ndarray, off, lo, hi, dims, geometry, prepared, kind:
     spacing, origin, direction = geometry
     # Arrays that crossed a process boundary may arrive unaligned; the core wants C order.
     block = np.require(block, requirements=["C", "A"])
-    settings = dict(prepared.settings, mode="xray", depth=False) if kind == "colour" else prepared.settings
+    settings = dict(prepared.settings, depth=False) if kind == "colour" else prepared.settings
     t0 = time.perf_counter()
-    out = _core.render_brick(block, tuple(off), tuple(lo), tuple(hi), tuple(dims), spacing, origin, direction,
+    volume = {"data": block, "spacing": spacing, "origin": origin, "direction": direction, "prepared": None}
+    out = _core.render_brick(volume, tuple(off), tuple(lo), tuple(hi), tuple(dims),
                              prepared.camera._core_args(prepared.width, prepared.height), settings,
                              prepared.look)
     # Where the time goes (seconds, summed over bricks as partial images fold).
@@ -140,8 +141,7 @@ def _order(volume: Volume, bricks, camera: dict) -> list[int]:
     from voxray import _core
 
     nz, ny, nx = volume.shape
-    spacing, origin, direction = _geometry(volume)
-    return list(_core.brick_order(bricks, (nx, ny, nz), spacing, origin, direction, camera))
+    return list(_core.brick_order(bricks, (nx, ny, nz), _geometry(volume), camera))
 
 
 def _finish(volume: Volume, mode: str, total: dict, prepared) -> Image:
@@ -231,9 +231,10 @@ def render(
     total = len(bricks)
     if client is None:
         return _render_here(volume, mode, bricks, prepared, kind, progress)
-    if prepared.settings["threads"] is None:
+    if prepared.settings["exec"]["threads"] is None:
         # Dask runs one task per worker thread: a task renders on one thread, not on all cores.
-        prepared = Prepared(**{**prepared.__dict__, "settings": dict(prepared.settings, threads=1)})
+        exec_one = dict(prepared.settings["exec"], threads=1)
+        prepared = Prepared(**{**prepared.__dict__, "settings": dict(prepared.settings, exec=exec_one)})
     from distributed import as_completed
 
     # A lazy volume travels as its store's address and each task reads its own block; an
@@ -339,9 +340,10 @@ def mesh_block(volume: Volume, lo, hi, level: float, threads: int | None = 1):
     off = tuple(max(0, lo[a] - 1) for a in range(3))
     end = tuple(min(dims[a], hi[a] + 2) for a in range(3))
     block = np.require(volume.read_block(off[::-1], end[::-1]), requirements=["C", "A"])
-    spacing, origin, direction = _geometry(volume)
-    return _core.isosurface_brick(block, off, tuple(lo), tuple(hi), dims, spacing, origin, direction, float(level),
-                                  threads)
+    from voxray._execution import execution_args
+
+    return _core.isosurface_brick(volume._core(block), off, tuple(lo), tuple(hi), dims, float(level),
+                                  execution_args(threads))
 
 
 def weld(parts: list) -> "Mesh":

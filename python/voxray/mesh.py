@@ -152,7 +152,7 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
     True
     """
     from voxray import _core
-    from voxray.render import resolve_threads
+    from voxray._execution import execution_args
 
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
@@ -165,8 +165,7 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
         raise ParameterError(f"invalid parameter `level`: must be a number, got {level!r}") from None
     if not np.isfinite(level):
         raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
-    v, n, t = _core.isosurface(volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
-                               level, resolve_threads(threads))
+    v, n, t = _core.isosurface(volume._core(), level, execution_args(threads))
     return Mesh(v, n, t)
 
 
@@ -240,7 +239,8 @@ def render_mesh(
     """
     from voxray import _core
     from voxray.camera import Camera
-    from voxray.render import _size, resolve_threads
+    from voxray._execution import execution_args
+    from voxray.render import _size
 
     if not isinstance(mesh, Mesh):
         raise ParameterError(f"invalid parameter `mesh`: must be a voxray.Mesh, got {type(mesh).__name__}")
@@ -259,6 +259,6 @@ def render_mesh(
         np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.normals, np.float32),
         np.ascontiguousarray(mesh.faces, np.uint32), corners, camera._core_args(w, h),
         (tuple(float(c) for c in color), float(ambient), float(diffuse), float(specular), float(shininess)),
-        resolve_threads(threads),
+        execution_args(threads),
     )
     return MeshRender(rgba, depth, cam, background)

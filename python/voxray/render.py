@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -26,7 +25,8 @@ MAX_SIZE = 16384
 
 
 def resolve_threads(threads: int | None) -> int | None:
-    """The thread count to use: ``threads``, else ``$VOXRAY_THREADS``, else all cores (None).
+    """The thread count to use: ``threads``, else ``$VOXRAY_THREADS`` (read once per
+    process), else all cores (None).
 
     Examples
     --------
@@ -34,20 +34,9 @@ def resolve_threads(threads: int | None) -> int | None:
     >>> resolve_threads(2)
     2
     """
-    if threads is None:
-        env = os.environ.get("VOXRAY_THREADS", "").strip()
-        if not env:
-            return None
-        try:
-            threads = int(env)
-        except ValueError:
-            raise ParameterError(f"invalid parameter `VOXRAY_THREADS`: must be an integer, got {env!r}") from None
-        name = "VOXRAY_THREADS"
-    else:
-        name = "threads"
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or not 1 <= threads <= 1024:
-        raise ParameterError(f"invalid parameter `{name}`: must be an integer from 1 to 1024, got {threads!r}")
-    return int(threads)
+    from voxray._execution import execution_args
+
+    return execution_args(threads)["threads"]
 
 
 def _size(size: int | Sequence[int]) -> tuple[int, int]:
@@ -88,6 +77,7 @@ def render(
     early_stop: float = 0.99,
     mesh=None,
     box: bool = False,
+    execution=None,
 ) -> Image:
     """Ray-cast a projection of ``volume``.
 
@@ -152,6 +142,10 @@ def render(
     box : bool
         Colour modes: draw the volume's bounding box, its x, y and z edges red, green and blue,
         hidden where the volume in front is opaque.
+    execution : Execution, optional
+        Vector kernels, fast paths and thread pinning (:class:`voxray.Execution`); the image
+        is the same either way (default: what the environment says, see
+        ``docs/conventions.md``).
 
     Returns
     -------
@@ -173,21 +167,13 @@ def render(
     p = prepare(volume, mode, camera=camera, size=size, step=step, interpolation=interpolation, depth=depth,
                 background=background, jitter=jitter, threads=threads, skipping=skipping, clip_planes=clip_planes,
                 crop=crop, transfer_function=transfer_function, shade=shade, light=light, lighting=lighting,
-                preintegrate=preintegrate, level=level, color=color, early_stop=early_stop)
+                preintegrate=preintegrate, level=level, color=color, early_stop=early_stop, execution=execution)
     camera, width, height, settings = p.camera, p.width, p.height, p.settings
     from voxray import _core
 
     if mode in COLOR_MODES:
         return _render_color(volume, mode, camera, width, height, settings, p.look, p.background, mesh, box)
-    out = _core.render(
-        volume.data,
-        volume.spacing_xyz,
-        volume.origin,
-        [tuple(c) for c in volume.direction.T],
-        camera._core_args(width, height),
-        settings,
-        volume._prepared(),
-    )
+    out = _core.render(volume._core(), camera._core_args(width, height), settings)
     return Image(
         values=out["values"],
         depth=out["depth"],
@@ -233,6 +219,7 @@ def prepare(
     level=None,
     color=(0.9, 0.85, 0.75),
     early_stop=0.99,
+    execution=None,
 ) -> Prepared:
     """Validate the arguments of :func:`render` (see there) at the API edge.
 
@@ -273,15 +260,18 @@ def prepare(
             raise ParameterError(f"invalid parameter `background`: must be finite, got {background}")
     if jitter is not None and not (isinstance(jitter, (int, np.integer)) and 0 <= jitter < 2**64):
         raise ParameterError(f"invalid parameter `jitter`: must be a seed from 0 to 2**64 - 1, got {jitter!r}")
+    from voxray._execution import execution_args
+
     settings = {
-        "mode": mode,
+        # Colour renders draw their look; the mode names projections only.
+        "mode": mode if mode in MODES else None,
         "interpolation": interpolation,
         "step": step,
         "jitter": None if jitter is None else int(jitter),
         "background": background if mode in MODES else 0.0,
         "depth": bool(depth),
         "skipping": bool(skipping),
-        "threads": resolve_threads(threads),
+        "exec": execution_args(threads, execution),
         "clip_planes": _clip_planes(clip_planes),
         "crop": _crop(crop),
     }
@@ -400,12 +390,9 @@ def _render_color(volume, mode, camera, width, height, settings, look, backgroun
 
         if not isinstance(mesh, Mesh):
             raise ParameterError(f"invalid parameter `mesh`: must be a voxray.Mesh, got {type(mesh).__name__}")
-        pic = render_mesh(mesh, camera=camera, size=(width, height), volume=volume, threads=settings["threads"])
+        pic = render_mesh(mesh, camera=camera, size=(width, height), volume=volume, threads=settings["exec"]["threads"])
         behind = (np.ascontiguousarray(pic.rgba, dtype=np.float32), np.ascontiguousarray(pic.depth, np.float32))
     rgba, depth, cam = _core.render_rgba(
-        volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in volume.direction.T],
-        camera._core_args(width, height), dict(settings, mode="xray", depth=False), look, behind, bool(box),
-        volume._prepared(),
-    )
+        volume._core(), camera._core_args(width, height), dict(settings, depth=False), look, behind, bool(box))
     return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
                  background=background)

@@ -161,7 +161,8 @@ def slice_volume(
     True
     """
     from voxray import _core
-    from voxray.render import INTERPOLATIONS, resolve_threads
+    from voxray._execution import execution_args
+    from voxray.render import INTERPOLATIONS
 
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
@@ -222,9 +223,8 @@ def slice_volume(
     if thickness is not None:
         slab_arg = (float(thickness), slab, None if step is None else float(step))
     values = _core.slice(
-        volume.data, volume.spacing_xyz, volume.origin, [tuple(c) for c in d.T],
-        (tuple(centre), tuple(nrm), tuple(upv), pix[0], pix[1], shape[0], shape[1]),
-        interpolation, slab_arg, float(fill), resolve_threads(threads),
+        volume._core(), (tuple(centre), tuple(nrm), tuple(upv), pix[0], pix[1], shape[0], shape[1]),
+        interpolation, slab_arg, float(fill), execution_args(threads),
     )
     n = np.asarray(nrm, float) / np.linalg.norm(nrm)
     u = np.asarray(upv, float) - n * np.dot(upv, n)

@@ -155,6 +155,13 @@ class Volume:
             self._kept = _core.Prepared()
         return self._kept
 
+    def _core(self, data=None) -> dict:
+        """The volume as the core takes it: voxels (``data``, a block of them, when given; its
+        kept structures then stay out) and geometry in world order."""
+        return {"data": self.data if data is None else data, "spacing": self.spacing_xyz, "origin": self.origin,
+                "direction": [tuple(c) for c in self.direction.T],
+                "prepared": self._prepared() if data is None else None}
+
     def __getstate__(self) -> dict:
         # What renders keep is rebuilt where the volume goes (it does not pickle).
         state = self.__dict__.copy()
@@ -291,7 +298,6 @@ class Volume:
         """
         from voxray import _core
         from voxray._errors import ParameterError
-        from voxray.render import resolve_threads
 
         if np.isscalar(spacing):
             spacing = (spacing,) * 3  # type: ignore[assignment]
@@ -301,10 +307,9 @@ class Volume:
             raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}") from None
         if len(new) != 3:
             raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}")
-        values, origin = _core.resample(
-            self.data, self.spacing_xyz, self.origin, [tuple(c) for c in self.direction.T],
-            new[::-1], int(max_voxels), resolve_threads(threads),
-        )
+        from voxray._execution import execution_args
+
+        values, origin = _core.resample(self._core(), new[::-1], int(max_voxels), execution_args(threads))
         if np.issubdtype(self.dtype, np.integer):
             info = np.iinfo(self.dtype)
             values = np.clip(np.rint(values), info.min, info.max).astype(self.dtype)

@@ -9,8 +9,8 @@ use std::time::Instant;
 #[global_allocator]
 static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{
-    render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, Lighting, Look, Prepared, RenderSettings,
-    TransferFunction, Volume,
+    render_rgba, AnyVolume, Camera, Dvr, Exec, Geometry, Grid, Lighting, Look, Prepared,
+    RenderSettings, TransferFunction, Volume,
 };
 
 fn main() {
@@ -58,7 +58,10 @@ fn main() {
         .unwrap_or(512);
     let camera = Camera::orbit(30.0, 20.0, side, side);
     let settings = RenderSettings {
-        threads: a[7].parse().ok(),
+        exec: Exec {
+            threads: a[7].parse().ok(),
+            ..Default::default()
+        },
         step: Some(0.5),
         skipping: std::env::var("SKIP").map_or(true, |v| v != "0"),
         ..Default::default()

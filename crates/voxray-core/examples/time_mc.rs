@@ -7,7 +7,7 @@ use std::time::Instant;
 // As the Python extension does, so the output buffers are recycled between runs.
 #[global_allocator]
 static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
-use voxray_core::{isosurface, Geometry, Grid, IsoSettings};
+use voxray_core::{isosurface, Exec, Geometry, Grid, IsoSettings};
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -20,7 +20,10 @@ fn main() {
     let grid = Grid::new(&data, dims).expect("dims match the file");
     let settings = IsoSettings {
         level: a[5].parse().unwrap(),
-        threads: a[6].parse().ok(),
+        exec: Exec {
+            threads: a[6].parse().ok(),
+            ..Default::default()
+        },
     };
     let mut times = Vec::new();
     let mut tris = 0;

@@ -6,7 +6,7 @@ use std::time::Instant;
 // As the Python extension does, so the output buffers are recycled between runs.
 #[global_allocator]
 static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
-use voxray_core::{render, AnyVolume, Camera, Geometry, Grid, Mode, RenderSettings, Volume};
+use voxray_core::{render, AnyVolume, Camera, Exec, Geometry, Grid, Mode, RenderSettings, Volume};
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
@@ -32,7 +32,10 @@ fn main() {
     let skipping = std::env::var("SKIP").map_or(true, |v| v != "0");
     let settings = RenderSettings {
         mode,
-        threads,
+        exec: Exec {
+            threads,
+            ..Default::default()
+        },
         skipping,
         ..Default::default()
     };

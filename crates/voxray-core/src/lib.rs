@@ -25,7 +25,9 @@ pub mod alloc;
 pub mod camera;
 pub mod clip;
 pub mod contour;
+pub mod cpu;
 pub mod error;
+pub mod exec;
 pub mod mesh;
 pub mod minmax;
 pub mod prepared;
@@ -41,19 +43,20 @@ pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
 pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
+pub use exec::{Exec, Kernels, Traversal};
 pub use mesh::{
     isosurface, isosurface_brick, isosurface_slab_times, render_mesh, IsoSettings, Mesh, MeshImage,
     MeshStats, Shading,
 };
-pub use prepared::{BrickLevels, Prepared};
-pub use render::brick::front_to_back;
+pub use prepared::{BlockLevels, Prepared};
+pub use render::composite::{draw_box, front_to_back, over, render_with_mesh, BoxStyle};
 pub use render::lighting::Lighting;
-pub use render::overlay::{draw_box, over, render_with_mesh, BoxStyle};
-pub use render::shaded::{
-    render_rgba, render_rgba_brick, render_rgba_until, Classify, Dvr, Look, RgbaImage, COLOR_GHOST,
-};
+pub use render::plan::{choices, Choices};
 pub use render::transfer::{Curve, PreIntegrated, Region2D, TransferFunction, TransferFunction2D};
-pub use render::{render, render_brick, Brick, GlobalGrid, Image, Mode, Partial, RenderSettings};
+pub use render::{
+    render, render_brick, render_rgba, render_rgba_brick, render_rgba_until, Brick, Classify, Dvr,
+    GlobalGrid, Image, Look, Mode, Partial, RenderSettings, RgbaImage, COLOR_GHOST,
+};
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;
 pub use slice::{slice, Plane, Slab, SlabMode};

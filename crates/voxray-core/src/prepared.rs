@@ -34,22 +34,22 @@ use crate::error::{Error, Result};
 use crate::minmax::{CellBounds, MinMaxGrid, COARSE_SHIFT};
 use crate::volume::{Grid, Voxel, VoxelKind};
 
-/// The two levels of the skipping walk: bricks of [`crate::minmax::BRICK`] voxels and the
-/// coarse bricks that group `2^COARSE_SHIFT` of them per axis.
+/// The two levels of the skipping walk: blocks of [`crate::minmax::BLOCK`] voxels and the
+/// coarse blocks that group `2^COARSE_SHIFT` of them per axis.
 #[derive(Debug, Clone)]
-pub struct BrickLevels {
-    /// The fine bricks.
+pub struct BlockLevels {
+    /// The fine blocks.
     pub fine: MinMaxGrid,
-    /// The coarse bricks, each the union of the fine ones it covers.
+    /// The coarse blocks, each the union of the fine ones it covers.
     pub coarse: MinMaxGrid,
 }
 
-impl BrickLevels {
+impl BlockLevels {
     /// Both levels of `grid`.
     pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Self {
         let fine = MinMaxGrid::build(grid);
         let coarse = fine.coarsen(COARSE_SHIFT);
-        BrickLevels { fine, coarse }
+        BlockLevels { fine, coarse }
     }
 
     /// `(fine, coarse)`, as the walks take them.
@@ -88,7 +88,7 @@ struct Shape {
 /// ```
 #[derive(Default)]
 pub struct Prepared {
-    bricks: OnceLock<(Shape, BrickLevels)>,
+    blocks: OnceLock<(Shape, BlockLevels)>,
     /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]).
     padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>)>,
     /// The `CellBounds<T>` of the grid's minima (MinIP) and maxima (MIP).
@@ -98,7 +98,7 @@ pub struct Prepared {
 impl std::fmt::Debug for Prepared {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Prepared")
-            .field("bricks", &self.bricks.get().map(|b| b.0))
+            .field("blocks", &self.blocks.get().map(|b| b.0))
             .field("padded", &self.padded.get().map(|p| p.0))
             .field(
                 "cells",
@@ -147,19 +147,25 @@ impl Prepared {
         Self::default()
     }
 
-    /// Whether the min/max bricks have been built.
+    /// Whether the min/max blocks have been built.
     pub fn is_built(&self) -> bool {
-        self.bricks.get().is_some()
+        self.blocks.get().is_some()
     }
 
-    /// The min/max bricks of `grid`: built now on first use (in the current rayon pool), kept
+    /// Whether a grid of `dims` gets a padded copy (it must stay within a grid's limits).
+    pub fn pads(dims: [usize; 3]) -> bool {
+        dims.iter()
+            .all(|&n| n + 2 * PAD <= crate::volume::MAX_AXIS_VOXELS)
+    }
+
+    /// The min/max blocks of `grid`: built now on first use (in the current rayon pool), kept
     /// after. An error if they were built for a grid of other dimensions or voxel type.
-    pub fn bricks<T: Voxel>(&self, grid: &Grid<'_, T>) -> Result<&BrickLevels> {
+    pub fn blocks<T: Voxel>(&self, grid: &Grid<'_, T>) -> Result<&BlockLevels> {
         let shape = Shape {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        let (built, levels) = get_or_build(&self.bricks, || (shape, BrickLevels::build(grid)));
+        let (built, levels) = get_or_build(&self.blocks, || (shape, BlockLevels::build(grid)));
         same_shape::<T>(*built, shape)?;
         Ok(levels)
     }
@@ -176,11 +182,7 @@ impl Prepared {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        if grid
-            .dims()
-            .iter()
-            .any(|&n| n + 2 * PAD > crate::volume::MAX_AXIS_VOXELS)
-        {
+        if !Self::pads(grid.dims()) {
             return Ok(None);
         }
         let (built, data) = get_or_build(&self.padded, || {
@@ -289,18 +291,18 @@ mod tests {
     }
 
     #[test]
-    fn bricks_are_built_once_and_equal_a_fresh_build() {
+    fn blocks_are_built_once_and_equal_a_fresh_build() {
         let data: Vec<u8> = (0..20 * 17 * 9).map(|i| (i * 37 % 251) as u8).collect();
         let grid = Grid::new(&data, [20, 17, 9]).unwrap();
         let p = Prepared::new();
         assert!(!p.is_built());
-        let first = p.bricks(&grid).unwrap() as *const BrickLevels;
-        let second = p.bricks(&grid).unwrap();
+        let first = p.blocks(&grid).unwrap() as *const BlockLevels;
+        let second = p.blocks(&grid).unwrap();
         assert!(
             std::ptr::eq(first, second),
-            "the second call rebuilt the bricks"
+            "the second call rebuilt the blocks"
         );
-        let fresh = BrickLevels::build(&grid);
+        let fresh = BlockLevels::build(&grid);
         assert_eq!(second.fine.ranges, fresh.fine.ranges);
         assert_eq!(second.coarse.ranges, fresh.coarse.ranges);
         assert_eq!(second.fine.bricks, fresh.fine.bricks);
@@ -347,10 +349,10 @@ mod tests {
         let b = vec![0u8; 8 * 8 * 9];
         let c = vec![0u16; 8 * 8 * 8];
         let p = Prepared::new();
-        p.bricks(&Grid::new(&a, [8, 8, 8]).unwrap()).unwrap();
-        let e = p.bricks(&Grid::new(&b, [8, 8, 9]).unwrap()).unwrap_err();
+        p.blocks(&Grid::new(&a, [8, 8, 8]).unwrap()).unwrap();
+        let e = p.blocks(&Grid::new(&b, [8, 8, 9]).unwrap()).unwrap_err();
         assert!(e.to_string().contains("[8, 8, 8] uint8"), "{e}");
-        let e = p.bricks(&Grid::new(&c, [8, 8, 8]).unwrap()).unwrap_err();
+        let e = p.blocks(&Grid::new(&c, [8, 8, 8]).unwrap()).unwrap_err();
         assert!(e.to_string().contains("uint16"), "{e}");
     }
 }

@@ -7,6 +7,7 @@
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Error, Result};
+use crate::exec::Exec;
 use crate::sampling::Sampler;
 use crate::volume::{Geometry, Grid, Voxel};
 
@@ -51,13 +52,13 @@ pub fn resampled_dims(
 }
 
 /// Resample `grid` placed by `geometry` to voxels of `spacing` (x, y, z) over the same box.
-/// `max_voxels` bounds the new grid; `threads` as for rendering.
+/// `max_voxels` bounds the new grid; `exec` as for rendering.
 pub fn resample<T: Voxel>(
     grid: &Grid<'_, T>,
     geometry: &Geometry,
     spacing: [f64; 3],
     max_voxels: usize,
-    threads: Option<usize>,
+    exec: &Exec,
 ) -> Result<Resampled> {
     let dims = resampled_dims(grid.dims(), geometry, spacing)?;
     let count = dims[0] * dims[1] * dims[2];
@@ -93,7 +94,7 @@ pub fn resample<T: Voxel>(
                 }
             })
     };
-    crate::threads::with_threads(threads, || fill(&mut values))?;
+    exec.run(|| fill(&mut values))?;
     let lin = geometry.index_to_world_linear();
     let shift =
         glam::DVec3::from_array([0, 1, 2].map(|a| -0.5 + 0.5 * spacing[a] / geometry.spacing[a]));
@@ -130,7 +131,7 @@ mod tests {
             }
         }
         let grid = Grid::new(&data, d).unwrap();
-        let r = resample(&grid, &g, [0.5, 1.0, 1.5], usize::MAX, Some(2)).unwrap();
+        let r = resample(&grid, &g, [0.5, 1.0, 1.5], usize::MAX, &Exec::threads(2)).unwrap();
         assert_eq!(r.dims, [12, 10, 8]);
         // Same box: the first new centre is a quarter of an old voxel inside the old first centre.
         let lo_old = g.index_to_world(glam::DVec3::splat(-0.5));
@@ -148,9 +149,9 @@ mod tests {
                 }
             }
         }
-        let e = resample(&grid, &g, [0.0, 1.0, 1.0], usize::MAX, None).unwrap_err();
+        let e = resample(&grid, &g, [0.0, 1.0, 1.0], usize::MAX, &Exec::default()).unwrap_err();
         assert!(e.to_string().contains("`spacing`"));
-        let e = resample(&grid, &g, [0.01, 0.01, 0.01], 1000, None).unwrap_err();
+        let e = resample(&grid, &g, [0.01, 0.01, 0.01], 1000, &Exec::default()).unwrap_err();
         assert!(e.to_string().contains("above the limit"));
     }
 }

@@ -1,8 +1,9 @@
 //! Reading the field between voxel centres: nearest and trilinear, clamp to edge.
 
+use crate::exec::Kernels;
 use crate::volume::{Grid, Voxel};
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 pub(crate) mod avx2;
 
 /// Nearest-centre or trilinear interpolation.
@@ -289,16 +290,16 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         self.at(idx)
     }
 
-    /// Whether renders with `interpolation` may take samples through the vector kernels
-    /// (trilinear, on a CPU that has them, over a grid they can index).
-    pub(crate) fn vector_kernels(&self, interpolation: Interpolation) -> bool {
-        #[cfg(target_arch = "x86_64")]
+    /// Whether renders with `interpolation` may take samples through the vector kernels:
+    /// trilinear, `kernels` allow AVX2 and the CPU has it, over a grid they can index.
+    pub(crate) fn vector_kernels(&self, interpolation: Interpolation, kernels: Kernels) -> bool {
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         {
-            interpolation == Interpolation::Trilinear && avx2::available() && self.gatherable()
+            interpolation == Interpolation::Trilinear && kernels.avx2() && self.gatherable()
         }
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
         {
-            let _ = interpolation;
+            let _ = (interpolation, kernels);
             false
         }
     }

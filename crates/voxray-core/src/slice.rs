@@ -11,7 +11,8 @@ use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
-#[cfg(target_arch = "x86_64")]
+use crate::exec::Exec;
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use crate::sampling::avx2;
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{Geometry, Grid, Voxel};
@@ -84,6 +85,7 @@ pub fn slice<T: Voxel>(
     interpolation: Interpolation,
     slab: Option<Slab>,
     fill: f32,
+    exec: &Exec,
 ) -> Result<Vec<f32>> {
     let (right, up, normal) = plane.frame()?;
     ensure_param!(
@@ -169,77 +171,80 @@ pub fn slice<T: Voxel>(
     };
     let mut out = vec![fill; w * h];
     let thin = offsets.len() == 1 && offsets[0] == 0.0;
-    let vector = thin && sampler.vector_kernels(interpolation);
-    out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
-        let start = row_start(row);
-        #[cfg(target_arch = "x86_64")]
-        if vector {
-            // Eight pixels at once; positions as the scalar path computes them (in f64, then
-            // rounded), values through the vector kernel, which equals the scalar sample.
-            for (chunk, cols) in line.chunks_mut(avx2::LANES).enumerate() {
-                let mut q = [[0f32; avx2::LANES]; 3];
-                let mut inside = [false; avx2::LANES];
-                for lane in 0..cols.len() {
-                    let p = index_at(start, chunk * avx2::LANES + lane);
-                    inside[lane] = !(p.cmplt(DVec3::splat(-0.5)).any() || p.cmpgt(hi).any());
-                    let p = p.as_vec3();
-                    (q[0][lane], q[1][lane], q[2][lane]) = (p.x, p.y, p.z);
-                }
-                if !inside.contains(&true) {
-                    continue;
-                }
-                for lane in cols.len()..avx2::LANES {
-                    (q[0][lane], q[1][lane], q[2][lane]) = (q[0][0], q[1][0], q[2][0]);
-                }
-                let mut values = [0f32; avx2::LANES];
-                // SAFETY: `vector` holds only where the kernels run on this grid.
-                if !unsafe { sampler.trilinear_at8(&q, &mut values) } {
-                    for (lane, v) in values.iter_mut().enumerate().take(cols.len()) {
-                        *v = sampler.trilinear([q[0][lane], q[1][lane], q[2][lane]]);
+    let vector = thin && sampler.vector_kernels(interpolation, exec.kernels);
+    let rows = |out: &mut [f32]| {
+        out.par_chunks_mut(w).enumerate().for_each(|(row, line)| {
+            let start = row_start(row);
+            #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+            if vector {
+                // Eight pixels at once; positions as the scalar path computes them (in f64, then
+                // rounded), values through the vector kernel, which equals the scalar sample.
+                for (chunk, cols) in line.chunks_mut(avx2::LANES).enumerate() {
+                    let mut q = [[0f32; avx2::LANES]; 3];
+                    let mut inside = [false; avx2::LANES];
+                    for lane in 0..cols.len() {
+                        let p = index_at(start, chunk * avx2::LANES + lane);
+                        inside[lane] = !(p.cmplt(DVec3::splat(-0.5)).any() || p.cmpgt(hi).any());
+                        let p = p.as_vec3();
+                        (q[0][lane], q[1][lane], q[2][lane]) = (p.x, p.y, p.z);
+                    }
+                    if !inside.contains(&true) {
+                        continue;
+                    }
+                    for lane in cols.len()..avx2::LANES {
+                        (q[0][lane], q[1][lane], q[2][lane]) = (q[0][0], q[1][0], q[2][0]);
+                    }
+                    let mut values = [0f32; avx2::LANES];
+                    // SAFETY: `vector` holds only where the kernels run on this grid.
+                    if !unsafe { sampler.trilinear_at8(&q, &mut values) } {
+                        for (lane, v) in values.iter_mut().enumerate().take(cols.len()) {
+                            *v = sampler.trilinear([q[0][lane], q[1][lane], q[2][lane]]);
+                        }
+                    }
+                    for (lane, v) in cols.iter_mut().enumerate() {
+                        if inside[lane] {
+                            *v = values[lane];
+                        }
                     }
                 }
-                for (lane, v) in cols.iter_mut().enumerate() {
-                    if inside[lane] {
-                        *v = values[lane];
-                    }
-                }
+                return;
             }
-            return;
-        }
-        if thin {
+            if thin {
+                for (col, v) in line.iter_mut().enumerate() {
+                    let q = index_at(start, col);
+                    if !(q.cmplt(DVec3::splat(-0.5)).any() || q.cmpgt(hi).any()) {
+                        *v = sampler.sample(q.as_vec3().to_array(), interpolation);
+                    }
+                }
+                return;
+            }
             for (col, v) in line.iter_mut().enumerate() {
-                let q = index_at(start, col);
-                if !(q.cmplt(DVec3::splat(-0.5)).any() || q.cmpgt(hi).any()) {
-                    *v = sampler.sample(q.as_vec3().to_array(), interpolation);
+                let p = pixel_world(row, col);
+                let mut acc: Option<f64> = None;
+                let mut count = 0usize;
+                for &o in &offsets {
+                    if let Some(x) = sample_at(p + normal * o, &to_index) {
+                        let x = x as f64;
+                        count += 1;
+                        acc = Some(match (acc, mode) {
+                            (None, _) => x,
+                            (Some(a), Some(SlabMode::Max)) => a.max(x),
+                            (Some(a), Some(SlabMode::Min)) => a.min(x),
+                            (Some(a), _) => a + x,
+                        });
+                    }
+                }
+                if let Some(a) = acc {
+                    *v = if mode == Some(SlabMode::Mean) {
+                        (a / count as f64) as f32
+                    } else {
+                        a as f32
+                    };
                 }
             }
-            return;
-        }
-        for (col, v) in line.iter_mut().enumerate() {
-            let p = pixel_world(row, col);
-            let mut acc: Option<f64> = None;
-            let mut count = 0usize;
-            for &o in &offsets {
-                if let Some(x) = sample_at(p + normal * o, &to_index) {
-                    let x = x as f64;
-                    count += 1;
-                    acc = Some(match (acc, mode) {
-                        (None, _) => x,
-                        (Some(a), Some(SlabMode::Max)) => a.max(x),
-                        (Some(a), Some(SlabMode::Min)) => a.min(x),
-                        (Some(a), _) => a + x,
-                    });
-                }
-            }
-            if let Some(a) = acc {
-                *v = if mode == Some(SlabMode::Mean) {
-                    (a / count as f64) as f32
-                } else {
-                    a as f32
-                };
-            }
-        }
-    });
+        })
+    };
+    exec.run(|| rows(&mut out))?;
     Ok(out)
 }
 
@@ -260,7 +265,16 @@ mod tests {
             pixel: [1.0, 1.0],
             size: [5, 4],
         };
-        let s = slice(&grid, &g, &plane, Interpolation::Nearest, None, f32::NAN).unwrap();
+        let s = slice(
+            &grid,
+            &g,
+            &plane,
+            Interpolation::Nearest,
+            None,
+            f32::NAN,
+            &Exec::default(),
+        )
+        .unwrap();
         assert_eq!(s, data[20..40].to_vec());
         let slab = Slab {
             thickness: 2.0,
@@ -274,6 +288,7 @@ mod tests {
             Interpolation::Nearest,
             Some(slab),
             f32::NAN,
+            &Exec::default(),
         )
         .unwrap();
         assert_eq!(s, data[40..60].to_vec());
@@ -281,9 +296,17 @@ mod tests {
             up: [0.0, 0.0, 2.0],
             ..plane
         };
-        assert!(slice(&grid, &g, &bad, Interpolation::Nearest, None, 0.0)
-            .unwrap_err()
-            .to_string()
-            .contains("`up`"));
+        assert!(slice(
+            &grid,
+            &g,
+            &bad,
+            Interpolation::Nearest,
+            None,
+            0.0,
+            &Exec::default()
+        )
+        .unwrap_err()
+        .to_string()
+        .contains("`up`"));
     }
 }

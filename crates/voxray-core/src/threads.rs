@@ -1,11 +1,11 @@
 //! Running work on a pool of a chosen size: the one place where thread counts become pools.
 //!
-//! The workers of a pool of two or more are each bound to one CPU of those the process may
-//! use, worker `i` to the `i`-th (round robin). Unbound, a worker woken for a job that another
-//! worker just split was often placed by the kernel on the waker's own busy CPU and only moved
-//! to an idle one at the next balancing tick: on the 2-core machines here it started 2 ms
-//! late (0.2 ms bound), which after any idle pause cost a marching-cubes run on
-//! `engine.nii.gz` a quarter of its time. `VOXRAY_PIN_THREADS=0` leaves the workers unbound.
+//! On request ([`crate::Exec::pin`]) the workers of a pool of two or more are each bound to one
+//! CPU of those the process may use, worker `i` to the `i`-th (round robin). Unbound, a worker
+//! woken for a job that another worker just split may be placed by the kernel on the waker's
+//! own busy CPU and move to an idle one only at the next balancing tick, a late start that
+//! short runs notice (BENCHMARKS.md measures it). Binding is off by default: several
+//! processes on one machine (Dask workers) would all bind to CPUs 0..n.
 
 use std::sync::{Arc, Mutex};
 
@@ -14,32 +14,36 @@ use crate::error::{Error, Result};
 /// Pools already started, by size, most recently used last. Starting threads for every call
 /// costs more than the call on small work, and fresh threads find their thread-local scratch
 /// (the marching-cubes edge maps) empty; idle workers sleep, so keeping a few costs nothing.
-static POOLS: Mutex<Vec<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());
+static POOLS: Mutex<Vec<(usize, bool, Arc<rayon::ThreadPool>)>> = Mutex::new(Vec::new());
 const KEPT_POOLS: usize = 4;
 
-/// Run `f` on a pool of `threads` workers; for `None`, on the pool `f` is called from, or
-/// outside any pool on a kept pool as large as rayon's global one (all cores, unless
-/// `RAYON_NUM_THREADS` says otherwise).
-pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
+/// Run `f` on a pool of `threads` workers (bound to CPUs when `pin`); for `None`, on the pool
+/// `f` is called from, or outside any pool on a kept pool as large as rayon's global one (all
+/// cores, unless `RAYON_NUM_THREADS` says otherwise).
+pub fn with_threads<R: Send>(
+    threads: Option<usize>,
+    pin: bool,
+    f: impl FnOnce() -> R + Send,
+) -> Result<R> {
     match threads {
         None if rayon::current_thread_index().is_some() => Ok(f()),
-        None => Ok(pool(rayon::current_num_threads())?.install(f)),
-        Some(n) => Ok(pool(n)?.install(f)),
+        None => Ok(pool(rayon::current_num_threads(), pin)?.install(f)),
+        Some(n) => Ok(pool(n, pin)?.install(f)),
     }
 }
 
-/// The kept pool of `n` workers, started on first use.
-fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>> {
+/// The kept pool of `n` workers, bound to CPUs or not, started on first use.
+fn pool(n: usize, pin: bool) -> Result<Arc<rayon::ThreadPool>> {
     let mut pools = POOLS
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner());
-    if let Some(i) = pools.iter().position(|(size, _)| *size == n) {
+    if let Some(i) = pools.iter().position(|&(size, p, _)| size == n && p == pin) {
         let entry = pools.remove(i);
-        let pool = Arc::clone(&entry.1);
+        let pool = Arc::clone(&entry.2);
         pools.push(entry);
         return Ok(pool);
     }
-    let cpus = if n > 1 && pinning_wanted() {
+    let cpus = if n > 1 && pin {
         binding::allowed_cpus()
     } else {
         Vec::new()
@@ -58,13 +62,8 @@ fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>> {
         // Dropping a pool lets its workers finish and exit once no call holds it.
         pools.remove(0);
     }
-    pools.push((n, Arc::clone(&pool)));
+    pools.push((n, pin, Arc::clone(&pool)));
     Ok(pool)
-}
-
-/// Whether new pools bind their workers to CPUs (see the module docs).
-fn pinning_wanted() -> bool {
-    std::env::var("VOXRAY_PIN_THREADS").map_or(true, |v| v.trim() != "0")
 }
 
 #[cfg(target_os = "linux")]
@@ -127,44 +126,42 @@ mod tests {
     fn a_pool_has_the_asked_size_and_is_kept() {
         for n in [1, 3, 2, 3] {
             assert_eq!(
-                with_threads(Some(n), rayon::current_num_threads).unwrap(),
+                with_threads(Some(n), false, rayon::current_num_threads).unwrap(),
                 n
             );
         }
-        let first = pool(3).unwrap();
-        assert!(Arc::ptr_eq(&first, &pool(3).unwrap()));
+        let first = pool(3, false).unwrap();
+        assert!(Arc::ptr_eq(&first, &pool(3, false).unwrap()));
+        assert!(!Arc::ptr_eq(&first, &pool(3, true).unwrap()));
         // Nested use from inside a pool works and gets the inner size.
-        let inner = with_threads(Some(2), || {
-            with_threads(Some(1), rayon::current_num_threads)
+        let inner = with_threads(Some(2), false, || {
+            with_threads(Some(1), false, rayon::current_num_threads)
         });
         assert_eq!(inner.unwrap().unwrap(), 1);
     }
 
     #[cfg(target_os = "linux")]
     #[test]
-    fn workers_of_a_pool_are_bound_to_one_cpu_each() {
+    fn workers_of_a_pinned_pool_are_bound_to_one_cpu_each() {
         let cpus = binding::allowed_cpus();
         assert!(!cpus.is_empty(), "the kernel lists this process's CPUs");
-        let bound = |i: usize| {
-            if pinning_wanted() {
-                vec![cpus[i % cpus.len()]]
-            } else {
-                cpus.clone()
-            }
-        };
+        let bound = |i: usize| vec![cpus[i % cpus.len()]];
         let n = 3;
-        let three = pool(n).unwrap();
+        // Unpinned pools (the default) leave their workers free.
+        let free: Vec<Vec<usize>> = pool(n, false).unwrap().broadcast(|_| binding::own_cpus());
+        assert!(free.iter().all(|own| *own == cpus), "{free:?}");
+        let three = pool(n, true).unwrap();
         let seen: Vec<(usize, Vec<usize>)> = three.broadcast(|b| (b.index(), binding::own_cpus()));
         assert_eq!(seen.len(), n);
         for (i, own) in seen {
             assert_eq!(own, bound(i), "worker {i}");
         }
         // A one-worker pool stays free to move, and the caller is never bound.
-        assert_eq!(pool(1).unwrap().install(binding::own_cpus), cpus);
+        assert_eq!(pool(1, true).unwrap().install(binding::own_cpus), cpus);
         assert_eq!(binding::own_cpus(), cpus);
         // A pool started from inside a bound worker still spreads over every CPU.
         let nested = three.install(|| {
-            pool(5)
+            pool(5, true)
                 .unwrap()
                 .broadcast(|b| (b.index(), binding::own_cpus()))
         });
@@ -175,12 +172,14 @@ mod tests {
 
     #[test]
     fn none_runs_on_the_current_pool_or_a_kept_one() {
-        let size = with_threads(None, rayon::current_num_threads).unwrap();
+        let size = with_threads(None, false, rayon::current_num_threads).unwrap();
         assert_eq!(size, rayon::current_num_threads());
-        assert!(with_threads(None, rayon::current_thread_index)
+        assert!(with_threads(None, false, rayon::current_thread_index)
             .unwrap()
             .is_some());
-        let inner = with_threads(Some(2), || with_threads(None, rayon::current_num_threads));
+        let inner = with_threads(Some(2), false, || {
+            with_threads(None, false, rayon::current_num_threads)
+        });
         assert_eq!(inner.unwrap().unwrap(), 2);
     }
 }

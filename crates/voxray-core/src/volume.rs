@@ -25,6 +25,9 @@ pub trait Voxel: Copy + PartialOrd + Send + Sync + 'static {
     /// The value as `f32` (exact for every supported integer type).
     fn to_f32(self) -> f32;
 
+    /// `volume` as the [`AnyVolume`] variant of this type.
+    fn any(volume: Volume<'_, Self>) -> AnyVolume<'_>;
+
     /// Append to `out`, per value of `row`, 1 where `to_f32() > level` and 0 elsewhere (a NaN
     /// is not above).
     fn flag_above(row: &[Self], level: f32, out: &mut Vec<u8>) {
@@ -55,6 +58,9 @@ macro_rules! impl_voxel {
             fn to_f32(self) -> f32 {
                 self as f32
             }
+            fn any(volume: Volume<'_, Self>) -> AnyVolume<'_> {
+                AnyVolume::$kind(volume)
+            }
         }
     };
     ($t:ty, $name:expr, $kind:ident, integer) => {
@@ -65,6 +71,9 @@ macro_rules! impl_voxel {
             #[inline(always)]
             fn to_f32(self) -> f32 {
                 self as f32
+            }
+            fn any(volume: Volume<'_, Self>) -> AnyVolume<'_> {
+                AnyVolume::$kind(volume)
             }
 
             /// In the integers: an integer is above `level` exactly when it is above
@@ -310,6 +319,12 @@ pub enum AnyVolume<'a> {
     I16(Volume<'a, i16>),
     /// 32-bit float.
     F32(Volume<'a, f32>),
+}
+
+impl<'a, T: Voxel> From<Volume<'a, T>> for AnyVolume<'a> {
+    fn from(volume: Volume<'a, T>) -> Self {
+        T::any(volume)
+    }
 }
 
 /// Run `$body` with `$v` bound to the typed volume inside an [`AnyVolume`].

@@ -8,8 +8,8 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use voxray_core::{
-    render, render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, Lighting, Look, Mode, Prepared,
-    RenderSettings, TransferFunction, Volume,
+    render, render_rgba, AnyVolume, Camera, Dvr, Exec, Geometry, Grid, Lighting, Look, Mode,
+    Prepared, RenderSettings, TransferFunction, Volume,
 };
 
 /// What one render asks for: a projection mode or a colour look.
@@ -65,7 +65,10 @@ fn run(
             Job::Projection(m) => m,
             _ => Mode::Xray,
         },
-        threads,
+        exec: Exec {
+            threads,
+            ..Default::default()
+        },
         ..Default::default()
     };
     match job {

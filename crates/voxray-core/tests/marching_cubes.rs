@@ -1,7 +1,7 @@
 //! Marching cubes against analytic surfaces and the topology a closed surface must have.
 
 use glam::DVec3;
-use voxray_core::{isosurface, Geometry, Grid, IsoSettings, Mesh};
+use voxray_core::{isosurface, Exec, Geometry, Grid, IsoSettings, Mesh};
 
 fn field(d: [usize; 3], spacing: [f64; 3], f: impl Fn(DVec3) -> f32) -> Vec<f32> {
     let mut out = Vec::with_capacity(d[0] * d[1] * d[2]);
@@ -30,7 +30,13 @@ fn mesh_of(
     isosurface(
         &Grid::new(data, d).unwrap(),
         &g,
-        &IsoSettings { level, threads },
+        &IsoSettings {
+            level,
+            exec: Exec {
+                threads,
+                ..Default::default()
+            },
+        },
     )
     .unwrap()
 }
@@ -280,7 +286,7 @@ fn bricks_weld_by_global_ids_into_the_whole_mesh() {
     let grid = Grid::new(&data, d).unwrap();
     let s = IsoSettings {
         level: 0.4,
-        threads: None,
+        exec: Exec::default(),
     };
     let (whole, whole_ids) = isosurface_brick(&grid, &g, &s, [0; 3], [0; 3], d, d).unwrap();
     assert_eq!(whole, voxray_core::isosurface(&grid, &g, &s).unwrap());

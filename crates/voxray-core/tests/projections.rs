@@ -1,8 +1,8 @@
 //! Projection renders against known answers, and the invariants of the tile and brick design.
 
 use voxray_core::{
-    render, render_brick, AnyVolume, Brick, Camera, Geometry, GlobalGrid, Grid, Interpolation,
-    Mode, Orientation, Projection, RenderSettings, Volume,
+    render, render_brick, AnyVolume, Brick, Camera, Exec, Geometry, GlobalGrid, Grid,
+    Interpolation, Mode, Orientation, Projection, RenderSettings, Volume,
 };
 
 fn blob(d: [usize; 3]) -> Vec<f32> {
@@ -100,7 +100,7 @@ fn images_do_not_depend_on_thread_count() {
             .iter()
             .map(|&t| {
                 let s = RenderSettings {
-                    threads: Some(t),
+                    exec: Exec::threads(t),
                     jitter_seed: Some(7),
                     ..settings(mode)
                 };
@@ -373,7 +373,10 @@ fn bad_settings_are_named() {
         ),
         (
             RenderSettings {
-                threads: Some(0),
+                exec: Exec {
+                    threads: Some(0),
+                    ..Default::default()
+                },
                 ..Default::default()
             },
             "`threads`",

@@ -3,7 +3,7 @@
 
 use glam::DVec3;
 use voxray_core::{
-    isosurface, render, render_mesh, AnyVolume, Camera, Geometry, Grid, IsoSettings, Mode,
+    isosurface, render, render_mesh, AnyVolume, Camera, Exec, Geometry, Grid, IsoSettings, Mode,
     Projection, RenderSettings, Shading, Volume,
 };
 
@@ -33,7 +33,7 @@ fn sphere_silhouette_is_the_projected_disc_and_matches_the_ray_caster() {
         &g,
         &IsoSettings {
             level: 0.0,
-            threads: None,
+            exec: Exec::default(),
         },
     )
     .unwrap();
@@ -42,7 +42,7 @@ fn sphere_silhouette_is_the_projected_disc_and_matches_the_ray_caster() {
         Camera::orbit(37.0, -22.0, 96, 96),
     ] {
         let rc = cam.resolve(&g.box_corners([d; 3])).unwrap();
-        let img = render_mesh(&mesh, &rc, &Shading::default(), None).unwrap();
+        let img = render_mesh(&mesh, &rc, &Shading::default(), &Exec::default()).unwrap();
         // Coverage against the analytic disc: every pixel farther than one pixel from the rim
         // is classified right.
         let mut wrong = 0;
@@ -102,14 +102,14 @@ fn nearer_surfaces_hide_farther_ones_and_threads_do_not_matter() {
         &g,
         &IsoSettings {
             level: 0.0,
-            threads: None,
+            exec: Exec::default(),
         },
     )
     .unwrap();
     let rc = Camera::orbit(0.0, 0.0, 64, 64)
         .resolve(&g.box_corners([d; 3]))
         .unwrap();
-    let img = render_mesh(&mesh, &rc, &Shading::default(), Some(1)).unwrap();
+    let img = render_mesh(&mesh, &rc, &Shading::default(), &Exec::threads(1)).unwrap();
     // The centre pixel sees the near ball's front at z = 10 - 7 = 3 (eye plane at the box's
     // far side of the camera: depth is measured from it).
     let centre = 32 * 64 + 32;
@@ -125,7 +125,7 @@ fn nearer_surfaces_hide_farther_ones_and_threads_do_not_matter() {
     for t in [2, 4] {
         assert_eq!(
             bits(&img),
-            bits(&render_mesh(&mesh, &rc, &Shading::default(), Some(t)).unwrap())
+            bits(&render_mesh(&mesh, &rc, &Shading::default(), &Exec::threads(t)).unwrap())
         );
     }
     // Perspective works too and still puts the centre on the near ball.
@@ -134,7 +134,7 @@ fn nearer_surfaces_hide_farther_ones_and_threads_do_not_matter() {
         ..Camera::orbit(0.0, 0.0, 64, 64)
     };
     let rc = cam.resolve(&g.box_corners([d; 3])).unwrap();
-    let img = render_mesh(&mesh, &rc, &Shading::default(), None).unwrap();
+    let img = render_mesh(&mesh, &rc, &Shading::default(), &Exec::default()).unwrap();
     let ray = rc.ray(32.0, 32.0);
     let hit = ray.origin + ray.dir * img.depth[centre] as f64;
     assert!((hit.z - 3.0).abs() < 0.3, "hit {hit:?}");

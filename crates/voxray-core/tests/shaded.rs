@@ -2,8 +2,8 @@
 
 use glam::DVec3;
 use voxray_core::{
-    isosurface, render_mesh, render_rgba, AnyVolume, Camera, Dvr, Geometry, Grid, IsoSettings,
-    Lighting, Look, Prepared, RenderSettings, Shading, TransferFunction, Volume,
+    isosurface, render_mesh, render_rgba, AnyVolume, Camera, Dvr, Exec, Geometry, Grid,
+    IsoSettings, Lighting, Look, Prepared, RenderSettings, Shading, TransferFunction, Volume,
 };
 
 fn dvr(a: f32, back_to_front: bool) -> Look {
@@ -145,11 +145,11 @@ fn iso_sphere_depth_silhouette_and_the_mesh_agree() {
         &g,
         &IsoSettings {
             level: 0.0,
-            threads: None,
+            exec: Exec::default(),
         },
     )
     .unwrap();
-    let pic = render_mesh(&mesh, &rc, &Shading::default(), None).unwrap();
+    let pic = render_mesh(&mesh, &rc, &Shading::default(), &Exec::default()).unwrap();
     let mut differ = 0;
     for row in 0..64 {
         for col in 0..64 {
@@ -447,7 +447,7 @@ fn colour_renders_do_not_depend_on_thread_count() {
                 .iter()
                 .map(|&t| {
                     let s = RenderSettings {
-                        threads: Some(t),
+                        exec: Exec::threads(t),
                         step: Some(0.5),
                         skipping,
                         jitter_seed: Some(5),

@@ -2,129 +2,92 @@
 //! image (a dict of numpy arrays, so it pickles between Dask workers), and fold and finish
 //! partial images of the projection modes with the core's own rules.
 
-use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use voxray_core::{Brick, Geometry, GlobalGrid, Grid, Mode, Partial, ResolvedCamera};
+use voxray_core::{Brick, Geometry, GlobalGrid, Mode, Partial, ResolvedCamera};
 
+use crate::args::{array1, array2, array3, ExecArgs, VolumeArg};
 use crate::convert::{CameraArgs, LookArgs, SettingsArgs};
-use crate::errors::{self, core_error, detach_catching};
-use crate::{camera_dict, slice_of, Voxels};
+use crate::errors::{parameter, Result};
+use crate::geometry::mesh_arrays;
+use crate::render::camera_dict;
+use crate::with_grid;
 
-/// Render the brick owning voxels `[lo, hi)` (x, y, z) of a volume of `global_dims`, whose data
-/// (with ghost voxels) starts at global index `offset`. Without `look`: a projection partial
-/// (`value`, `depth`, `chord`); with one: colour (`rgba`, `depth`).
+/// Render the brick owning voxels `[lo, hi)` (x, y, z) of a volume of `global_dims`, whose
+/// data (with ghost voxels) starts at global index `offset`; `volume` holds the brick's voxels
+/// and the whole volume's geometry. Without `look`: a projection partial (`value`, `depth`,
+/// `chord`); with one: colour (`rgba`, `depth`).
 #[pyfunction]
-#[pyo3(signature = (data, offset, lo, hi, global_dims, spacing, origin, direction, camera, settings, look=None))]
+#[pyo3(signature = (volume, offset, lo, hi, global_dims, camera, settings, look=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn render_brick<'py>(
     py: Python<'py>,
-    data: &Bound<'py, PyAny>,
+    volume: VolumeArg<'py>,
     offset: [usize; 3],
     lo: [usize; 3],
     hi: [usize; 3],
     global_dims: [usize; 3],
-    spacing: [f64; 3],
-    origin: [f64; 3],
-    direction: [[f64; 3]; 3],
     camera: CameraArgs,
     settings: SettingsArgs,
     look: Option<LookArgs>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let camera = camera.to_core().map_err(|e| core_error(py, e))?;
-    let settings = settings.to_core().map_err(|e| core_error(py, e))?;
-    let look = match look {
-        None => None,
-        Some(l) => Some(l.to_core().map_err(|e| core_error(py, e))?),
-    };
-    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
+) -> Result<Bound<'py, PyDict>> {
+    let camera = camera.to_core()?;
+    let settings = settings.to_core()?;
+    let look = look.map(|l| l.to_core()).transpose()?;
     let global = GlobalGrid {
         dims: global_dims,
-        geometry,
+        geometry: volume.geometry()?,
     };
     enum Out {
         Projection(Partial),
         Colour(voxray_core::RgbaImage),
     }
-    let voxels = Voxels::extract(data)?;
-    macro_rules! run {
-        ($arr:expr) => {{
-            let (slice, dims) = slice_of(py, $arr)?;
-            let look = &look;
-            detach_catching(py, move || {
-                let brick = Brick {
-                    grid: Grid::new(slice, dims)?,
-                    offset,
-                    lo,
-                    hi,
-                };
-                Ok(match look {
-                    None => Out::Projection(voxray_core::render_brick(
-                        &brick, &global, &camera, &settings,
-                    )?),
-                    Some(look) => Out::Colour(voxray_core::render_rgba_brick(
-                        &brick, &global, &camera, &settings, look,
-                    )?),
-                })
-            })?
-        }};
-    }
-    let out = match &voxels {
-        Voxels::U8(a) => run!(a),
-        Voxels::U16(a) => run!(a),
-        Voxels::I16(a) => run!(a),
-        Voxels::F32(a) => run!(a),
-    };
-    let err = |_| errors::internal_error(py, "partial image buffer has the wrong size");
-    let d = PyDict::new(py);
+    let look = &look;
+    let out = with_grid!(py, &volume.voxels()?, |grid| {
+        let brick = Brick {
+            grid,
+            offset,
+            lo,
+            hi,
+        };
+        Ok(match look {
+            None => Out::Projection(voxray_core::render_brick(
+                &brick, &global, &camera, &settings,
+            )?),
+            Some(look) => Out::Colour(voxray_core::render_rgba_brick(
+                &brick, &global, &camera, &settings, look,
+            )?),
+        })
+    })?;
     match out {
-        Out::Projection(p) => {
-            let (h, w) = (p.camera.height, p.camera.width);
-            d.set_item("kind", "projection")?;
-            d.set_item("mode", Mode::NAMES[mode_index(p.mode)])?;
-            d.set_item("step", p.step)?;
-            d.set_item("camera", full_camera(py, &p.camera)?)?;
-            d.set_item(
-                "value",
-                Array2::from_shape_vec((h, w), p.value)
-                    .map_err(err)?
-                    .into_pyarray(py),
-            )?;
-            d.set_item(
-                "chord",
-                Array2::from_shape_vec((h, w), p.chord)
-                    .map_err(err)?
-                    .into_pyarray(py),
-            )?;
-            match p.depth {
-                Some(v) => d.set_item(
-                    "depth",
-                    Array2::from_shape_vec((h, w), v)
-                        .map_err(err)?
-                        .into_pyarray(py),
-                )?,
-                None => d.set_item("depth", py.None())?,
-            }
-        }
+        Out::Projection(p) => partial_dict(py, &p),
         Out::Colour(img) => {
             let (h, w) = (img.camera.height, img.camera.width);
+            let d = PyDict::new(py);
             d.set_item("kind", "colour")?;
             d.set_item("camera", full_camera(py, &img.camera)?)?;
-            d.set_item(
-                "rgba",
-                Array3::from_shape_vec((h, w, 4), img.rgba)
-                    .map_err(err)?
-                    .into_pyarray(py),
-            )?;
-            d.set_item(
-                "depth",
-                Array2::from_shape_vec((h, w), img.depth)
-                    .map_err(err)?
-                    .into_pyarray(py),
-            )?;
+            d.set_item("rgba", array3(py, (h, w, 4), img.rgba)?)?;
+            d.set_item("depth", array2(py, (h, w), img.depth)?)?;
+            Ok(d)
         }
+    }
+}
+
+/// A projection partial as a dict of numpy arrays (it pickles between Dask workers).
+fn partial_dict<'py>(py: Python<'py>, p: &Partial) -> Result<Bound<'py, PyDict>> {
+    let (h, w) = (p.camera.height, p.camera.width);
+    let d = PyDict::new(py);
+    d.set_item("kind", "projection")?;
+    d.set_item("mode", Mode::NAMES[mode_index(p.mode)])?;
+    d.set_item("step", p.step)?;
+    d.set_item("camera", full_camera(py, &p.camera)?)?;
+    d.set_item("value", array2(py, (h, w), p.value.clone())?)?;
+    d.set_item("chord", array2(py, (h, w), p.chord.clone())?)?;
+    match &p.depth {
+        Some(v) => d.set_item("depth", array2(py, (h, w), v.clone())?)?,
+        None => d.set_item("depth", py.None())?,
     }
     Ok(d)
 }
@@ -171,12 +134,27 @@ pub struct ResolvedArgs {
     height: usize,
 }
 
+impl ResolvedArgs {
+    fn to_core(&self) -> ResolvedCamera {
+        ResolvedCamera {
+            perspective: self.perspective,
+            right: self.right.into(),
+            up: self.up.into(),
+            forward: self.forward.into(),
+            eye: self.eye.into(),
+            pixel: self.pixel,
+            width: self.width,
+            height: self.height,
+        }
+    }
+}
+
 impl PartialArgs<'_> {
-    fn to_core(&self, py: Python<'_>) -> PyResult<Partial> {
+    fn to_core(&self) -> Result<Partial> {
         let c = &self.camera;
         let n = c.width * c.height;
-        let bad = || errors::parameter_error(py, "partial", "arrays do not match the image size");
-        let vec = |a: &PyReadonlyArray2<'_, f32>| -> PyResult<Vec<f32>> {
+        let bad = || parameter("partial", "arrays do not match the image size");
+        let vec = |a: &PyReadonlyArray2<'_, f32>| -> Result<Vec<f32>> {
             if a.len() != n {
                 return Err(bad());
             }
@@ -186,17 +164,8 @@ impl PartialArgs<'_> {
             return Err(bad());
         }
         Ok(Partial {
-            mode: Mode::parse(&self.mode).map_err(|e| core_error(py, e))?,
-            camera: ResolvedCamera {
-                perspective: c.perspective,
-                right: c.right.into(),
-                up: c.up.into(),
-                forward: c.forward.into(),
-                eye: c.eye.into(),
-                pixel: c.pixel,
-                width: c.width,
-                height: c.height,
-            },
+            mode: Mode::parse(&self.mode)?,
+            camera: c.to_core(),
             step: self.step,
             value: self.value.as_array().iter().copied().collect(),
             depth: self.depth.as_ref().map(vec).transpose()?,
@@ -211,38 +180,10 @@ pub fn combine_partials<'py>(
     py: Python<'py>,
     a: PartialArgs<'py>,
     b: PartialArgs<'py>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let (mut pa, pb) = (a.to_core(py)?, b.to_core(py)?);
-    pa.combine(&pb).map_err(|e| core_error(py, e))?;
-    let (h, w) = (pa.camera.height, pa.camera.width);
-    let err = |_| errors::internal_error(py, "partial image buffer has the wrong size");
-    let d = PyDict::new(py);
-    d.set_item("kind", "projection")?;
-    d.set_item("mode", a.mode.as_str())?;
-    d.set_item("step", pa.step)?;
-    d.set_item("camera", full_camera(py, &pa.camera)?)?;
-    d.set_item(
-        "value",
-        Array2::from_shape_vec((h, w), pa.value)
-            .map_err(err)?
-            .into_pyarray(py),
-    )?;
-    d.set_item(
-        "chord",
-        Array2::from_shape_vec((h, w), pa.chord)
-            .map_err(err)?
-            .into_pyarray(py),
-    )?;
-    match pa.depth {
-        Some(v) => d.set_item(
-            "depth",
-            Array2::from_shape_vec((h, w), v)
-                .map_err(err)?
-                .into_pyarray(py),
-        )?,
-        None => d.set_item("depth", py.None())?,
-    }
-    Ok(d)
+) -> Result<Bound<'py, PyDict>> {
+    let (mut pa, pb) = (a.to_core()?, b.to_core()?);
+    pa.combine(&pb)?;
+    partial_dict(py, &pa)
 }
 
 /// The final image of a projection partial: (values, depth or None, hit).
@@ -252,121 +193,70 @@ pub fn finish_partial<'py>(
     py: Python<'py>,
     p: PartialArgs<'py>,
     background: f32,
-) -> PyResult<(
+) -> Result<(
     Bound<'py, numpy::PyArray2<f32>>,
     Option<Bound<'py, numpy::PyArray2<f32>>>,
     Bound<'py, numpy::PyArray2<bool>>,
 )> {
-    let img = p.to_core(py)?.finish(background);
-    let (h, w) = (img.height, img.width);
-    let err = |_| errors::internal_error(py, "image buffer has the wrong size");
-    let values = Array2::from_shape_vec((h, w), img.values)
-        .map_err(err)?
-        .into_pyarray(py);
-    let hit = Array2::from_shape_vec((h, w), img.hit)
-        .map_err(err)?
-        .into_pyarray(py);
-    let depth = match img.depth {
-        Some(v) => Some(
-            Array2::from_shape_vec((h, w), v)
-                .map_err(err)?
-                .into_pyarray(py),
-        ),
-        None => None,
-    };
-    Ok((values, depth, hit))
+    let img = p.to_core()?.finish(background);
+    let shape = (img.height, img.width);
+    let depth = img.depth.map(|v| array2(py, shape, v)).transpose()?;
+    Ok((
+        array2(py, shape, img.values)?,
+        depth,
+        array2(py, shape, img.hit)?,
+    ))
 }
 
-/// The front-to-back order of bricks `[(lo, hi), ...]` under a resolved camera.
+/// The front-to-back order of bricks `[(lo, hi), ...]` of a volume of `global_dims` placed by
+/// `geometry` (spacing, origin, direction columns) under a resolved camera.
 #[pyfunction]
 pub fn brick_order(
     bricks: Vec<([usize; 3], [usize; 3])>,
     global_dims: [usize; 3],
-    spacing: [f64; 3],
-    origin: [f64; 3],
-    direction: [[f64; 3]; 3],
+    geometry: ([f64; 3], [f64; 3], [[f64; 3]; 3]),
     camera: ResolvedArgs,
-    py: Python<'_>,
-) -> PyResult<Vec<usize>> {
-    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
-    let c = &camera;
-    let rc = ResolvedCamera {
-        perspective: c.perspective,
-        right: c.right.into(),
-        up: c.up.into(),
-        forward: c.forward.into(),
-        eye: c.eye.into(),
-        pixel: c.pixel,
-        width: c.width,
-        height: c.height,
+) -> Result<Vec<usize>> {
+    let (spacing, origin, direction) = geometry;
+    let global = GlobalGrid {
+        dims: global_dims,
+        geometry: Geometry::new(spacing, origin, direction)?,
     };
     Ok(voxray_core::front_to_back(
         &bricks,
-        &GlobalGrid {
-            dims: global_dims,
-            geometry,
-        },
-        &rc,
+        &global,
+        &camera.to_core(),
     ))
 }
 
 /// Marching cubes over the cells of voxels `[lo, hi)` of a volume of `global_dims`, from the
-/// block at global index `offset`: (vertices, normals, triangles, global vertex ids).
+/// block (`volume`, the whole volume's geometry) at global index `offset`: (vertices, normals,
+/// triangles, global vertex ids).
 #[pyfunction]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 pub fn isosurface_brick<'py>(
     py: Python<'py>,
-    data: &Bound<'py, PyAny>,
+    volume: VolumeArg<'py>,
     offset: [usize; 3],
     lo: [usize; 3],
     hi: [usize; 3],
     global_dims: [usize; 3],
-    spacing: [f64; 3],
-    origin: [f64; 3],
-    direction: [[f64; 3]; 3],
     level: f32,
-    threads: Option<usize>,
-) -> PyResult<(
+    exec: ExecArgs,
+) -> Result<(
     Bound<'py, numpy::PyArray2<f64>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, numpy::PyArray2<u32>>,
     Bound<'py, numpy::PyArray1<u64>>,
 )> {
-    let geometry = Geometry::new(spacing, origin, direction).map_err(|e| core_error(py, e))?;
-    let settings = voxray_core::IsoSettings { level, threads };
-    let voxels = Voxels::extract(data)?;
-    macro_rules! run {
-        ($arr:expr) => {{
-            let (slice, dims) = slice_of(py, $arr)?;
-            detach_catching(py, move || {
-                let grid = Grid::new(slice, dims)?;
-                voxray_core::isosurface_brick(
-                    &grid,
-                    &geometry,
-                    &settings,
-                    offset,
-                    lo,
-                    hi,
-                    global_dims,
-                )
-            })?
-        }};
-    }
-    let (mesh, ids) = match &voxels {
-        Voxels::U8(a) => run!(a),
-        Voxels::U16(a) => run!(a),
-        Voxels::I16(a) => run!(a),
-        Voxels::F32(a) => run!(a),
+    let geometry = volume.geometry()?;
+    let settings = voxray_core::IsoSettings {
+        level,
+        exec: exec.to_core()?,
     };
-    let (nv, nt) = (mesh.vertices.len(), mesh.triangles.len());
-    let err = |_| errors::internal_error(py, "mesh buffer has the wrong size");
-    let v = Array2::from_shape_vec((nv, 3), mesh.vertices.into_flattened()).map_err(err)?;
-    let n = Array2::from_shape_vec((nv, 3), mesh.normals.into_flattened()).map_err(err)?;
-    let t = Array2::from_shape_vec((nt, 3), mesh.triangles.into_flattened()).map_err(err)?;
-    Ok((
-        v.into_pyarray(py),
-        n.into_pyarray(py),
-        t.into_pyarray(py),
-        numpy::ndarray::Array1::from(ids).into_pyarray(py),
-    ))
+    let (mesh, ids) = with_grid!(py, &volume.voxels()?, |grid| {
+        voxray_core::isosurface_brick(&grid, &geometry, &settings, offset, lo, hi, global_dims)
+    })?;
+    let (v, n, t) = mesh_arrays(py, mesh)?;
+    Ok((v, n, t, array1(py, ids)))
 }

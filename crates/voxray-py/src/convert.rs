@@ -5,6 +5,8 @@ use pyo3::prelude::*;
 
 use voxray_core::{Camera, Error, Interpolation, Mode, Orientation, Projection, RenderSettings};
 
+use crate::args::ExecArgs;
+
 /// The camera as the Python package passes it.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
@@ -27,7 +29,13 @@ impl CameraArgs {
         let projection = match self.projection.as_str() {
             "orthographic" => Projection::Orthographic,
             "perspective" => Projection::Perspective { fov_deg: self.fov },
-            other => return Err(choice("projection", "orthographic, perspective", other)),
+            other => {
+                return Err(choice(
+                    "projection",
+                    &["orthographic", "perspective"],
+                    other,
+                ))
+            }
         };
         let [a, b, c] = self.angles;
         let orientation = match self.orientation.as_str() {
@@ -42,7 +50,13 @@ impl CameraArgs {
                 target: self.target.unwrap_or([0.0; 3]),
                 up: self.up,
             },
-            other => return Err(choice("orientation", "orbit, rotations, look_at", other)),
+            other => {
+                return Err(choice(
+                    "orientation",
+                    &["orbit", "rotations", "look_at"],
+                    other,
+                ))
+            }
         };
         let camera = Camera {
             projection,
@@ -58,18 +72,18 @@ impl CameraArgs {
     }
 }
 
-/// Render settings as the Python package passes them.
+/// Render settings as the Python package passes them; `mode` only for projections.
 #[derive(FromPyObject)]
 #[pyo3(from_item_all)]
 pub struct SettingsArgs {
-    mode: String,
+    mode: Option<String>,
     interpolation: String,
     step: Option<f64>,
     jitter: Option<u64>,
     background: f32,
     depth: bool,
     skipping: bool,
-    threads: Option<usize>,
+    exec: ExecArgs,
     clip_planes: Vec<([f64; 3], [f64; 3])>,
     crop: Option<[[f64; 3]; 2]>,
 }
@@ -95,14 +109,18 @@ impl SettingsArgs {
             *slot = Some(voxray_core::ClipPlane { point, normal });
         }
         let settings = RenderSettings {
-            mode: Mode::parse(&self.mode)?,
+            // Colour renders draw their look and never read the mode.
+            mode: match &self.mode {
+                Some(m) => Mode::parse(m)?,
+                None => RenderSettings::default().mode,
+            },
             interpolation,
             step: self.step,
             jitter_seed: self.jitter,
             background: self.background,
             depth: self.depth,
             skipping: self.skipping,
-            threads: self.threads,
+            exec: self.exec.to_core()?,
             clipping,
         };
         settings.validate()?;
@@ -115,7 +133,7 @@ pub fn interpolation(name: &str) -> voxray_core::Result<Interpolation> {
     match name {
         "nearest" => Ok(Interpolation::Nearest),
         "trilinear" => Ok(Interpolation::Trilinear),
-        other => Err(choice("interpolation", "nearest, trilinear", other)),
+        other => Err(choice("interpolation", &["nearest", "trilinear"], other)),
     }
 }
 
@@ -125,14 +143,15 @@ pub fn slab_mode(name: &str) -> voxray_core::Result<voxray_core::SlabMode> {
         "max" => Ok(voxray_core::SlabMode::Max),
         "min" => Ok(voxray_core::SlabMode::Min),
         "mean" => Ok(voxray_core::SlabMode::Mean),
-        other => Err(choice("slab", "max, min, mean", other)),
+        other => Err(choice("slab", &["max", "min", "mean"], other)),
     }
 }
 
-fn choice(name: &'static str, allowed: &str, got: &str) -> Error {
+/// The error for a string option outside its allowed names.
+pub fn choice(name: &'static str, allowed: &[&str], got: &str) -> Error {
     Error::Parameter {
         name,
-        message: format!("must be one of {allowed}, got {got:?}"),
+        message: format!("must be one of {}, got {got:?}", allowed.join(", ")),
     }
 }
 
@@ -207,7 +226,7 @@ impl LookArgs {
                 color: self.color,
                 lighting,
             }),
-            other => Err(choice("mode", "dvr, iso", other)),
+            other => Err(choice("mode", &["dvr", "iso"], other)),
         }
     }
 }

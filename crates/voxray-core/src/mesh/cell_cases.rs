@@ -11,7 +11,7 @@
 //! Taking a cell's case bit by bit instead costs some thirty instructions, and on engine's
 //! isosurface it was a sixth of the time.
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::*;
 
 /// The corner rows of cells `64 w ..` of a row of cells: row `c` holds bit `x` for corner `c`
@@ -34,7 +34,7 @@ pub(super) fn corner_rows(quad: [&[u64]; 4], w: usize) -> [u64; 8] {
 ///
 /// # Safety
 /// [`super::avx512`] must be true.
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx512vbmi2,gfni")]
 pub(super) unsafe fn cases64(rows: &[u64; 8], cells: u64, out: &mut [u8; 64]) {
@@ -115,8 +115,7 @@ mod tests {
 
     #[test]
     fn vector_cases_equal_the_portable_ones() {
-        if !crate::mesh::avx512() {
-            eprintln!("no AVX-512 with GFNI here: the vector cases are not exercised");
+        if !crate::cpu::test_can_run("avx512", crate::cpu::has_avx512()) {
             return;
         }
         let mut seed = 99;

@@ -9,7 +9,7 @@
 //! permute of those numbers by the surface's edge list and one masked store. Taken one edge at
 //! a time, the numbers and the triangle writes were a third of the fill pass.
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::*;
 
 use crate::mesh::cell_surface::{QuickSurface, EDGE_DX};
@@ -31,13 +31,13 @@ const DX_HI: u8 = dx_mask(8);
 
 /// The bit words and first numbers of a cell row's twelve edge rows at one word: edges
 /// `0..8` in the first vector of each pair, `8..12` in the second (its upper four lanes 0).
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 pub(super) struct WordRows {
     bits: [__m512i; 2],
     first: [__m512i; 2],
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 impl WordRows {
     /// Word `w` of the rows starting at `edge_rows[e]` (element offsets into `bits` and
     /// `first`, which share a layout).
@@ -92,7 +92,7 @@ impl WordRows {
 ///
 /// # Safety
 /// AVX-512 F must be available, and `out` valid for writing twelve `u32`.
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 #[inline]
 #[target_feature(enable = "avx512f")]
 pub(super) unsafe fn write_triangles(quick: &QuickSurface, ids: __m512i, out: *mut u32) {
@@ -105,7 +105,7 @@ pub(super) unsafe fn write_triangles(quick: &QuickSurface, ids: __m512i, out: *m
     unsafe { _mm512_mask_storeu_epi32(out as *mut i32, 0x0FFF, tris) };
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(all(test, target_arch = "x86_64", feature = "simd"))]
 mod tests {
     use super::*;
 
@@ -119,8 +119,7 @@ mod tests {
 
     #[test]
     fn vector_ids_and_triangles_equal_the_bit_counts() {
-        if !crate::mesh::avx512() {
-            eprintln!("no AVX-512 with VPOPCNTDQ here: the vector edge ids are not exercised");
+        if !crate::cpu::test_can_run("avx512", crate::cpu::has_avx512()) {
             return;
         }
         let mut seed = 7u64;

@@ -38,7 +38,7 @@
 //!
 //! The cell tables are in `cell_surface.rs`.
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
 use std::mem::MaybeUninit;
 
@@ -46,13 +46,14 @@ use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 
 use crate::error::{ensure_param, Result};
+use crate::exec::{Exec, Kernels};
 use crate::mesh::cell_surface::{
     all_surfaces, cell_counts_table, quick_surfaces, surface_index, CellSurface, AMBIGUOUS, CENTRE,
     CORNER, EDGES, EDGE_DX, FACES,
 };
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use crate::mesh::edge_list::{EdgeList, WIDE};
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
 use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh};
 use crate::volume::{Geometry, Grid, Voxel};
@@ -62,8 +63,8 @@ use crate::volume::{Geometry, Grid, Voxel};
 pub struct IsoSettings {
     /// The level; corners with values above it are inside.
     pub level: f32,
-    /// Worker threads; `None` uses rayon's global pool.
-    pub threads: Option<usize>,
+    /// Kernels and threads (the mesh is the same to the bit whatever they are).
+    pub exec: Exec,
 }
 
 const SLAB: usize = 8;
@@ -80,13 +81,7 @@ pub fn isosurface<T: Voxel>(
         "must be finite, got {}",
         settings.level
     );
-    if let Some(t) = settings.threads {
-        ensure_param!(
-            (1..=1024).contains(&t),
-            "threads",
-            "must be between 1 and 1024, got {t}"
-        );
-    }
+    settings.exec.validate()?;
     let d = grid.dims();
     if d.iter().any(|&n| n < 2) {
         return Ok(Mesh::default());
@@ -94,9 +89,17 @@ pub fn isosurface<T: Voxel>(
     let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
     let ctx = Ctx {
         want_ids: false,
-        ..Ctx::new(grid, geometry, settings.level, [0; 3], d, cells)
+        ..Ctx::new(
+            grid,
+            geometry,
+            settings.level,
+            [0; 3],
+            d,
+            cells,
+            settings.exec.kernels,
+        )
     };
-    Ok(ctx.run(settings.threads)?.0)
+    Ok(ctx.run(&settings.exec)?.0)
 }
 
 /// Seconds each of [`isosurface`]'s slabs of cells takes when run alone, in slab order, on
@@ -108,7 +111,16 @@ pub fn isosurface_slab_times<T: Voxel>(grid: &Grid<'_, T>, level: f32) -> Vec<f6
         return Vec::new();
     }
     let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
-    Ctx::new(grid, &Geometry::default(), level, [0; 3], d, cells).slab_times()
+    Ctx::new(
+        grid,
+        &Geometry::default(),
+        level,
+        [0; 3],
+        d,
+        cells,
+        Kernels::Auto,
+    )
+    .slab_times()
 }
 
 /// The surface in the cells of voxels `[lo, hi)` (global index; the cell of voxel `i` spans
@@ -169,8 +181,9 @@ pub fn isosurface_brick<T: Voxel>(
         offset,
         global_dims,
         (c_lo, c_hi),
+        settings.exec.kernels,
     );
-    ctx.run(settings.threads)
+    ctx.run(&settings.exec)
 }
 
 /// Bit `i` of a row mask: voxel `i` of the row lies above the level (a NaN does not).
@@ -219,8 +232,9 @@ struct Ctx<'g, 'a, T> {
     grad_to_world: Mat3,
     /// Whether the caller wants each vertex's global id (bricks weld by them).
     want_ids: bool,
-    /// Whether the AVX-512 kernels run ([`crate::mesh::avx512`]; the tests also mesh
-    /// without them, to compare).
+    /// Which vector kernels may run (the tests also mesh without them, to compare).
+    kernels: Kernels,
+    /// Whether the AVX-512 kernels run.
     wide: bool,
 }
 
@@ -232,6 +246,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         offset: [usize; 3],
         global: [usize; 3],
         cells: ([usize; 3], [usize; 3]),
+        kernels: Kernels,
     ) -> Self {
         let dir = DMat3::from_cols_array_2d(&g.direction);
         let inv_s = DMat3::from_diagonal(DVec3::from_array(g.spacing).recip());
@@ -246,14 +261,15 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             origin: DVec3::from_array(g.origin),
             grad_to_world: (dir * inv_s).as_mat3(),
             want_ids: true,
-            wide: crate::mesh::avx512(),
+            kernels,
+            wide: kernels.avx512(),
         }
     }
 
     /// Mesh the cells in slabs along z: count each slab's vertices and triangles, then fill
     /// each slab's piece of the output, both in parallel.
-    fn run(&self, threads: Option<usize>) -> Result<(Mesh, Vec<u64>)> {
-        crate::threads::with_threads(threads, || {
+    fn run(&self, exec: &Exec) -> Result<(Mesh, Vec<u64>)> {
+        exec.run(|| {
             let slabs = (self.cells.1[2] - self.cells.0[2]).div_ceil(SLAB);
             // One task per slab: rayon otherwise hands each worker a contiguous half and
             // splits further only when a worker runs dry, which leaves a dense block of slabs
@@ -440,7 +456,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// of the plane ahead, which the vertex kernel's gathers reach first (the rows behind them
     /// were read for the rows before), a couple of rows before they are needed. Without it
     /// those gathers waited on memory: they were half the vertex kernel's time.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[inline(always)]
     fn prefetch_row(&self, j: usize, k: usize) {
         let [nx, ny, nz] = self.dims;
@@ -457,7 +473,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     }
 
     /// The inputs of the vector vertex kernel.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     fn edge_maths(&self) -> EdgeMaths<'_, T> {
         EdgeMaths {
             data: self.grid.data(),
@@ -475,7 +491,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     fn row_mask(&self, j: usize, k: usize, flags: &mut Vec<u8>, out: &mut [u64]) {
         let [nx, ny, _] = self.dims;
         let row = &self.grid.data()[(k * ny + j) * nx..][..nx];
-        row_mask::above(row, self.level, flags, out);
+        row_mask::above(row, self.level, self.kernels.avx2(), flags, out);
     }
 
     /// An id for the centre vertex of loop `n` of local cell `c`, apart from every edge id.
@@ -636,12 +652,12 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
     /// What slab `s` adds to the mesh, and each mixed cell's case for [`Self::fill`].
     fn count(&self, s: usize) -> SlabCount {
-        #[cfg(target_arch = "x86_64")]
-        if popcnt() && self.wide {
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        if self.kernels.popcnt() && self.wide {
             // SAFETY: `count_avx512` only needs the CPU features checked just now.
             return unsafe { self.count_avx512(s) };
         }
-        if popcnt() {
+        if self.kernels.popcnt() {
             // SAFETY: `count_popcnt` only needs the CPU to have POPCNT, checked just now.
             return unsafe { self.count_popcnt(s) };
         }
@@ -662,7 +678,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     ///
     /// # Safety
     /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[target_feature(enable = "popcnt,bmi2,avx512f,avx512bw,avx512vbmi,avx512vbmi2,gfni")]
     unsafe fn count_avx512(&self, s: usize) -> SlabCount {
         self.count_here::<true>(s)
@@ -710,7 +726,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                         continue;
                     }
                     let rows = cell_cases::corner_rows(quad, w);
-                    #[cfg(target_arch = "x86_64")]
+                    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
                     if VECTOR {
                         // SAFETY: only `count_avx512` sets VECTOR, compiled for what
                         // `cases64` needs.
@@ -718,7 +734,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     } else {
                         cell_cases::cases_portable(&rows, cells, &mut cases);
                     }
-                    #[cfg(not(target_arch = "x86_64"))]
+                    #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
                     cell_cases::cases_portable(&rows, cells, &mut cases);
                     let n = cells.count_ones() as usize;
                     // Room for the word's cells first, so that the pushes never grow the
@@ -847,7 +863,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     ///
     /// # Safety
     /// The CPU must have AVX-512 F, BW and VBMI2.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[target_feature(enable = "avx512f,avx512bw,avx512vbmi2")]
     unsafe fn list_edges(
         &self,
@@ -890,7 +906,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     ///
     /// # Safety
     /// The CPU must have AVX-512 F and DQ.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[inline(always)]
     unsafe fn put_wide(
         &self,
@@ -923,7 +939,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     }
 
     /// The batch's vertices into slots `o..` of `out`, emptying it; returns the slot after.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[inline(always)]
     fn put_batch(
         &self,
@@ -964,12 +980,12 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// crossed z edges (layer by layer, row by row), then the centres of its loops that have
     /// one, in cell order. Every slot of `out` is written once; this asserts as much.
     fn fill(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
-        #[cfg(target_arch = "x86_64")]
-        if popcnt() && self.wide {
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        if self.kernels.popcnt() && self.wide {
             // SAFETY: `fill_avx512` only needs the CPU features checked just now.
             return unsafe { self.fill_avx512(s, count, firsts, out) };
         }
-        if popcnt() {
+        if self.kernels.popcnt() {
             // SAFETY: `fill_popcnt` only needs the CPU to have POPCNT, checked just now.
             return unsafe { self.fill_popcnt(s, count, firsts, out) };
         }
@@ -989,7 +1005,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     ///
     /// # Safety
     /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[target_feature(enable = "popcnt,avx2,avx512f,avx512bw,avx512dq,avx512vbmi2,avx512vpopcntdq")]
     unsafe fn fill_avx512(&self, s: usize, count: &SlabCount, firsts: [u32; 2], out: SlabOut<'_>) {
         self.fill_here::<true>(s, count, firsts, out)
@@ -1015,16 +1031,18 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let owned_rows = (0..rows.xy(owned, 0, 0)).chain(rows.z(0, 0)..rows.z(rows.planes - 1, 0));
         // Integer voxels only: a NaN would not come through the vector clamp as it does
         // through the scalar one.
-        #[cfg(target_arch = "x86_64")]
-        let maths = crate::sampling::avx2::available()
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        let maths = self
+            .kernels
+            .avx2()
             .then(|| self.edge_maths())
             .filter(|m| m.usable());
         let [nx, ny, nz] = self.dims;
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         let mut batch = Batch::new();
 
         // With AVX-512: the edges listed first, then their vertices sixteen at a time.
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         let listed = if let (true, Some(m)) = (VECTOR, &maths) {
             // SAFETY: only `fill_avx512` sets VECTOR, compiled for what `list_edges` needs.
             let list = unsafe { self.list_edges(&rows, owned, k_start, count.edges) };
@@ -1038,7 +1056,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         } else {
             false
         };
-        #[cfg(not(target_arch = "x86_64"))]
+        #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
         let listed = false;
         // Otherwise edge by edge, in batches of eight with AVX2.
         for r in owned_rows.filter(|_| !listed) {
@@ -1051,7 +1069,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             let inner_row = j > 0 && k > 0 && j + 1 + dy < ny && k + 1 + dz < nz;
             let x_end = nx.saturating_sub(1 + (axis == 0) as usize);
             let row_at = (k * ny + j) * nx;
-            #[cfg(target_arch = "x86_64")]
+            #[cfg(all(target_arch = "x86_64", feature = "simd"))]
             if axis != 1 {
                 self.prefetch_row(j + 4, k + 1 + dz);
             }
@@ -1060,7 +1078,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 while bits != 0 {
                     let x = 64 * w + bits.trailing_zeros() as usize;
                     bits &= bits - 1;
-                    #[cfg(target_arch = "x86_64")]
+                    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
                     if let Some(m) = &maths {
                         // Interior vertices eight at a time, in order, across rows.
                         if inner_row && x > 0 && x < x_end {
@@ -1076,7 +1094,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 }
             }
         }
-        #[cfg(target_arch = "x86_64")]
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         if let Some(m) = &maths {
             o = self.put_batch(m, &mut batch, o, &mut out);
         }
@@ -1113,7 +1131,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     continue;
                 }
                 // With AVX-512: the edge rows' words at this word, for all its cells.
-                #[cfg(target_arch = "x86_64")]
+                #[cfg(all(target_arch = "x86_64", feature = "simd"))]
                 let word_rows = VECTOR.then(|| {
                     // SAFETY: only `fill_avx512` sets VECTOR, compiled for AVX-512 F.
                     unsafe { edge_ids::WordRows::load(&edge_rows, w, &rows.bits, &rows.first) }
@@ -1126,7 +1144,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     let code = count.cases[case_no] as usize;
                     case_no += 1;
                     let q = &quick[code];
-                    #[cfg(target_arch = "x86_64")]
+                    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
                     if let Some(r) = &word_rows {
                         if b < 63 && q.suffices() && t + 4 <= out.triangles.len() {
                             // SAFETY: as above (and VPOPCNTDQ); slots `t .. t + 4` exist,
@@ -1202,12 +1220,6 @@ fn central_difference<T: Voxel>(data: &[T], at: usize, stride: [usize; 3]) -> Ve
     )
 }
 
-/// Whether the bit counts may use POPCNT: the CPU has it, and the vector kernels are not
-/// switched off (`VOXRAY_SIMD=0` takes the portable path everywhere, for comparison).
-fn popcnt() -> bool {
-    crate::sampling::avx2::available() && std::is_x86_feature_detected!("popcnt")
-}
-
 /// What a slab adds to the mesh (vertices on grid edges, loop centres, triangles), per mixed
 /// cell in order its entry in the surface table (from its case and decider verdicts), the
 /// masks of its grid planes and the words of its mixed cells (kept for the second pass, so
@@ -1252,7 +1264,7 @@ struct EdgeRows {
     first: Vec<u32>,
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 thread_local! {
     /// This thread's edge list: a slab's is a few hundred KiB, zeroed once.
     static EDGE_LIST: std::cell::Cell<EdgeList> = const { std::cell::Cell::new(EdgeList::new()) };
@@ -1325,7 +1337,7 @@ impl EdgeRows {
     }
 }
 
-#[cfg(all(test, target_arch = "x86_64"))]
+#[cfg(all(test, target_arch = "x86_64", feature = "simd"))]
 mod tests {
     use super::*;
     use crate::mesh::edge_vertices::LANES;
@@ -1333,8 +1345,7 @@ mod tests {
     /// The vector kernel gives every interior vertex to the bit of the one-vertex code, under
     /// a skewed geometry, for each integer voxel type.
     fn vector_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
-        if !crate::sampling::avx2::available() {
-            eprintln!("no AVX2 here: the vector vertex kernel is not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [11usize, 9, 7];
@@ -1352,7 +1363,15 @@ mod tests {
         let levels = [data[5].to_f32() + 0.25, data[40].to_f32() - 0.5];
         let mut compared = 0;
         for level in levels {
-            let ctx = Ctx::new(&grid, &g, level, [3, 1, 2], [20, 20, 20], ([0; 3], dims));
+            let ctx = Ctx::new(
+                &grid,
+                &g,
+                level,
+                [3, 1, 2],
+                [20, 20, 20],
+                ([0; 3], dims),
+                Kernels::Auto,
+            );
             let m = ctx.edge_maths();
             for axis in 0..3 {
                 for k in 1..dims[2] - 1 {
@@ -1418,8 +1437,7 @@ mod tests {
     /// rows and axes, gives every interior vertex to the bit of the one-vertex code, and
     /// refuses a list with an edge that is not interior.
     fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
-        if !crate::mesh::avx512() {
-            eprintln!("no AVX-512 here: the sixteen-lane vertex kernel is not exercised");
+        if !crate::cpu::test_can_run("avx512", crate::cpu::has_avx512()) {
             return;
         }
         let dims = [13usize, 9, 8];
@@ -1437,7 +1455,15 @@ mod tests {
         let at = |[x, j, k]: [usize; 3]| x + (k * dims[1] + j) * dims[0];
         let mut compared = 0;
         for level in [data[7].to_f32() + 0.25, data[50].to_f32() - 0.5] {
-            let ctx = Ctx::new(&grid, &g, level, [2, 0, 5], [30, 30, 30], ([0; 3], dims));
+            let ctx = Ctx::new(
+                &grid,
+                &g,
+                level,
+                [2, 0, 5],
+                [30, 30, 30],
+                ([0; 3], dims),
+                Kernels::Auto,
+            );
             let m = ctx.edge_maths();
             // Every interior edge, axis after axis, row after row.
             let mut edges = Vec::new();
@@ -1531,25 +1557,21 @@ mod tests {
         )
         .unwrap();
         let cells = ([0; 3], [dims[0] - 1, dims[1] - 1, dims[2] - 1]);
-        let ctx = |wide| Ctx {
-            wide,
-            ..Ctx::new(&grid, &g, level, [0; 3], dims, cells)
-        };
-        let (a, ids_a) = ctx(true).run(Some(2)).unwrap();
-        let (b, ids_b) = ctx(false).run(Some(2)).unwrap();
-        assert_eq!(a, b, "level {level}");
-        assert_eq!(ids_a, ids_b);
+        let ctx = |kernels| Ctx::new(&grid, &g, level, [0; 3], dims, cells, kernels);
+        let (a, ids_a) = ctx(Kernels::Auto).run(&Exec::threads(2)).unwrap();
+        for kernels in [Kernels::Avx2, Kernels::Portable] {
+            let (b, ids_b) = ctx(kernels).run(&Exec::threads(2)).unwrap();
+            assert_eq!(a, b, "level {level}, {kernels:?}");
+            assert_eq!(ids_a, ids_b);
+        }
         a.triangles.len()
     }
 
     #[test]
-    fn avx512_kernels_give_the_same_mesh() {
-        if !crate::mesh::avx512() {
-            eprintln!(
-                "no AVX-512 with GFNI here: the wide marching-cubes kernels are not exercised"
-            );
-            return;
-        }
+    fn every_kernel_level_gives_the_same_mesh() {
+        // Where the CPU lacks AVX-512 (or AVX2), the levels it lacks fall back to the ones it
+        // has: the comparison still covers the rest.
+        crate::cpu::test_can_run("avx512", crate::cpu::has_avx512());
         // Noise (every case, many ambiguous faces, cells at x = 63 and 64 of a word) and a
         // smooth ball, in rows of 130 voxels (three words, the last partial).
         let dims = [130usize, 7, 19];

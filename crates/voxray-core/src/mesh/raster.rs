@@ -12,6 +12,7 @@ use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::error::{ensure_param, Result};
+use crate::exec::Exec;
 use crate::mesh::Mesh;
 
 /// Blinn-Phong lighting of a surface under a headlight.
@@ -64,7 +65,7 @@ pub fn render_mesh(
     mesh: &Mesh,
     camera: &ResolvedCamera,
     shading: &Shading,
-    threads: Option<usize>,
+    exec: &Exec,
 ) -> Result<MeshImage> {
     for (name, w) in [
         ("ambient", shading.ambient),
@@ -210,5 +211,5 @@ pub fn render_mesh(
             });
         MeshImage { rgba, depth }
     };
-    crate::threads::with_threads(threads, run)
+    exec.run(run)
 }

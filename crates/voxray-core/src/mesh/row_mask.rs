@@ -6,20 +6,30 @@
 //! eight 0/1 bytes into eight bits by one multiplication. Both give the bits of
 //! `to_f32() > level` (a NaN is not above), which the tests check at the types' ends.
 
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::*;
 
 use crate::volume::{Voxel, VoxelKind};
 
 /// `out[w]` bit `b`: whether `row[64 * w + b] > level`; bits past the row's end are 0.
-/// `flags` is scratch for the portable path.
-pub(super) fn above<T: Voxel>(row: &[T], level: f32, flags: &mut Vec<u8>, out: &mut [u64]) {
+/// `flags` is scratch for the portable path; `avx2` says the AVX2 kernel may run (the caller
+/// checked the CPU, see [`crate::Kernels::avx2`]).
+pub(super) fn above<T: Voxel>(
+    row: &[T],
+    level: f32,
+    avx2: bool,
+    flags: &mut Vec<u8>,
+    out: &mut [u64],
+) {
     debug_assert_eq!(out.len(), row.len().div_ceil(64));
-    if crate::sampling::avx2::available() {
-        // SAFETY: AVX2 is available (checked just now), all `above_avx2` needs beyond its
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+    if avx2 {
+        // SAFETY: the caller says AVX2 is available, all `above_avx2` needs beyond its
         // arguments' own validity.
         unsafe { above_avx2(row, level, out) };
         return;
     }
+    let _ = avx2;
     portable(row, level, flags, out);
 }
 
@@ -38,6 +48,7 @@ fn portable<T: Voxel>(row: &[T], level: f32, flags: &mut Vec<u8>, out: &mut [u64
     }
 }
 
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 /// How an integer voxel compares with the level: above it exactly when above `floor(level)`.
 enum Cut {
     /// No value is above (a NaN level, or one at or past the type's maximum).
@@ -48,6 +59,7 @@ enum Cut {
     Above(i32),
 }
 
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 fn cut(level: f32, min: f32, max: f32) -> Cut {
     let t = level.floor();
     if level.is_nan() || t >= max {
@@ -59,6 +71,7 @@ fn cut(level: f32, min: f32, max: f32) -> Cut {
     }
 }
 
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 /// [`above`] with AVX2.
 ///
 /// # Safety
@@ -105,6 +118,7 @@ unsafe fn above_avx2<T: Voxel>(row: &[T], level: f32, out: &mut [u64]) {
     }
 }
 
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 /// Bits of the `lanes` elements at `p` (32, or 8 for `f32`) that lie above the level (`t`:
 /// its integer cut, for the integer types).
 ///
@@ -176,7 +190,13 @@ mod tests {
                     })
                     .collect();
                 let mut got = vec![!0u64; want.len()];
-                above(&row, level, &mut Vec::new(), &mut got);
+                above(
+                    &row,
+                    level,
+                    crate::cpu::has_avx2(),
+                    &mut Vec::new(),
+                    &mut got,
+                );
                 assert_eq!(got, want, "{} level {level} len {len}", T::NAME);
                 let mut got = vec![!0u64; want.len()];
                 portable(&row, level, &mut Vec::new(), &mut got);

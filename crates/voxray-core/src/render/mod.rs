@@ -1,35 +1,40 @@
-//! Ray-cast rendering: settings, the one entry point, and the image it returns.
+//! Ray-cast rendering: settings, the entry points, and the images they return.
 //!
-//! One sample's path reads top to bottom: pixel -> camera ray ([`crate::camera`]) -> the ray in
-//! index space clipped to the box ([`crate::ray`]) -> integration along the ray
-//! ([`projection`]) -> the partial image of a brick ([`brick`]) -> the final image. Tiles and
-//! threads live in [`tiles`] only; under parallel rays, `footprint` takes MIP and MinIP brick
-//! by brick instead, and finds where DVR rays first meet a visible brick.
+//! One render is one plan carried out by one driver, and one sample's path reads top to
+//! bottom:
 //!
-//! Samples lie at `t_k = (k + s) * step` for whole `k`, measured from the ray's start, where
-//! `s = 0.5` or a per-pixel seeded jitter in `[0, 1)`. Anchoring samples to the ray, not to the
-//! box entry, is what lets any brick of a volume take exactly the samples the whole volume
-//! would.
+//! ```text
+//! plan::Choices::decide    step, kept structures, kernels, traversal       (plan)
+//! driver::drive            tiles on the rayon pool, footprints to skip work (driver)
+//! span::Setup::span        pixel -> camera ray -> index space, clipped      (span)
+//! traversal::Blocks        the skipping blocks a ray crosses, in order      (traversal)
+//! integrate::*             per mode family: line, extreme, dvr, iso          (integrate)
+//! composite::Partial       a brick's partial image, combined, finished      (composite)
+//! ```
 
-pub mod brick;
-pub(crate) mod footprint;
+pub mod composite;
+pub(crate) mod driver;
+pub(crate) mod integrate;
 pub mod lighting;
-pub mod overlay;
-pub mod projection;
-pub mod shaded;
-pub mod tiles;
+pub mod look;
+pub mod plan;
+pub(crate) mod span;
 pub mod transfer;
-#[cfg(target_arch = "x86_64")]
-pub(crate) mod vector;
+pub(crate) mod traversal;
 
 use crate::camera::{Camera, ResolvedCamera};
 use crate::clip::Clipping;
 use crate::error::{ensure_param, Error, Result};
+use crate::exec::Exec;
 use crate::sampling::Interpolation;
-use crate::volume::AnyVolume;
+use crate::volume::{AnyVolume, Voxel};
 use crate::with_volume;
 
-pub use brick::{Brick, GlobalGrid, Partial};
+pub use composite::{Brick, GlobalGrid, Partial};
+pub use look::{Classify, Dvr, Look, RgbaImage};
+
+/// Tile side in pixels.
+pub(crate) const TILE: usize = 16;
 
 /// Most samples a single ray may take; a smaller step is refused, not run for hours.
 pub const MAX_SAMPLES_PER_RAY: f64 = 4.0e6;
@@ -84,8 +89,8 @@ pub struct RenderSettings {
     /// Skip bricks that cannot change the result and stop rays that cannot change any more.
     /// The picture is the same either way; off is for tests and measurements.
     pub skipping: bool,
-    /// Worker threads; `None` uses rayon's global pool (all cores).
-    pub threads: Option<usize>,
+    /// How the render runs: kernels, fast paths, threads ([`Exec`]); never the picture.
+    pub exec: Exec,
     /// The crop box and clip planes (world coordinates).
     pub clipping: Clipping,
 }
@@ -100,7 +105,7 @@ impl Default for RenderSettings {
             background: 0.0,
             depth: false,
             skipping: true,
-            threads: None,
+            exec: Exec::default(),
             clipping: Clipping::default(),
         }
     }
@@ -135,13 +140,7 @@ impl RenderSettings {
             "must be finite, got {}",
             self.background
         );
-        if let Some(t) = self.threads {
-            ensure_param!(
-                (1..=1024).contains(&t),
-                "threads",
-                "must be between 1 and 1024, got {t}"
-            );
-        }
+        self.exec.validate()?;
         if self.depth {
             ensure_param!(
                 matches!(self.mode, Mode::Mip | Mode::Minip),
@@ -173,41 +172,99 @@ pub struct Image {
     pub step: f64,
 }
 
-/// Render `volume` seen by `camera`: the one-brick case of [`render_brick`] and
-/// [`Partial::finish`].
+/// Render the projection `settings.mode` of `volume` seen by `camera`: the one-brick case of
+/// [`render_brick`] and [`Partial::finish`].
 pub fn render(volume: &AnyVolume<'_>, camera: &Camera, settings: &RenderSettings) -> Result<Image> {
+    settings.validate()?;
     let global = GlobalGrid {
         dims: volume.dims(),
         geometry: *volume.geometry(),
     };
-    let partial = with_volume!(volume, v => render_part(
-        &Brick::whole(v.grid), &global, camera, settings, v.prepared
+    let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
+    let partial = with_volume!(volume, v => plan::project(
+        &Brick::whole(v.grid), &global, &rc, settings, v.prepared
     ))?;
     Ok(partial.finish(settings.background))
 }
 
 /// Render one brick of the volume described by `global` under the global camera.
-pub fn render_brick<T: crate::Voxel>(
+pub fn render_brick<T: Voxel>(
     brick: &Brick<'_, T>,
     global: &GlobalGrid,
     camera: &Camera,
     settings: &RenderSettings,
-) -> Result<Partial> {
-    render_part(brick, global, camera, settings, None)
-}
-
-/// [`render_brick`], the skipping bricks taken from `prepared` when given (the brick is then
-/// the whole volume).
-fn render_part<T: crate::Voxel>(
-    brick: &Brick<'_, T>,
-    global: &GlobalGrid,
-    camera: &Camera,
-    settings: &RenderSettings,
-    prepared: Option<&crate::Prepared>,
 ) -> Result<Partial> {
     settings.validate()?;
     brick.validate(global)?;
+    let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
+    plan::project(brick, global, &rc, settings, None)
+}
+
+/// Render `volume` in colour.
+pub fn render_rgba(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+) -> Result<RgbaImage> {
+    render_rgba_until(volume, camera, settings, look, None)
+}
+
+/// Render `volume` in colour, each ray stopping at the ray parameter `far[pixel]` (NaN: no
+/// limit): the volume in front of geometry drawn at those depths (see
+/// [`crate::render::composite::overlay`]).
+pub fn render_rgba_until(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+    far: Option<&[f32]>,
+) -> Result<RgbaImage> {
+    settings.validate()?;
+    let dims = volume.dims();
+    let geometry = *volume.geometry();
+    let global = GlobalGrid { dims, geometry };
+    let rc = camera.resolve(&geometry.box_corners(dims))?;
+    with_volume!(volume, v => plan::shade(
+        &Brick::whole(v.grid), &global, &rc, settings, look, far, v.prepared
+    ))
+}
+
+/// Ghost voxels a colour brick needs around what it owns (central differences of the
+/// trilinear field read two voxels out).
+pub const COLOR_GHOST: usize = 2;
+
+/// Render one brick of the volume described by `global` in colour, under the global camera:
+/// the premultiplied composite of the samples the brick owns, to be laid over the partial
+/// images of the bricks behind it ([`RgbaImage::over`]) in visibility order.
+///
+/// Early termination is off inside a brick (it would depend on what lies in front), and the
+/// step may be at most one voxel, so that the sample before a brick's first lies in its ghost
+/// layer (iso bisection and pre-integration read it).
+pub fn render_rgba_brick<T: Voxel>(
+    brick: &Brick<'_, T>,
+    global: &GlobalGrid,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+) -> Result<RgbaImage> {
+    settings.validate()?;
+    look::validate_look(look)?;
+    brick.validate_ghost(global, COLOR_GHOST)?;
     let step = settings.resolve_step(global)?;
-    let resolved = camera.resolve(&global.geometry.box_corners(global.dims))?;
-    tiles::render_tiles(brick, global, &resolved, settings, step, prepared)
+    ensure_param!(
+        step <= global.geometry.min_spacing() * (1.0 + 1e-9),
+        "step",
+        "of a bricked colour render must be at most one voxel ({}), got {step}",
+        global.geometry.min_spacing()
+    );
+    let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
+    let look = match look {
+        Look::Dvr(d) => Look::Dvr(Dvr {
+            early_stop: 1.0,
+            ..d.clone()
+        }),
+        other => other.clone(),
+    };
+    plan::shade(brick, global, &rc, settings, &look, None, None)
 }

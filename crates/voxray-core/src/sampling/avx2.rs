@@ -8,29 +8,12 @@
 //! by one), which happens only in the last row of the last slice.
 
 use std::arch::x86_64::*;
-use std::sync::atomic::{AtomicU8, Ordering};
 
 use super::Sampler;
 use crate::volume::{Voxel, VoxelKind};
 
 /// Samples per chunk.
 pub(crate) const LANES: usize = 8;
-
-/// Whether the vector kernels run here: the CPU has AVX2 and `VOXRAY_SIMD` is not `0`
-/// (checked once per process).
-pub(crate) fn available() -> bool {
-    static STATE: AtomicU8 = AtomicU8::new(0);
-    match STATE.load(Ordering::Relaxed) {
-        1 => false,
-        2 => true,
-        _ => {
-            let off = std::env::var("VOXRAY_SIMD").is_ok_and(|v| v.trim() == "0");
-            let yes = !off && is_x86_feature_detected!("avx2");
-            STATE.store(if yes { 2 } else { 1 }, Ordering::Relaxed);
-            yes
-        }
-    }
-}
 
 /// Elements a four-byte gather at an element's address reads beyond it.
 const fn overread(kind: VoxelKind) -> usize {
@@ -214,7 +197,7 @@ impl<T: Voxel> Sampler<'_, T> {
     /// `false` (and `out` untouched) when the chunk reads too close to the end of the data.
     ///
     /// # Safety
-    /// AVX2 must be available ([`available`]) and [`Sampler::gatherable`] true.
+    /// AVX2 must be available ([`crate::cpu::has_avx2`]) and [`Sampler::gatherable`] true.
     #[target_feature(enable = "avx2")]
     pub(crate) unsafe fn trilinear8(
         &self,
@@ -748,8 +731,7 @@ mod tests {
     /// Every lane equals the scalar method to the bit, for each voxel type, on random rays
     /// that run through the faces and the last voxels (where chunks are refused).
     fn lanes_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [9usize, 7, 6];
@@ -841,8 +823,7 @@ mod tests {
     /// does the clamp-free trilinear on segments found inside.
     #[test]
     fn deep_values_and_differences_equal_scalar() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [20usize, 17, 15];
@@ -906,8 +887,7 @@ mod tests {
 
     /// The lanes `beyond8` returns are exactly those whose cell bound beats the holder.
     fn beyond_matches_the_cell_bounds<T: Voxel>(make: impl Fn(u64) -> T) {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [9usize, 7, 6];
@@ -970,8 +950,7 @@ mod tests {
     /// and still equal the scalar method.
     #[test]
     fn single_column_grids_take_the_unpaired_gathers() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [1usize, 9, 7];

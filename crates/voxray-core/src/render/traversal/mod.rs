@@ -1,74 +1,20 @@
-//! Integration along one ray for the projection modes: X-ray, MIP, MinIP, average.
-//!
-//! With skipping on, a ray jumps over bricks of the min/max grid that cannot change its result:
-//! all-zero bricks for X-ray and average (adding zero changes no sum), bricks whose maximum
-//! cannot beat the running maximum for MIP (and the mirror for MinIP), and a MIP ray stops once
-//! it has met the brick's largest value. Ties keep the first sample, so the skipped and the
-//! plain picture are identical, depth included.
+//! Walking a ray through the skipping blocks of a volume (the two-level min/max grids of
+//! [`crate::minmax`]): the blocks it crosses in order, a 3D DDA, and the runs of samples in the
+//! blocks a visitor keeps. The ray-order traversal; [`footprint`] is the object-order one.
+
+pub(crate) mod footprint;
 
 use std::ops::ControlFlow;
 
-use crate::minmax::{CellBounds, MinMaxGrid};
-use crate::render::{Mode, RenderSettings};
-#[cfg(target_arch = "x86_64")]
+use crate::minmax::MinMaxGrid;
+use crate::render::span::Span;
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use crate::sampling::avx2;
-use crate::sampling::{Interpolation, Sampler};
+use crate::sampling::Sampler;
 use crate::volume::Voxel;
 
-/// The samples one brick owns on one ray: `j` in `[j0, j1)` of the ray's `n` global samples,
-/// sample `j` at global index position `a + j * delta` and ray parameter `t0 + j * step`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Span {
-    pub a: [f32; 3],
-    pub delta: [f32; 3],
-    pub j0: i64,
-    pub j1: i64,
-    pub n: i64,
-    pub t0: f64,
-    pub step: f64,
-    pub t_in: f64,
-    pub t_out: f64,
-    /// Bound on the rounding error of sample positions, index units.
-    pub margin: f32,
-}
-
-impl Span {
-    #[inline(always)]
-    pub(crate) fn pos(&self, j: i64) -> [f32; 3] {
-        let j = j as f32;
-        [
-            self.a[0] + j * self.delta[0],
-            self.a[1] + j * self.delta[1],
-            self.a[2] + j * self.delta[2],
-        ]
-    }
-
-    #[inline(always)]
-    pub(crate) fn t(&self, j: i64) -> f64 {
-        self.t0 + j as f64 * self.step
-    }
-
-    /// The length of ray that sample `j` stands for: `step`, except that the first and the last
-    /// sample reach to the box faces, so the weights add up to the chord exactly.
-    #[inline]
-    pub(crate) fn weight(&self, j: i64) -> f64 {
-        let t = self.t(j);
-        let lo = if j == 0 {
-            self.t_in
-        } else {
-            t - 0.5 * self.step
-        };
-        let hi = if j == self.n - 1 {
-            self.t_out
-        } else {
-            t + 0.5 * self.step
-        };
-        hi - lo
-    }
-}
-
 /// A long run of kept bricks goes to its visitor in pieces of whole multiples of this many
-/// samples (see [`Context::walk_runs`]), so that a visitor working in chunks of eight samples,
+/// samples (see [`Blocks::walk_runs`]), so that a visitor working in chunks of eight samples,
 /// or batches of four chunks, gets full ones.
 pub(crate) const RUN_QUANTUM: i64 = 32;
 
@@ -153,7 +99,7 @@ impl Walk {
 
 /// The [`Walk`]s of a tile's parallel rays laid out lane-wise, for [`Walks::samples_in8`]:
 /// one `inv_delta` (parallel rays share `delta`), per ray the start, `eps` and span ends.
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 pub(crate) struct Walks {
     start: [Vec<f32>; 3],
     eps: Vec<f32>,
@@ -165,12 +111,17 @@ pub(crate) struct Walks {
     flat: [bool; 3],
 }
 
-#[cfg(target_arch = "x86_64")]
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
 impl Walks {
-    /// The walks of `spans` (with `walks[i]` made from `spans[i]`), or `None` when AVX2 is
-    /// not there or the rays do not all share one `delta`. Lanes of missing rays hold zeros.
-    pub(crate) fn new(spans: &[Option<Span>], walks: &[Option<Walk>]) -> Option<Self> {
-        if !avx2::available() {
+    /// The walks of `spans` (with `walks[i]` made from `spans[i]`), or `None` unless the
+    /// AVX2 kernels may run (`vector`) and the rays all share one `delta`. Lanes of missing
+    /// rays hold zeros.
+    pub(crate) fn new(
+        spans: &[Option<Span>],
+        walks: &[Option<Walk>],
+        vector: bool,
+    ) -> Option<Self> {
+        if !vector {
             return None;
         }
         let first = spans.iter().flatten().next()?;
@@ -212,7 +163,7 @@ impl Walks {
     /// operations: the lanes whose run is not empty (bit `lane`) and each lane's first sample.
     ///
     /// # Safety
-    /// AVX2 must be available (checked by [`Walks::new`]); `i + 8` at most the number of
+    /// AVX2 must be available (which [`Walks::new`] was told); `i + 8` at most the number of
     /// rays plus eight.
     #[target_feature(enable = "avx2")]
     pub(crate) unsafe fn samples_in8(
@@ -282,7 +233,7 @@ pub(crate) enum Level {
 
 /// A brick the walk is about to enter: its grid, its index there (x fastest) and its range.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct BrickRef {
+pub(crate) struct BlockRef {
     pub level: Level,
     pub id: usize,
     pub range: (f32, f32),
@@ -304,70 +255,23 @@ fn ceil_to(t: f32, j1: i64) -> i64 {
     }
 }
 
-/// What stays fixed for every ray of a render.
-pub(crate) struct Context<'s, 'a, T> {
-    sampler: &'s Sampler<'a, T>,
-    /// Fine and coarse brick ranges, when skipping.
-    minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
-    /// Per-cell corner extremes (MIP and MinIP with trilinear sampling, when skipping).
-    cells: Option<&'s CellBounds<T>>,
-    mode: Mode,
-    interpolation: Interpolation,
-    extreme: (f32, f32),
-    /// Samples go through the vector kernels in chunks of eight.
-    vector: bool,
+/// The skipping blocks a ray walks: the fine and coarse min/max grids of the grid that
+/// `sampler` reads (positions are in its index space).
+pub(crate) struct Blocks<'s, 'a, T> {
+    pub sampler: &'s Sampler<'a, T>,
+    pub fine: &'s MinMaxGrid,
+    pub coarse: &'s MinMaxGrid,
 }
 
-impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
-    pub(crate) fn new(
-        sampler: &'s Sampler<'a, T>,
-        minmax: Option<(&'s MinMaxGrid, &'s MinMaxGrid)>,
-        cells: Option<&'s CellBounds<T>>,
-        settings: &RenderSettings,
-    ) -> Self {
-        let extreme = minmax.map_or((f32::NEG_INFINITY, f32::INFINITY), |(mm, _)| {
-            mm.ranges
-                .iter()
-                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), r| {
-                    (lo.min(r.0), hi.max(r.1))
-                })
-        });
-        Context {
-            sampler,
-            minmax,
-            cells,
-            mode: settings.mode,
-            interpolation: settings.interpolation,
-            extreme,
-            vector: sampler.vector_kernels(settings.interpolation),
-        }
+impl<T> Clone for Blocks<'_, '_, T> {
+    fn clone(&self) -> Self {
+        *self
     }
+}
 
-    /// Where the sampler's grid starts in the index space of positions.
-    #[inline]
-    pub(crate) fn offset(&self) -> [f32; 3] {
-        self.sampler.offset()
-    }
+impl<T> Copy for Blocks<'_, '_, T> {}
 
-    /// Sample `j` of `span`, as the integration takes it.
-    #[inline]
-    pub(crate) fn probe(&self, span: &Span, j: i64) -> f32 {
-        self.sampler.sample(span.pos(j), self.interpolation)
-    }
-
-    /// The ray's value (sum, or extreme) and the ray parameter of the extreme (NaN if none).
-    ///
-    /// `hint` holds ray parameters where the extreme may lie (the neighbouring pixels'); MIP and
-    /// MinIP look there first, which only makes skipping start earlier.
-    #[inline]
-    pub(crate) fn integrate(&self, span: &Span, hint: [f32; 2]) -> (f64, f32) {
-        match self.mode {
-            Mode::Xray | Mode::Average => (self.line_integral(span), f32::NAN),
-            Mode::Mip => self.extreme::<true>(span, hint),
-            Mode::Minip => self.extreme::<false>(span, hint),
-        }
-    }
-
+impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
     /// Walk the bricks of `mm` that the samples `[j0, j1)` pass through, in order (a 3D DDA),
     /// calling `visit(j, end)` on the runs of samples in bricks that `keep(brick, j)` accepts;
     /// `go_on(j)` false stops.
@@ -385,7 +289,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         walk: &Walk,
         (j0, j1): (i64, i64),
         level: Level,
-        keep: &impl Fn(BrickRef, i64) -> bool,
+        keep: &impl Fn(BlockRef, i64) -> bool,
         visit: &mut impl FnMut(i64, i64),
         go_on: &impl Fn(i64) -> bool,
     ) {
@@ -415,7 +319,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             let a = if tn[2] < tn[a01] { 2 } else { a01 };
             let t_exit = tn[a];
             let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
-            let brick = BrickRef {
+            let brick = BlockRef {
                 level,
                 id,
                 range: mm.ranges[id],
@@ -456,16 +360,15 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     #[inline(always)]
     pub(crate) fn walk(
         &self,
-        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
         span: &Span,
-        keep: impl Fn(BrickRef, i64) -> bool,
+        keep: impl Fn(BlockRef, i64) -> bool,
         mut visit: impl FnMut(i64, i64),
         go_on: impl Fn(i64) -> bool,
     ) {
         let walk = Walk::new(span, self.sampler.offset());
         let mut inner = |j: i64, end: i64| {
             self.walk_bricks(
-                fine,
+                self.fine,
                 span,
                 &walk,
                 (j, end),
@@ -476,7 +379,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             );
         };
         self.walk_bricks(
-            coarse,
+            self.coarse,
             span,
             &walk,
             (span.j0, span.j1),
@@ -511,7 +414,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         walk: &Walk,
         (j0, j1): (i64, i64),
         level: Level,
-        keep: &impl Fn(BrickRef) -> bool,
+        keep: &impl Fn(BlockRef) -> bool,
         mut horizon: i64,
         visit: &mut impl FnMut(i64, i64) -> ControlFlow<(), i64>,
     ) -> ControlFlow<(), i64> {
@@ -563,7 +466,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             let on2 = tn[2] < t01;
             let t_exit = if on2 { tn[2] } else { t01 };
             let crossing = [!m01 && !on2, m01 && !on2, on2];
-            let kept = keep(BrickRef {
+            let kept = keep(BlockRef {
                 level,
                 id,
                 range: mm.ranges[id],
@@ -626,9 +529,8 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
     #[inline(always)]
     pub(crate) fn walk_runs(
         &self,
-        (fine, coarse): (&MinMaxGrid, &MinMaxGrid),
         span: &Span,
-        keep: impl Fn(BrickRef) -> bool,
+        keep: impl Fn(BlockRef) -> bool,
         horizon: i64,
         mut visit: impl FnMut(i64, i64) -> ControlFlow<(), i64>,
     ) -> bool {
@@ -636,7 +538,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
         let mut ahead = horizon;
         let mut inner = |j: i64, end: i64| {
             let flow = self.runs_in(
-                fine,
+                self.fine,
                 span,
                 &walk,
                 (j, end),
@@ -651,7 +553,7 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             flow
         };
         self.runs_in(
-            coarse,
+            self.coarse,
             span,
             &walk,
             (span.j0, span.j1),
@@ -661,250 +563,6 @@ impl<'s, 'a, T: Voxel> Context<'s, 'a, T> {
             &mut inner,
         )
         .is_break()
-    }
-
-    /// Sum of samples `[j, end)`.
-    #[inline(always)]
-    fn sum_range(&self, span: &Span, j: i64, end: i64) -> f64 {
-        let mut sum = 0.0f64;
-        match self.interpolation {
-            #[cfg(target_arch = "x86_64")]
-            Interpolation::Trilinear if self.vector => {
-                let mut j = j;
-                let mut v = [0f32; avx2::LANES];
-                while j < end {
-                    let m = (end - j).min(avx2::LANES as i64);
-                    // SAFETY: `vector` holds only where the kernels run on this grid.
-                    if unsafe {
-                        self.sampler
-                            .trilinear8(span.a, span.delta, j, end - 1, &mut v)
-                    } {
-                        // In sample order, as the scalar loop adds them.
-                        for &x in v.iter().take(m as usize) {
-                            sum += x as f64;
-                        }
-                    } else {
-                        for k in j..j + m {
-                            sum += self.sampler.trilinear(span.pos(k)) as f64;
-                        }
-                    }
-                    j += m;
-                }
-            }
-            Interpolation::Trilinear => {
-                for j in j..end {
-                    sum += self.sampler.trilinear(span.pos(j)) as f64;
-                }
-            }
-            Interpolation::Nearest => {
-                for j in j..end {
-                    sum += self.sampler.nearest(span.pos(j)) as f64;
-                }
-            }
-        }
-        sum
-    }
-
-    fn line_integral(&self, span: &Span) -> f64 {
-        let s = self.sampler;
-        let sum = match self.minmax {
-            None => self.sum_range(span, span.j0, span.j1),
-            Some(grids) => {
-                let mut sum = 0.0;
-                // Adding the zeros of an all-zero brick changes no sum.
-                self.walk(
-                    grids,
-                    span,
-                    |b, _| b.range != (0.0, 0.0),
-                    |j, end| sum += self.sum_range(span, j, end),
-                    |_| true,
-                );
-                sum
-            }
-        };
-        let mut value = sum * span.step;
-        // The end samples stand for the pieces of ray up to the box faces.
-        let ends: &[i64] = if span.n == 1 { &[0] } else { &[0, span.n - 1] };
-        for &j in ends {
-            if (span.j0..span.j1).contains(&j) {
-                let f = s.sample(span.pos(j), self.interpolation) as f64;
-                value += (span.weight(j) - span.step) * f;
-            }
-        }
-        value
-    }
-
-    /// Fold samples `[j, end)` into `(best, best_j)`: a sample wins if it is strictly better,
-    /// or equal and earlier (the probe may have set `best` from a later sample).
-    #[inline(always)]
-    pub(crate) fn extreme_range<const MAX: bool>(
-        &self,
-        span: &Span,
-        j: i64,
-        end: i64,
-        best: &mut (f32, i64),
-    ) {
-        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
-        match self.interpolation {
-            Interpolation::Trilinear if self.cells.is_some() => {
-                let cb = self.cells.unwrap_or_else(|| unreachable!());
-                let scan = |j: i64, best: &mut (f32, i64)| {
-                    let ties = j < best.1;
-                    let (c, f, base) = self.sampler.locate(span.pos(j));
-                    // One read says whether anything in this cell can beat the holder.
-                    let bound = cb.values[(c[2] * cb.dims[1] + c[1]) * cb.dims[0] + c[0]].to_f32();
-                    let beyond = if MAX { bound > best.0 } else { bound < best.0 };
-                    if !(beyond || ties && bound == best.0) {
-                        return;
-                    }
-                    let v = self.sampler.trilinear_in(base, f);
-                    if better(v, best.0) || (ties && v == best.0) {
-                        *best = (v, j);
-                    }
-                };
-                #[cfg(target_arch = "x86_64")]
-                if self.vector {
-                    // Eight cell bounds at once; only the lanes that could win are scanned.
-                    let mut j = j;
-                    let mut values = [0f32; avx2::LANES];
-                    while j < end {
-                        let m = (end - j).min(avx2::LANES as i64);
-                        let ray = (span.a, span.delta);
-                        // SAFETY: `vector` holds only where the kernels run on this grid, and
-                        // the cell bounds are no longer than the grid.
-                        let lanes = unsafe {
-                            self.sampler.beyond8::<MAX>(
-                                &cb.values, cb.dims, ray, j, m as usize, best.0, best.1,
-                            )
-                        };
-                        match lanes {
-                            // Many lanes could win: all eight values at once, folded in order
-                            // (equal to the one-by-one scan: a value never exceeds its bound).
-                            Some(bits)
-                                if bits.count_ones() >= 3
-                                    && unsafe {
-                                        // SAFETY: as above.
-                                        self.sampler.trilinear8(
-                                            span.a,
-                                            span.delta,
-                                            j,
-                                            j + m - 1,
-                                            &mut values,
-                                        )
-                                    } =>
-                            {
-                                let mut bits = bits;
-                                while bits != 0 {
-                                    let lane = bits.trailing_zeros() as usize;
-                                    let (v, k) = (values[lane], j + lane as i64);
-                                    let ties = k < best.1;
-                                    if better(v, best.0) || (ties && v == best.0) {
-                                        *best = (v, k);
-                                    }
-                                    bits &= bits - 1;
-                                }
-                            }
-                            Some(mut bits) => {
-                                while bits != 0 {
-                                    scan(j + bits.trailing_zeros() as i64, best);
-                                    bits &= bits - 1;
-                                }
-                            }
-                            None => (j..j + m).for_each(|k| scan(k, best)),
-                        }
-                        j += m;
-                    }
-                    return;
-                }
-                for j in j..end {
-                    scan(j, best);
-                }
-            }
-            Interpolation::Trilinear => {
-                for j in j..end {
-                    let ties = j < best.1;
-                    if let Some(v) = self
-                        .sampler
-                        .trilinear_beyond::<MAX>(span.pos(j), best.0, ties)
-                    {
-                        if better(v, best.0) || (ties && v == best.0) {
-                            *best = (v, j);
-                        }
-                    }
-                }
-            }
-            Interpolation::Nearest => {
-                for j in j..end {
-                    let v = self.sampler.nearest(span.pos(j));
-                    if better(v, best.0) || (v == best.0 && j < best.1) {
-                        *best = (v, j);
-                    }
-                }
-            }
-        }
-    }
-
-    /// MIP (`MAX`) or MinIP: the extreme over owned samples and where it first occurs.
-    fn extreme<const MAX: bool>(&self, span: &Span, hint: [f32; 2]) -> (f64, f32) {
-        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
-        let none = if MAX {
-            f32::NEG_INFINITY
-        } else {
-            f32::INFINITY
-        };
-        // best_j = j1 means "no sample yet": every sample is earlier than it.
-        let mut best = (none, span.j1);
-        match self.minmax {
-            None => self.extreme_range::<MAX>(span, span.j0, span.j1, &mut best),
-            Some(grids) => {
-                // Probe the hinted samples first: real samples of this ray, so a lower bound
-                // (upper for MinIP) on the answer that lets bricks be skipped from the start.
-                for h in hint {
-                    if h.is_finite() && span.j1 > span.j0 {
-                        let j = (((h as f64 - span.t0) / span.step).round() as i64)
-                            .clamp(span.j0, span.j1 - 1);
-                        let v = self.sampler.sample(span.pos(j), self.interpolation);
-                        if better(v, best.0) || (v == best.0 && j < best.1) {
-                            best = (v, j);
-                        }
-                    }
-                }
-                let stop_at = if MAX { self.extreme.1 } else { self.extreme.0 };
-                let best = std::cell::Cell::new(best);
-                self.walk(
-                    grids,
-                    span,
-                    // Something here could be strictly better, or as good and earlier.
-                    |brick, j| {
-                        let (b, bj) = best.get();
-                        let edge = if MAX { brick.range.1 } else { brick.range.0 };
-                        better(edge, b) || (edge == b && j < bj)
-                    },
-                    |j, end| {
-                        let mut b = best.get();
-                        self.extreme_range::<MAX>(span, j, end, &mut b);
-                        best.set(b);
-                    },
-                    // Stop once the grid's extreme is held and no later sample can tie earlier.
-                    |j| {
-                        let (b, bj) = best.get();
-                        better(stop_at, b) || j < bj
-                    },
-                );
-                return finish(best.get(), span, none);
-            }
-        }
-        finish(best, span, none)
-    }
-}
-
-/// The extreme and its ray parameter, or the identity and NaN when no sample was taken.
-#[inline]
-fn finish((v, j): (f32, i64), span: &Span, none: f32) -> (f64, f32) {
-    if j >= span.j1 {
-        (none as f64, f32::NAN)
-    } else {
-        (v as f64, span.t(j) as f32)
     }
 }
 
@@ -981,8 +639,11 @@ mod tests {
         let sampler = Sampler::new(&grid);
         let fine = MinMaxGrid::build(&grid);
         let coarse = fine.coarsen(COARSE_SHIFT);
-        let settings = RenderSettings::default();
-        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        let ctx = Blocks {
+            sampler: &sampler,
+            fine: &fine,
+            coarse: &coarse,
+        };
         let mut seed = 17u64;
         let (mut rays, mut visited) = (0, 0usize);
         for trial in 0..3000 {
@@ -992,7 +653,7 @@ mod tests {
             let kept_coarse: Vec<bool> = (0..coarse.ranges.len())
                 .map(|_| rnd(&mut seed) < 0.5 + p / 2.0)
                 .collect();
-            let keep = |b: BrickRef| match b.level {
+            let keep = |b: BlockRef| match b.level {
                 Level::Fine => kept_fine[b.id],
                 Level::Coarse => kept_coarse[b.id],
             };
@@ -1002,7 +663,6 @@ mod tests {
             rays += 1;
             let mut by_brick = vec![false; span.n as usize];
             ctx.walk(
-                (&fine, &coarse),
                 &span,
                 |b, _| keep(b),
                 |j, end| (j..end).for_each(|k| by_brick[k as usize] = true),
@@ -1013,7 +673,7 @@ mod tests {
             // Horizons from none to endless: long runs come in pieces, or whole.
             let horizons = [0, 40, i64::MAX];
             let mut h = trial / 5 % 3;
-            let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, horizons[h], |j, end| {
+            let stopped = ctx.walk_runs(&span, keep, horizons[h], |j, end| {
                 assert!(
                     j >= last_end && end > j && end <= span.j1,
                     "{j} {end} {last_end}"
@@ -1049,11 +709,14 @@ mod tests {
         let sampler = Sampler::new(&grid);
         let fine = MinMaxGrid::build(&grid);
         let coarse = fine.coarsen(COARSE_SHIFT);
-        let settings = RenderSettings::default();
-        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        let ctx = Blocks {
+            sampler: &sampler,
+            fine: &fine,
+            coarse: &coarse,
+        };
         // Fine bricks kept as the black squares of a 3D chessboard: a run per brick.
         let nb = fine.bricks;
-        let keep = |b: BrickRef| {
+        let keep = |b: BlockRef| {
             let (x, y, z) = (b.id % nb[0], b.id / nb[0] % nb[1], b.id / (nb[0] * nb[1]));
             b.level == Level::Coarse || (x + y + z) % 2 == 0
         };
@@ -1061,7 +724,7 @@ mod tests {
         let span = loop {
             if let Some(s) = span_through(dims, &mut seed) {
                 let mut runs = 0;
-                ctx.walk_runs((&fine, &coarse), &s, keep, i64::MAX, |_, _| {
+                ctx.walk_runs(&s, keep, i64::MAX, |_, _| {
                     runs += 1;
                     ControlFlow::Continue(i64::MAX)
                 });
@@ -1071,7 +734,7 @@ mod tests {
             }
         };
         let mut calls = 0;
-        let stopped = ctx.walk_runs((&fine, &coarse), &span, keep, i64::MAX, |_, _| {
+        let stopped = ctx.walk_runs(&span, keep, i64::MAX, |_, _| {
             calls += 1;
             ControlFlow::Break(())
         });
@@ -1088,8 +751,11 @@ mod tests {
         let sampler = Sampler::new(&grid);
         let fine = MinMaxGrid::build(&grid);
         let coarse = fine.coarsen(COARSE_SHIFT);
-        let settings = RenderSettings::default();
-        let ctx = Context::new(&sampler, Some((&fine, &coarse)), None, &settings);
+        let ctx = Blocks {
+            sampler: &sampler,
+            fine: &fine,
+            coarse: &coarse,
+        };
         let mut seed = 9u64;
         let mut split = 0;
         for _ in 0..200 {
@@ -1099,7 +765,6 @@ mod tests {
             for horizon in [0, i64::MAX] {
                 let mut pieces = Vec::new();
                 let stopped = ctx.walk_runs(
-                    (&fine, &coarse),
                     &span,
                     |_| true,
                     horizon,
@@ -1135,11 +800,10 @@ mod tests {
 
     /// Eight parallel rays at a time find the runs the one-ray test finds, lane by lane:
     /// random rays (some along axes), shifted copies sharing `delta`, random boxes.
-    #[cfg(target_arch = "x86_64")]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[test]
     fn eight_walks_at_once_equal_one_by_one() {
-        if !avx2::available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let dims = [23usize, 17, 12];
@@ -1168,7 +832,7 @@ mod tests {
                 .iter()
                 .map(|s| s.as_ref().map(|s| Walk::new(s, offset)))
                 .collect();
-            let lanes = Walks::new(&spans, &walks).expect("parallel rays");
+            let lanes = Walks::new(&spans, &walks, true).expect("parallel rays");
             for _ in 0..20 {
                 // Boxes about a sample of the base ray: the shifted rays hit some, miss some.
                 let p = base.pos((rnd(&mut seed) * base.n as f64) as i64);

@@ -2,7 +2,7 @@
 //! visited only on the pixels its footprint covers), and where DVR rays first meet a visible
 //! brick.
 //!
-//! The ray-order walk ([`crate::render::projection`]) pays a DDA step for every brick a ray
+//! The ray-order walk ([`crate::render::traversal`]) pays a DDA step for every brick a ray
 //! crosses, kept or not. Here a tile of pixels goes through the bricks whose image footprint
 //! meets it, in order of decreasing maximum (increasing minimum for MinIP): a brick costs one
 //! comparison on each pixel whose running extreme it cannot beat, and the tile stops as soon
@@ -24,20 +24,21 @@ use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
 use crate::minmax::MinMaxGrid;
-use crate::render::projection::{Context, Span, Walk};
+use crate::render::span::Span;
+use crate::render::traversal::Walk;
 use crate::volume::Geometry;
 
-/// One brick as the object-order pass sees it.
+/// One block as the object-order pass sees it.
 #[derive(Debug, Clone, Copy)]
-struct Piece {
-    /// The brick's bound: its maximum (MIP) or minimum (MinIP).
-    edge: f32,
+pub(crate) struct Piece {
+    /// The block's bound: its maximum (MIP) or minimum (MinIP).
+    pub edge: f32,
     /// The positions it answers for, in the sampler's index space (relative to its offset);
-    /// bricks on the grid's faces reach to infinity, as the clamped cells do.
-    lo: [f32; 3],
-    hi: [f32; 3],
+    /// blocks on the grid's faces reach to infinity, as the clamped cells do.
+    pub lo: [f32; 3],
+    pub hi: [f32; 3],
     /// Pixels whose rays can meet it: columns `c0..=c1`, rows `r0..=r1`.
-    rect: [usize; 4],
+    pub rect: [usize; 4],
 }
 
 /// The order of [`Footprints::build`]'s lists as one integer: `key` (by `total_cmp`), then
@@ -240,96 +241,9 @@ impl Footprints {
         Footprints { pieces, lists }
     }
 
-    /// The extreme and its depth for the pixels of tile `t` (rows `rows`, columns `cols`),
-    /// whose spans are `spans` (row-major over the tile, `None` for a miss).
-    pub(crate) fn tile<const MAX: bool, T: crate::volume::Voxel>(
-        &self,
-        ctx: &Context<'_, '_, T>,
-        t: usize,
-        (r0, c0): (usize, usize),
-        cols: usize,
-        spans: &[Option<Span>],
-        out: &mut Vec<(f64, f32)>,
-    ) {
-        let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
-        let none = if MAX {
-            f32::NEG_INFINITY
-        } else {
-            f32::INFINITY
-        };
-        let walks: Vec<Option<Walk>> = spans
-            .iter()
-            .map(|s| s.as_ref().map(|s| Walk::new(s, ctx.offset())))
-            .collect();
-        // Each pixel starts from its first sample: a real sample, so a bound to beat, and
-        // nothing can tie it earlier. A NaN there (it never wins) bounds nothing: such a
-        // pixel takes the ray-order walk instead.
-        let mut walked = vec![false; spans.len()];
-        let mut best: Vec<(f32, i64)> = spans
-            .iter()
-            .zip(walked.iter_mut())
-            .map(|(s, walked)| match s {
-                Some(s) if s.j1 > s.j0 => {
-                    let v = ctx.probe(s, s.j0);
-                    if v.is_nan() {
-                        *walked = true;
-                        (none, s.j1)
-                    } else {
-                        (v, s.j0)
-                    }
-                }
-                Some(s) => (none, s.j1),
-                None => (none, 0),
-            })
-            .collect();
-        // Settled against `edge`: nothing bounded by it (or worse) can change the pixel.
-        let settled = |b: &(f32, i64), s: &Option<Span>, walked: bool, edge: f32| match s {
-            Some(s) if s.j1 > s.j0 && !walked => better(b.0, edge) || (b.0 == edge && b.1 == s.j0),
-            _ => true,
-        };
-        let rows = spans.len() / cols.max(1);
-        for (k, &p) in self.lists[t].iter().enumerate() {
-            let piece = &self.pieces[p as usize];
-            let edge = piece.edge;
-            if k % 8 == 0
-                && (best.iter().zip(spans).zip(&walked)).all(|((b, s), &w)| settled(b, s, w, edge))
-            {
-                break;
-            }
-            let [pc0, pc1, pr0, pr1] = piece.rect;
-            let (ra, rb) = (pr0.max(r0), (pr1 + 1).min(r0 + rows));
-            let (ca, cb) = (pc0.max(c0), (pc1 + 1).min(c0 + cols));
-            for row in ra..rb {
-                for col in ca..cb {
-                    let i = (row - r0) * cols + (col - c0);
-                    let b = best[i];
-                    let (Some(span), Some(walk)) = (&spans[i], &walks[i]) else {
-                        continue;
-                    };
-                    if walked[i] {
-                        continue;
-                    }
-                    if !(better(edge, b.0) || (edge == b.0 && b.1 > span.j0)) {
-                        continue;
-                    }
-                    let (ja, jb) = walk.samples_in(span, piece.lo, piece.hi);
-                    if ja >= jb || !(better(edge, b.0) || ja < b.1) {
-                        continue;
-                    }
-                    ctx.extreme_range::<MAX>(span, ja, jb, &mut best[i]);
-                }
-            }
-        }
-        out.extend(
-            best.iter()
-                .zip(spans)
-                .zip(&walked)
-                .map(|((&(v, j), s), &w)| match s {
-                    Some(s) if w => ctx.integrate(s, [f32::NAN; 2]),
-                    Some(s) if j < s.j1 => (v as f64, s.t(j) as f32),
-                    _ => (none as f64, f32::NAN),
-                }),
-        );
+    /// The pieces listed for tile `t`, in order.
+    pub(crate) fn listed(&self, t: usize) -> impl Iterator<Item = &Piece> + '_ {
+        self.lists[t].iter().map(|&p| &self.pieces[p as usize])
     }
 
     /// Whether no listed brick's footprint meets tile `t`: for first hits, that no ray of
@@ -355,6 +269,7 @@ impl Footprints {
         cols: usize,
         spans: &[Option<Span>],
         offset: [f32; 3],
+        vector: bool,
     ) -> Vec<i64> {
         debug_assert!(cols <= 64);
         let mut first: Vec<i64> = spans.iter().map(|s| s.map_or(0, |s| s.j1)).collect();
@@ -375,9 +290,11 @@ impl Footprints {
         let mut left: u32 = open.iter().map(|m| m.count_ones()).sum();
         let bits_below = |n: usize| if n >= 64 { u64::MAX } else { (1u64 << n) - 1 };
         // Eight rays at a time where the vector kernels run (the rays of a tile are parallel);
-        // `VOXRAY_SIMD=0` keeps the one-ray test, which the vector one equals.
-        #[cfg(target_arch = "x86_64")]
-        let lanes = crate::render::projection::Walks::new(spans, &walks);
+        // otherwise the one-ray test, which the vector one equals.
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        let lanes = crate::render::traversal::Walks::new(spans, &walks, vector);
+        #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
+        let _ = vector;
         for &p in &self.lists[t] {
             if left == 0 {
                 break;
@@ -391,7 +308,7 @@ impl Footprints {
             let seg = bits_below(cb - c0) & !bits_below(ca - c0);
             for row in pr0.max(r0)..(pr1 + 1).min(r0 + rows) {
                 let r = row - r0;
-                #[cfg(target_arch = "x86_64")]
+                #[cfg(all(target_arch = "x86_64", feature = "simd"))]
                 if let Some(lanes) = &lanes {
                     let m = open[r] & seg;
                     for base in (0..cols).step_by(8) {

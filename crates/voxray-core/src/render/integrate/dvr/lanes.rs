@@ -374,7 +374,6 @@ mod tests {
     use super::*;
     use crate::render::lighting::Lighting;
     use crate::render::transfer::TransferFunction;
-    use crate::sampling::avx2::available;
     use glam::{DVec3, Vec3};
 
     fn rnd(seed: &mut u64) -> f32 {
@@ -386,8 +385,7 @@ mod tests {
 
     #[test]
     fn clear8_holds_exactly_when_every_lane_is_outside_the_bounds() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let bounds = (30.0f32, 80.0f32);
@@ -426,8 +424,7 @@ mod tests {
 
     #[test]
     fn lookup8_equals_the_scalar_lookup() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let tf = TransferFunction::from_points(&[
@@ -458,8 +455,7 @@ mod tests {
 
     #[test]
     fn under8_and_lane_sums_equal_laying_the_lanes_one_by_one() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         let mut seed = 5;
@@ -512,8 +508,7 @@ mod tests {
 
     #[test]
     fn light8_equals_the_scalar_lighting() {
-        if !available() {
-            eprintln!("no AVX2 here: the vector kernels are not exercised");
+        if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
             return;
         }
         // A whole shininess (squared) and a fractional one (tabled); a light and the

@@ -11,7 +11,8 @@ use glam::DVec3;
 use crate::camera::{Camera, ResolvedCamera};
 use crate::error::{ensure_param, Result};
 use crate::mesh::MeshImage;
-use crate::render::shaded::{render_rgba_until, Look, RgbaImage};
+use crate::render::look::{Look, RgbaImage};
+use crate::render::render_rgba_until;
 use crate::render::RenderSettings;
 use crate::volume::AnyVolume;
 
