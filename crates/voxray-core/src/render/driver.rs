@@ -9,12 +9,11 @@
 //!
 //! Every pixel is a pure function of its inputs (its jitter comes from a hash of the seed and
 //! the pixel index; scratch state runs in a tile's own order), so the image is the same
-//! whatever the thread count or the order bands run. Bands go heaviest first when the
-//! footprints say where the work is: the work sits in the bands the volume's middle projects
-//! to, and a heavy band taken last leaves the other workers idle. One task per band, so that a
-//! worker that runs dry steals a band, not half the image.
-
-use std::mem::MaybeUninit;
+//! whatever the thread count or the order tasks run. A task is a band of tile rows (or a
+//! piece of one, when the image has too few bands for the workers); tasks go heaviest first
+//! when the footprints say where the work is: the work sits in the bands the volume's middle
+//! projects to, and a heavy band taken last leaves the other workers idle. One task at a time
+//! per steal, so that a worker that runs dry takes a band, not half the image.
 
 use rayon::prelude::*;
 
@@ -49,213 +48,172 @@ pub(crate) struct Pass<'p> {
     pub vector: bool,
 }
 
-/// An image being written: planes of values allocated up front, filled band by band.
-pub(crate) trait Film {
+/// An image being written: planes of values allocated up front, each pixel written by one
+/// task (see [`drive`]).
+pub(crate) trait Film: Sync {
     /// What one pixel holds.
     type Pixel: Copy;
-    /// One band of rows, written by one task.
-    type Band<'b>: Band<Pixel = Self::Pixel>
-    where
-        Self: 'b;
-    /// The bands of `rows` image rows, top first.
-    fn bands(&mut self, rows: usize) -> Vec<Self::Band<'_>>;
+    /// Allocate the planes of a `width x height` image.
+    fn new(width: usize, height: usize) -> Self;
+    /// Set pixel `i` (row-major).
+    ///
+    /// # Safety
+    /// `i < width * height`, and no other thread touches pixel `i` meanwhile.
+    unsafe fn put(&self, i: usize, p: Self::Pixel);
     /// Mark every plane written.
     ///
     /// # Safety
-    /// Every band [`Self::bands`] handed out must have been [`Band::fill`]ed.
+    /// Every pixel has been [`Self::put`], and no [`Self::put`] is still running.
     unsafe fn written(&mut self);
 }
 
-/// A band of an image's rows.
-pub(crate) trait Band: Send {
-    /// What one pixel holds.
-    type Pixel;
-    /// Set every pixel of the band (before any [`Self::put`]).
-    fn fill(&mut self, p: Self::Pixel);
-    /// Set pixel `i` of the band (row-major over its rows).
-    fn put(&mut self, i: usize, p: Self::Pixel);
-}
-
-/// `n` slots of `v`'s spare capacity, for a plane written band by band.
-fn plane<V>(v: &mut Vec<V>, n: usize) -> &mut [MaybeUninit<V>] {
-    v.clear();
+/// The start of `n` slots of spare capacity of `v`, for a plane written pixel by pixel.
+fn plane<V>(v: &mut Vec<V>, n: usize) -> *mut V {
     v.reserve_exact(n);
-    &mut v.spare_capacity_mut()[..n]
+    v.as_mut_ptr()
 }
 
-fn fill<V: Copy>(slots: &mut [MaybeUninit<V>], v: V) {
-    for x in slots {
-        x.write(v);
-    }
-}
+/// A raw plane pointer that tasks share; each writes only its own pixels (see [`Film::put`]).
+#[derive(Clone, Copy)]
+struct Plane<V>(*mut V);
+
+// SAFETY: a `Plane` is only written through, by `Film::put`, whose contract gives every pixel
+// to one thread at a time; the pointer stays valid while its film (which owns the vector and
+// never reallocates it before `written`) lives.
+unsafe impl<V: Send> Sync for Plane<V> {}
+// SAFETY: as above.
+unsafe impl<V: Send> Send for Plane<V> {}
 
 /// A projection's image: per pixel the value, the depth of the extreme and the chord.
 pub(crate) struct ProjectionFilm {
-    pub width: usize,
-    pub height: usize,
+    n: usize,
     pub value: Vec<f64>,
     pub depth: Vec<f32>,
     pub chord: Vec<f32>,
-}
-
-impl ProjectionFilm {
-    pub(crate) fn new(width: usize, height: usize) -> Self {
-        ProjectionFilm {
-            width,
-            height,
-            value: Vec::new(),
-            depth: Vec::new(),
-            chord: Vec::new(),
-        }
-    }
-}
-
-pub(crate) struct ProjectionBand<'b> {
-    value: &'b mut [MaybeUninit<f64>],
-    depth: &'b mut [MaybeUninit<f32>],
-    chord: &'b mut [MaybeUninit<f32>],
-}
-
-impl Band for ProjectionBand<'_> {
-    type Pixel = ProjectionPixel;
-
-    fn fill(&mut self, (v, d, c): ProjectionPixel) {
-        fill(self.value, v);
-        fill(self.depth, d);
-        fill(self.chord, c);
-    }
-
-    #[inline]
-    fn put(&mut self, i: usize, (v, d, c): ProjectionPixel) {
-        self.value[i].write(v);
-        self.depth[i].write(d);
-        self.chord[i].write(c);
-    }
+    planes: (Plane<f64>, Plane<f32>, Plane<f32>),
 }
 
 impl Film for ProjectionFilm {
     type Pixel = ProjectionPixel;
-    type Band<'b> = ProjectionBand<'b>;
 
-    fn bands(&mut self, rows: usize) -> Vec<ProjectionBand<'_>> {
-        let (n, band) = (self.width * self.height, self.width * rows);
-        let value = plane(&mut self.value, n).chunks_mut(band);
-        let depth = plane(&mut self.depth, n).chunks_mut(band);
-        let chord = plane(&mut self.chord, n).chunks_mut(band);
-        value
-            .zip(depth)
-            .zip(chord)
-            .map(|((value, depth), chord)| ProjectionBand {
-                value,
-                depth,
-                chord,
-            })
-            .collect()
+    fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        let (mut value, mut depth, mut chord) = (Vec::new(), Vec::new(), Vec::new());
+        let planes = (
+            Plane(plane(&mut value, n)),
+            Plane(plane(&mut depth, n)),
+            Plane(plane(&mut chord, n)),
+        );
+        ProjectionFilm {
+            n,
+            value,
+            depth,
+            chord,
+            planes,
+        }
+    }
+
+    #[inline]
+    unsafe fn put(&self, i: usize, (v, d, c): ProjectionPixel) {
+        debug_assert!(i < self.n);
+        // SAFETY: `i < n`, the capacity reserved for each plane, and the caller gives pixel
+        // `i` to this thread alone.
+        unsafe {
+            self.planes.0 .0.add(i).write(v);
+            self.planes.1 .0.add(i).write(d);
+            self.planes.2 .0.add(i).write(c);
+        }
     }
 
     unsafe fn written(&mut self) {
-        let n = self.width * self.height;
-        // SAFETY: the caller filled every band, which together cover the first `n` slots of
-        // each plane's spare capacity (reserved in `bands`).
+        // SAFETY: the caller wrote all `n` pixels of every plane, within its reserved capacity.
         unsafe {
-            self.value.set_len(n);
-            self.depth.set_len(n);
-            self.chord.set_len(n);
+            self.value.set_len(self.n);
+            self.depth.set_len(self.n);
+            self.chord.set_len(self.n);
         }
     }
 }
 
 /// A colour image: premultiplied RGBA and depth.
 pub(crate) struct ColorFilm {
-    pub width: usize,
-    pub height: usize,
+    n: usize,
     pub rgba: Vec<f32>,
     pub depth: Vec<f32>,
-}
-
-impl ColorFilm {
-    pub(crate) fn new(width: usize, height: usize) -> Self {
-        ColorFilm {
-            width,
-            height,
-            rgba: Vec::new(),
-            depth: Vec::new(),
-        }
-    }
-}
-
-pub(crate) struct ColorBand<'b> {
-    rgba: &'b mut [MaybeUninit<f32>],
-    depth: &'b mut [MaybeUninit<f32>],
-}
-
-impl Band for ColorBand<'_> {
-    type Pixel = ColorPixel;
-
-    fn fill(&mut self, (c, d): ColorPixel) {
-        for px in self.rgba.chunks_exact_mut(4) {
-            for (x, v) in px.iter_mut().zip(c) {
-                x.write(v);
-            }
-        }
-        fill(self.depth, d);
-    }
-
-    #[inline]
-    fn put(&mut self, i: usize, (c, d): ColorPixel) {
-        for (x, v) in self.rgba[i * 4..i * 4 + 4].iter_mut().zip(c) {
-            x.write(v);
-        }
-        self.depth[i].write(d);
-    }
+    planes: (Plane<f32>, Plane<f32>),
 }
 
 impl Film for ColorFilm {
     type Pixel = ColorPixel;
-    type Band<'b> = ColorBand<'b>;
 
-    fn bands(&mut self, rows: usize) -> Vec<ColorBand<'_>> {
-        let (n, band) = (self.width * self.height, self.width * rows);
-        let rgba = plane(&mut self.rgba, n * 4).chunks_mut(band * 4);
-        let depth = plane(&mut self.depth, n).chunks_mut(band);
-        rgba.zip(depth)
-            .map(|(rgba, depth)| ColorBand { rgba, depth })
-            .collect()
+    fn new(width: usize, height: usize) -> Self {
+        let n = width * height;
+        let (mut rgba, mut depth) = (Vec::new(), Vec::new());
+        let planes = (Plane(plane(&mut rgba, 4 * n)), Plane(plane(&mut depth, n)));
+        ColorFilm {
+            n,
+            rgba,
+            depth,
+            planes,
+        }
+    }
+
+    #[inline]
+    unsafe fn put(&self, i: usize, (c, d): ColorPixel) {
+        debug_assert!(i < self.n);
+        // SAFETY: as for `ProjectionFilm::put` (the RGBA plane holds `4 n` values).
+        unsafe {
+            self.planes
+                .0
+                 .0
+                .add(4 * i)
+                .cast::<[f32; 4]>()
+                .write_unaligned(c);
+            self.planes.1 .0.add(i).write(d);
+        }
     }
 
     unsafe fn written(&mut self) {
-        let n = self.width * self.height;
         // SAFETY: as for `ProjectionFilm::written`.
         unsafe {
-            self.rgba.set_len(n * 4);
-            self.depth.set_len(n);
+            self.rgba.set_len(4 * self.n);
+            self.depth.set_len(self.n);
         }
     }
 }
 
-/// Render every pixel of `pass` through `integrator` into `film`.
-pub(crate) fn drive<I, F>(integrator: &I, pass: &Pass<'_>, film: &mut F)
+/// The tasks of a render: pieces of bands of tile rows, `(ty, tiles tx0..tx1)`. A band is cut
+/// into pieces only when there are too few bands to keep every worker busy to the end.
+fn pieces(tiles_x: usize, tiles_y: usize, workers: usize) -> Vec<(usize, usize, usize)> {
+    let cuts = (4 * workers).div_ceil(tiles_y).clamp(1, tiles_x);
+    (0..tiles_y)
+        .flat_map(|ty| (0..cuts).map(move |k| (ty, k * tiles_x / cuts, (k + 1) * tiles_x / cuts)))
+        .filter(|&(_, a, b)| a < b)
+        .collect()
+}
+
+/// Render every pixel of `pass` through `integrator` into a new film.
+pub(crate) fn drive<I, F>(integrator: &I, pass: &Pass<'_>) -> F
 where
     I: Integrator,
     F: Film<Pixel = I::Pixel>,
 {
     let camera = pass.camera;
     let (w, h) = (camera.width, camera.height);
-    let tiles_x = w.div_ceil(TILE);
+    let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let miss = integrator.miss();
-    let mut bands: Vec<(usize, F::Band<'_>)> = film.bands(TILE).into_iter().enumerate().collect();
+    let mut film = F::new(w, h);
+    let mut tasks = pieces(tiles_x, tiles_y, rayon::current_num_threads());
     let footprints = match pass.skip {
         Skip::Nothing => None,
         Skip::FirstHits(fp) | Skip::Tiles(fp) => Some(fp),
     };
     if let Some(fp) = footprints {
-        let weight = |ty: usize| {
-            (0..tiles_x)
-                .map(|tx| fp.weight(ty * tiles_x + tx))
-                .sum::<usize>()
+        let weight = |&(ty, a, b): &(usize, usize, usize)| {
+            (a..b).map(|tx| fp.weight(ty * tiles_x + tx)).sum::<usize>()
         };
-        // Heaviest first; ties by band, for a fixed order.
-        bands.sort_by_cached_key(|(ty, _)| (std::cmp::Reverse(weight(*ty)), *ty));
+        // Heaviest first; ties in image order, for a fixed order.
+        tasks.sort_by_cached_key(|t| (std::cmp::Reverse(weight(t)), *t));
     }
     let t_max = |row: usize, col: usize| {
         pass.far.map_or(f64::INFINITY, |f| {
@@ -267,27 +225,39 @@ where
             }
         })
     };
-    bands
+    let film_ref = &film;
+    // Every pixel of a task's tiles is put by that task only: first the miss value, then its
+    // ray's pixel where it has one. The tasks cover the image once.
+    let put = |i: usize, p: I::Pixel| {
+        // SAFETY: `i` is a pixel of the current task's tiles (rows `r0..`, columns `c0..` of
+        // the image), which no other task holds; the task runs on one thread.
+        unsafe { film_ref.put(i, p) }
+    };
+    tasks
         .into_par_iter()
         .with_max_len(1)
-        .for_each(|(ty, mut band)| {
-            band.fill(miss);
+        .for_each(|(ty, tx0, tx1)| {
             let mut scratch = I::Scratch::default();
             let mut rays: Vec<Ray> = Vec::with_capacity(TILE * TILE);
             let mut out: Vec<I::Pixel> = Vec::new();
             let r0 = ty * TILE;
-            for tx in 0..tiles_x {
+            let rows = (r0 + TILE).min(h) - r0;
+            for tx in tx0..tx1 {
                 let t = ty * tiles_x + tx;
+                let c0 = tx * TILE;
+                let cols = (c0 + TILE).min(w) - c0;
+                let at = |i: usize| (r0 + i / cols) * w + c0 + i % cols;
+                for i in 0..rows * cols {
+                    put(at(i), miss);
+                }
                 // No listed block's footprint meets the tile: every ray misses what is left.
                 if let Skip::FirstHits(fp) = pass.skip {
                     if fp.misses(t) {
                         continue;
                     }
                 }
-                let c0 = tx * TILE;
-                let cols = (c0 + TILE).min(w) - c0;
                 rays.clear();
-                for row in r0..(r0 + TILE).min(h) {
+                for row in r0..r0 + rows {
                     for col in c0..c0 + cols {
                         let s = sample_offset(pass.jitter, row * w + col);
                         let hit = pass.setup.span(camera, row, col, s, t_max(row, col));
@@ -299,14 +269,13 @@ where
                         });
                     }
                 }
-                let at = |i: usize| (i / cols) * w + c0 + i % cols;
                 match pass.skip {
                     Skip::Tiles(fp) => {
                         out.clear();
                         out.resize(rays.len(), miss);
                         integrator.tile(fp, t, (r0, c0), cols, &rays, &mut out);
                         for (i, &p) in out.iter().enumerate() {
-                            band.put(at(i), p);
+                            put(at(i), p);
                         }
                     }
                     Skip::FirstHits(fp) => {
@@ -325,19 +294,45 @@ where
                                 ..span
                             });
                             ray.entered = true;
-                            band.put(at(i), integrator.ray(ray, &mut scratch));
+                            put(at(i), integrator.ray(ray, &mut scratch));
                         }
                     }
                     Skip::Nothing => {
                         integrator.begin_tile(&mut scratch);
                         for (i, ray) in rays.iter().enumerate() {
-                            band.put(at(i), integrator.ray(ray, &mut scratch));
+                            put(at(i), integrator.ray(ray, &mut scratch));
                         }
                     }
                 }
             }
         });
-    // SAFETY: every band was filled by its task above before anything else; a panic there
-    // propagates out of `for_each` before this point.
+    // SAFETY: the tasks cover every pixel and each put all of its own; `for_each` returned,
+    // so none runs any more (a panic in one propagates before this point).
     unsafe { film.written() };
+    film
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tasks cover every tile once, for any image and worker count.
+    #[test]
+    fn pieces_cover_every_tile_once() {
+        for (tx, ty) in [(1, 1), (4, 4), (32, 32), (3, 1), (1, 7), (2, 20)] {
+            for workers in [1, 2, 3, 8] {
+                let mut seen = vec![0; tx * ty];
+                for (y, a, b) in pieces(tx, ty, workers) {
+                    for x in a..b {
+                        seen[y * tx + x] += 1;
+                    }
+                }
+                assert!(
+                    seen.iter().all(|&n| n == 1),
+                    "{tx}x{ty}, {workers}: {seen:?}"
+                );
+                assert!(pieces(tx, ty, workers).len() >= (4 * workers).min(tx * ty));
+            }
+        }
+    }
 }

@@ -205,10 +205,9 @@ pub(crate) fn project<T: Voxel>(
             offset: sampler.offset(),
             vector,
         };
-        let mut film = ProjectionFilm::new(camera.width, camera.height);
         let interpolation = settings.interpolation;
         let cells = cells.as_deref();
-        match settings.mode {
+        let film: ProjectionFilm = match settings.mode {
             Mode::Xray | Mode::Average => {
                 let line = Line {
                     sampler: &sampler,
@@ -216,17 +215,17 @@ pub(crate) fn project<T: Voxel>(
                     vector,
                     blocks,
                 };
-                drive(&line, &pass, &mut film);
+                drive(&line, &pass)
             }
             Mode::Mip => {
                 let e = Extreme::<T, true>::new(&sampler, interpolation, vector, blocks, cells);
-                drive(&e, &pass, &mut film);
+                drive(&e, &pass)
             }
             Mode::Minip => {
                 let e = Extreme::<T, false>::new(&sampler, interpolation, vector, blocks, cells);
-                drive(&e, &pass, &mut film);
+                drive(&e, &pass)
             }
-        }
+        };
         let want_depth = settings.depth && matches!(settings.mode, Mode::Mip | Mode::Minip);
         Ok(Partial {
             mode: settings.mode,
@@ -311,7 +310,6 @@ pub(crate) fn shade<T: Voxel>(
             coarse: &l.coarse,
         });
         let vector = field_sampler.vector_kernels(settings.interpolation, settings.exec.kernels);
-        let mut film = ColorFilm::new(camera.width, camera.height);
         let mut pass = Pass {
             setup: &setup,
             camera,
@@ -322,7 +320,7 @@ pub(crate) fn shade<T: Voxel>(
             // The first hits' eight-ray test needs AVX2 only.
             vector: settings.exec.kernels.avx2(),
         };
-        match look {
+        let film: ColorFilm = match look {
             Look::Dvr(dvr) => {
                 let integrator =
                     DvrIntegrator::new(dvr, &field, blocks, step, camera.forward, vector);
@@ -337,7 +335,7 @@ pub(crate) fn shade<T: Voxel>(
                 if let Some(fp) = &first_hits {
                     pass.skip = Skip::FirstHits(fp);
                 }
-                drive(&integrator, &pass, &mut film);
+                drive(&integrator, &pass)
             }
             Look::Iso {
                 level,
@@ -351,9 +349,9 @@ pub(crate) fn shade<T: Voxel>(
                     color: *color,
                     lights: Lights::new(lighting, camera.forward),
                 };
-                drive(&iso, &pass, &mut film);
+                drive(&iso, &pass)
             }
-        }
+        };
         Ok(RgbaImage {
             rgba: film.rgba,
             depth: film.depth,
