@@ -22,3 +22,24 @@ def data_file(shared_data: Path, name: str) -> Path:
     if not p.exists():
         pytest.skip(f"{p} is absent")
     return p
+
+
+def needs_cpu(feature: str) -> None:
+    """Skip a test of vector kernels the CPU lacks; under ``CI=true``, fail instead when the CPU
+    has the feature but this build of voxray cannot use it (the test would report a pass it
+    never ran)."""
+    import os
+
+    from voxray import _core
+
+    if feature in _core.cpu_features():
+        return
+    flags = ""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        pass
+    cpu_has = f" {feature}" in flags or (feature == "avx512" and " avx512f" in flags)
+    if os.environ.get("CI") == "true" and cpu_has:
+        pytest.fail(f"the CPU has {feature} but voxray's {feature} kernels are not there: the test cannot run")
+    pytest.skip(f"no {feature} on this CPU: the vector kernels are not exercised")

@@ -299,46 +299,41 @@ def test_iso_level_from_the_cli_and_flag_errors(tmp_path):
 
 # --- the vector kernels -------------------------------------------------------------------
 
-_VECTOR_SCRIPT = """
-import sys, numpy as np, voxray
-from voxray import Camera, TransferFunction, Volume
-vol = voxray.phantoms.marschner_lobb(41)
-tf = TransferFunction([(0, 0, 0, 0, 0), (0.3, 0.9, 0.5, 0.2, 0.05), (0.7, 0.2, 0.6, 1.0, 0.6), (1, 1, 1, 1, 0.9)])
-out = {}
-for dtype, scale in (("float32", 1.0), ("uint8", 255.0), ("uint16", 60000.0), ("int16", 30000.0)):
-    data = (vol.data * scale).astype(dtype)
-    v = Volume(data, spacing=(1.0, 1.0, 1.6))
-    t = TransferFunction([(p[0] * scale, *p[1:]) for p in tf.points])
-    for shade in (False, True):
-        img = voxray.render(v, "dvr", camera=Camera(azimuth=33, elevation=21), size=96, transfer_function=t,
-                            shade=shade, threads=2)
-        out[f"{dtype}-{shade}"] = img.values
-    for mode in ("mip", "minip", "xray", "average"):
-        img = voxray.render(v, mode, camera=Camera(azimuth=33, elevation=21), size=96,
-                            depth=mode in ("mip", "minip"), threads=2)
-        out[f"{dtype}-{mode}"] = img.values
-        if img.depth is not None:
-            out[f"{dtype}-{mode}-depth"] = img.depth
-np.savez(sys.argv[1], **out)
-"""
+def _kernel_renders(execution) -> dict:
+    """DVR and projections of the Marschner-Lobb field in every voxel type under ``execution``."""
+    from voxray import Camera, TransferFunction, Volume
+
+    vol = voxray.phantoms.marschner_lobb(41)
+    tf = TransferFunction([(0, 0, 0, 0, 0), (0.3, 0.9, 0.5, 0.2, 0.05), (0.7, 0.2, 0.6, 1.0, 0.6), (1, 1, 1, 1, 0.9)])
+    out = {}
+    for dtype, scale in (("float32", 1.0), ("uint8", 255.0), ("uint16", 60000.0), ("int16", 30000.0)):
+        data = (vol.data * scale).astype(dtype)
+        v = Volume(data, spacing=(1.0, 1.0, 1.6))
+        t = TransferFunction([(p[0] * scale, *p[1:]) for p in tf.points])
+        for shade in (False, True):
+            img = voxray.render(v, "dvr", camera=Camera(azimuth=33, elevation=21), size=96, transfer_function=t,
+                                shade=shade, threads=2, execution=execution)
+            out[f"{dtype}-{shade}"] = img.values
+        for mode in ("mip", "minip", "xray", "average"):
+            img = voxray.render(v, mode, camera=Camera(azimuth=33, elevation=21), size=96,
+                                depth=mode in ("mip", "minip"), threads=2, execution=execution)
+            out[f"{dtype}-{mode}"] = img.values
+            if img.depth is not None:
+                out[f"{dtype}-{mode}-depth"] = img.depth
+    return out
 
 
-def test_vector_kernels_give_the_scalar_picture(tmp_path):
-    """Renders with the AVX2 chunk kernels equal renders sample by sample (``VOXRAY_SIMD=0``), for
-    each voxel type: the projections (and MIP / MinIP depths) exactly, DVR (shaded and not) within
-    2e-6; on a CPU without AVX2 both runs take the scalar path."""
-    import os
-    import subprocess
-    import sys
+def test_vector_kernels_give_the_scalar_picture():
+    """Renders with the AVX2 chunk kernels equal renders sample by sample (the portable
+    kernels), for each voxel type: the projections (and MIP / MinIP depths) exactly, DVR
+    (shaded and not) within 2e-6."""
+    from conftest import needs_cpu
+    from voxray import Execution
 
-    results = {}
-    for name, flag in (("vector", "1"), ("scalar", "0")):
-        path = tmp_path / f"{name}.npz"
-        env = dict(os.environ, VOXRAY_SIMD=flag)
-        subprocess.run([sys.executable, "-c", _VECTOR_SCRIPT, str(path)], check=True, env=env)
-        results[name] = np.load(path)
-    for key in results["scalar"].files:
-        a, b = results["vector"][key], results["scalar"][key]
+    needs_cpu("avx2")
+    vector, scalar = _kernel_renders(Execution(kernels="auto")), _kernel_renders(Execution(kernels="portable"))
+    for key in scalar:
+        a, b = vector[key], scalar[key]
         if key.endswith(("True", "False")):
             assert a[..., 3].max() > 0.3, key  # the picture is not empty
             np.testing.assert_allclose(a, b, atol=2e-6, rtol=0, err_msg=key)

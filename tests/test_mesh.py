@@ -72,52 +72,44 @@ def test_mesh_is_independent_of_threads():
     assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
 
 
-_KERNEL_SCRIPT = """
-import sys
-import numpy as np
-import voxray
-rng = np.random.default_rng(5)
-out = {}
-# Rows of 37, 70 and 129 voxels leave tails after whole vector steps; levels near the types'
-# ends and values equal to the level test the integer cut.
-for dtype, levels in ((np.uint8, (0.0, 99.5, 100.0, 254.5)), (np.uint16, (1000.0, 65534.5)),
-                      (np.int16, (-32767.5, 0.0, 32766.0)), (np.float32, (0.25,))):
-    for nx in (37, 70, 129):
-        if dtype == np.float32:
-            data = rng.random((9, 11, nx)).astype(dtype)
-            data[2, 3, 5] = np.nan
-        else:
-            info = np.iinfo(dtype)
-            data = rng.integers(info.min, info.max, (9, 11, nx), endpoint=True).astype(dtype)
-            data[::3] = np.clip(levels[0] + rng.integers(-1, 2, data[::3].shape), info.min, info.max)
-        for level in levels:
-            m = voxray.isosurface(voxray.Volume(data, spacing=(1.0, 2.0, 0.5)), level)
-            key = f"{np.dtype(dtype).name}-{nx}-{level}"
-            out[key + "-v"], out[key + "-n"], out[key + "-f"] = m.vertices, m.normals, m.faces
-np.savez(sys.argv[1], **out)
-"""
+def _meshes(execution) -> dict:
+    """Meshes of random fields of every voxel type under ``execution``."""
+    rng = np.random.default_rng(5)
+    out = {}
+    # Rows of 37, 70 and 129 voxels leave tails after whole vector steps; levels near the types'
+    # ends and values equal to the level test the integer cut.
+    for dtype, levels in ((np.uint8, (0.0, 99.5, 100.0, 254.5)), (np.uint16, (1000.0, 65534.5)),
+                          (np.int16, (-32767.5, 0.0, 32766.0)), (np.float32, (0.25,))):
+        for nx in (37, 70, 129):
+            if dtype == np.float32:
+                data = rng.random((9, 11, nx)).astype(dtype)
+                data[2, 3, 5] = np.nan
+            else:
+                info = np.iinfo(dtype)
+                data = rng.integers(info.min, info.max, (9, 11, nx), endpoint=True).astype(dtype)
+                data[::3] = np.clip(levels[0] + rng.integers(-1, 2, data[::3].shape), info.min, info.max)
+            for level in levels:
+                m = voxray.isosurface(voxray.Volume(data, spacing=(1.0, 2.0, 0.5)), level, execution=execution)
+                key = f"{np.dtype(dtype).name}-{nx}-{level}"
+                out[key + "-v"], out[key + "-n"], out[key + "-f"] = m.vertices, m.normals, m.faces
+    return out
 
 
-def test_vector_row_masks_give_the_portable_mesh(tmp_path):
-    """Marching cubes with AVX2 row masks and POPCNT bit counts makes exactly the mesh of the
-    portable path (``VOXRAY_SIMD=0``): same vertices in the same order, normals, triangles, for
-    each voxel type, with rows that leave tails and levels at the types' ends. On a CPU without
-    AVX2 both runs take the portable path."""
-    import os
-    import subprocess
-    import sys
+def test_vector_row_masks_give_the_portable_mesh():
+    """Marching cubes with the vector kernels (AVX2 row masks and POPCNT bit counts, AVX-512
+    where the CPU has it) makes exactly the mesh of the portable path: same vertices in the
+    same order, normals, triangles, for each voxel type, with rows that leave tails and levels
+    at the types' ends."""
+    from conftest import needs_cpu
+    from voxray import Execution
 
-    results = {}
-    for name, flag in (("vector", "1"), ("portable", "0")):
-        path = tmp_path / f"{name}.npz"
-        env = dict(os.environ, VOXRAY_SIMD=flag)
-        subprocess.run([sys.executable, "-c", _KERNEL_SCRIPT, str(path)], check=True, env=env)
-        results[name] = np.load(path)
+    needs_cpu("avx2")
+    results = {k: _meshes(Execution(kernels=k)) for k in ("auto", "avx2", "portable")}
     nonempty = 0
-    for key in results["portable"].files:
-        a, b = results["vector"][key], results["portable"][key]
-        np.testing.assert_array_equal(a, b, err_msg=key)
-        nonempty += key.endswith("-f") and len(a) > 0
+    for key in results["portable"]:
+        for kernels in ("auto", "avx2"):
+            np.testing.assert_array_equal(results[kernels][key], results["portable"][key], err_msg=f"{key} {kernels}")
+        nonempty += key.endswith("-f") and len(results["portable"][key]) > 0
     assert nonempty >= 20  # most of the fields cross their levels
 
 

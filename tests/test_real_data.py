@@ -84,59 +84,52 @@ def test_engine_dvr_skipping_changes_no_pixel(engine):
     assert np.abs(a.values - b.values).max() <= 1e-5
 
 
-_WALK_SCRIPT = """
-import sys, numpy as np, voxray
-from voxray import Camera
-engine = voxray.load(sys.argv[1])
-out = {}
-for mode in ("mip", "minip"):
-    for az, el in ((30, 20), (0, 0), (-120, -35)):
-        img = voxray.render(engine, mode, camera=Camera(azimuth=az, elevation=el), size=80, depth=True)
-        out[f"{mode}{az}{el}"] = img.values
-        out[f"{mode}{az}{el}depth"] = img.depth
-tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
-for az, el in ((30, 20), (90, 0)):
-    for shade in (False, True):
-        img = voxray.render(engine, "dvr", camera=Camera(azimuth=az, elevation=el), size=80,
-                            transfer_function=tf, shade=shade)
-        out[f"dvr{az}{el}{shade}"] = img.values
-np.savez(sys.argv[2], **out)
-"""
+def _engine_renders(engine, execution) -> dict:
+    """Engine's MIP, MinIP (with depths) and DVR renders under ``execution``."""
+    out = {}
+    for mode in ("mip", "minip"):
+        for az, el in ((30, 20), (0, 0), (-120, -35)):
+            img = voxray.render(engine, mode, camera=Camera(azimuth=az, elevation=el), size=80, depth=True,
+                                execution=execution)
+            out[f"{mode}{az}{el}"] = img.values
+            out[f"{mode}{az}{el}depth"] = img.depth
+    tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
+    for az, el in ((30, 20), (90, 0)):
+        for shade in (False, True):
+            img = voxray.render(engine, "dvr", camera=Camera(azimuth=az, elevation=el), size=80,
+                                transfer_function=tf, shade=shade, execution=execution)
+            out[f"dvr{az}{el}{shade}"] = img.values
+    return out
 
 
-def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine, shared_data, tmp_path):
-    """Orthographic MIP and MinIP take the bricks best first, and DVR rays start at the first
-    visible brick found from the bricks' footprints; ``VOXRAY_OBJECT_ORDER=0`` walks each ray
-    through the bricks instead (the path perspective cameras take). MIP and MinIP must be the
+def test_engine_by_ray_walk_and_by_brick_footprints_agree(engine):
+    """Orthographic MIP and MinIP take the blocks best first, and DVR rays start at the first
+    visible block found from the blocks' footprints; ``traversal="walk"`` walks each ray
+    through the blocks instead (the path perspective cameras take). MIP and MinIP must be the
     plain loop's picture, depth included; DVR the walk's picture within float rounding (a ray
     that can stop soon takes its first samples from the first hit straight, grouping its
     chunks' sums otherwise than the walk does)."""
-    import os
-    import subprocess
-    import sys
+    from voxray import Execution
 
-    path = tmp_path / "walk.npz"
-    env = dict(os.environ, VOXRAY_OBJECT_ORDER="0")
-    source = str(data_file(shared_data, "engine.nii.gz"))
-    subprocess.run([sys.executable, "-c", _WALK_SCRIPT, source, str(path)], check=True, env=env)
-    walked = np.load(path)
+    walked = _engine_renders(engine, Execution(traversal="walk"))
+    by_footprints = Execution(traversal="footprints")
     for mode in ("mip", "minip"):
         for az, el in ((30, 20), (0, 0), (-120, -35)):
             cam = Camera(azimuth=az, elevation=el)
             plain = voxray.render(engine, mode, camera=cam, size=80, depth=True, skipping=False)
-            ordered = voxray.render(engine, mode, camera=cam, size=80, depth=True)
+            ordered = voxray.render(engine, mode, camera=cam, size=80, depth=True, execution=by_footprints)
             for got in (ordered.values, walked[f"{mode}{az}{el}"]):
                 assert np.array_equal(got, plain.values), (mode, az, el)
             for got in (ordered.depth, walked[f"{mode}{az}{el}depth"]):
                 assert np.array_equal(got, plain.depth, equal_nan=True), (mode, az, el)
-    # DVR rays start at their first visible brick: the same samples, so the same picture (but
+    # DVR rays start at their first visible block: the same samples, so the same picture (but
     # for the rounding of sums grouped otherwise).
     tf = voxray.TransferFunction([(0, 0, 0, 0, 0), (70, 0, 0, 0, 0), (90, 0.8, 0.5, 0.3, 0.3), (255, 1, 1, 1, 0.9)])
     for az, el in ((30, 20), (90, 0)):
         for shade in (False, True):
             cam = Camera(azimuth=az, elevation=el)
             kw = dict(camera=cam, size=80, transfer_function=tf, shade=shade)
-            ordered = voxray.render(engine, "dvr", **kw).values
+            ordered = voxray.render(engine, "dvr", execution=by_footprints, **kw).values
             assert ordered[..., 3].max() > 0.5
             assert np.abs(ordered - walked[f"dvr{az}{el}{shade}"]).max() < 1e-5, (az, el, shade)
             plain = voxray.render(engine, "dvr", skipping=False, **kw).values

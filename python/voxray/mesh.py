@@ -119,7 +119,7 @@ class Mesh:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} triangles)"
 
 
-def isosurface(volume: Volume, level: float | None = None, *, threads: int | None = None) -> Mesh:
+def isosurface(volume: Volume, level: float | None = None, *, threads: int | None = None, execution=None) -> Mesh:
     """Extract the surface where ``volume`` crosses ``level`` by marching cubes.
 
     Parameters
@@ -130,6 +130,9 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
         Default: the middle of the value range.
     threads : int, optional
         Worker threads (default ``$VOXRAY_THREADS`` or all cores); the mesh does not depend on it.
+    execution : Execution, optional
+        Vector kernels and thread pinning (:class:`voxray.Execution`); the mesh is the same to
+        the bit either way.
 
     Returns
     -------
@@ -165,7 +168,7 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
         raise ParameterError(f"invalid parameter `level`: must be a number, got {level!r}") from None
     if not np.isfinite(level):
         raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
-    v, n, t = _core.isosurface(volume._core(), level, execution_args(threads))
+    v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution))
     return Mesh(v, n, t)
 
 

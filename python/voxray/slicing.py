@@ -124,6 +124,7 @@ def slice_volume(
     step: float | None = None,
     fill: float = float("nan"),
     threads: int | None = None,
+    execution=None,
 ) -> Slice:
     """Sample ``volume`` on a plane.
 
@@ -148,6 +149,9 @@ def slice_volume(
     threads : int, optional
         Worker threads; default ``$VOXRAY_THREADS`` or all cores. The slice does not depend on
         it.
+    execution : Execution, optional
+        Vector kernels and thread pinning (:class:`voxray.Execution`); the same slice either
+        way.
 
     Returns
     -------
@@ -224,7 +228,7 @@ def slice_volume(
         slab_arg = (float(thickness), slab, None if step is None else float(step))
     values = _core.slice(
         volume._core(), (tuple(centre), tuple(nrm), tuple(upv), pix[0], pix[1], shape[0], shape[1]),
-        interpolation, slab_arg, float(fill), execution_args(threads),
+        interpolation, slab_arg, float(fill), execution_args(threads, execution),
     )
     n = np.asarray(nrm, float) / np.linalg.norm(nrm)
     u = np.asarray(upv, float) - n * np.dot(upv, n)

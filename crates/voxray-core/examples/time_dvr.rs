@@ -5,9 +5,6 @@
 
 use std::time::Instant;
 
-// As the Python extension does, so the output buffers are recycled between runs.
-#[global_allocator]
-static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{
     render_rgba, AnyVolume, Camera, Dvr, Exec, Geometry, Grid, Lighting, Look, Prepared,
     RenderSettings, TransferFunction, Volume,

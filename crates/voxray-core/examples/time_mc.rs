@@ -4,9 +4,6 @@
 
 use std::time::Instant;
 
-// As the Python extension does, so the output buffers are recycled between runs.
-#[global_allocator]
-static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{isosurface, Exec, Geometry, Grid, IsoSettings};
 
 fn main() {

@@ -3,9 +3,6 @@
 
 use std::time::Instant;
 
-// As the Python extension does, so the output buffers are recycled between runs.
-#[global_allocator]
-static ALLOCATOR: voxray_core::alloc::Recycling = voxray_core::alloc::Recycling::new();
 use voxray_core::{render, AnyVolume, Camera, Exec, Geometry, Grid, Mode, RenderSettings, Volume};
 
 fn main() {

@@ -20,8 +20,13 @@
 #![warn(missing_docs)]
 // Per-axis loops over `0..3` index several arrays at once; iterators would read worse.
 #![allow(clippy::needless_range_loop)]
+// Without the vector kernels (`--no-default-features`, or a non-x86_64 target) the flags and
+// tables that only feed them go unread; the portable build must still compile cleanly.
+#![cfg_attr(
+    not(all(target_arch = "x86_64", feature = "simd")),
+    allow(dead_code, unused_imports, unused_variables)
+)]
 
-pub mod alloc;
 pub mod camera;
 pub mod clip;
 pub mod contour;
