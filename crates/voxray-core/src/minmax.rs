@@ -1,49 +1,49 @@
-//! The min/max brick grid behind empty-space skipping.
+//! The min/max block grid behind empty-space skipping.
 //!
-//! Brick `b` answers for every sample whose clamped cell corner lies in `[b B, (b + 1) B)` on
+//! Block `b` answers for every sample whose clamped cell corner lies in `[b B, (b + 1) B)` on
 //! each axis. Trilinear reads reach one voxel further, so its range covers voxels
-//! `[b B, min((b + 1) B, n - 1)]`: any sample taken inside the brick lies within its range,
-//! which is what makes skipping exact. A brick holding a NaN gets the range `(-inf, inf)`.
+//! `[b B, min((b + 1) B, n - 1)]`: any sample taken inside the block lies within its range,
+//! which is what makes skipping exact. A block holding a NaN gets the range `(-inf, inf)`.
 
 use rayon::prelude::*;
 
 use crate::volume::{Grid, Voxel, VoxelKind};
 
-/// How many fine bricks (per axis, as a shift) make one coarse brick of the two-level walk.
+/// How many fine blocks (per axis, as a shift) make one coarse block of the two-level walk.
 pub const COARSE_SHIFT: u32 = 2;
 
-/// Brick side in voxels (a power of two, so a cell maps to its brick by a shift).
-pub const BRICK_SHIFT: u32 = 3;
-/// Brick side in voxels.
-pub const BRICK: usize = 1 << BRICK_SHIFT;
+/// Block side in voxels (a power of two, so a cell maps to its block by a shift).
+pub const BLOCK_SHIFT: u32 = 3;
+/// Block side in voxels.
+pub const BLOCK: usize = 1 << BLOCK_SHIFT;
 
-/// Per-brick value range of a grid.
+/// Per-block value range of a grid.
 #[derive(Debug, Clone)]
 pub struct MinMaxGrid {
-    /// Brick side as a shift: bricks are `1 << shift` voxels wide.
+    /// Block side as a shift: blocks are `1 << shift` voxels wide.
     pub shift: u32,
-    /// Bricks along x, y, z.
-    pub bricks: [usize; 3],
-    /// The brick of the last cell (`n - 2`, at least 0) along each axis.
+    /// Blocks along x, y, z.
+    pub blocks: [usize; 3],
+    /// The block of the last cell (`n - 2`, at least 0) along each axis.
     pub last: [usize; 3],
-    /// `(min, max)` per brick, x fastest.
+    /// `(min, max)` per block, x fastest.
     pub ranges: Vec<(f32, f32)>,
 }
 
 impl MinMaxGrid {
-    /// Build the brick ranges of `grid` (parallel over brick slabs; order-independent result).
+    /// Build the block ranges of `grid` (parallel over block slabs; order-independent result).
     pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Self {
         let d = grid.dims();
-        let nb = d.map(|n| n.div_ceil(BRICK));
+        let nb = d.map(|n| n.div_ceil(BLOCK));
         let data = grid.data();
-        // Integer voxels: fold the rows of a brick row elementwise in the voxel type (this
-        // vectorizes), then each brick's stretch of the folded row.
+        // Integer voxels: fold the rows of a block row elementwise in the voxel type (this
+        // vectorizes), then each block's stretch of the folded row.
         let folded = |bz: usize| {
             let mut out = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1]];
-            let ks = bz * BRICK..=((bz + 1) * BRICK).min(d[2] - 1);
+            let ks = bz * BLOCK..=((bz + 1) * BLOCK).min(d[2] - 1);
             let (mut lo, mut hi) = (vec![data[0]; d[0]], vec![data[0]; d[0]]);
             for by in 0..nb[1] {
-                let js = by * BRICK..=((by + 1) * BRICK).min(d[1] - 1);
+                let js = by * BLOCK..=((by + 1) * BLOCK).min(d[1] - 1);
                 let mut first = true;
                 for k in ks.clone() {
                     for j in js.clone() {
@@ -61,35 +61,35 @@ impl MinMaxGrid {
                     }
                 }
                 for bx in 0..nb[0] {
-                    let is = bx * BRICK..=((bx + 1) * BRICK).min(d[0] - 1);
+                    let is = bx * BLOCK..=((bx + 1) * BLOCK).min(d[0] - 1);
                     let l = lo[is.clone()]
                         .iter()
-                        .fold(lo[bx * BRICK], |m, &v| if v < m { v } else { m });
+                        .fold(lo[bx * BLOCK], |m, &v| if v < m { v } else { m });
                     let h = hi[is]
                         .iter()
-                        .fold(hi[bx * BRICK], |m, &v| if v > m { v } else { m });
+                        .fold(hi[bx * BLOCK], |m, &v| if v > m { v } else { m });
                     out[by * nb[0] + bx] = (l.to_f32(), h.to_f32());
                 }
             }
             out
         };
-        // Floats: one voxel at a time, so that a NaN can make its bricks unbounded.
+        // Floats: one voxel at a time, so that a NaN can make its blocks unbounded.
         let slab = |bz: usize| {
             let mut out = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1]];
-            let k1 = ((bz + 1) * BRICK).min(d[2] - 1);
-            for k in bz * BRICK..=k1 {
+            let k1 = ((bz + 1) * BLOCK).min(d[2] - 1);
+            for k in bz * BLOCK..=k1 {
                 for j in 0..d[1] {
                     let row = &data[(k * d[1] + j) * d[0]..][..d[0]];
-                    // A voxel on a brick face belongs to both bricks that share it.
-                    let by_lo = j.saturating_sub(1) / BRICK;
-                    let by_hi = (j / BRICK).min(nb[1] - 1);
+                    // A voxel on a block face belongs to both blocks that share it.
+                    let by_lo = j.saturating_sub(1) / BLOCK;
+                    let by_hi = (j / BLOCK).min(nb[1] - 1);
                     for by in by_lo..=by_hi {
-                        if j < by * BRICK || j > (by + 1) * BRICK {
+                        if j < by * BLOCK || j > (by + 1) * BLOCK {
                             continue;
                         }
                         for bx in 0..nb[0] {
-                            let i0 = bx * BRICK;
-                            let i1 = ((bx + 1) * BRICK).min(d[0] - 1);
+                            let i0 = bx * BLOCK;
+                            let i1 = ((bx + 1) * BLOCK).min(d[0] - 1);
                             let (mut lo, mut hi) = out[by * nb[0] + bx];
                             for v in &row[i0..=i1] {
                                 let v = v.to_f32();
@@ -113,22 +113,22 @@ impl MinMaxGrid {
         } else {
             (0..nb[2]).into_par_iter().flat_map_iter(folded).collect()
         };
-        let last = d.map(|n| n.saturating_sub(2) >> BRICK_SHIFT);
+        let last = d.map(|n| n.saturating_sub(2) >> BLOCK_SHIFT);
         MinMaxGrid {
-            shift: BRICK_SHIFT,
-            bricks: nb,
+            shift: BLOCK_SHIFT,
+            blocks: nb,
             last,
             ranges,
         }
     }
 
-    /// Bricks `1 << by` times wider on each axis, each with the union of the ranges it covers.
+    /// Blocks `1 << by` times wider on each axis, each with the union of the ranges it covers.
     pub fn coarsen(&self, by: u32) -> Self {
-        let nb = self.bricks.map(|n| n.div_ceil(1 << by));
+        let nb = self.blocks.map(|n| n.div_ceil(1 << by));
         let mut ranges = vec![(f32::INFINITY, f32::NEG_INFINITY); nb[0] * nb[1] * nb[2]];
-        for bz in 0..self.bricks[2] {
-            for by_ in 0..self.bricks[1] {
-                for bx in 0..self.bricks[0] {
+        for bz in 0..self.blocks[2] {
+            for by_ in 0..self.blocks[1] {
+                for bx in 0..self.blocks[0] {
                     let (lo, hi) = self.range([bx, by_, bz]);
                     let c = ((bz >> by) * nb[1] + (by_ >> by)) * nb[0] + (bx >> by);
                     ranges[c] = (ranges[c].0.min(lo), ranges[c].1.max(hi));
@@ -137,16 +137,16 @@ impl MinMaxGrid {
         }
         MinMaxGrid {
             shift: self.shift + by,
-            bricks: nb,
+            blocks: nb,
             last: self.last.map(|l| l >> by),
             ranges,
         }
     }
 
-    /// `(min, max)` of brick `(bx, by, bz)`.
+    /// `(min, max)` of block `(bx, by, bz)`.
     #[inline(always)]
     pub fn range(&self, b: [usize; 3]) -> (f32, f32) {
-        self.ranges[(b[2] * self.bricks[1] + b[1]) * self.bricks[0] + b[0]]
+        self.ranges[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]]
     }
 }
 
@@ -250,18 +250,18 @@ mod tests {
         assert_eq!((cb.dims, cb.values), ([1, 1, 1], vec![9]));
     }
 
-    /// Integer grids take the row-folding path: each brick's range is the extreme of the
+    /// Integer grids take the row-folding path: each block's range is the extreme of the
     /// voxels `[b B, min((b + 1) B, n - 1)]` on every axis, by a direct scan.
     #[test]
     fn integer_ranges_equal_a_direct_scan() {
         fn check<T: Voxel + Ord>(data: &[T], d: [usize; 3]) {
             let g = Grid::new(data, d).unwrap();
             let mm = MinMaxGrid::build(&g);
-            for bz in 0..mm.bricks[2] {
-                for by in 0..mm.bricks[1] {
-                    for bx in 0..mm.bricks[0] {
+            for bz in 0..mm.blocks[2] {
+                for by in 0..mm.blocks[1] {
+                    for bx in 0..mm.blocks[0] {
                         let b = [bx, by, bz];
-                        let r = |a: usize| b[a] * BRICK..=((b[a] + 1) * BRICK).min(d[a] - 1);
+                        let r = |a: usize| b[a] * BLOCK..=((b[a] + 1) * BLOCK).min(d[a] - 1);
                         let mut vals = Vec::new();
                         for k in r(2) {
                             for j in r(1) {
@@ -296,10 +296,10 @@ mod tests {
             .collect();
         let g = Grid::new(&data, d).unwrap();
         let mm = MinMaxGrid::build(&g);
-        assert_eq!(mm.bricks, [3, 2, 2]);
+        assert_eq!(mm.blocks, [3, 2, 2]);
         let coarse = mm.coarsen(1);
         assert_eq!(
-            (coarse.bricks, coarse.shift, coarse.last),
+            (coarse.blocks, coarse.shift, coarse.last),
             ([2, 1, 1], 4, [0, 0, 0])
         );
         let all = mm
@@ -335,7 +335,7 @@ mod tests {
                             }
                         }
                     }
-                    assert_eq!(mm.range([bx, by, bz]), (lo, hi), "brick {bx} {by} {bz}");
+                    assert_eq!(mm.range([bx, by, bz]), (lo, hi), "block {bx} {by} {bz}");
                 }
             }
         }

@@ -305,7 +305,7 @@ mod tests {
         let fresh = BlockLevels::build(&grid);
         assert_eq!(second.fine.ranges, fresh.fine.ranges);
         assert_eq!(second.coarse.ranges, fresh.coarse.ranges);
-        assert_eq!(second.fine.bricks, fresh.fine.bricks);
+        assert_eq!(second.fine.blocks, fresh.fine.blocks);
     }
 
     #[test]

@@ -119,25 +119,16 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// Trilinear value at `p`.
     #[inline(always)]
     pub fn trilinear(&self, p: [f32; 3]) -> f32 {
-        let (cx, fx) = self.axis(0, p[0]);
-        let (cy, fy) = self.axis(1, p[1]);
-        let (cz, fz) = self.axis(2, p[2]);
-        let base = cx + cy * self.stride[1] + cz * self.stride[2];
+        let (_, f, base) = self.locate(p);
+        self.trilinear_in(base, f)
+    }
+
+    /// The eight voxels of the cell whose first voxel is `base`, x fastest: `(0,0,0)`,
+    /// `(1,0,0)`, `(0,1,0)`, `(1,1,0)`, then the same at z + 1.
+    #[inline(always)]
+    fn corners(&self, base: usize) -> [T; 8] {
         let [nx, ny, nz] = self.next;
-        let v000 = self.at(base);
-        let v100 = self.at(base + nx);
-        let v010 = self.at(base + ny);
-        let v110 = self.at(base + nx + ny);
-        let v001 = self.at(base + nz);
-        let v101 = self.at(base + nx + nz);
-        let v011 = self.at(base + ny + nz);
-        let v111 = self.at(base + nx + ny + nz);
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        let x00 = lerp(v000, v100, fx);
-        let x10 = lerp(v010, v110, fx);
-        let x01 = lerp(v001, v101, fx);
-        let x11 = lerp(v011, v111, fx);
-        lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
+        [0, nx, ny, nx + ny, nz, nx + nz, ny + nz, nx + ny + nz].map(|o| self.raw(base + o))
     }
 
     /// Central differences of the trilinear field over one voxel, `f(p + e_a / 2) - f(p - e_a /
@@ -170,7 +161,6 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// axis `a` (offset removed), `cells` the cells and fractions of the point on every axis.
     #[inline(always)]
     fn difference_along(&self, a: usize, q: f32, cells: &[(usize, f32); 3]) -> f32 {
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
         let (u, v) = ((a + 1) % 3, (a + 2) % 3);
         let lo = q - 0.5;
         let c = to_index(lo);
@@ -207,13 +197,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
     /// Trilinear value in the cell whose first voxel is `base`, at fractions `f`.
     #[inline(always)]
     pub fn trilinear_in(&self, base: usize, f: [f32; 3]) -> f32 {
-        let [nx, ny, nz] = self.next;
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        let x00 = lerp(self.at(base), self.at(base + nx), f[0]);
-        let x10 = lerp(self.at(base + ny), self.at(base + nx + ny), f[0]);
-        let x01 = lerp(self.at(base + nz), self.at(base + nx + nz), f[0]);
-        let x11 = lerp(self.at(base + ny + nz), self.at(base + nx + ny + nz), f[0]);
-        lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+        blend(self.corners(base).map(T::to_f32), f)
     }
 
     /// Trilinear value at `p` if it can exceed `best` (MIP, `MAX`) or fall below it (MinIP).
@@ -230,21 +214,8 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         best: f32,
         ties: bool,
     ) -> Option<f32> {
-        let (cx, fx) = self.axis(0, p[0]);
-        let (cy, fy) = self.axis(1, p[1]);
-        let (cz, fz) = self.axis(2, p[2]);
-        let base = cx + cy * self.stride[1] + cz * self.stride[2];
-        let [nx, ny, nz] = self.next;
-        let r = [
-            self.raw(base),
-            self.raw(base + nx),
-            self.raw(base + ny),
-            self.raw(base + nx + ny),
-            self.raw(base + nz),
-            self.raw(base + nx + nz),
-            self.raw(base + ny + nz),
-            self.raw(base + nx + ny + nz),
-        ];
+        let (_, f, base) = self.locate(p);
+        let r = self.corners(base);
         // The bound in the voxel type itself: one conversion instead of eight when it fails.
         let pick = |a: T, b: T| {
             if MAX {
@@ -268,13 +239,7 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         if !(beyond || ties && bound == best) {
             return None;
         }
-        let v = r.map(|x| x.to_f32());
-        let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-        let x00 = lerp(v[0], v[1], fx);
-        let x10 = lerp(v[2], v[3], fx);
-        let x01 = lerp(v[4], v[5], fx);
-        let x11 = lerp(v[6], v[7], fx);
-        Some(lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz))
+        Some(blend(r.map(T::to_f32), f))
     }
 
     /// Value of the nearest voxel centre to `p`.
@@ -312,6 +277,24 @@ impl<'a, T: Voxel> Sampler<'a, T> {
             Interpolation::Trilinear => self.trilinear(p),
         }
     }
+}
+
+/// `a + (b - a) t`: the one interpolation every trilinear value and difference is built of
+/// (the vector kernels do the same operations in the same order, so their lanes equal it).
+#[inline(always)]
+pub(crate) fn lerp(a: f32, b: f32, t: f32) -> f32 {
+    a + (b - a) * t
+}
+
+/// The trilinear blend of a cell's eight corners (in [`Sampler::corners`]' order) at
+/// fractions `f`: along x, then y, then z.
+#[inline(always)]
+fn blend(v: [f32; 8], [fx, fy, fz]: [f32; 3]) -> f32 {
+    let x00 = lerp(v[0], v[1], fx);
+    let x10 = lerp(v[2], v[3], fx);
+    let x01 = lerp(v[4], v[5], fx);
+    let x11 = lerp(v[6], v[7], fx);
+    lerp(lerp(x00, x10, fy), lerp(x01, x11, fy), fz)
 }
 
 /// `floor(q)` for a `q` already clamped into `[0, n - 1]`.

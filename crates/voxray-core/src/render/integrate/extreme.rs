@@ -206,7 +206,7 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
             None => self.extreme_range(span, span.j0, span.j1, &mut best),
             Some(blocks) => {
                 // Probe the hinted samples first: real samples of this ray, so a lower bound
-                // (upper for MinIP) on the answer that lets bricks be skipped from the start.
+                // (upper for MinIP) on the answer that lets blocks be skipped from the start.
                 for h in hint {
                     if h.is_finite() && span.j1 > span.j0 {
                         let j = (((h as f64 - span.t0) / span.step).round() as i64)
@@ -222,9 +222,9 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
                 blocks.walk(
                     span,
                     // Something here could be strictly better, or as good and earlier.
-                    |brick, j| {
+                    |block, j| {
                         let (b, bj) = best.get();
-                        let edge = if MAX { brick.range.1 } else { brick.range.0 };
+                        let edge = if MAX { block.range.1 } else { block.range.0 };
                         better(edge, b) || (edge == b && j < bj)
                     },
                     |j, end| {

@@ -1,22 +1,22 @@
-//! Brick footprints for parallel rays: MIP and MinIP in object order (bricks best first, each
+//! Block footprints for parallel rays: MIP and MinIP in object order (blocks best first, each
 //! visited only on the pixels its footprint covers), and where DVR rays first meet a visible
-//! brick.
+//! block.
 //!
-//! The ray-order walk ([`crate::render::traversal`]) pays a DDA step for every brick a ray
-//! crosses, kept or not. Here a tile of pixels goes through the bricks whose image footprint
-//! meets it, in order of decreasing maximum (increasing minimum for MinIP): a brick costs one
+//! The ray-order walk ([`crate::render::traversal`]) pays a DDA step for every block a ray
+//! crosses, kept or not. Here a tile of pixels goes through the blocks whose image footprint
+//! meets it, in order of decreasing maximum (increasing minimum for MinIP): a block costs one
 //! comparison on each pixel whose running extreme it cannot beat, and the tile stops as soon
-//! as no remaining brick can beat any of its pixels.
+//! as no remaining block can beat any of its pixels.
 //!
 //! The answer is the one the ray-order walk and the plain loop give, depth included, whatever
-//! the order: a sample is skipped only when its brick's bound is worse than the running
+//! the order: a sample is skipped only when its block's bound is worse than the running
 //! extreme, or equal to it and the sample no earlier than the holder, and the running extreme
 //! only grows (shrinks) toward the ray's true extreme, so no skipped sample could have been it.
-//! Samples near a brick face are assigned to a brick with the walk's tolerance
-//! ([`Walk::samples_in`]), so each is visited with a brick that holds it.
+//! Samples near a block face are assigned to a block with the walk's tolerance
+//! ([`Walk::samples_in`]), so each is visited with a block that holds it.
 //!
 //! For DVR the same footprints, front to back, give each ray the first sample in a visible
-//! brick: every sample before it lies in bricks the transfer function leaves transparent,
+//! block: every sample before it lies in blocks the transfer function leaves transparent,
 //! which the walk would skip anyway, so starting there changes no pixel.
 
 use glam::{DMat3, DVec3};
@@ -47,24 +47,24 @@ fn sort_key(key: f32, rank: i64, piece: u32) -> u128 {
     // `total_cmp`'s order: flip the magnitude bits of negatives, then the sign bit of all.
     let bits = key.to_bits() as i32;
     let ordered = ((bits ^ (((bits >> 31) as u32) >> 1) as i32) as u32) ^ 0x8000_0000;
-    // Ranks are sums of three brick coordinates (within +-2^40 by far).
+    // Ranks are sums of three block coordinates (within +-2^40 by far).
     let rank = (rank + (1 << 62)) as u64;
     (ordered as u128) << 96 | (rank as u128) << 32 | piece as u128
 }
 
-/// Per tile, the bricks that can matter to it, best first.
+/// Per tile, the blocks that can matter to it, best first.
 pub(crate) struct Footprints {
     pieces: Vec<Piece>,
     /// For tile `t`, indices into `pieces`.
     lists: Vec<Vec<u32>>,
 }
 
-/// Where the footprints are drawn: the fine bricks of a brick of the volume, and the image's
+/// Where the footprints are drawn: the fine blocks of a brick of the volume, and the image's
 /// tiles.
 pub(crate) struct Layout<'g> {
     /// The brick's fine min/max grid.
     pub mm: &'g MinMaxGrid,
-    /// Global index of the brick grid's voxel `(0, 0, 0)`.
+    /// Global index of the brick's voxel `(0, 0, 0)`.
     pub offset: [usize; 3],
     /// `[nx, ny, nz]` of the whole volume.
     pub global_dims: [usize; 3],
@@ -76,13 +76,13 @@ pub(crate) struct Layout<'g> {
 }
 
 impl Footprints {
-    /// The lists for MIP (`MAX`) or MinIP: every brick but those bounded by the volume's least
+    /// The lists for MIP (`MAX`) or MinIP: every block but those bounded by the volume's least
     /// (greatest) value, best bound first, nearer first among equals. `camera` must be
     /// orthographic.
     pub(crate) fn extremes<const MAX: bool>(layout: &Layout<'_>, camera: &ResolvedCamera) -> Self {
-        // The volume's least (MIP) or greatest (MinIP) value. A brick bounded by it holds that
+        // The volume's least (MIP) or greatest (MinIP) value. A block bounded by it holds that
         // value only, and can only matter on a ray whose every sample equals it; that ray's
-        // first sample, which each pixel probes before any brick, already holds it.
+        // first sample, which each pixel probes before any block, already holds it.
         let floor = layout.mm.ranges.iter().fold(
             if MAX {
                 f32::INFINITY
@@ -93,12 +93,12 @@ impl Footprints {
         );
         Self::build(layout, camera, |_, r| {
             let edge = if MAX { r.1 } else { r.0 };
-            // NaN bricks have the bound +-inf, so the key is never NaN.
+            // NaN blocks have the bound +-inf, so the key is never NaN.
             (edge != floor).then_some((edge, if MAX { -edge } else { edge }))
         })
     }
 
-    /// The lists for first hits: the bricks `visible(id)` accepts, front to back.
+    /// The lists for first hits: the blocks `visible(id)` accepts, front to back.
     pub(crate) fn visible(
         layout: &Layout<'_>,
         camera: &ResolvedCamera,
@@ -107,7 +107,7 @@ impl Footprints {
         Self::build(layout, camera, |id, _| visible(id).then_some((0.0, 0.0)))
     }
 
-    /// Per tile, the bricks `select(id, range)` gives an `(edge, key)`, ordered by key, then
+    /// Per tile, the blocks `select(id, range)` gives an `(edge, key)`, ordered by key, then
     /// front to back along the rays, then by id.
     fn build(
         layout: &Layout<'_>,
@@ -139,13 +139,13 @@ impl Footprints {
             })
         };
         let sh = mm.shift;
-        let nb = mm.bricks;
+        let nb = mm.blocks;
         let largest = global_dims.iter().fold(1.0f64, |m, &n| m.max(n as f64));
         let slack = 1e-3 + 64.0 * f32::EPSILON as f64 * largest;
-        // The rays' direction in index space: along it a brick's rank orders bricks front to
+        // The rays' direction in index space: along it a block's rank orders blocks front to
         // back.
         let dir = to_world.inverse() * camera.forward;
-        // The bricks of each slab along z in parallel, gathered in slab order: the pieces are
+        // The blocks of each slab along z in parallel, gathered in slab order: the pieces are
         // numbered as a serial loop numbers them.
         let slab = |bz: usize| {
             let mut found = Vec::new();
@@ -191,8 +191,8 @@ impl Footprints {
                     if c0 > c1 || r0 > r1 {
                         continue;
                     }
-                    // Front to back along the rays (see `brick::front_to_back`): among equal
-                    // bounds, the nearer brick first, so that ties settle early.
+                    // Front to back along the rays (see `block::front_to_back`): among equal
+                    // bounds, the nearer block first, so that ties settle early.
                     let rank: f64 = (0..3)
                         .map(|a| (b[a] as f64) * dir[a].signum() * (dir[a] != 0.0) as u8 as f64)
                         .sum();
@@ -246,22 +246,22 @@ impl Footprints {
         self.lists[t].iter().map(|&p| &self.pieces[p as usize])
     }
 
-    /// Whether no listed brick's footprint meets tile `t`: for first hits, that no ray of
-    /// the tile meets a visible brick.
+    /// Whether no listed block's footprint meets tile `t`: for first hits, that no ray of
+    /// the tile meets a visible block.
     pub(crate) fn misses(&self, t: usize) -> bool {
         self.lists[t].is_empty()
     }
 
-    /// How many listed bricks meet tile `t`: a rough measure of its rays' work, to schedule
+    /// How many listed blocks meet tile `t`: a rough measure of its rays' work, to schedule
     /// the heaviest first.
     pub(crate) fn weight(&self, t: usize) -> usize {
         self.lists[t].len()
     }
 
     /// For each pixel of tile `t` (rows from `r0`, columns `c0..c0 + cols`, spans row-major,
-    /// `None` for a miss), the first sample that lies in a listed brick, or the span's `j1`
-    /// when none does. The lists run front to back, and a ray meets bricks in that order, so
-    /// the first listed brick that holds samples of a ray holds its first such sample.
+    /// `None` for a miss), the first sample that lies in a listed block, or the span's `j1`
+    /// when none does. The lists run front to back, and a ray meets blocks in that order, so
+    /// the first listed block that holds samples of a ray holds its first such sample.
     pub(crate) fn first_hits(
         &self,
         t: usize,
@@ -278,7 +278,7 @@ impl Footprints {
             .map(|s| s.as_ref().map(|s| Walk::new(s, offset)))
             .collect();
         let rows = spans.len() / cols.max(1);
-        // The pixels still open, a bit per column in each row: a brick's rectangle visits
+        // The pixels still open, a bit per column in each row: a block's rectangle visits
         // only those (going over the closed ones too was a third of this function).
         let mut open: Vec<u64> = (0..rows)
             .map(|r| {

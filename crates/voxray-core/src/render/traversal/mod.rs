@@ -13,18 +13,18 @@ use crate::sampling::avx2;
 use crate::sampling::Sampler;
 use crate::volume::Voxel;
 
-/// A long run of kept bricks goes to its visitor in pieces of whole multiples of this many
+/// A long run of kept blocks goes to its visitor in pieces of whole multiples of this many
 /// samples (see [`Blocks::walk_runs`]), so that a visitor working in chunks of eight samples,
 /// or batches of four chunks, gets full ones.
 pub(crate) const RUN_QUANTUM: i64 = 32;
 
-/// The fewest samples a walk gathers in fine bricks before it hands a piece of a long run
-/// over: pieces cost a visit each. Runs of coarse bricks are not cut: where a coarse run
+/// The fewest samples a walk gathers in fine blocks before it hands a piece of a long run
+/// over: pieces cost a visit each. Runs of coarse blocks are not cut: where a coarse run
 /// starts depends on where the ray's walk started (a DVR ray in object order starts at its
-/// first visible fine brick), and the pieces, whose chunks round their sums, must not.
+/// first visible fine block), and the pieces, whose chunks round their sums, must not.
 const MIN_RUN: i64 = 32;
 
-/// Per ray, what the brick walk needs: where sample 0 sits in the brick's index space, the
+/// Per ray, what the block walk needs: where sample 0 sits in the block's index space, the
 /// reciprocal steps, and `eps`, a bound (in samples) on how far a computed face crossing and a
 /// sample's rounded position can disagree.
 pub(crate) struct Walk {
@@ -62,7 +62,7 @@ impl Walk {
 
     /// The samples of `span` whose cells lie in the box `[lo, hi)` (index space relative to
     /// the walk's offset), give or take the samples within `eps` of its faces: the run the
-    /// walk would visit if it kept that brick. Empty when `start >= end`.
+    /// walk would visit if it kept that block. Empty when `start >= end`.
     #[inline]
     pub(crate) fn samples_in(&self, span: &Span, lo: [f32; 3], hi: [f32; 3]) -> (i64, i64) {
         let (mut t0, mut t1) = (f32::NEG_INFINITY, f32::INFINITY);
@@ -224,14 +224,14 @@ impl Walks {
     }
 }
 
-/// Which grid of the two-level walk a brick belongs to.
+/// Which grid of the two-level walk a block belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Level {
     Fine,
     Coarse,
 }
 
-/// A brick the walk is about to enter: its grid, its index there (x fastest) and its range.
+/// A block the walk is about to enter: its grid, its index there (x fastest) and its range.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BlockRef {
     pub level: Level,
@@ -272,17 +272,17 @@ impl<T> Clone for Blocks<'_, '_, T> {
 impl<T> Copy for Blocks<'_, '_, T> {}
 
 impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
-    /// Walk the bricks of `mm` that the samples `[j0, j1)` pass through, in order (a 3D DDA),
-    /// calling `visit(j, end)` on the runs of samples in bricks that `keep(brick, j)` accepts;
+    /// Walk the blocks of `mm` that the samples `[j0, j1)` pass through, in order (a 3D DDA),
+    /// calling `visit(j, end)` on the runs of samples in blocks that `keep(block, j)` accepts;
     /// `go_on(j)` false stops.
     ///
-    /// Brick faces are crossed at sample parameters computed afresh at each step (no drift),
-    /// within `walk.eps` samples. A sample that close to a face may belong to either brick, so
-    /// it is visited if either is kept: a kept brick's run reaches `eps` past its exit and a
-    /// skipped brick's run stops `eps` short of it. Skipping is therefore exact.
+    /// Block faces are crossed at sample parameters computed afresh at each step (no drift),
+    /// within `walk.eps` samples. A sample that close to a face may belong to either block, so
+    /// it is visited if either is kept: a kept block's run reaches `eps` past its exit and a
+    /// skipped block's run stops `eps` short of it. Skipping is therefore exact.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn walk_bricks(
+    fn walk_blocks(
         &self,
         mm: &MinMaxGrid,
         span: &Span,
@@ -296,7 +296,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
         let sh = mm.shift;
         let c = self.sampler.cell(span.pos(j0));
         let mut b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
-        // The parameter (in samples) where the ray leaves brick coordinate `bi` along axis a.
+        // The parameter (in samples) where the ray leaves block coordinate `bi` along axis a.
         let face = |a: usize, bi: usize| -> f32 {
             if walk.forward[a] {
                 if bi >= mm.last[a] {
@@ -318,13 +318,13 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             let a01 = (tn[1] < tn[0]) as usize;
             let a = if tn[2] < tn[a01] { 2 } else { a01 };
             let t_exit = tn[a];
-            let id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
-            let brick = BlockRef {
+            let id = (b[2] * mm.blocks[1] + b[1]) * mm.blocks[0] + b[0];
+            let block = BlockRef {
                 level,
                 id,
                 range: mm.ranges[id],
             };
-            let kept = keep(brick, j);
+            let kept = keep(block, j);
             let end = if t_exit.is_finite() {
                 ceil_to(
                     if kept {
@@ -355,7 +355,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
         }
     }
 
-    /// The two-level walk: coarse bricks first, then the fine bricks inside each coarse brick
+    /// The two-level walk: coarse blocks first, then the fine blocks inside each coarse block
     /// that `keep` accepts.
     #[inline(always)]
     pub(crate) fn walk(
@@ -367,7 +367,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
     ) {
         let walk = Walk::new(span, self.sampler.offset());
         let mut inner = |j: i64, end: i64| {
-            self.walk_bricks(
+            self.walk_blocks(
                 self.fine,
                 span,
                 &walk,
@@ -378,7 +378,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
                 &go_on,
             );
         };
-        self.walk_bricks(
+        self.walk_blocks(
             self.coarse,
             span,
             &walk,
@@ -390,21 +390,21 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
         );
     }
 
-    /// [`Self::walk_bricks`] for stateless `keep` (one that does not depend on what was
-    /// visited): consecutive kept bricks make one run, so `visit(j, end)` is called once per
-    /// run of kept bricks and a run's end is worked out only where it meets a skipped brick.
-    /// The samples visited are those the brick-by-brick walk visits. `visit` breaks to stop
+    /// [`Self::walk_blocks`] for stateless `keep` (one that does not depend on what was
+    /// visited): consecutive kept blocks make one run, so `visit(j, end)` is called once per
+    /// run of kept blocks and a run's end is worked out only where it meets a skipped block.
+    /// The samples visited are those the block-by-block walk visits. `visit` breaks to stop
     /// the walk (this function breaks then too), or goes on with its horizon: the number of
     /// samples within which it surely will not stop (`horizon` before the first visit).
     ///
-    /// A run of fine bricks longer than the horizon (and than [`MIN_RUN`]) is handed over in
+    /// A run of fine blocks longer than the horizon (and than [`MIN_RUN`]) is handed over in
     /// pieces of whole [`RUN_QUANTUM`]s, counted from the run's start, as the walk reaches them: a ray that may soon stop should not walk
-    /// the rest of a long run of kept bricks first (an opaque surface's rays did, through
-    /// twenty bricks each, to stop in the first few).
+    /// the rest of a long run of kept blocks first (an opaque surface's rays did, through
+    /// twenty blocks each, to stop in the first few).
     ///
-    /// Written for a short dependency chain from brick to brick (the walk is serial): the
-    /// faces are exact float integers stepped by whole bricks, the nearest face is found by
-    /// conditional moves, and the branches taken per brick are the predictable ones.
+    /// Written for a short dependency chain from block to block (the walk is serial): the
+    /// faces are exact float integers stepped by whole blocks, the nearest face is found by
+    /// conditional moves, and the branches taken per block are the predictable ones.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn runs_in(
@@ -426,26 +426,26 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
         let side = (1i32 << sh) as f32;
         let c = self.sampler.cell(span.pos(j0));
         let mut b = [c[0] >> sh, c[1] >> sh, c[2] >> sh];
-        // Per axis: the coordinate of the face ahead (an integer, exact in f32), what a brick
-        // step adds to it and to `b`, and the brick whose face ahead is the grid's (none).
+        // Per axis: the coordinate of the face ahead (an integer, exact in f32), what a block
+        // step adds to it and to `b`, and the block whose face ahead is the grid's (none).
         let mut ahead = [0f32; 3];
         let mut db = [0isize; 3];
         let mut dface = [0f32; 3];
-        let mut end_brick = [usize::MAX; 3];
+        let mut end_block = [usize::MAX; 3];
         let mut tn = [f32::INFINITY; 3];
         for a in 0..3 {
             if walk.forward[a] {
                 ahead[a] = ((b[a] as i32 + 1) << sh) as f32;
-                (db[a], dface[a], end_brick[a]) = (1, side, mm.last[a]);
+                (db[a], dface[a], end_block[a]) = (1, side, mm.last[a]);
             } else if span.delta[a] != 0.0 {
                 ahead[a] = ((b[a] as i32) << sh) as f32;
-                (db[a], dface[a], end_brick[a]) = (-1, -side, 0);
+                (db[a], dface[a], end_block[a]) = (-1, -side, 0);
             } else {
                 continue;
             }
-            // As `walk_bricks`: no face ahead from the last brick (forward) or the first.
+            // As `walk_blocks`: no face ahead from the last block (forward) or the first.
             let at_end = if walk.forward[a] {
-                b[a] >= end_brick[a]
+                b[a] >= end_block[a]
             } else {
                 b[a] == 0
             };
@@ -455,8 +455,8 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
         }
         let last = (j1 - 1) as f32;
         let (mut j, mut run, mut t_entry) = (j0, false, f32::NEG_INFINITY);
-        let stride = [1, mm.bricks[0], mm.bricks[0] * mm.bricks[1]];
-        let mut id = (b[2] * mm.bricks[1] + b[1]) * mm.bricks[0] + b[0];
+        let stride = [1, mm.blocks[0], mm.blocks[0] * mm.blocks[1]];
+        let mut id = (b[2] * mm.blocks[1] + b[1]) * mm.blocks[0] + b[0];
         loop {
             // The nearest face (the lowest axis among equals), as one-hot flags: the state
             // below is then updated on every axis by selects, in registers, where indexing
@@ -473,10 +473,10 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             });
             if kept != run {
                 if kept {
-                    // The skipped bricks before end `eps` short of this brick's entry.
+                    // The skipped blocks before end `eps` short of this block's entry.
                     j = j.max(ceil_to(t_entry - walk.eps, j1));
                 } else {
-                    // The kept run reaches `eps` past its last brick's exit.
+                    // The kept run reaches `eps` past its last block's exit.
                     let end = ceil_to(t_entry + walk.eps, j1);
                     if end > j {
                         horizon = visit(j, end)?;
@@ -485,7 +485,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
                 }
                 run = kept;
             }
-            // This brick's samples reach the last one: `ceil(x) >= j1` exactly when
+            // This block's samples reach the last one: `ceil(x) >= j1` exactly when
             // `x > j1 - 1`.
             let reach = if kept {
                 t_exit + walk.eps
@@ -509,7 +509,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
                 b[k] = b[k].wrapping_add_signed(if on { db[k] } else { 0 });
                 id = id.wrapping_add_signed(if on { db[k] * stride[k] as isize } else { 0 });
                 ahead[k] += if on { dface[k] } else { 0.0 };
-                let t = if b[k] == end_brick[k] {
+                let t = if b[k] == end_block[k] {
                     f32::INFINITY
                 } else {
                     (ahead[k] - walk.start[k]) * walk.inv_delta[k]
@@ -524,7 +524,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
     }
 
     /// The two-level walk of [`Self::walk`] in runs ([`Self::runs_in`]): `visit(j, end)` once
-    /// per run of kept fine bricks inside a run of kept coarse bricks (or per piece of a run
+    /// per run of kept fine blocks inside a run of kept coarse blocks (or per piece of a run
     /// longer than the visitor's horizon); true when `visit` stopped it.
     #[inline(always)]
     pub(crate) fn walk_runs(

@@ -1,4 +1,4 @@
-//! The block walk against a brick-by-brick reference, its runs, stops and pieces, and the
+//! The block walk against a block-by-block reference, its runs, stops and pieces, and the
 //! eight-ray test against the one-ray one.
 
 use super::*;
@@ -59,8 +59,8 @@ fn span_through(dims: [usize; 3], seed: &mut u64) -> Option<Span> {
     })
 }
 
-/// The walk in runs visits exactly the samples of the brick-by-brick walk, and with them
-/// every sample whose cell lies in a kept brick (of a kept coarse brick); runs come in
+/// The walk in runs visits exactly the samples of the block-by-block walk, and with them
+/// every sample whose cell lies in a kept block (of a kept coarse block); runs come in
 /// order and do not overlap.
 #[test]
 fn runs_visit_what_the_brick_walk_visits() {
@@ -94,11 +94,11 @@ fn runs_visit_what_the_brick_walk_visits() {
             continue;
         };
         rays += 1;
-        let mut by_brick = vec![false; span.n as usize];
+        let mut by_block = vec![false; span.n as usize];
         ctx.walk(
             &span,
             |b, _| keep(b),
-            |j, end| (j..end).for_each(|k| by_brick[k as usize] = true),
+            |j, end| (j..end).for_each(|k| by_block[k as usize] = true),
             |_| true,
         );
         let mut in_runs = vec![false; span.n as usize];
@@ -117,13 +117,13 @@ fn runs_visit_what_the_brick_walk_visits() {
             ControlFlow::Continue(horizons[h])
         });
         assert!(!stopped);
-        assert_eq!(by_brick, in_runs, "{span:?}");
+        assert_eq!(by_block, in_runs, "{span:?}");
         for k in span.j0..span.j1 {
             let c = sampler.cell(span.pos(k));
             let f = c.map(|x| x >> fine.shift);
             let g = c.map(|x| x >> coarse.shift);
-            let fid = (f[2] * fine.bricks[1] + f[1]) * fine.bricks[0] + f[0];
-            let gid = (g[2] * coarse.bricks[1] + g[1]) * coarse.bricks[0] + g[0];
+            let fid = (f[2] * fine.blocks[1] + f[1]) * fine.blocks[0] + f[0];
+            let gid = (g[2] * coarse.blocks[1] + g[1]) * coarse.blocks[0] + g[0];
             if kept_fine[fid] && kept_coarse[gid] {
                 assert!(in_runs[k as usize], "sample {k} of {span:?}");
             }
@@ -147,8 +147,8 @@ fn a_visit_can_stop_the_runs() {
         fine: &fine,
         coarse: &coarse,
     };
-    // Fine bricks kept as the black squares of a 3D chessboard: a run per brick.
-    let nb = fine.bricks;
+    // Fine blocks kept as the black squares of a 3D chessboard: a run per block.
+    let nb = fine.blocks;
     let keep = |b: BlockRef| {
         let (x, y, z) = (b.id % nb[0], b.id / nb[0] % nb[1], b.id / (nb[0] * nb[1]));
         b.level == Level::Coarse || (x + y + z) % 2 == 0
@@ -174,7 +174,7 @@ fn a_visit_can_stop_the_runs() {
     assert!(stopped && calls == 1);
 }
 
-/// A visitor that may stop soon gets a long run of kept bricks in pieces of whole
+/// A visitor that may stop soon gets a long run of kept blocks in pieces of whole
 /// quanta, in order and together the run; one that cannot gets it whole.
 #[test]
 fn long_runs_come_in_pieces_within_the_horizon() {
@@ -220,10 +220,10 @@ fn long_runs_come_in_pieces_within_the_horizon() {
             if horizon == i64::MAX {
                 assert_eq!(pieces.len(), 1);
             } else {
-                // No piece runs more than a brick's samples past the quantum it needed.
+                // No piece runs more than a block's samples past the quantum it needed.
                 let longest = pieces.iter().map(|p| p.1 - p.0).max().unwrap();
-                let brick = (8.0 * 3f64.sqrt() / span.step).ceil() as i64;
-                assert!(longest <= MIN_RUN + brick + RUN_QUANTUM, "{pieces:?}");
+                let block = (8.0 * 3f64.sqrt() / span.step).ceil() as i64;
+                assert!(longest <= MIN_RUN + block + RUN_QUANTUM, "{pieces:?}");
                 split += (pieces.len() > 1) as usize;
             }
         }

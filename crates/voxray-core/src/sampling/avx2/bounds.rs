@@ -32,7 +32,7 @@ impl<T: Voxel> Sampler<'_, T> {
     ) -> Option<u32> {
         debug_assert!((1..=LANES).contains(&m) && bounds.len() < i32::MAX as usize / 4);
         let p = positions(a, delta, j0, j0 + m as i64 - 1);
-        let c = [0, 1, 2].map(|k| self.axis8(k, p[k]).0);
+        let c = [0, 1, 2].map(|k| self.axis8::<true>(k, p[k]).0);
         let idx = _mm256_add_epi32(
             _mm256_mullo_epi32(
                 _mm256_add_epi32(

@@ -63,7 +63,7 @@ impl<T: Voxel> Sampler<'_, T> {
         if _mm256_movemask_ps(deep) != 0xFF {
             return None;
         }
-        let cells = [0, 1, 2].map(|k| self.axis8(k, p[k]));
+        let cells = [0, 1, 2].map(|k| self.axis8::<true>(k, p[k]));
         let one = _mm256_set1_epi32(1);
         let base = self.index8([_mm256_sub_epi32(cells[0].0, one), cells[1].0, cells[2].0]);
         let (sy, sz) = (self.stride[1] as i32, self.stride[2] as i32);

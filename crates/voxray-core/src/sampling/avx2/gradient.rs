@@ -81,7 +81,7 @@ impl<T: Voxel> Sampler<'_, T> {
             _mm256_blendv_ps(mid, p[k], interior)
         });
         let q = [0, 1, 2].map(|k| _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k])));
-        let cells = [0, 1, 2].map(|k| self.axis8(k, p[k]));
+        let cells = [0, 1, 2].map(|k| self.axis8::<true>(k, p[k]));
         let mut top = _mm256_setzero_si256();
         let mut lines = [(_mm256_setzero_si256(), _mm256_setzero_ps()); 3];
         for (k, line) in lines.iter_mut().enumerate() {

@@ -145,9 +145,10 @@ fn refuse(top: __m256i, len: usize, kind: VoxelKind) -> bool {
     top < 0 || top as usize + overread(kind) >= len
 }
 
+/// [`crate::sampling::lerp`] on eight lanes, by the same operations.
 #[inline]
 #[target_feature(enable = "avx2")]
-fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
+pub(crate) fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
     _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), t))
 }
 
@@ -167,11 +168,17 @@ fn positions(a: [f32; 3], delta: [f32; 3], j0: i64, last: i64) -> [__m256; 3] {
 }
 
 impl<T: Voxel> Sampler<'_, T> {
-    /// [`Sampler::axis`] on eight lanes.
+    /// [`Sampler::axis`] on eight lanes: the cell corner and the fraction along axis `a`;
+    /// without `CLAMP`, for positions known to lie a voxel or more inside, where the clamps
+    /// change nothing (the same lanes to the bit, fewer operations).
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn axis8(&self, a: usize, x: __m256) -> (__m256i, __m256) {
+    fn axis8<const CLAMP: bool>(&self, a: usize, x: __m256) -> (__m256i, __m256) {
         let q = _mm256_sub_ps(x, _mm256_set1_ps(self.offset[a]));
+        if !CLAMP {
+            let c = _mm256_cvttps_epi32(q);
+            return (c, _mm256_sub_ps(q, _mm256_cvtepi32_ps(c)));
+        }
         // maxps/minps return the second operand unless the comparison holds: exactly
         // `if q > 0 { q } else { 0 }` (a NaN lands on 0) and `if q < hi { q } else { hi }`.
         let q = _mm256_max_ps(q, _mm256_setzero_ps());
@@ -242,13 +249,8 @@ impl<T: Voxel> Sampler<'_, T> {
         out: &mut [f32; LANES],
     ) {
         let p = positions(a, delta, j0, last);
-        // `axis8` without its clamps, which hold no lane here: 1 <= q < n - 2.
-        let cell = |k: usize| {
-            let q = _mm256_sub_ps(p[k], _mm256_set1_ps(self.offset[k]));
-            let c = _mm256_cvttps_epi32(q);
-            (c, _mm256_sub_ps(q, _mm256_cvtepi32_ps(c)))
-        };
-        let ((cx, fx), (cy, fy), (cz, fz)) = (cell(0), cell(1), cell(2));
+        // Without the clamps, which hold no lane here: 1 <= q < n - 2.
+        let [(cx, fx), (cy, fy), (cz, fz)] = [0, 1, 2].map(|k| self.axis8::<false>(k, p[k]));
         let base = self.index8([cx, cy, cz]);
         // SAFETY: corners c <= n - 3 on every axis, so each read (a corner plus `next`, plus
         // a gather's overread of at most three elements along x) lies inside the grid.
@@ -280,9 +282,7 @@ impl<T: Voxel> Sampler<'_, T> {
     #[inline]
     #[target_feature(enable = "avx2")]
     unsafe fn trilinear_lanes(&self, p: [__m256; 3], out: &mut [f32; LANES]) -> bool {
-        let (cx, fx) = self.axis8(0, p[0]);
-        let (cy, fy) = self.axis8(1, p[1]);
-        let (cz, fz) = self.axis8(2, p[2]);
+        let [(cx, fx), (cy, fy), (cz, fz)] = [0, 1, 2].map(|k| self.axis8::<true>(k, p[k]));
         let base = self.index8([cx, cy, cz]);
         let [nx, ny, nz] = self.next.map(|n| n as i32);
         if refuse(

@@ -8,16 +8,10 @@ use glam::Mat3;
 
 use crate::render::lighting::{Lights, SPECULAR_ENTRIES};
 use crate::render::transfer::StepTable;
-use crate::sampling::avx2::LANES;
+use crate::sampling::avx2::{lerp, LANES};
 
 /// Eight lanes per channel: `[r, g, b, a][lane]`.
 pub(crate) type Rgba8 = [[f32; LANES]; 4];
-
-#[inline]
-#[target_feature(enable = "avx2")]
-fn lerp(a: __m256, b: __m256, t: __m256) -> __m256 {
-    _mm256_add_ps(a, _mm256_mul_ps(_mm256_sub_ps(b, a), t))
-}
 
 #[inline]
 #[target_feature(enable = "avx2")]

@@ -495,7 +495,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         acc.pixel()
     }
 
-    /// Front to back over the bricks the transfer function does not leave transparent:
+    /// Front to back over the blocks the transfer function does not leave transparent:
     /// skipped samples would add exactly nothing.
     fn skipping(
         &self,
@@ -504,14 +504,14 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         span: &Span,
         hit: bool,
     ) -> ([f32; 4], f32) {
-        // Skipped samples add exactly nothing; the runs of visible bricks are composited
+        // Skipped samples add exactly nothing; the runs of visible blocks are composited
         // in order, in batches of chunks.
         let mut acc = Self::start();
         let mut rest = *span;
         if hit && self.tables.is_some() && self.pre.is_none() && self.stop.horizon(1.0) < WINDOW {
-            // A ray that can stop soon, at its first visible brick, takes the samples there
-            // straight (those in transparent bricks add exactly nothing): most stop within
-            // them, and walking the bricks cost more than it saved.
+            // A ray that can stop soon, at its first visible block, takes the samples there
+            // straight (those in transparent blocks add exactly nothing): most stop within
+            // them, and walking the blocks cost more than it saved.
             let end = (span.j0 + WINDOW).min(span.j1);
             self.composite(span, span.j0, end, &mut acc);
             if acc.done || end >= span.j1 {
