@@ -87,7 +87,7 @@ def renders(name: str, vol: Volume, big: bool) -> dict[str, str]:
         for shade in (False, True):
             img = voxray.render(vol, "dvr", camera=cam, size=size, transfer_function=tf, shade=shade)
             out[f"{name}/dvr{'-shaded' if shade else ''}/v{k}"] = digest(img.values, img.depth)
-        img = voxray.render(vol, "iso", camera=cam, size=size, level=level)
+        img = voxray.render(vol, "iso", camera=cam, size=size, iso_level=level)
         out[f"{name}/iso/v{k}"] = digest(img.values, img.depth)
     if big:
         return out
@@ -107,7 +107,7 @@ def renders(name: str, vol: Volume, big: bool) -> dict[str, str]:
             out[f"{name}/{mode}/{vname}"] = digest(img.values, img.hit)
         img = voxray.render(vol, "dvr", camera=cam, size=size, transfer_function=tf, shade=True, **kw)
         out[f"{name}/dvr/{vname}"] = digest(img.values, img.depth)
-        img = voxray.render(vol, "iso", camera=cam, size=size, level=level, **kw)
+        img = voxray.render(vol, "iso", camera=cam, size=size, iso_level=level, **kw)
         out[f"{name}/iso/{vname}"] = digest(img.values, img.depth)
     for mode in ("xray", "mip", "average"):
         img = voxray.render(vol, mode, camera=persp, size=size)
@@ -129,7 +129,7 @@ def renders(name: str, vol: Volume, big: bool) -> dict[str, str]:
                                "opacity": 0.3}])
     img = voxray.render(vol, "dvr", camera=cam, size=size, transfer_function=tf2, shade=True)
     out[f"{name}/dvr/2d"] = digest(img.values, img.depth)
-    img = voxray.render(vol, "iso", camera=persp, size=size, level=level, box=True)
+    img = voxray.render(vol, "iso", camera=persp, size=size, iso_level=level, box=True)
     out[f"{name}/iso/persp-box"] = digest(img.values, img.depth)
     # Meshes, mesh renders, a mesh inside the volume.
     mesh = voxray.isosurface(vol, level)

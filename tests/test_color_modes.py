@@ -28,7 +28,7 @@ def test_iso_of_a_ball_has_the_analytic_depth():
     c = ball.center
     eye = c + (0.0, 0.0, -200.0)
     cam = Camera.look_at(eye, c, (0, -1, 0), view_width=50.0)
-    img = voxray.render(ball, "iso", camera=cam, size=50, level=0.5)
+    img = voxray.render(ball, "iso", camera=cam, size=50, iso_level=0.5)
     o, d = look_at_rays(eye, c, (0, -1, 0), 50, 50, view_width=50.0)
     w = c - o
     along = np.sum(w * d, -1)
@@ -54,7 +54,7 @@ def test_iso_of_a_ball_has_the_analytic_silhouette_and_normals():
     vol = Volume(field.astype(np.float32))
     # 101 pixels of 0.5 world units: the centre pixel's ray runs through the ball's centre.
     cam = Camera.look_at(tuple(c + (0.0, 0.0, -200.0)), tuple(c), (0, -1, 0), view_width=50.5)
-    img = voxray.render(vol, "iso", camera=cam, size=n, level=0.0, lighting=(0.0, 1.0, 0.0, 1.0),
+    img = voxray.render(vol, "iso", camera=cam, size=n, iso_level=0.0, lighting=(0.0, 1.0, 0.0, 1.0),
                         color=(0.5, 0.5, 0.5))
     assert img.camera["pixel"] == pytest.approx(0.5)
     radius = np.sqrt(img.hit.sum() / np.pi)

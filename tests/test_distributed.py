@@ -46,7 +46,7 @@ def test_bricked_projections_equal_the_single_render_exactly(mode):
 
 @pytest.mark.parametrize("look", [dict(mode="dvr", transfer_function=TF), dict(mode="dvr", transfer_function=TF, shade=True),
                                   dict(mode="dvr", transfer_function=TF, preintegrate=True),
-                                  dict(mode="iso", level=0.6)])
+                                  dict(mode="iso", iso_level=0.6)])
 def test_bricked_colour_equals_the_single_render(look):
     vol = blob()
     for cam in CAMERAS:
@@ -92,7 +92,7 @@ def test_on_a_local_cluster_of_two_worker_processes(cluster):
                     assert np.array_equal(got.values, whole.values), brick
                 else:
                     assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6), brick
-            for look in (dict(mode="dvr", transfer_function=TF, shade=True), dict(mode="iso", level=0.6)):
+            for look in (dict(mode="dvr", transfer_function=TF, shade=True), dict(mode="iso", iso_level=0.6)):
                 whole = voxray.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, **look)
                 got = distributed.render(vol, camera=cam, size=40, early_stop=1.0, step=0.45, brick=brick,
                                          client=cluster, **look)
@@ -115,9 +115,9 @@ def test_distributed_meshes_weld_into_the_single_machine_mesh(cluster):
 def test_mesh_from_the_cli_brick_by_brick(tmp_path):
     from test_errors import run_cli
 
-    r = run_cli("mesh", "sample:ball", "--level", "0.5", "--bricked", "--brick", "20", "-o", str(tmp_path / "b.ply"))
+    r = run_cli("mesh", "sample:ball", "--iso-level", "0.5", "--bricked", "--brick", "20", "-o", str(tmp_path / "b.ply"))
     assert r.returncode == 0, r.stderr
-    r2 = run_cli("mesh", "sample:ball", "--level", "0.5", "-o", str(tmp_path / "w.ply"))
+    r2 = run_cli("mesh", "sample:ball", "--iso-level", "0.5", "-o", str(tmp_path / "w.ply"))
     line = lambda out: [x for x in out.splitlines() if "area" in x]  # noqa: E731
     assert line(r.stdout) == line(r2.stdout)
 

@@ -140,7 +140,7 @@ def test_a_clip_plane_through_the_ball_centre_removes_half_its_disk():
     assert rows.min() >= 63
     # Every mode, DVR and iso included, keeps the same side.
     for mode in ("xray", "average", "dvr", "iso"):
-        img = voxray.render(ball, mode, camera=cam, size=128, clip_planes=[(c, (0, 1, 0))], level=0.5)
+        img = voxray.render(ball, mode, camera=cam, size=128, clip_planes=[(c, (0, 1, 0))], iso_level=0.5)
         v = img.values if img.values.ndim == 2 else img.values[..., 3]
         assert not v[:62].any() and v[66:].any(), mode
 
@@ -226,8 +226,8 @@ def test_2d_transfer_function_picks_the_boundaries_of_the_engine(engine):
 
 def test_light_direction_brightens_the_side_it_comes_from():
     ball = voxray.phantoms.ball(48)
-    left = voxray.render(ball, "iso", size=64, level=0.5, light=(-1, 0, -0.2)).values[..., 0]
-    right = voxray.render(ball, "iso", size=64, level=0.5, light=(1, 0, -0.2)).values[..., 0]
+    left = voxray.render(ball, "iso", size=64, iso_level=0.5, light=(-1, 0, -0.2)).values[..., 0]
+    right = voxray.render(ball, "iso", size=64, iso_level=0.5, light=(1, 0, -0.2)).values[..., 0]
     assert left[32, 12] > right[32, 12] + 0.3 and right[32, 52] > left[32, 52] + 0.3
     with pytest.raises(voxray.ParameterError, match="`light`"):
         voxray.render(ball, "iso", size=8, light=(0, 0))
@@ -237,10 +237,10 @@ def test_background_colour_and_transparent_png(tmp_path):
     from PIL import Image as PILImage
 
     ball = voxray.phantoms.ball(32)
-    img = voxray.render(ball, "iso", size=32, level=0.5, background=(0.0, 0.5, 1.0))
+    img = voxray.render(ball, "iso", size=32, iso_level=0.5, background=(0.0, 0.5, 1.0))
     rgb = img.to_uint8()
     assert rgb[0, 0].tolist() == [0, 128, 255] and img.values[0, 0].tolist() == [0, 0, 0, 0]
-    clear = voxray.render(ball, "iso", size=32, level=0.5, background=None)
+    clear = voxray.render(ball, "iso", size=32, iso_level=0.5, background=None)
     clear.save(tmp_path / "c.png")
     png = np.asarray(PILImage.open(tmp_path / "c.png"))
     assert png.shape == (32, 32, 4) and png[0, 0, 3] == 0 and png[16, 16, 3] == 255
@@ -284,7 +284,7 @@ def test_box_overlay_draws_the_axes_in_rgb(tmp_path):
 
 
 def test_iso_level_from_the_cli_and_flag_errors(tmp_path):
-    r = run_cli("render", "sample:ball", "--mode", "iso", "--level", "0.5", "--light", "1,0,0", "--box",
+    r = run_cli("render", "sample:ball", "--mode", "iso", "--iso-level", "0.5", "--light", "1,0,0", "--box",
                 "--size", "24", "-o", str(tmp_path / "i.png"))
     assert r.returncode == 0, r.stderr
     r = run_cli("render", "sample:ball", "--mode", "dvr", "--preset", "ct-bone", "--tf", "x.json", "-o",

@@ -132,12 +132,12 @@ def test_mesh_files_read_back_in_meshio(tmp_path, suffix):
 
 
 def test_mesh_cli_prints_statistics(tmp_path):
-    r = run_cli("mesh", "sample:ball", "--level", "0.5", "-o", str(tmp_path / "b.ply"))
+    r = run_cli("mesh", "sample:ball", "--iso-level", "0.5", "-o", str(tmp_path / "b.ply"))
     assert r.returncode == 0, r.stderr
     assert "watertight, Euler characteristic 2, 1 component(s)" in r.stdout
     assert (tmp_path / "b.ply").stat().st_size > 1000
-    r = run_cli("mesh", "sample:ball", "--level", "nan", "-o", str(tmp_path / "c.ply"))
-    assert r.returncode == 2 and "`level`" in r.stderr
+    r = run_cli("mesh", "sample:ball", "--iso-level", "nan", "-o", str(tmp_path / "c.ply"))
+    assert r.returncode == 2 and "`iso_level`" in r.stderr
     assert not (tmp_path / "c.ply").exists()
 
 

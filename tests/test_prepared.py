@@ -29,7 +29,7 @@ def blobs(seed: int = 3) -> np.ndarray:
 CASES = [
     ("dvr", dict(transfer_function=TF)),
     ("dvr", dict(transfer_function=TF, shade=True)),
-    ("iso", dict(level=100.0)),
+    ("iso", dict(iso_level=100.0)),
     ("mip", {}),
     ("xray", {}),
 ]
@@ -93,7 +93,7 @@ rng = np.random.default_rng(3)
 arr = rng.integers(0, 40, size=(40, 48, 56), dtype=np.uint8)
 arr[8:20, 10:30, 12:40] = 200
 JOBS = {"mip": {}, "minip": {}, "xray": {}, "average": {}, "dvr": dict(transfer_function=TF, shade=True),
-        "iso": dict(level=100.0)}
+        "iso": dict(iso_level=100.0)}
 threads = None if sys.argv[1] == "all" else int(sys.argv[1])
 
 def px(vol, mode):

@@ -44,11 +44,6 @@ def _number(text: str, name: str) -> float:
         raise _UsageError(f"{name} must be a number, got {text!r}") from None
 
 
-def _plane(text: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    v = _floats(text, 6, "--clip-plane")
-    return v[:3], v[3:]
-
-
 def _size(text: str) -> tuple[int, int]:
     try:
         if "x" in text.lower():
@@ -125,6 +120,77 @@ def _camera(args):
     return Camera(azimuth=args.azimuth, elevation=args.elevation, roll=args.roll, **kw)
 
 
+def _add_render_options(p: argparse.ArgumentParser) -> None:
+    """The flags of every render option (:data:`voxray.options.RENDER_OPTIONS`)."""
+    from voxray.options import RENDER_OPTIONS
+
+    g = p.add_argument_group("render options")
+    for o in RENDER_OPTIONS:
+        if o.cli != "auto":
+            continue
+        if o.default is False:
+            g.add_argument(o.flag, action="store_true", help=o.help)
+        elif o.repeat:
+            g.add_argument(o.flag, action="append", default=[], metavar=o.metavar, help=o.help + " (repeatable)")
+        else:
+            default = "" if o.default is None else f" (default {_shown(o.default)})"
+            g.add_argument(o.flag, metavar=o.metavar, help=o.help + default)
+
+
+def _shown(value) -> str:
+    return ",".join(f"{v:g}" for v in value) if isinstance(value, tuple) else str(value)
+
+
+def _render_options(args, colour: bool) -> dict:
+    """The render keywords the option flags give (parsed; defaults where a flag is absent)."""
+    from voxray.options import RENDER_OPTIONS
+
+    kw = {}
+    for o in RENDER_OPTIONS:
+        if o.cli != "auto":
+            continue
+        given = getattr(args, o.name if not o.repeat else o.flag[2:].replace("-", "_"))
+        if o.colour_only and not colour and given not in (None, False, []):
+            raise _UsageError(f"{o.flag} applies to --mode dvr or iso")
+        if o.colour_only and not colour:
+            continue
+        if given is None or given is False:
+            kw[o.name] = o.default
+        elif given is True:
+            kw[o.name] = True
+        else:
+            parse = o.parse or str
+            try:
+                kw[o.name] = [parse(v) for v in given] if o.repeat else parse(given)
+            except ValueError as e:
+                raise _UsageError(f"{o.flag} {e}" if "must" in str(e) else f"{o.flag} must be a number, "
+                                  f"got {given!r}") from None
+    kw["clip_planes"] = [(p[:3], p[3:]) for p in kw.get("clip_planes", [])]
+    if kw.get("interpolation") not in (None, "nearest", "trilinear"):
+        raise _UsageError(f"--interpolation must be nearest or trilinear, got {kw['interpolation']!r}")
+    return kw
+
+
+def _threads(args) -> int | None:
+    t = getattr(args, "threads", None)
+    if t is None or isinstance(t, int):
+        return t
+    try:
+        return int(t)
+    except ValueError:
+        raise _UsageError(f"--threads must be an integer, got {t!r}") from None
+
+
+def _mesh_level(args) -> float | None:
+    """``voxray mesh``'s iso level, from ``--iso-level`` or its old name ``--level``."""
+    if args.level is not None:
+        from voxray.options import deprecated
+
+        deprecated("--level", "--iso-level", "flag")
+        return args.level if args.iso_level is None else args.iso_level
+    return args.iso_level
+
+
 def _cmd_render(args) -> int:
     import voxray
 
@@ -137,13 +203,20 @@ def _cmd_render(args) -> int:
         args.size = "512"
     cam = _camera(args)
     vol = _load(args)
-    iso_level = args.mode == "iso" and args.window is None
-    if (args.window is None) != (args.level is None) and not iso_level:
+    colour = args.mode in ("dvr", "iso")
+    if args.mode == "iso" and args.level is not None and args.window is None:
+        from voxray.options import deprecated
+
+        deprecated("--level", "--iso-level", "flag (as the iso level)")
+        if args.iso_level is None:
+            args.iso_level = str(args.level)
+        args.level = None
+    if (args.window is None) != (args.level is None):
         raise _UsageError("--window and --level go together")
     if args.mesh_level is not None:
         t0 = time.perf_counter()
-        mesh = voxray.isosurface(vol, args.mesh_level, threads=args.threads)
-        pic = voxray.render_mesh(mesh, camera=cam, size=_size(args.size), volume=vol, threads=args.threads)
+        mesh = voxray.isosurface(vol, args.mesh_level, threads=_threads(args))
+        pic = voxray.render_mesh(mesh, camera=cam, size=_size(args.size), volume=vol, threads=_threads(args))
         pic.save(out)
         if not args.quiet:
             h, w = pic.depth.shape
@@ -151,41 +224,26 @@ def _cmd_render(args) -> int:
                   f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
         return 0
     t0 = time.perf_counter()
-    kw = dict(
-        clip_planes=[_plane(p) for p in args.clip_plane],
-        crop=_floats(args.crop, 6, "--crop") if args.crop else None,
-    )
-    if args.mode in ("dvr", "iso"):
+    kw = _render_options(args, colour)
+    if colour:
         if args.tf and args.preset:
             raise _UsageError("--tf and --preset are alternatives; give one")
         from voxray.transfer import load_transfer_function
 
-        level = args.iso_level
-        if args.mode == "iso" and args.level is not None and args.window is None:
-            level, args.level = args.level, None
         if args.window is not None or args.colormap:
             raise _UsageError("--window, --level and --colormap apply to the projection modes")
         background = args.background.strip().lower()
         kw.update(
             transfer_function=load_transfer_function(args.tf) if args.tf else args.preset,
-            shade=args.shade,
-            light=_floats(args.light, 3, "--light") if args.light else None,
-            preintegrate=args.preintegrate,
-            early_stop=args.early_stop,
-            level=level,
-            color=_floats(args.color, 3, "--color"),
-            box=args.box,
             background=None if background == "none" else _floats(background, 3, "--background")
             if "," in background else _number(background, "--background"),
         )
     else:
-        for flag, given in (("--tf", args.tf), ("--preset", args.preset), ("--shade", args.shade),
-                            ("--preintegrate", args.preintegrate), ("--box", args.box), ("--light", args.light)):
+        for flag, given in (("--tf", args.tf), ("--preset", args.preset)):
             if given:
                 raise _UsageError(f"{flag} applies to --mode dvr or iso")
         kw["background"] = _number(args.background, "--background")
-    common = dict(camera=cam, size=_size(args.size), step=args.step, interpolation=args.interpolation,
-                  depth=args.depth is not None, jitter=args.jitter, threads=args.threads)
+    common = dict(camera=cam, size=_size(args.size), depth=args.depth is not None)
     if args.dask or args.bricked:
         img = _render_bricked(args, vol, {**kw, **common})
     else:
@@ -249,7 +307,7 @@ def _render_scene(args, out: Path) -> int:
         raise _UsageError("--scene names its own volume; give no input")
     scene = load_scene(args.scene)
     t0 = time.perf_counter()
-    img = scene.render(size=_size(args.size) if args.size else None, threads=args.threads)
+    img = scene.render(size=_size(args.size) if args.size else None, threads=_threads(args))
     dt = time.perf_counter() - t0
     img.save(out, **scene.png_args())
     if not args.quiet:
@@ -311,15 +369,16 @@ def _cmd_mesh(args) -> int:
 
     vol = _load(args)
     t0 = time.perf_counter()
+    level = _mesh_level(args)
     if args.dask or args.bricked:
         from voxray import distributed
 
-        if args.level is None:
-            raise _UsageError("--dask and --bricked need --level (the default reads the whole volume)")
+        if level is None:
+            raise _UsageError("--dask and --bricked need --iso-level (the default reads the whole volume)")
         client = distributed.parse_dask(args.dask) if args.dask else None
         bar = _progress_bar("bricks") if not args.quiet and sys.stderr.isatty() else None
         try:
-            mesh = distributed.isosurface(vol, args.level, client=client, brick=args.brick, progress=bar)
+            mesh = distributed.isosurface(vol, level, client=client, brick=args.brick, progress=bar)
         finally:
             if bar is not None:
                 bar.close()
@@ -328,7 +387,7 @@ def _cmd_mesh(args) -> int:
                 if args.dask.startswith("local"):
                     client.cluster.close()
     else:
-        mesh = voxray.isosurface(vol, args.level, threads=args.threads)
+        mesh = voxray.isosurface(vol, level, threads=args.threads)
     dt = time.perf_counter() - t0
     path = mesh.save(args.output)
     if not args.quiet:
@@ -420,7 +479,7 @@ def _cmd_demo(args) -> int:
         cam = views["oblique"]
         img = voxray.render(vol, "dvr", camera=cam, size=size, shade=True, threads=args.threads)
         wrote(img.save(out / f"{name}-dvr-oblique.png"))
-        img = voxray.render(vol, "iso", camera=cam, size=size, level=level, box=True, threads=args.threads)
+        img = voxray.render(vol, "iso", camera=cam, size=size, iso_level=level, box=True, threads=args.threads)
         wrote(img.save(out / f"{name}-iso-oblique.png"))
         centre = tuple(float(c) for c in vol.center)
         img = voxray.render(vol, "dvr", camera=cam, size=size, shade=True, preintegrate=True,
@@ -489,16 +548,7 @@ def _parser() -> argparse.ArgumentParser:
                    help="what each ray computes (default mip); dvr and iso give colour images")
     r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file, 1D or 2D (default: --preset grey)")
     r.add_argument("--preset", choices=PRESETS, help="dvr: a built-in transfer function (CT ones in HU)")
-    r.add_argument("--shade", action="store_true", help="dvr: shade by the gradient (iso is always shaded)")
-    r.add_argument("--light", metavar="X,Y,Z", help="world direction toward the light (default: a headlight)")
-    r.add_argument("--preintegrate", action="store_true", help="dvr: pre-integrated transfer function lookup")
-    r.add_argument("--early-stop", type=float, default=0.99, help="dvr: stop rays at this opacity (default 0.99)")
-    r.add_argument("--iso-level", type=float, help="iso: the level (default: the middle of the value range)")
-    r.add_argument("--color", metavar="R,G,B", default="0.9,0.85,0.75", help="iso: surface colour")
-    r.add_argument("--box", action="store_true", help="dvr, iso: draw the bounding box and axes")
-    r.add_argument("--clip-plane", action="append", default=[], metavar="PX,PY,PZ,NX,NY,NZ",
-                   help="keep the side of the plane through P that N points to (world; up to 6, repeatable)")
-    r.add_argument("--crop", metavar="X0,X1,Y0,Y1,Z0,Z1", help="keep only this world box")
+    _add_render_options(r)
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--dask", metavar="SPEC",
                    help="render brick by brick on Dask: local, local:N (N worker processes) or tcp://HOST:PORT")
@@ -508,16 +558,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--mesh-level", type=float, metavar="LEVEL",
                    help="instead: extract the isosurface at LEVEL and draw it shaded (PNG)")
     r.add_argument("--size", help="image size N or WxH in pixels (default 512)")
-    r.add_argument("--step", type=float, help="sample distance in world units (default: half the smallest spacing)")
-    r.add_argument("--interpolation", default="trilinear", choices=INTERPOLATIONS, help="default trilinear")
     r.add_argument("--window", type=float, help="PNG window width (with --level)")
-    r.add_argument("--level", type=float, help="PNG window centre (with --window); with --mode iso, the iso level")
+    r.add_argument("--level", type=float, help="PNG window centre (with --window)")
     r.add_argument("--depth", metavar="FILE", help="also write the depth of the extreme (mip, minip) to FILE (.npy, .tif)")
     r.add_argument("--background", default="0",
                    help="projections: value where rays miss; dvr, iso: grey, R,G,B in 0..1, or 'none' for "
                         "a transparent PNG (default 0)")
-    r.add_argument("--jitter", type=int, metavar="SEED", help="seeded per-pixel jitter of sample positions")
-    r.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
     r.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_input_args(r)
     _add_camera_args(r)
@@ -533,7 +579,8 @@ def _parser() -> argparse.ArgumentParser:
                        "write it as binary STL, binary PLY with normals, or OBJ, and print its statistics.")
     m.add_argument("input", help="volume file, folder or sample:NAME")
     m.add_argument("-o", "--output", required=True, help="output mesh: .stl, .ply, .obj")
-    m.add_argument("--level", type=float, help="iso level (default: the middle of the value range)")
+    m.add_argument("--iso-level", type=float, help="iso level (default: the middle of the value range)")
+    m.add_argument("--level", type=float, help=argparse.SUPPRESS)  # the old name of --iso-level
     m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
     m.add_argument("--dask", metavar="SPEC", help="mesh brick by brick on Dask: local, local:N or tcp://HOST:PORT")
     m.add_argument("--bricked", action="store_true", help="mesh brick by brick in this process")
@@ -624,8 +671,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     ...
     0
     """
+    import warnings
+
     parser = _parser()
     args = parser.parse_args(argv)
+    with warnings.catch_warnings():
+        # One line per warning of voxray's own (old names), nothing of the libraries' (their
+        # notes about a damaged file would come before the one error line that says it).
+        formatted = warnings.formatwarning
+        if not args.debug:
+            warnings.simplefilter("ignore")
+            warnings.filterwarnings("default", category=DeprecationWarning, module=r"(voxray(\.|$)|__main__)")
+            warnings.formatwarning = lambda message, *_a, **_k: f"voxray: warning: {message}\n"
+        try:
+            return _run(args)
+        finally:
+            warnings.formatwarning = formatted
+
+
+def _run(args) -> int:
     try:
         return args.func(args)
     except BrokenPipeError:  # `voxray info ... | head`

@@ -119,20 +119,23 @@ class Mesh:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} triangles)"
 
 
-def isosurface(volume: Volume, level: float | None = None, *, threads: int | None = None, execution=None) -> Mesh:
-    """Extract the surface where ``volume`` crosses ``level`` by marching cubes.
+def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int | None = None, execution=None,
+               level: float | None = None) -> Mesh:
+    """Extract the surface where ``volume`` crosses ``iso_level`` by marching cubes.
 
     Parameters
     ----------
     volume : Volume
         The field; its spacing, origin and direction place the mesh in world coordinates.
-    level : float, optional
+    iso_level : float, optional
         Default: the middle of the value range.
     threads : int, optional
         Worker threads (default ``$VOXRAY_THREADS`` or all cores); the mesh does not depend on it.
     execution : Execution, optional
         Vector kernels and thread pinning (:class:`voxray.Execution`); the mesh is the same to
         the bit either way.
+    level : float, optional
+        Deprecated name of ``iso_level``.
 
     Returns
     -------
@@ -159,15 +162,20 @@ def isosurface(volume: Volume, level: float | None = None, *, threads: int | Non
 
     if not isinstance(volume, Volume):
         raise ParameterError(f"invalid parameter `volume`: must be a voxray.Volume, got {type(volume).__name__}")
-    if level is None:
+    if level is not None:
+        from voxray.options import deprecated
+
+        deprecated("level", "iso_level")
+        iso_level = level if iso_level is None else iso_level
+    if iso_level is None:
         lo, hi = volume.value_range()
-        level = 0.5 * (lo + hi)
+        iso_level = 0.5 * (lo + hi)
     try:
-        level = float(level)
+        level = float(iso_level)
     except (TypeError, ValueError):
-        raise ParameterError(f"invalid parameter `level`: must be a number, got {level!r}") from None
+        raise ParameterError(f"invalid parameter `iso_level`: must be a number, got {iso_level!r}") from None
     if not np.isfinite(level):
-        raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
+        raise ParameterError(f"invalid parameter `iso_level`: must be finite, got {level}")
     v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution))
     return Mesh(v, n, t)
 
@@ -220,17 +228,40 @@ def render_mesh(
     volume: Volume | None = None,
     color: tuple[float, float, float] = (0.9, 0.85, 0.75),
     background: tuple[float, float, float] = (0.0, 0.0, 0.0),
-    ambient: float = 0.15,
-    diffuse: float = 0.75,
-    specular: float = 0.25,
-    shininess: float = 40.0,
+    lighting: tuple[float, float, float, float] = (0.15, 0.75, 0.25, 40.0),
     threads: int | None = None,
+    execution=None,
+    ambient: float | None = None,
+    diffuse: float | None = None,
+    specular: float | None = None,
+    shininess: float | None = None,
 ) -> MeshRender:
     """Rasterize ``mesh`` with a z-buffer and Gouraud shading under a headlight.
 
     The camera is the ray caster's: with ``volume`` given, the view is framed on the volume's
     box, so the picture lines up pixel for pixel with ``voxray.render(volume, ...)`` under
     the same camera and size; otherwise on the mesh's bounding box.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The surface.
+    camera : Camera, optional
+        As in :func:`voxray.render`.
+    size : int or (width, height)
+        Image size in pixels.
+    volume : Volume, optional
+        Frame the view on this volume's box.
+    color, background : (3,) sequence of float
+        Surface and background colours.
+    lighting : (ambient, diffuse, specular, shininess)
+        Blinn-Phong weights, as :func:`voxray.render` takes them.
+    threads : int, optional
+        Worker threads.
+    execution : Execution, optional
+        Thread pinning (:class:`voxray.Execution`).
+    ambient, diffuse, specular, shininess : float, optional
+        Deprecated: the four parts of ``lighting``.
 
     Examples
     --------
@@ -249,6 +280,19 @@ def render_mesh(
         raise ParameterError(f"invalid parameter `mesh`: must be a voxray.Mesh, got {type(mesh).__name__}")
     camera = Camera() if camera is None else camera
     w, h = _size(size)
+    old = {"ambient": ambient, "diffuse": diffuse, "specular": specular, "shininess": shininess}
+    if any(v is not None for v in old.values()):
+        from voxray.options import deprecated
+
+        deprecated(", ".join(k for k, v in old.items() if v is not None), "lighting")
+        lighting = tuple(v if v is not None else d for v, d in zip(old.values(), lighting))
+    try:
+        weights = tuple(float(v) for v in lighting)
+    except (TypeError, ValueError):
+        weights = ()
+    if len(weights) != 4 or not all(np.isfinite(weights)) or min(weights) < 0:
+        raise ParameterError(f"invalid parameter `lighting`: must be (ambient, diffuse, specular, shininess) >= 0, "
+                             f"got {lighting!r}")
     if volume is not None:
         nx, ny, nz = volume.dims
         corners = [tuple(volume.index_to_world([i, j, k])) for k in (-0.5, nz - 0.5) for j in (-0.5, ny - 0.5)
@@ -261,7 +305,7 @@ def render_mesh(
     rgba, depth, cam = _core.render_mesh(
         np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.normals, np.float32),
         np.ascontiguousarray(mesh.faces, np.uint32), corners, camera._core_args(w, h),
-        (tuple(float(c) for c in color), float(ambient), float(diffuse), float(specular), float(shininess)),
-        execution_args(threads),
+        (tuple(float(c) for c in color), *weights),
+        execution_args(threads, execution),
     )
     return MeshRender(rgba, depth, cam, background)

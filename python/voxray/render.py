@@ -72,12 +72,13 @@ def render(
     light: Sequence[float] | None = None,
     lighting: Sequence[float] = (0.2, 0.7, 0.3, 40.0),
     preintegrate: bool = False,
-    level: float | None = None,
+    iso_level: float | None = None,
     color: Sequence[float] = (0.9, 0.85, 0.75),
     early_stop: float = 0.99,
     mesh=None,
     box: bool = False,
     execution=None,
+    level: float | None = None,
 ) -> Image:
     """Ray-cast a projection of ``volume``.
 
@@ -89,7 +90,7 @@ def render(
         ``xray``: the line integral ``sum f * step`` in value x world units; ``mip`` / ``minip``:
         the maximum / minimum along the ray; ``average``: the line integral over the chord;
         ``dvr``: emission-absorption through ``transfer_function``; ``iso``: the first
-        crossing of ``level``, shaded. The colour modes give premultiplied RGBA.
+        crossing of ``iso_level``, shaded. The colour modes give premultiplied RGBA.
     camera : Camera, optional
         How the volume is seen; default ``Camera()`` (orthographic, looking along +z).
     size : int or (width, height)
@@ -131,7 +132,7 @@ def render(
     preintegrate : bool
         ``dvr``: composite pre-integrated segments between samples (1D transfer functions),
         which removes the slab artifacts of sharp transfer functions without jitter's noise.
-    level : float, optional
+    iso_level : float, optional
         ``iso``: the level (default: the middle of the value range).
     color : (3,) sequence of float
         ``iso``: the surface colour.
@@ -146,6 +147,8 @@ def render(
         Vector kernels, fast paths and thread pinning (:class:`voxray.Execution`); the image
         is the same either way (default: what the environment says, see
         ``docs/conventions.md``).
+    level : float, optional
+        Deprecated name of ``iso_level``.
 
     Returns
     -------
@@ -162,12 +165,17 @@ def render(
     >>> bool(abs(img.values.max() - 2 * 0.4 * 32) < 0.5)  # through the centre: the diameter
     True
     """
+    if level is not None:
+        from voxray.options import deprecated
+
+        deprecated("level", "iso_level")
+        iso_level = level if iso_level is None else iso_level
     if mode in MODES and (mesh is not None or box):
         raise ParameterError("invalid parameter `mesh`: meshes and the box overlay go with dvr and iso")
     p = prepare(volume, mode, camera=camera, size=size, step=step, interpolation=interpolation, depth=depth,
                 background=background, jitter=jitter, threads=threads, skipping=skipping, clip_planes=clip_planes,
                 crop=crop, transfer_function=transfer_function, shade=shade, light=light, lighting=lighting,
-                preintegrate=preintegrate, level=level, color=color, early_stop=early_stop, execution=execution)
+                preintegrate=preintegrate, iso_level=iso_level, color=color, early_stop=early_stop, execution=execution)
     camera, width, height, settings = p.camera, p.width, p.height, p.settings
     from voxray import _core
 
@@ -216,7 +224,7 @@ def prepare(
     light=None,
     lighting=(0.2, 0.7, 0.3, 40.0),
     preintegrate=False,
-    level=None,
+    iso_level=None,
     color=(0.9, 0.85, 0.75),
     early_stop=0.99,
     execution=None,
@@ -277,7 +285,7 @@ def prepare(
     }
     look = None
     if mode in COLOR_MODES:
-        look = _look(volume, mode, transfer_function, shade, light, lighting, preintegrate, level, color, early_stop)
+        look = _look(volume, mode, transfer_function, shade, light, lighting, preintegrate, iso_level, color, early_stop)
         background = _color_background(background)
     return Prepared(camera, width, height, settings, look, background)
 
@@ -354,7 +362,7 @@ def _look(volume, mode, tf, shade, light, lighting, preintegrate, level, color, 
         level = 0.5 * (lo + hi)
     level = float(level)
     if not np.isfinite(level):
-        raise ParameterError(f"invalid parameter `level`: must be finite, got {level}")
+        raise ParameterError(f"invalid parameter `iso_level`: must be finite, got {level}")
     early_stop = float(early_stop)
     if not 0 <= early_stop <= 1:
         raise ParameterError(f"invalid parameter `early_stop`: must be in [0, 1], got {early_stop}")

@@ -36,7 +36,8 @@ def _problem(name: str, message: str) -> ParameterError:
 class Scene:
     """A complete description of one picture.
 
-    Parameters are those of :func:`voxray.render` (see there), plus ``volume`` (path or
+    The render options are those of :func:`voxray.render`, one key per option of
+    :data:`voxray.options.RENDER_OPTIONS` (see there), plus ``volume`` (path or
     ``sample:NAME``), ``size``, ``camera`` (a dict of :class:`voxray.Camera` fields),
     ``transfer_function`` (``{"preset": NAME}``, ``{"points": ...}`` or ``{"regions": ...}``),
     and ``window``, ``level``, ``colormap`` for the PNG of projections.
@@ -63,14 +64,17 @@ class Scene:
     transfer_function: dict = field(default_factory=lambda: {"preset": "grey"})
     shade: bool = False
     light: tuple[float, float, float] | None = None
+    lighting: tuple[float, float, float, float] = (0.2, 0.7, 0.3, 40.0)
     preintegrate: bool = False
     iso_level: float | None = None
     color: tuple[float, float, float] = (0.9, 0.85, 0.75)
+    early_stop: float = 0.99
     clip_planes: list = field(default_factory=list)
     crop: tuple[float, ...] | None = None
     background: Any = 0.0
     box: bool = False
     jitter: int | None = None
+    skipping: bool = True
 
     def to_dict(self) -> dict:
         """The JSON form."""
@@ -108,9 +112,12 @@ class Scene:
         if not isinstance(cam, dict) or set(cam) - _CAMERA_KEYS:
             bad = sorted(set(cam) - _CAMERA_KEYS) if isinstance(cam, dict) else ["(not an object)"]
             raise _problem("camera", f"unknown key {bad[0]!r}")
-        for key in ("light", "color"):
+        for key in ("light", "color", "lighting"):
             if d.get(key) is not None:
-                d[key] = tuple(d[key])
+                try:
+                    d[key] = tuple(float(v) for v in d[key])
+                except (TypeError, ValueError):
+                    raise _problem(key, f"must be a list of numbers, got {d[key]!r}") from None
         if d.get("crop") is not None:
             d["crop"] = tuple(d["crop"])
         if isinstance(d.get("background"), list):
@@ -154,24 +161,18 @@ class Scene:
         (16, 16, 4)
         """
         import voxray
+        from voxray.options import RENDER_OPTIONS
 
         vol = voxray.load(self.volume) if volume is None else volume
         colour = self.mode in ("dvr", "iso")
-        kw: dict = dict(
-            camera=self.camera_object(),
-            size=self.size if size is None else size,
-            step=self.step,
-            interpolation=self.interpolation,
-            clip_planes=[(tuple(p), tuple(n)) for p, n in self.clip_planes],
-            crop=self.crop,
-            background=self.background,
-            jitter=self.jitter,
-        )
+        # Every render option the scene stores, as render's keyword of the same name.
+        kw: dict = {o.name: getattr(self, o.name) for o in RENDER_OPTIONS if o.scene and (colour or not o.colour_only)}
+        kw["clip_planes"] = [(tuple(p), tuple(n)) for p, n in self.clip_planes]
         if colour:
-            kw.update(transfer_function=self.transfer_function_object(), shade=self.shade, light=self.light,
-                      preintegrate=self.preintegrate, level=self.iso_level, color=self.color, box=self.box)
+            kw["transfer_function"] = self.transfer_function_object()
         elif not isinstance(self.background, (int, float)) or isinstance(self.background, bool):
             kw["background"] = 0.0
+        kw.update(camera=self.camera_object(), size=self.size if size is None else size)
         kw.update(overrides)
         return voxray.render(vol, self.mode, **kw)
 

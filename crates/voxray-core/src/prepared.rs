@@ -1,9 +1,8 @@
 //! What every render of one volume can share: the structures that depend on its voxels
 //! alone, not on the camera, the mode or the transfer function.
 //!
-//! Empty-space skipping reads a min/max brick grid of the volume (see [`crate::minmax`]).
-//! Building it reads every voxel, which costs as much as a light render: 1-2 ms for a
-//! 256 x 256 x 128 `u8` volume, tens of milliseconds for a 512^3 CT. A [`Prepared`] attached to
+//! Empty-space skipping reads a min/max block grid of the volume (see [`crate::minmax`]).
+//! Building it reads every voxel, which costs as much as a light render. A [`Prepared`] attached to
 //! a [`Volume`](crate::Volume) builds it on the first render that skips and keeps it for the
 //! next, as VTK's mappers keep theirs until the data are marked modified.
 //!
@@ -14,7 +13,7 @@
 //! MIP and MinIP keep the bound of each trilinear cell ([`CellBounds`]), one voxel's size a
 //! cell, for the mode they render.
 //!
-//! Each structure is built with no lock held ([`get_or_build`]): a render that finds one
+//! Each structure is built with no lock held (`get_or_build`): a render that finds one
 //! missing builds it on its own pool and never waits for another render's build. Waiting
 //! inside a rayon job is what deadlocks: a worker waiting on a join runs other jobs meanwhile,
 //! and one of them may be a tile of a second render that waits on the same structure, which the
@@ -82,7 +81,7 @@ struct Shape {
 /// let settings = RenderSettings { mode: Mode::Mip, ..Default::default() };
 /// let first = render(&volume, &Camera::orbit(30.0, 20.0, 32, 32), &settings).unwrap();
 /// assert!(prepared.is_built());
-/// // The second render reuses the bricks and gives the same picture.
+/// // The second render reuses the blocks and gives the same picture.
 /// let second = render(&volume, &Camera::orbit(30.0, 20.0, 32, 32), &settings).unwrap();
 /// assert_eq!(first.values, second.values);
 /// ```
@@ -176,7 +175,7 @@ impl Prepared {
     /// would exceed a grid's limits.
     ///
     /// # Errors
-    /// As [`Self::bricks`], for a grid of other dims or voxel type than the first.
+    /// As [`Self::blocks`], for a grid of other dims or voxel type than the first.
     pub fn padded<T: Voxel>(&self, grid: &Grid<'_, T>) -> Result<Option<Grid<'_, T>>> {
         let shape = Shape {
             dims: grid.dims(),
@@ -201,12 +200,11 @@ impl Prepared {
 
 impl Prepared {
     /// Per trilinear cell, the largest (`max`, for MIP) or smallest (MinIP) of its corners
-    /// ([`CellBounds`]), built on first use and kept: rebuilding them read every voxel on
-    /// every MIP render, a quarter of a 256 x 256 frame of engine. They cost one voxel's size
-    /// per cell.
+    /// ([`CellBounds`]), built on first use and kept: rebuilding them would read every voxel
+    /// on every MIP render. They cost one voxel's size per cell.
     ///
     /// # Errors
-    /// As [`Self::bricks`], for a grid of other dims or voxel type than the first.
+    /// As [`Self::blocks`], for a grid of other dims or voxel type than the first.
     pub fn cell_bounds<T: Voxel>(&self, grid: &Grid<'_, T>, max: bool) -> Result<&CellBounds<T>> {
         let shape = Shape {
             dims: grid.dims(),

@@ -8,8 +8,7 @@
 //! permute gathers each group of eight cells' bytes from the eight rows into one quadword,
 //! a GF(2) affine transform with the unit vectors transposes every quadword's 8 x 8 bits
 //! (its matrix operand is the data itself), and a compress keeps the bytes of the mixed cells.
-//! Taking a cell's case bit by bit instead costs some thirty instructions, and on engine's
-//! isosurface it was a sixth of the time.
+//! Taking a cell's case bit by bit instead costs some thirty instructions per cell.
 
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::*;
@@ -33,7 +32,7 @@ pub(super) fn corner_rows(quad: [&[u64]; 4], w: usize) -> [u64; 8] {
 /// `cells.count_ones()` bytes of `out`; `rows` from [`corner_rows`].
 ///
 /// # Safety
-/// [`super::avx512`] must be true.
+/// [`crate::cpu::has_avx512`] must be true.
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vbmi,avx512vbmi2,gfni")]

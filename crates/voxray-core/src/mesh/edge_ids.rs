@@ -6,8 +6,8 @@
 //! for a row of cells, at x = `i` or `i + 1`; so for the cells of one word the twelve rows'
 //! words and first numbers are loaded once ([`WordRows`]), and each cell's twelve numbers are
 //! two masks, two population counts and two adds. Its (up to four) triangles are then one
-//! permute of those numbers by the surface's edge list and one masked store. Taken one edge at
-//! a time, the numbers and the triangle writes were a third of the fill pass.
+//! permute of those numbers by the surface's edge list and one masked store, instead of a
+//! count and a write per edge.
 
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use std::arch::x86_64::*;

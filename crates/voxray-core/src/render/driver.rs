@@ -5,7 +5,7 @@
 //! Footprints ([`Footprints`]) let the driver skip work: a tile that no listed block's
 //! footprint meets is left at the miss value, and with first hits each ray starts at its first
 //! sample in a visible block. An integrator that takes whole tiles in object order
-//! ([`Integrator::by_tiles`]) gets the tile's rays at once.
+//! (the plan chose object order, [`Skip::Tiles`]) gets the tile's rays at once.
 //!
 //! Every pixel is a pure function of its inputs (its jitter comes from a hash of the seed and
 //! the pixel index; scratch state runs in a tile's own order), so the image is the same

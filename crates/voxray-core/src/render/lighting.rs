@@ -94,7 +94,7 @@ pub(crate) struct Lights {
 
 /// `x^n` by squaring (`n >= 1`), for `x` in `[cutoff, 1]` where `x^n >= 2^-100`: every
 /// product stays normal, and the relative error is about `n` ulps (under 4e-6 up to 64).
-/// [`crate::render::vector`]'s `light8` takes the same multiplications in the same order.
+/// The DVR lanes' `light8` takes the same multiplications in the same order.
 #[inline(always)]
 pub(crate) fn whole_power(x: f32, mut n: u32) -> f32 {
     let (mut acc, mut base) = (1.0f32, x);
@@ -118,8 +118,8 @@ fn specular_table(shininess: f32) -> Vec<f32> {
             let p = (k.min(n) as f64 / n as f64).powf(shininess as f64);
             // Powers this small (below 8e-31) are taken as zero: otherwise the low
             // entries of a high shininess are subnormal, and every lit sample whose
-            // normal is far from the halfway vector paid a microcode assist on them
-            // (7 % of an opaque shaded render); they add nothing visible.
+            // normal is far from the halfway vector pays a microcode assist on them;
+            // they add nothing visible.
             if p < SPECULAR_FLOOR {
                 0.0
             } else {

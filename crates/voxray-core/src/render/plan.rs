@@ -1,11 +1,11 @@
 //! The render plan: what a render decides before its first ray, in one place.
 //!
-//! [`Choices::decide`] settles the step, which kept structures the render uses or builds
+//! `Choices::decide` settles the step, which kept structures the render uses or builds
 //! (skipping blocks, cell bounds, the padded copy), the kernel level and the traversal (the
 //! ray-order walk or block footprints), from the volume, the camera, the settings and the
 //! [`Exec`](crate::Exec) options; what it chose can be asked for ([`choices`]) by tests and
 //! benchmarks, and every choice can be forced through `Exec`, so that both sides of each fast
-//! path are compared in one process. [`project`] and [`shade`] then build the structures, the
+//! path are compared in one process. `project` and `shade` then build the structures, the
 //! mode family's integrator and the driver's pass, and run it.
 
 use std::ops::Deref;

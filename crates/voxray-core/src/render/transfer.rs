@@ -116,8 +116,8 @@ pub struct TransferFunction {
     points: Vec<(f32, [f32; 4])>,
     axis: Axis,
     /// Sampled on first use: the 1D renders read compact per-step tables
-    /// ([`Self::for_step`]) instead, and building this megabyte was a few per cent of each
-    /// render's time from Python (which converts the function per call).
+    /// ([`Self::for_step`]) instead, and the Python package converts the function on every
+    /// call, so a megabyte built each time would be wasted.
     lut: std::sync::OnceLock<Vec<[f32; 4]>>,
 }
 

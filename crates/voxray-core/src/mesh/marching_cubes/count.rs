@@ -161,7 +161,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// [`Self::count`] with the cells' cases taken 64 at a time ([`cell_cases::cases64`]).
     ///
     /// # Safety
-    /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
+    /// The CPU must have POPCNT and what [`crate::cpu::has_avx512`] checks.
     #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[target_feature(enable = "popcnt,bmi2,avx512f,avx512bw,avx512vbmi,avx512vbmi2,gfni")]
     pub(super) unsafe fn count_avx512(&self, s: usize) -> SlabCount {
@@ -222,8 +222,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                     cell_cases::cases_portable(&rows, cells, &mut cases);
                     let n = cells.count_ones() as usize;
                     // Room for the word's cells first, so that the pushes never grow the
-                    // vector (a copy of each word's entries instead called `memmove` per word:
-                    // 2 % of the time).
+                    // vector (a copy of each word's entries instead calls `memmove` per word).
                     count.cases.reserve(n);
                     for (m, &case) in cases[..n].iter().enumerate() {
                         let ambiguous = AMBIGUOUS[case as usize];

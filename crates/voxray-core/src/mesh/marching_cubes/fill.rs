@@ -222,7 +222,7 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
     /// [`Self::fill`] with the cells' vertex numbers and triangles taken by [`edge_ids`].
     ///
     /// # Safety
-    /// The CPU must have POPCNT and what [`crate::mesh::avx512`] checks.
+    /// The CPU must have POPCNT and what [`crate::cpu::has_avx512`] checks.
     #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[target_feature(enable = "popcnt,avx2,avx512f,avx512bw,avx512dq,avx512vbmi2,avx512vpopcntdq")]
     pub(super) unsafe fn fill_avx512(

@@ -454,8 +454,8 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
 
     /// Ask for grid row `(j, k)` to be brought into the cache, if the grid has it: the rows
     /// of the plane ahead, which the vertex kernel's gathers reach first (the rows behind them
-    /// were read for the rows before), a couple of rows before they are needed. Without it
-    /// those gathers waited on memory: they were half the vertex kernel's time.
+    /// were read for the rows before), a couple of rows before they are needed, so that those
+    /// gathers do not wait on memory.
     #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[inline(always)]
     fn prefetch_row(&self, j: usize, k: usize) {

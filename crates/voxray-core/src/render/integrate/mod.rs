@@ -1,6 +1,6 @@
 //! Integration along one ray: one integrator per mode family, behind one trait.
 //!
-//! - [`line`]: X-ray and average (the line integral of the field);
+//! - [`mod@line`]: X-ray and average (the line integral of the field);
 //! - [`extreme`]: MIP and MinIP (the extreme sample and where it first occurs);
 //! - [`dvr`]: direct volume rendering (emission-absorption through a transfer function);
 //! - [`iso`]: the ray-cast isosurface (the first crossing of a level, shaded).

@@ -129,8 +129,8 @@ impl Footprints {
         let frame = DMat3::from_cols(camera.right, camera.up, camera.forward).inverse();
         let (w, h) = (camera.width as f64, camera.height as f64);
         // The camera-frame (u, v) of index point i is affine in i: q0 + m i. Over a box, each
-        // row of m reaches its extremes at the corner each term picks (projecting the eight
-        // corners one by one was a quarter of a small render).
+        // row of m reaches its extremes at the corner each term picks, so no corner needs
+        // projecting.
         let (m, q0) = (frame * to_world, frame * (origin - camera.eye));
         let extent = |row: DVec3, lo: &[f64; 3], hi: &[f64; 3]| {
             (0..3).fold((0.0, 0.0), |(a, b): (f64, f64), k| {
@@ -279,7 +279,7 @@ impl Footprints {
             .collect();
         let rows = spans.len() / cols.max(1);
         // The pixels still open, a bit per column in each row: a block's rectangle visits
-        // only those (going over the closed ones too was a third of this function).
+        // only those, not every pixel it covers.
         let mut open: Vec<u64> = (0..rows)
             .map(|r| {
                 (0..cols)

@@ -10,16 +10,15 @@ use crate::sampling::avx2;
 use crate::volume::Voxel;
 
 /// Chunks of eight samples whose values (and gradients) are taken before their colours, so
-/// that the chunks' gathers overlap (on engine's faint DVR one chunk at a time was a quarter
-/// slower than two; six were about 7 % quicker than four, eight no quicker than six). Rays
-/// that may stop soon take fewer (see `interior8_sums`).
+/// that the chunks' gathers overlap (one chunk at a time leaves each gather's latency
+/// exposed; past six, more chunks gain nothing). Rays that may stop soon take fewer (see
+/// `interior8_sums`).
 const BATCH: usize = 6;
 
 /// What the lit stages of a batch leave for the next (see `DvrRay::interior8_sums`): one
 /// per thread, never cleared. A batch writes each entry it reads first (the rows of its
 /// `chunks` chunks, the colours and gradients of those it marks live), so nothing of an
-/// earlier run or ray is read. Clearing it per batch was 2-3 % of a lit render; building it
-/// per run (some 4 KB cleared, then moved into place) about as much again.
+/// earlier run or ray is read, and no batch pays for clearing or moving its 4 KB.
 struct LitBatch {
     /// Lit chunks deep inside a u8 grid keep the rows their values read, which their central
     /// differences read again.
@@ -104,8 +103,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
             return false;
         }
         // Where the opacity reaches one half and the stopping opacity, from the scan's
-        // transmittances (lane by lane through `add`, this was a few per cent of an opaque
-        // render: every ray passes here once or twice).
+        // transmittances rather than lane by lane through `add`: every ray passes here once
+        // or twice.
         // SAFETY: as above.
         let (half, stops) = unsafe { under.reaching(acc.trans, self.dvr.early_stop, m) };
         // A ray that stops takes no lane past its stop (which, for a stopping opacity below
@@ -233,8 +232,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         let mut values = [[0f32; L]; BATCH];
         while j < stop {
             // A ray that may stop soon takes the values of fewer chunks: those past its stop
-            // would be gathered for nothing (a fifth of the opaque function's chunks on
-            // engine). Two at least, so that gathers still overlap.
+            // would be gathered for nothing. Two at least, so that gathers still overlap.
             let cap = if self.stop.batch_through(acc.trans) {
                 BATCH
             } else {
@@ -261,8 +259,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                     }
                 }
                 // A batch that reaches a face (or starts at one, with its end sample) has
-                // most of its chunks inside all the same: half the clamped chunks of an
-                // opaque render, four fifths of a faint one's.
+                // most of its chunks inside all the same: only those that reach it clamp.
                 let (jk, m) = at(k);
                 if inside
                     || s.segment_inside([span.pos(jk), span.pos(jk + m as i64 - 1)], span.margin)
@@ -307,9 +304,9 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
                     };
                     // Every live chunk of the batch takes its gradient before any is lit, the
                     // gathers overlapping, even those past where the ray stops: taking the
-                    // gradients past the horizon one by one, to spare them, left each chunk's
-                    // lighting waiting on its own gathers (5-10 % of an opaque shaded render);
-                    // the batch is already cut short where the ray can stop soon.
+                    // gradients past the horizon one by one, to spare them, leaves each
+                    // chunk's lighting waiting on its own gathers; the batch is already cut
+                    // short where the ray can stop soon.
                     for k in 0..chunks {
                         // Transparent values: no lookup, no gradient, nothing added.
                         // SAFETY: as above.

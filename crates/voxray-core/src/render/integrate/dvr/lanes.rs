@@ -115,7 +115,7 @@ pub(crate) struct Under8 {
 impl Under8 {
     /// The chunk's lanes `0..m` laid under transmittance `trans`: bit `l` of the first mask
     /// where the opacity after lane `l`, `1 - trans after[l]`, reaches one half, of the second
-    /// where it reaches `stop`, as [`crate::render::shaded`]'s one-sample `add` tests it.
+    /// where it reaches `stop`, as the scalar DVR's one-sample `add` tests it.
     ///
     /// # Safety
     /// AVX2 must be available.

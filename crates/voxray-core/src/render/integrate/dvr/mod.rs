@@ -137,7 +137,7 @@ pub(crate) struct Visible {
 
 impl Visible {
     fn new(fine: &MinMaxGrid, coarse: &MinMaxGrid, alpha: &AlphaRange) -> Self {
-        // In parallel: serial, the fine flags were a per cent of an opaque render.
+        // In parallel: one flag per block of the volume, on every render.
         let flags = |g: &MinMaxGrid| {
             g.ranges
                 .par_iter()
@@ -208,10 +208,10 @@ struct Stopping {
     stop_at: f32,
     /// Above this transmittance a ray surely gets through two chunks (`stop_at / (1 -
     /// a_max)^16`), so its next batch is a whole one: a compare per batch instead of the
-    /// horizon, which on the faint function was a few per cent of a render.
+    /// horizon's logarithm.
     through_batch: f32,
-    /// `ln stop_at` and `1 / log_through`: the horizon takes a subtraction and a multiply
-    /// where two divisions were 2.5 % of an opaque render (on the chain from chunk to chunk).
+    /// `ln stop_at` and `1 / log_through`: the horizon takes a subtraction and a multiply,
+    /// not two divisions, on the chain from chunk to chunk.
     ln_stop: f32,
     per_log: f32,
 }
@@ -443,8 +443,8 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         if self.vector {
             // The end samples go through the chunks too, their lanes patched (see
-            // `end_lanes`): one by one, their gradients (six clamped trilinears each, at the
-            // face) and values were a tenth of a shaded render on engine.
+            // `end_lanes`): one by one, each would take six clamped trilinears for its
+            // gradient, at the face.
             // SAFETY: `vector` is only set where AVX2 is available.
             unsafe { self.interior8(tables, span, j, end, acc) };
             return;
