@@ -17,7 +17,7 @@ from voxray.options import RENDER_OPTIONS
 from voxray.scene import Scene
 
 # What each side has beside the render options.
-RENDER_ONLY = {"volume", "mode", "camera", "size", "mesh", "execution", "level"}  # level: deprecated
+RENDER_ONLY = {"volume", "mode", "camera", "size", "mesh", "execution", "cancel", "level"}  # level: deprecated
 SCENE_ONLY = {"volume", "mode", "size", "camera", "window", "level", "colormap"}
 
 

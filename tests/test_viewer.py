@@ -460,6 +460,66 @@ def test_four_clients_dragging_each_get_their_last_frame(server):
     assert after - before < 200 * 1024, (before, after)
 
 
+def test_eight_clients_of_fifty_mixed_and_hostile_requests_leave_the_server_as_it_was(server):
+    """8 clients x 50 requests (renders, slices, picks, scenes and hostile messages mixed) at
+    once: every client gets answers, the server's memory comes back within 20 % of where it
+    was, and the frame served afterwards is the frame served before."""
+    pid = server["proc"].pid
+    hostile = ['{"type": "render", "scene": {"size": [Infinity, 64]}}', '{"type": "slice", "axis": "q"}',
+               '{"type": "pick", "row": NaN, "col": 1}', "not json", '{"type": "open", "path": "../x"}']
+
+    async def reference():
+        session, ws = await _client(server)
+        try:
+            await ws.send_str(json.dumps({"type": "render", "id": 1, "scene": SCENE}))
+            await _next(ws)
+            return await _next(ws)
+        finally:
+            await session.close()
+
+    async def one(k):
+        session, ws = await _client(server)
+        answers = 0
+        try:
+            for i in range(50):
+                kind = i % 5
+                if kind == 0:
+                    msg = {"type": "render", "id": i, "scene": dict(SCENE, camera={"azimuth": 7 * i + k})}
+                elif kind == 1:
+                    msg = {"type": "slice", "axis": "zyx"[i % 3], "index": i % 30, "id": i}
+                elif kind == 2:
+                    msg = {"type": "pick", "row": 40, "col": 40 + i % 10, "scene": SCENE, "id": i}
+                elif kind == 3:
+                    msg = {"type": "scene", "scene": SCENE}
+                else:
+                    await ws.send_str(hostile[i % len(hostile)])
+                    continue
+                await ws.send_str(json.dumps(msg))
+                await asyncio.sleep(0.01)
+            # Coalescing drops stale requests; drain until quiet.
+            while True:
+                try:
+                    await _next(ws, timeout=3)
+                    answers += 1
+                except asyncio.TimeoutError:
+                    break
+        finally:
+            await session.close()
+        return answers
+
+    async def load():
+        return await asyncio.gather(*(one(k) for k in range(8)))
+
+    before_png = run_async(reference)
+    rss_before = _rss_kib(pid)
+    answers = run_async(load)
+    assert all(n >= 10 for n in answers), answers
+    time.sleep(1.0)
+    rss_after = _rss_kib(pid)
+    assert rss_after <= 1.2 * rss_before, (rss_before, rss_after)
+    assert run_async(reference) == before_png
+
+
 def test_ctrl_c_stops_the_server_cleanly(root):
     pytest.importorskip("aiohttp")
     proc = subprocess.Popen([sys.executable, "-m", "voxray.cli", "view", "sample:ball", "--no-browser", "--root",
@@ -473,6 +533,125 @@ def test_ctrl_c_stops_the_server_cleanly(root):
         raise
     assert proc.returncode == 0, err
     assert "stopped" in out and "Traceback" not in err
+
+
+def _start(root, *extra):
+    proc = subprocess.Popen([sys.executable, "-m", "voxray.cli", "view", "sample:ball", "--no-browser", "--port", "0",
+                             "--root", str(root), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    m = re.search(r"(http://127\.0\.0\.1:(\d+))/\?token=(\S+)", line)
+    assert m, line
+    return proc, {"base": m.group(1), "port": int(m.group(2)), "token": m.group(3)}
+
+
+def test_ctrl_c_stops_the_server_within_a_second_while_it_renders(root):
+    """A render that would take minutes is running (a client asked for it); Ctrl-C cancels it
+    and the server is gone within a second or two."""
+    pytest.importorskip("aiohttp")
+    proc, server = _start(root)
+    try:
+        async def run():
+            session, ws = await _client(server)
+            slow = {"mode": "dvr", "size": [4096, 4096], "step": 0.004, "transfer_function": {"preset": "grey"}}
+            await ws.send_str(json.dumps({"type": "render", "id": 1, "scene": slow}))
+            await asyncio.sleep(1.0)
+            proc.send_signal(signal.SIGINT)
+            t0 = time.perf_counter()
+            await asyncio.get_running_loop().run_in_executor(None, proc.wait, 10)
+            await session.close()
+            return time.perf_counter() - t0
+
+        took = run_async(run)
+        assert proc.returncode == 0 and took < 2.0, took
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_hostile_messages_each_get_an_answer_and_the_connection_lives_on(server, root):
+    import urllib.error
+    import urllib.request
+
+    import nibabel as nib
+
+    nib.save(nib.Nifti1Image(np.full((6, 6, 6), np.nan, np.float32), np.eye(4)), root / "nan.nii.gz")
+    hostile = [
+        '{"type": "render", "id": 1, "scene": {"size": [Infinity, 64]}}',
+        '{"type": "render", "id": 2, "scene": {"size": "64"}}',
+        '{"type": "render", "id": 3, "scene": {"size": [64, 64], "step": NaN}}',
+        '{"type": "slice", "axis": "z", "index": Infinity}',
+        '{"type": "slice", "axis": "z", "index": "3"}',
+        '{"type": "pick", "row": 1, "col": 1, "scene": {"size": [Infinity, 64]}}',
+        '{"type": "pick", "row": Infinity, "col": 1, "scene": {"size": [64, 64]}}',
+        '{"type": "scene", "scene": {"size": [Infinity, 64]}}',
+        json.dumps({"type": "open", "path": "x" * 5000}),
+        json.dumps({"type": "open", "path": "nan.nii.gz"}),
+        json.dumps({"type": "render", "id": 4, "scene": {"size": [4096, 4096], "step": 1e-4}}),
+    ]
+
+    async def run():
+        session, ws = await _client(server)
+        try:
+            for text in hostile:
+                await ws.send_str(text)
+                reply = await _next(ws, timeout=20)
+                assert isinstance(reply, dict), (text, reply)
+                if reply["type"] == "info":  # the all-NaN volume opened: an empty picture, not a crash
+                    assert "nan.nii.gz" in reply["name"], reply
+                    await ws.send_str(json.dumps({"type": "open", "path": "ellipsoid.nii.gz"}))
+                    assert (await _next(ws))["type"] == "info"
+                    continue
+                assert reply["type"] == "error" and reply["message"] and len(reply["message"]) < 400, (text, reply)
+            await ws.send_str(json.dumps({"type": "render", "id": 9, "scene": SCENE}))
+            meta = await _next(ws)
+            png = await _next(ws)
+            assert meta["type"] == "frame" and meta["id"] == 9 and png[:8] == b"\x89PNG\r\n\x1a\n"
+        finally:
+            await session.close()
+
+    run_async(run)
+    url = f"{server['base']}/api/mesh.ply?volume={'x' * 5000}&level=1&token={server['token']}"
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(url, timeout=20)
+    assert e.value.code == 400
+
+
+def test_a_newer_frame_cancels_the_one_being_rendered(server):
+    """A drag asks for frames faster than they render: the slow one in progress is cancelled
+    and the latest one arrives without waiting for it."""
+    async def run():
+        session, ws = await _client(server)
+        try:
+            slow = {"mode": "dvr", "size": [1536, 1536], "step": 0.02, "transfer_function": {"preset": "grey"}}
+            await ws.send_str(json.dumps({"type": "render", "id": 1, "scene": slow}))
+            await asyncio.sleep(0.5)
+            t0 = time.perf_counter()
+            await ws.send_str(json.dumps({"type": "render", "id": 2, "scene": SCENE}))
+            meta = await _next(ws, timeout=20)
+            took = time.perf_counter() - t0
+            await _next(ws)
+            return meta, took
+        finally:
+            await session.close()
+
+    meta, took = run_async(run)
+    assert meta["type"] == "frame" and meta["id"] == 2 and took < 3.0, (meta, took)
+
+
+def test_a_connection_that_never_finishes_its_request_is_closed(root):
+    import socket
+
+    pytest.importorskip("aiohttp")
+    proc, server = _start(root, "--idle-timeout", "1")
+    try:
+        s = socket.create_connection(("127.0.0.1", server["port"]), timeout=10)
+        s.sendall(b"GET /?token=" + server["token"].encode() + b" HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # no end
+        t0 = time.perf_counter()
+        assert s.recv(100) == b""  # closed by the server
+        assert time.perf_counter() - t0 < 8
+        s.close()
+    finally:
+        proc.kill()
 
 
 def test_interactive_frames_of_a_multiscale_zarr_use_the_coarser_level(tmp_path):

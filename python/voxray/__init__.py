@@ -13,9 +13,10 @@ Arrays are indexed ``[z, y, x]``; world coordinates are ``(x, y, z)``. See
 """
 
 from voxray import phantoms
-from voxray._errors import LimitError, ParameterError, ReadError, VolumeError, VoxrayError
+from voxray._errors import CancelledError, LimitError, ParameterError, ReadError, VolumeError, VoxrayError
 from voxray._execution import Execution
 from voxray.camera import Camera
+from voxray.cancel import Cancel
 from voxray.contours import Contour, contours
 from voxray.image import Image, over
 from voxray.io import load
@@ -28,6 +29,8 @@ from voxray.volume import Volume
 
 __all__ = [
     "Camera",
+    "Cancel",
+    "CancelledError",
     "Contour",
     "Execution",
     "Image",

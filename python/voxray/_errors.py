@@ -2,11 +2,18 @@
 
 from __future__ import annotations
 
-__all__ = ["VoxrayError", "ParameterError", "VolumeError", "LimitError", "ReadError"]
+__all__ = ["VoxrayError", "ParameterError", "VolumeError", "LimitError", "ReadError", "CancelledError"]
 
 
 class VoxrayError(Exception):
-    """Base of every error voxray raises on purpose."""
+    """Base of every error voxray raises on purpose. Its message is one line (a file's own
+    text quoted in it, a header line say, cannot break it) of at most 600 characters."""
+
+    def __init__(self, message: object = "", *args) -> None:
+        text = " ".join(str(message).split())
+        if len(text) > 600:
+            text = text[:597] + "..."
+        super().__init__(text, *args)
 
 
 class ParameterError(VoxrayError, ValueError):
@@ -23,3 +30,7 @@ class LimitError(VoxrayError):
 
 class ReadError(VoxrayError):
     """A file cannot be read; the message names the file and what is wrong with it."""
+
+
+class CancelledError(VoxrayError):
+    """A render was cancelled (:class:`voxray.Cancel`) while it ran."""

@@ -16,7 +16,14 @@ __all__ = ["main"]
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse whose errors are the one-line ``voxray: error: ...``."""
+    """argparse whose errors are the one-line ``voxray: error: ...``, and which takes values
+    that start with a minus sign (``--color -1,0,0``, ``--point -5,2,0``) as values."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        import re
+
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+.\deE]+)*$")
 
     def error(self, message: str):  # type: ignore[override]
         sys.stderr.write(f"voxray: error: {message}\n")
@@ -249,11 +256,12 @@ def _cmd_render(args) -> int:
     else:
         img = voxray.render(vol, args.mode, **kw, **common)
     dt = time.perf_counter() - t0
-    img.save(out, window=args.window, level=args.level, colormap=args.colormap)
-    if args.depth is not None and img.depth is not None:
-        from voxray.image import save_array
+    from voxray.image import all_or_nothing, save_array
 
-        save_array(args.depth, img.depth)
+    with all_or_nothing():  # the image and the depth map, or neither
+        img.save(out, window=args.window, level=args.level, colormap=args.colormap)
+        if args.depth is not None and img.depth is not None:
+            save_array(args.depth, img.depth)
     h, w = img.shape
     if not args.quiet:
         print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
@@ -341,6 +349,8 @@ def _cmd_info(args) -> int:
     print("extent:      (" + ", ".join(f"{s:g}" for s in vol.extent) + ") world units (z, y, x)")
     print(f"values:      {lo:g} .. {hi:g}")
     print(f"memory:      {vol.nbytes / 2**20:.1f} MiB")
+    for key, note in vol.notes.items():
+        print(f"note:        {key}: {note}")
     if np.isfinite(lo) and np.isfinite(hi):
         counts, edges = np.histogram(vol.data, bins=8, range=(lo, hi if hi > lo else lo + 1))
         peak = counts.max() or 1
@@ -387,7 +397,7 @@ def _cmd_mesh(args) -> int:
                 if args.dask.startswith("local"):
                     client.cluster.close()
     else:
-        mesh = voxray.isosurface(vol, level, threads=args.threads)
+        mesh = voxray.isosurface(vol, level, threads=args.threads, max_triangles=args.max_triangles)
     dt = time.perf_counter() - t0
     path = mesh.save(args.output)
     if not args.quiet:
@@ -519,7 +529,7 @@ def _cmd_view(args) -> int:
     if not (0 <= args.port <= 65535):
         raise _UsageError(f"--port must be 0 to 65535, got {args.port}")
     serve(source, root, host=args.host, port=args.port, open_browser=not args.no_browser,
-          threads=resolve_threads(args.threads))
+          threads=resolve_threads(args.threads), idle_timeout=args.idle_timeout)
     return 0
 
 
@@ -582,6 +592,8 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--iso-level", type=float, help="iso level (default: the middle of the value range)")
     m.add_argument("--level", type=float, help=argparse.SUPPRESS)  # the old name of --iso-level
     m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    m.add_argument("--max-triangles", type=int, default=1 << 28,
+                   help="refuse a mesh with more triangles (default 2^28)")
     m.add_argument("--dask", metavar="SPEC", help="mesh brick by brick on Dask: local, local:N or tcp://HOST:PORT")
     m.add_argument("--bricked", action="store_true", help="mesh brick by brick in this process")
     m.add_argument("--brick", type=int, default=128, help="with --dask or --bricked: voxels per brick side")
@@ -647,6 +659,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--root", help="folder the page may open files from (default: the input's folder)")
     v.add_argument("--no-browser", action="store_true", help="do not open a browser")
     v.add_argument("--threads", type=int, help="worker threads per frame")
+    v.add_argument("--idle-timeout", type=float, default=20.0,
+                   help="seconds before a connection that sends nothing is closed (default 20)")
     v.set_defaults(func=_cmd_view)
 
     d = sub.add_parser("demo", help="render every built-in sample in every mode, with meshes, slices, contours",
@@ -680,6 +694,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # notes about a damaged file would come before the one error line that says it).
         formatted = warnings.formatwarning
         if not args.debug:
+            import logging
+
+            # nibabel and pydicom report what they fix in a file through their loggers.
+            for name in ("nibabel", "pydicom", "tifffile", "zarr", "numcodecs"):
+                logging.getLogger(name).setLevel(logging.CRITICAL)
             warnings.simplefilter("ignore")
             warnings.filterwarnings("default", category=DeprecationWarning, module=r"(voxray(\.|$)|__main__)")
             warnings.formatwarning = lambda message, *_a, **_k: f"voxray: warning: {message}\n"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import io
 import os
 import tempfile
@@ -123,7 +125,11 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
+        batch = _BATCH.get()
+        if batch is not None:
+            batch.append((tmp, path))  # renamed with the others when every one is written
+        else:
+            os.replace(tmp, path)
     except BaseException:
         try:
             os.unlink(tmp)
@@ -131,6 +137,48 @@ def atomic_write(path: str | os.PathLike, write) -> Path:
             pass
         raise
     return path
+
+
+_BATCH: contextvars.ContextVar[list | None] = contextvars.ContextVar("voxray_output_batch", default=None)
+
+
+@contextlib.contextmanager
+def all_or_nothing():
+    """Within the block, files written by :func:`atomic_write` (every writer of voxray's)
+    keep their temporary names; they take their own when the block ends without an error, and
+    are removed when it raises: a command that writes an image and a depth map leaves both or
+    neither.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from voxray.image import all_or_nothing, atomic_write
+    >>> d = tempfile.mkdtemp()
+    >>> try:
+    ...     with all_or_nothing():
+    ...         _ = atomic_write(os.path.join(d, "a.txt"), lambda f: f.write(b"a"))
+    ...         _ = atomic_write(os.path.join(d, "no", "b.txt"), lambda f: f.write(b"b"))
+    ... except Exception as e:
+    ...     print(type(e).__name__)
+    ParameterError
+    >>> os.listdir(d)
+    []
+    """
+    batch: list = []
+    token = _BATCH.set(batch)
+    try:
+        yield
+    except BaseException:
+        _BATCH.reset(token)
+        for tmp, _ in batch:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+        raise
+    _BATCH.reset(token)
+    for tmp, path in batch:
+        os.replace(tmp, path)
 
 
 class Image:

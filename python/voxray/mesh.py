@@ -119,8 +119,12 @@ class Mesh:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} triangles)"
 
 
+#: Default of ``isosurface(max_triangles=)``: about 5 GiB of mesh.
+MAX_TRIANGLES = 1 << 28
+
+
 def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int | None = None, execution=None,
-               level: float | None = None) -> Mesh:
+               max_triangles: int = MAX_TRIANGLES, level: float | None = None) -> Mesh:
     """Extract the surface where ``volume`` crosses ``iso_level`` by marching cubes.
 
     Parameters
@@ -134,6 +138,9 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
     execution : Execution, optional
         Vector kernels and thread pinning (:class:`voxray.Execution`); the mesh is the same to
         the bit either way.
+    max_triangles : int
+        Refuse (``LimitError``, after counting, before writing any) a mesh with more
+        triangles.
     level : float, optional
         Deprecated name of ``iso_level``.
 
@@ -176,7 +183,9 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
         raise ParameterError(f"invalid parameter `iso_level`: must be a number, got {iso_level!r}") from None
     if not np.isfinite(level):
         raise ParameterError(f"invalid parameter `iso_level`: must be finite, got {level}")
-    v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution))
+    if isinstance(max_triangles, bool) or not isinstance(max_triangles, (int, np.integer)) or max_triangles < 1:
+        raise ParameterError(f"invalid parameter `max_triangles`: must be a positive integer, got {max_triangles!r}")
+    v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution), int(max_triangles))
     return Mesh(v, n, t)
 
 

@@ -120,6 +120,8 @@ RENDER_OPTIONS: tuple[Option, ...] = (
     Option("early_stop", 0.99, "dvr: stop rays at this opacity", colour_only=True, parse=float),
     Option("box", False, "dvr, iso: draw the bounding box and axes", colour_only=True),
     Option("threads", None, "worker threads (default $VOXRAY_THREADS or all cores)", scene=False, parse=int),
+    Option("max_samples", 2.0e11, "refuse a render that would take more samples (pixels times the samples "
+           "of a ray through the volume's diagonal)", scene=False, parse=float),
 )
 
 _BY_NAME = {o.name: o for o in RENDER_OPTIONS}

@@ -40,13 +40,22 @@ def resolve_threads(threads: int | None) -> int | None:
 
 
 def _size(size: int | Sequence[int]) -> tuple[int, int]:
-    if isinstance(size, (int, np.integer)) and not isinstance(size, bool):
-        w = h = int(size)
-    else:
-        try:
-            w, h = (int(v) for v in size)  # type: ignore[union-attr]
-        except (TypeError, ValueError):
-            raise ParameterError(f"invalid parameter `size`: must be N or (width, height), got {size!r}") from None
+    def whole(v) -> int:
+        if isinstance(v, (bool, str, bytes)) or not isinstance(v, (int, np.integer, float, np.floating)):
+            raise TypeError
+        if isinstance(v, (float, np.floating)) and not float(v).is_integer():
+            raise ValueError
+        return int(v)
+
+    try:
+        if isinstance(size, (str, bytes)):
+            raise TypeError
+        w = h = whole(size) if np.isscalar(size) else None
+        if w is None:
+            w, h = (whole(v) for v in size)  # type: ignore[union-attr]
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"invalid parameter `size`: must be N or (width, height) in whole pixels, got "
+                             f"{str(size)[:40]!r}") from None
     if not (1 <= w <= MAX_SIZE and 1 <= h <= MAX_SIZE):
         raise ParameterError(f"invalid parameter `size`: each side must be 1 to {MAX_SIZE} pixels, got {w}x{h}")
     return w, h
@@ -78,6 +87,8 @@ def render(
     mesh=None,
     box: bool = False,
     execution=None,
+    max_samples: float = 2.0e11,
+    cancel=None,
     level: float | None = None,
 ) -> Image:
     """Ray-cast a projection of ``volume``.
@@ -147,6 +158,13 @@ def render(
         Vector kernels, fast paths and thread pinning (:class:`voxray.Execution`); the image
         is the same either way (default: what the environment says, see
         ``docs/conventions.md``).
+    max_samples : float
+        Refuse (``LimitError``, before any work) a render that would take more samples than
+        this: pixels times the samples of a ray through the volume's diagonal. The default
+        is some minutes of work on two cores.
+    cancel : Cancel, optional
+        Set it (``cancel.cancel()``) from another thread to stop the render, which then
+        raises ``CancelledError``.
     level : float, optional
         Deprecated name of ``iso_level``.
 
@@ -175,13 +193,15 @@ def render(
     p = prepare(volume, mode, camera=camera, size=size, step=step, interpolation=interpolation, depth=depth,
                 background=background, jitter=jitter, threads=threads, skipping=skipping, clip_planes=clip_planes,
                 crop=crop, transfer_function=transfer_function, shade=shade, light=light, lighting=lighting,
-                preintegrate=preintegrate, iso_level=iso_level, color=color, early_stop=early_stop, execution=execution)
+                preintegrate=preintegrate, iso_level=iso_level, color=color, early_stop=early_stop, execution=execution,
+                max_samples=max_samples)
     camera, width, height, settings = p.camera, p.width, p.height, p.settings
     from voxray import _core
 
     if mode in COLOR_MODES:
-        return _render_color(volume, mode, camera, width, height, settings, p.look, p.background, mesh, box)
-    out = _core.render(volume._core(), camera._core_args(width, height), settings)
+        return _render_color(volume, mode, camera, width, height, settings, p.look, p.background, mesh, box,
+                             cancel)
+    out = _core.render(volume._core(), camera._core_args(width, height), settings, _cancel_arg(cancel))
     return Image(
         values=out["values"],
         depth=out["depth"],
@@ -228,6 +248,7 @@ def prepare(
     color=(0.9, 0.85, 0.75),
     early_stop=0.99,
     execution=None,
+    max_samples=2.0e11,
 ) -> Prepared:
     """Validate the arguments of :func:`render` (see there) at the API edge.
 
@@ -280,6 +301,7 @@ def prepare(
         "depth": bool(depth),
         "skipping": bool(skipping),
         "exec": execution_args(threads, execution),
+        "max_samples": _max_samples(max_samples),
         "clip_planes": _clip_planes(clip_planes),
         "crop": _crop(crop),
     }
@@ -389,7 +411,27 @@ def _look(volume, mode, tf, shade, light, lighting, preintegrate, level, color, 
     }
 
 
-def _render_color(volume, mode, camera, width, height, settings, look, background, mesh, box) -> Image:
+def _max_samples(value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `max_samples`: must be a number, got {value!r}") from None
+    if not v > 0:
+        raise ParameterError(f"invalid parameter `max_samples`: must be positive, got {v}")
+    return v
+
+
+def _cancel_arg(cancel):
+    if cancel is None:
+        return None
+    from voxray.cancel import Cancel
+
+    if not isinstance(cancel, Cancel):
+        raise ParameterError(f"invalid parameter `cancel`: must be a voxray.Cancel, got {type(cancel).__name__}")
+    return cancel._core
+
+
+def _render_color(volume, mode, camera, width, height, settings, look, background, mesh, box, cancel=None) -> Image:
     from voxray import _core
 
     behind = None
@@ -401,6 +443,7 @@ def _render_color(volume, mode, camera, width, height, settings, look, backgroun
         pic = render_mesh(mesh, camera=camera, size=(width, height), volume=volume, threads=settings["exec"]["threads"])
         behind = (np.ascontiguousarray(pic.rgba, dtype=np.float32), np.ascontiguousarray(pic.depth, np.float32))
     rgba, depth, cam = _core.render_rgba(
-        volume._core(), camera._core_args(width, height), dict(settings, depth=False), look, behind, bool(box))
+        volume._core(), camera._core_args(width, height), dict(settings, depth=False), look, behind, bool(box),
+        _cancel_arg(cancel))
     return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode=mode, step=None, camera=cam,
                  background=background)

@@ -103,11 +103,15 @@ class Scene:
         if base is not None and not d["volume"].startswith("sample:") and not os.path.isabs(d["volume"]):
             d["volume"] = str(Path(base) / d["volume"])
         if "size" in d:
+            from voxray.render import _size
+
             try:
-                w, h = (int(v) for v in d["size"])
-            except (TypeError, ValueError):
-                raise _problem("size", f"must be [width, height], got {d['size']!r}") from None
-            d["size"] = (w, h)
+                size = d["size"]
+                if not isinstance(size, (list, tuple)) or len(size) != 2:
+                    raise ParameterError("")
+                d["size"] = _size(size)
+            except ParameterError:
+                raise _problem("size", f"must be [width, height] in whole pixels, got {str(d['size'])[:40]!r}") from None
         cam = d.get("camera", {})
         if not isinstance(cam, dict) or set(cam) - _CAMERA_KEYS:
             bad = sorted(set(cam) - _CAMERA_KEYS) if isinstance(cam, dict) else ["(not an object)"]

@@ -102,8 +102,9 @@ def _vec(name, v) -> np.ndarray:
         a = np.asarray(v, dtype=np.float64).reshape(3)
     except (TypeError, ValueError):
         raise ParameterError(f"invalid parameter `{name}`: must be three numbers, got {v!r}") from None
-    if not np.all(np.isfinite(a)):
-        raise ParameterError(f"invalid parameter `{name}`: must be finite, got {v!r}")
+    if not np.all(np.isfinite(a)) or np.abs(a).max() > 1e12:
+        raise ParameterError(f"invalid parameter `{name}`: must be three finite numbers within 1e12, got "
+                             f"{', '.join(f'{x:.6g}' for x in a)}")
     return a
 
 
@@ -215,14 +216,22 @@ def slice_volume(
         else:
             upv = _vec("up", up)
         p = min(volume.spacing) if pixel_size is None else pixel_size
-        pix = (float(p), float(p)) if np.isscalar(p) else tuple(float(v) for v in p)  # type: ignore[union-attr]
+        try:
+            pix = (float(p), float(p)) if np.isscalar(p) else tuple(float(v) for v in p)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            pix = ()
+        if len(pix) != 2 or not all(np.isfinite(v) and v > 0 for v in pix):
+            raise ParameterError(f"invalid parameter `pixel_size`: must be one or two positive numbers, got "
+                                 f"{str(pixel_size)[:40]!r}")
         if size is None:
             corners = [volume.index_to_world([i, j, k]) for i in (-0.5, nx - 0.5) for j in (-0.5, ny - 0.5)
                        for k in (-0.5, nz - 0.5)]
             reach = 2 * max(np.linalg.norm(q - centre) for q in corners)
-            shape = tuple(int(min(4096, math.ceil(reach / pv))) for pv in pix)
+            shape = tuple(int(max(1, min(4096, math.ceil(reach / pv)))) for pv in pix)
         else:
-            shape = (int(size), int(size)) if np.isscalar(size) else tuple(int(v) for v in size)  # type: ignore
+            from voxray.render import _size
+
+            shape = _size(size)
     slab_arg = None
     if thickness is not None:
         slab_arg = (float(thickness), slab, None if step is None else float(step))

@@ -94,6 +94,9 @@ class Volume:
         self._shape = shape
         self._data = None if lazy else np.ascontiguousarray(_convert(np.asarray(data)))
         self._kept = None
+        #: What the reader noted about the volume (a gantry tilt, a guessed spacing), shown by
+        #: ``voxray info``.
+        self.notes: dict[str, object] = {}
         self.spacing = _triple("spacing", spacing)
         self.origin = _triple("origin", origin)
         if direction is None:
@@ -103,7 +106,10 @@ class Volume:
             raise VolumeError(f"direction must be a 3x3 matrix, got shape {dmat.shape}")
         for axis, s in zip("zyx", self.spacing):
             if not (np.isfinite(s) and s > 0):
-                raise VolumeError(f"spacing along {axis} must be finite and positive, got {s}")
+                raise VolumeError(f"spacing along {axis} must be finite and positive, got {s:.6g}")
+            if not MIN_SPACING <= s <= MAX_SPACING:
+                raise VolumeError(f"spacing along {axis} of {s:.3g} is outside {MIN_SPACING:g} to {MAX_SPACING:g} "
+                                  f"(in the file's unit); give the spacing explicitly")
         if not np.all(np.isfinite(self.origin)):
             raise VolumeError(f"origin must be finite, got {self.origin}")
         if not np.all(np.isfinite(dmat)):
@@ -305,8 +311,10 @@ class Volume:
             new = tuple(float(v) for v in spacing)  # type: ignore[union-attr]
         except (TypeError, ValueError):
             raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}") from None
-        if len(new) != 3:
-            raise ParameterError(f"invalid parameter `spacing`: must be a number or three numbers, got {spacing!r}")
+        if len(new) != 3 or not all(np.isfinite(v) and v > 0 for v in new):
+            raise ParameterError(f"invalid parameter `spacing`: must be a positive number or three, got {spacing!r}")
+        if isinstance(max_voxels, bool) or not isinstance(max_voxels, (int, np.integer)) or max_voxels < 1:
+            raise ParameterError(f"invalid parameter `max_voxels`: must be a positive integer, got {max_voxels!r}")
         from voxray._execution import execution_args
 
         values, origin = _core.resample(self._core(), new[::-1], int(max_voxels), execution_args(threads))
@@ -319,6 +327,10 @@ class Volume:
         sp = ", ".join(f"{s:g}" for s in self.spacing)
         name = f"{self.name!r}, " if self.name else ""
         return f"Volume({name}shape={self.shape}, dtype={self.dtype}, spacing=({sp}))"
+
+
+#: The range of spacings a volume may have (see :class:`Volume`).
+MIN_SPACING, MAX_SPACING = 1e-6, 1e6
 
 
 def _triple(name: str, value: Sequence[float]) -> tuple[float, float, float]:

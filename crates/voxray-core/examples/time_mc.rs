@@ -21,6 +21,7 @@ fn main() {
             threads: a[6].parse().ok(),
             ..Default::default()
         },
+        ..Default::default()
     };
     let mut times = Vec::new();
     let mut tris = 0;

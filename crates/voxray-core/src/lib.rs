@@ -28,6 +28,7 @@
 )]
 
 pub mod camera;
+pub mod cancel;
 pub mod clip;
 pub mod contour;
 pub mod cpu;
@@ -45,13 +46,14 @@ pub mod threads;
 pub mod volume;
 
 pub use camera::{Camera, Orientation, Projection, ResolvedCamera};
+pub use cancel::Cancel;
 pub use clip::{ClipPlane, Clipping, MAX_CLIP_PLANES};
 pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use exec::{Exec, Kernels, Traversal};
 pub use mesh::{
     isosurface, isosurface_brick, isosurface_slab_times, render_mesh, IsoSettings, Mesh, MeshImage,
-    MeshStats, Shading,
+    MeshStats, Shading, DEFAULT_MAX_TRIANGLES,
 };
 pub use prepared::{BlockLevels, Prepared};
 pub use render::composite::{draw_box, front_to_back, over, render_with_mesh, BoxStyle};
@@ -59,8 +61,9 @@ pub use render::lighting::Lighting;
 pub use render::plan::{choices, Choices};
 pub use render::transfer::{Curve, PreIntegrated, Region2D, TransferFunction, TransferFunction2D};
 pub use render::{
-    render, render_brick, render_rgba, render_rgba_brick, render_rgba_until, Brick, Classify, Dvr,
-    GlobalGrid, Image, Look, Mode, Partial, RenderSettings, RgbaImage, COLOR_GHOST,
+    render, render_brick, render_cancellable, render_rgba, render_rgba_brick,
+    render_rgba_cancellable, render_rgba_until, Brick, Classify, Dvr, GlobalGrid, Image, Look,
+    Mode, Partial, RenderSettings, RgbaImage, COLOR_GHOST, DEFAULT_MAX_SAMPLES,
 };
 pub use resample::{resample, Resampled};
 pub use sampling::Interpolation;

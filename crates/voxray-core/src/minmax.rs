@@ -164,7 +164,10 @@ pub struct CellBounds<T> {
 impl<T: Voxel> CellBounds<T> {
     /// Build the bounds of `grid`: maxima when `max`, else minima (parallel over slices of
     /// cells; the result does not depend on the thread count).
-    pub fn build(grid: &Grid<'_, T>, max: bool) -> Self {
+    ///
+    /// # Errors
+    /// [`crate::Error::Limit`] when the bounds (one voxel a cell) cannot be allocated.
+    pub fn build(grid: &Grid<'_, T>, max: bool) -> crate::Result<Self> {
         if max {
             Self::build_as::<true>(grid)
         } else {
@@ -172,7 +175,7 @@ impl<T: Voxel> CellBounds<T> {
         }
     }
 
-    fn build_as<const MAX: bool>(grid: &Grid<'_, T>) -> Self {
+    fn build_as<const MAX: bool>(grid: &Grid<'_, T>) -> crate::Result<Self> {
         #[inline(always)]
         fn pick<T: Voxel, const MAX: bool>(a: T, b: T) -> T {
             if (a > b) == MAX {
@@ -185,7 +188,7 @@ impl<T: Voxel> CellBounds<T> {
         let c = d.map(|n| n.saturating_sub(1).max(1));
         let data = grid.data();
         let row = |z: usize, y: usize| &data[(z * d[1] + y) * d[0]..][..d[0]];
-        let mut values = vec![data[0]; c[0] * c[1] * c[2]];
+        let mut values = crate::error::try_vec(c[0] * c[1] * c[2], data[0], "the cell bounds")?;
         values
             .par_chunks_mut(c[0] * c[1])
             .enumerate()
@@ -209,7 +212,7 @@ impl<T: Voxel> CellBounds<T> {
                     }
                 }
             });
-        CellBounds { dims: c, values }
+        Ok(CellBounds { dims: c, values })
     }
 }
 
@@ -223,7 +226,7 @@ mod tests {
         let data: Vec<u16> = (0..60).map(|n| ((n * 37) % 23) as u16).collect();
         let g = Grid::new(&data, d).unwrap();
         for max in [true, false] {
-            let cb = CellBounds::build(&g, max);
+            let cb = CellBounds::build(&g, max).unwrap();
             assert_eq!(cb.dims, [4, 3, 2]);
             for k in 0..2 {
                 for j in 0..3 {
@@ -246,7 +249,7 @@ mod tests {
         }
         // One-voxel axes fold nothing.
         let one = [7u8, 9];
-        let cb = CellBounds::build(&Grid::new(&one, [1, 1, 2]).unwrap(), true);
+        let cb = CellBounds::build(&Grid::new(&one, [1, 1, 2]).unwrap(), true).unwrap();
         assert_eq!((cb.dims, cb.values), ([1, 1, 1], vec![9]));
     }
 

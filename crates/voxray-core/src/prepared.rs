@@ -117,13 +117,14 @@ pub const PAD: usize = 2;
 pub struct Padded;
 
 impl Padded {
-    /// The padded voxels of `grid` (dims `n + 2 PAD`), slices in parallel.
-    pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Vec<T> {
+    /// The padded voxels of `grid` (dims `n + 2 PAD`), slices in parallel; an
+    /// [`Error::Limit`] when they cannot be allocated.
+    pub fn build<T: Voxel>(grid: &Grid<'_, T>) -> Result<Vec<T>> {
         let [nx, ny, nz] = grid.dims();
         let [px, py, pz] = [nx + 2 * PAD, ny + 2 * PAD, nz + 2 * PAD];
         let src = grid.data();
         let clamp = |i: usize, n: usize| i.saturating_sub(PAD).min(n - 1);
-        let mut out = vec![src[0]; px * py * pz];
+        let mut out = crate::error::try_vec(px * py * pz, src[0], "the padded copy")?;
         out.par_chunks_mut(px * py)
             .enumerate()
             .for_each(|(z, slice)| {
@@ -136,7 +137,7 @@ impl Padded {
                     row[PAD + nx..].fill(last);
                 }
             });
-        out
+        Ok(out)
     }
 }
 
@@ -164,7 +165,7 @@ impl Prepared {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        let (built, levels) = get_or_build(&self.blocks, || (shape, BlockLevels::build(grid)));
+        let (built, levels) = get_or_build(&self.blocks, || Ok((shape, BlockLevels::build(grid))))?;
         same_shape::<T>(*built, shape)?;
         Ok(levels)
     }
@@ -185,11 +186,11 @@ impl Prepared {
             return Ok(None);
         }
         let (built, data) = get_or_build(&self.padded, || {
-            (
+            Ok((
                 shape,
-                Box::new(Padded::build(grid)) as Box<dyn Any + Send + Sync>,
-            )
-        });
+                Box::new(Padded::build(grid)?) as Box<dyn Any + Send + Sync>,
+            ))
+        })?;
         same_shape::<T>(*built, shape)?;
         let data = data
             .downcast_ref::<Vec<T>>()
@@ -211,11 +212,11 @@ impl Prepared {
             kind: T::KIND,
         };
         let (built, cells) = get_or_build(&self.cells[max as usize], || {
-            (
+            Ok((
                 shape,
-                Box::new(CellBounds::build(grid, max)) as Box<dyn Any + Send + Sync>,
-            )
-        });
+                Box::new(CellBounds::build(grid, max)?) as Box<dyn Any + Send + Sync>,
+            ))
+        })?;
         same_shape::<T>(*built, shape)?;
         Ok(cells
             .downcast_ref::<CellBounds<T>>()
@@ -226,13 +227,13 @@ impl Prepared {
 /// The value of `cell`, built by `build` first if the cell is empty. The build runs with no
 /// lock held (see the module docs); `OnceLock::set` only moves the finished value in, so the
 /// only wait left is for another thread's move.
-fn get_or_build<V>(cell: &OnceLock<V>, build: impl FnOnce() -> V) -> &V {
+fn get_or_build<V>(cell: &OnceLock<V>, build: impl FnOnce() -> Result<V>) -> Result<&V> {
     if let Some(v) = cell.get() {
-        return v;
+        return Ok(v);
     }
     // Another render may have set it meanwhile; then ours is dropped.
-    let _ = cell.set(build());
-    cell.get().expect("a OnceLock holds a value once set")
+    let _ = cell.set(build()?);
+    Ok(cell.get().expect("a OnceLock holds a value once set"))
 }
 
 /// An error unless a structure built for `built` serves a grid of `shape`.
@@ -272,7 +273,7 @@ mod tests {
             let first = p.cell_bounds(&grid, max).unwrap() as *const CellBounds<u16>;
             let second = p.cell_bounds(&grid, max).unwrap();
             assert!(std::ptr::eq(first, second), "the second call rebuilt them");
-            let fresh = CellBounds::build(&grid, max);
+            let fresh = CellBounds::build(&grid, max).unwrap();
             assert_eq!((second.dims, &second.values), (fresh.dims, &fresh.values));
         }
         let (hi, lo) = (

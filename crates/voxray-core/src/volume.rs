@@ -168,6 +168,13 @@ impl<'a, T: Voxel> Grid<'a, T> {
     }
 }
 
+/// The smallest and largest spacing a geometry may have, in its own unit.
+pub const MIN_SPACING: f64 = 1e-6;
+/// See [`MIN_SPACING`].
+pub const MAX_SPACING: f64 = 1e6;
+/// Largest origin coordinate.
+pub const MAX_COORDINATE: f64 = 1e12;
+
 /// Where a grid sits in world space: spacing, origin and direction, all in `(x, y, z)` order.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Geometry {
@@ -199,13 +206,24 @@ impl Geometry {
         for (axis, s) in ["x", "y", "z"].iter().zip(spacing) {
             if !(s.is_finite() && s > 0.0) {
                 return Err(Error::Volume(format!(
-                    "spacing along {axis} must be finite and positive, got {s}"
+                    "spacing along {axis} must be finite and positive, got {s:.6e}"
+                )));
+            }
+            // Far outside any unit's sane range, positions and steps lose their precision
+            // (a ray of 1e-120 spacing never advances).
+            if !(MIN_SPACING..=MAX_SPACING).contains(&s) {
+                return Err(Error::Volume(format!(
+                    "spacing along {axis} of {s:.3e} is outside {MIN_SPACING:e} to {MAX_SPACING:e}"
                 )));
             }
         }
-        if origin.iter().any(|v| !v.is_finite()) {
+        if origin
+            .iter()
+            .any(|v| !v.is_finite() || v.abs() > MAX_COORDINATE)
+        {
             return Err(Error::Volume(format!(
-                "origin must be finite, got {origin:?}"
+                "origin must be finite and within {MAX_COORDINATE:e}, got {:?}",
+                origin.map(|v| format!("{v:.6e}"))
             )));
         }
         if direction.iter().flatten().any(|v| !v.is_finite()) {
@@ -232,6 +250,29 @@ impl Geometry {
             origin,
             direction: cols.map(|c| c.to_array()),
         })
+    }
+
+    /// The matrix that takes central differences in index space (value per voxel along i, j,
+    /// k) to a world gradient (value per world unit along x, y, z): the inverse transpose of
+    /// [`Self::index_to_world_linear`], which is `direction * diag(1 / spacing)` when the
+    /// direction is orthonormal.
+    pub fn gradient_to_world(&self) -> DMat3 {
+        let d = DMat3::from_cols_array_2d(&self.direction);
+        let inv_s = DMat3::from_diagonal(DVec3::from_array(self.spacing).recip());
+        let dtd = d.transpose() * d;
+        let orthonormal = (dtd - DMat3::IDENTITY)
+            .to_cols_array()
+            .iter()
+            .all(|v| v.abs() < 1e-5);
+        if orthonormal {
+            // D^-T = D (to the precision of the direction cosines files store): the
+            // product, as always.
+            d * inv_s
+        } else {
+            // A sheared grid (a tilted CT gantry): a gradient's index-space differences turn
+            // into world units by the inverse transpose of index -> world.
+            self.index_to_world_linear().inverse().transpose()
+        }
     }
 
     /// The linear part of index -> world: `direction * diag(spacing)`.

@@ -36,6 +36,7 @@ fn mesh_of(
                 threads,
                 ..Default::default()
             },
+            ..Default::default()
         },
     )
     .unwrap()
@@ -287,6 +288,7 @@ fn bricks_weld_by_global_ids_into_the_whole_mesh() {
     let s = IsoSettings {
         level: 0.4,
         exec: Exec::default(),
+        ..Default::default()
     };
     let (whole, whole_ids) = isosurface_brick(&grid, &g, &s, [0; 3], [0; 3], d, d).unwrap();
     assert_eq!(whole, voxray_core::isosurface(&grid, &g, &s).unwrap());

@@ -34,6 +34,7 @@ fn sphere_silhouette_is_the_projected_disc_and_matches_the_ray_caster() {
         &IsoSettings {
             level: 0.0,
             exec: Exec::default(),
+            ..Default::default()
         },
     )
     .unwrap();
@@ -103,6 +104,7 @@ fn nearer_surfaces_hide_farther_ones_and_threads_do_not_matter() {
         &IsoSettings {
             level: 0.0,
             exec: Exec::default(),
+            ..Default::default()
         },
     )
     .unwrap();

@@ -146,6 +146,7 @@ fn iso_sphere_depth_silhouette_and_the_mesh_agree() {
         &IsoSettings {
             level: 0.0,
             exec: Exec::default(),
+            ..Default::default()
         },
     )
     .unwrap();

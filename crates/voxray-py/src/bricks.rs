@@ -253,6 +253,7 @@ pub fn isosurface_brick<'py>(
     let settings = voxray_core::IsoSettings {
         level,
         exec: exec.to_core()?,
+        ..Default::default()
     };
     let (mesh, ids) = with_grid!(py, &volume.voxels()?, |grid| {
         voxray_core::isosurface_brick(&grid, &geometry, &settings, offset, lo, hi, global_dims)

@@ -84,6 +84,7 @@ pub struct SettingsArgs {
     depth: bool,
     skipping: bool,
     exec: ExecArgs,
+    max_samples: f64,
     clip_planes: Vec<([f64; 3], [f64; 3])>,
     crop: Option<[[f64; 3]; 2]>,
 }
@@ -121,6 +122,7 @@ impl SettingsArgs {
             depth: self.depth,
             skipping: self.skipping,
             exec: self.exec.to_core()?,
+            max_samples: self.max_samples,
             clipping,
         };
         settings.validate()?;

@@ -58,6 +58,7 @@ fn core_error(py: Python<'_>, e: voxray_core::Error) -> PyErr {
         E::Parameter { .. } => "ParameterError",
         E::Volume(_) => "VolumeError",
         E::Limit(_) => "LimitError",
+        E::Cancelled => "CancelledError",
     };
     raise(py, class, e.to_string())
 }

@@ -71,11 +71,13 @@ pub fn isosurface<'py>(
     volume: VolumeArg<'py>,
     level: f32,
     exec: ExecArgs,
+    max_triangles: usize,
 ) -> Result<MeshArrays<'py>> {
     let geometry = volume.geometry()?;
     let settings = voxray_core::IsoSettings {
         level,
         exec: exec.to_core()?,
+        max_triangles,
     };
     let mesh = with_grid!(py, &volume.voxels()?, |grid| {
         voxray_core::isosurface(&grid, &geometry, &settings)

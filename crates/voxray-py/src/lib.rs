@@ -36,6 +36,31 @@ impl PyPrepared {
     }
 }
 
+/// A flag that stops a running render ([`voxray_core::Cancel`]): the viewer sets it when a
+/// client leaves or asks for a newer frame.
+#[pyclass(frozen, name = "Cancel", module = "voxray._core")]
+#[derive(Default)]
+pub struct PyCancel(voxray_core::Cancel);
+
+#[pymethods]
+impl PyCancel {
+    #[new]
+    fn new() -> Self {
+        Self::default()
+    }
+
+    /// Ask the render to stop (it raises `CancelledError`).
+    fn cancel(&self) {
+        self.0.cancel();
+    }
+
+    /// Whether it was asked to stop.
+    #[getter]
+    fn cancelled(&self) -> bool {
+        self.0.is_cancelled()
+    }
+}
+
 /// Median seconds to rebuild what a transfer-function change costs a 1D-function render: the
 /// function, its two compact per-step tables and the skipping table over them (for
 /// benchmarks; the big nearest-entry table is built only by the paths that read it).
@@ -92,6 +117,7 @@ fn _panic_for_tests(py: Python<'_>) -> Result<()> {
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyPrepared>()?;
+    m.add_class::<PyCancel>()?;
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_rgba, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::render_brick, m)?)?;

@@ -6,7 +6,7 @@ use pyo3::types::PyDict;
 use crate::args::{array2, array3, VolumeArg};
 use crate::convert::{CameraArgs, LookArgs, SettingsArgs};
 use crate::errors::{parameter, Result};
-use crate::with_grid;
+use crate::{with_grid, PyCancel};
 
 /// A resolved camera as the dict the Python package keeps with each image.
 pub(crate) fn camera_dict<'py>(
@@ -26,12 +26,15 @@ pub(crate) fn camera_dict<'py>(
 /// Render a projection of `volume` (see `VolumeArg`); `camera` and `settings` are dicts (see
 /// `convert.rs`). Returns a dict of `values`, `hit`, `depth` (or None), `step`, `camera`.
 #[pyfunction]
+#[pyo3(signature = (volume, camera, settings, cancel=None))]
 pub fn render<'py>(
     py: Python<'py>,
     volume: VolumeArg<'py>,
     camera: CameraArgs,
     settings: SettingsArgs,
+    cancel: Option<Bound<'py, PyCancel>>,
 ) -> Result<Bound<'py, PyDict>> {
+    let cancel = cancel.as_ref().map(|c| &c.get().0);
     let camera = camera.to_core()?;
     let settings = settings.to_core()?;
     let geometry = volume.geometry()?;
@@ -41,7 +44,7 @@ pub fn render<'py>(
         if let Some(p) = prepared {
             v = v.with_prepared(p);
         }
-        voxray_core::render(&v.into(), &camera, &settings)
+        voxray_core::render_cancellable(&v.into(), &camera, &settings, cancel)
     })?;
     let shape = (image.height, image.width);
     let out = PyDict::new(py);
@@ -60,8 +63,8 @@ pub fn render<'py>(
 /// `behind` (RGBA, depth) is geometry the volume is composited over by depth; `draw_box`
 /// draws the bounding box and axes over the result.
 #[pyfunction]
-#[pyo3(signature = (volume, camera, settings, look, behind=None, draw_box=false))]
-#[allow(clippy::type_complexity)]
+#[pyo3(signature = (volume, camera, settings, look, behind=None, draw_box=false, cancel=None))]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn render_rgba<'py>(
     py: Python<'py>,
     volume: VolumeArg<'py>,
@@ -73,12 +76,14 @@ pub fn render_rgba<'py>(
         numpy::PyReadonlyArray2<'py, f32>,
     )>,
     draw_box: bool,
+    cancel: Option<Bound<'py, PyCancel>>,
 ) -> Result<(
     Bound<'py, numpy::PyArray3<f32>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, PyDict>,
 )> {
     use numpy::PyUntypedArrayMethods;
+    let cancel = cancel.as_ref().map(|c| &c.get().0);
     let camera = camera.to_core()?;
     let settings = settings.to_core()?;
     let look = look.to_core()?;
@@ -111,7 +116,9 @@ pub fn render_rgba<'py>(
         }
         let v = v.into();
         let mut img = match behind {
-            None => voxray_core::render_rgba(&v, &camera, &settings, &look)?,
+            None => {
+                voxray_core::render_rgba_cancellable(&v, &camera, &settings, &look, None, cancel)?
+            }
             Some(m) => voxray_core::render_with_mesh(&v, &camera, &settings, &look, m)?,
         };
         if draw_box {

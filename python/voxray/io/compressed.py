@@ -66,10 +66,22 @@ def inflate_exact(f: BinaryIO, kind: str, need: int, name: str, skip: int = 0) -
     want = skip + need
     out = bytearray()
     bz = kind == "bzip2"
+    carry = b""  # input past the end of one member: the next member's start
     try:
-        while not d.eof:
+        while True:
+            if d.eof:
+                # Concatenated members (gzip and bzip2 allow them; block-gzip writers make
+                # many) go on where the last one ended.
+                carry = d.unused_data + carry
+                if not carry:
+                    carry = f.read(_PIECE)
+                if not carry or kind == "zlib":
+                    break
+                d = _decompressor(kind)
             # zlib hands back the input it did not consume; bz2 keeps it inside.
-            if bz:
+            if carry:
+                chunk, carry = carry, b""
+            elif bz:
                 chunk = f.read(_PIECE) if d.needs_input else b""
                 if not chunk and d.needs_input:
                     break

@@ -28,10 +28,16 @@ def check_voxel_count(path: str, shape, max_voxels: int) -> None:
     for n in shape:
         count *= int(n)
     if count > max_voxels:
+        dims = "x".join(_compact(int(n)) for n in shape)
         raise LimitError(
-            f"cannot read {path!r}: its header claims {count} voxels {tuple(int(n) for n in shape)}, "
-            f"above the limit of {max_voxels} (raise it with max_voxels / --max-voxels)"
+            f"cannot read {path!r}: its header claims {_compact(count)} voxels ({dims}), above the limit of "
+            f"{_compact(max_voxels)} (raise it with max_voxels / --max-voxels)"
         )
+
+
+def _compact(n: int) -> str:
+    """A count for a message: as is up to twelve digits, else as a power of ten."""
+    return str(n) if abs(n) < 10**12 else f"{float(n):.3e}"
 
 
 #: File types :func:`load` reads, by name (content is checked too).
@@ -180,7 +186,9 @@ def load(
     except Exception as e:  # a library's own error on a damaged file: still one clear line
         raise ReadError(f"cannot read {text!r}: damaged or unsupported file ({type(e).__name__}: {e})") from None
     if spacing is not None:
+        notes = vol.notes
         vol = Volume(vol.data, spacing=spacing, origin=vol.origin, direction=vol.direction, name=vol.name)
+        vol.notes = notes
     return vol
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError, VoxrayError
+from voxray.io.compressed import inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count, gzip_size
 from voxray.io.paths import checked
 from voxray.volume import Volume
@@ -56,8 +57,15 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
         raise ReadError(f"cannot read {name!r}: need a 3D image, found shape {tuple(img.shape)}")
     check_voxel_count(name, shape, max_voxels)
     # The header's claim against the bytes there are, before anything is allocated.
-    need = int(np.prod(shape)) * img.get_data_dtype().itemsize
-    offset = int(img.header.get("vox_offset", 0))
+    dtype = img.get_data_dtype()
+    need = int(np.prod(shape)) * dtype.itemsize
+    # Where the voxels really start (nibabel reads a vox_offset of 0 as the end of the header,
+    # as many writers mean it). Inside the header (and its extension flag) it would read the
+    # header as voxels.
+    offset = int(getattr(img.dataobj, "offset", img.header.get("vox_offset", 0)))
+    header_end = 544 if isinstance(img, nib.Nifti2Image) else 352
+    if offset < header_end:
+        raise ReadError(f"cannot read {name!r}: vox_offset {offset} lies inside the header (at least {header_end})")
     size = path.stat().st_size
     isize = gzip_size(path)
     if isize is None:
@@ -66,7 +74,22 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
         check_data_size(name, offset + need, isize, "its uncompressed data")
     try:
         slope, inter = img.dataobj.slope, img.dataobj.inter
-        raw = np.asanyarray(img.dataobj)
+        if isize is None:
+            raw = np.asanyarray(img.dataobj)
+        else:
+            # The whole stream decoded here, so that its checksum is checked: a reader that
+            # stops at the voxels never reads the trailer, and damaged deflate data can
+            # decode to wrong values without an error before it.
+            with open(path, "rb") as f:
+                blob = inflate_exact(f, "gzip", need, name, skip=offset)
+            raw = np.frombuffer(blob, dtype=dtype).reshape(img.shape, order="F")
+            raw = raw.astype(dtype.newbyteorder("="), copy=False)
+            if not (slope in (1, None) and inter in (0, None)):
+                from nibabel.volumeutils import apply_read_scaling
+
+                raw = apply_read_scaling(raw, slope, inter)
+    except VoxrayError:
+        raise
     except Exception as e:
         raise ReadError(f"cannot read {name!r}: the voxel data is damaged or truncated ({e})") from None
     raw = raw.reshape(shape, order="A")

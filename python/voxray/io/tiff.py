@@ -32,7 +32,14 @@ def natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
-def _ome_spacing(xml: str) -> tuple[float, float, float] | None:
+#: Lengths in micrometres, by the unit names OME and ImageJ write.
+_MICRONS = {"pm": 1e-6, "nm": 1e-3, "um": 1.0, "µm": 1.0, "micron": 1.0, "microns": 1.0, "\\u00b5m": 1.0,
+            "mm": 1e3, "cm": 1e4, "m": 1e6, "inch": 25400.0, "in": 25400.0}
+
+
+def _ome_spacing(xml: str) -> tuple[tuple[float, float, float], str] | None:
+    """OME's physical voxel size ``(z, y, x)`` in the unit of x (default micrometres), and
+    that unit; None without one."""
     import xml.etree.ElementTree as ET
 
     try:
@@ -41,20 +48,54 @@ def _ome_spacing(xml: str) -> tuple[float, float, float] | None:
         return None
     for el in root.iter():
         if el.tag.endswith("Pixels"):
-            get = lambda k: float(el.get(k)) if el.get(k) else 1.0  # noqa: E731
-            return (get("PhysicalSizeZ"), get("PhysicalSizeY"), get("PhysicalSizeX"))
+            unit = el.get("PhysicalSizeXUnit", "µm")
+            base = _MICRONS.get(unit.lower().strip(), None)
+            if base is None or not el.get("PhysicalSizeX"):
+                return None
+
+            def size(axis: str) -> float:
+                v = el.get(f"PhysicalSize{axis}")
+                if not v:
+                    return float(el.get("PhysicalSizeX"))
+                u = _MICRONS.get(el.get(f"PhysicalSize{axis}Unit", "µm").lower().strip(), base)
+                return float(v) * u / base
+
+            return (size("Z"), size("Y"), size("X")), unit
     return None
 
 
-def _resolution_spacing(page) -> tuple[float, float]:
+def _resolution_spacing(page) -> tuple[float, float] | None:
+    """The pixel size ``(y, x)`` from the resolution tags, in the tags' unit; None without
+    them."""
     def one(tag):
         t = page.tags.get(tag)
         if t is None:
-            return 1.0
+            return None
         num, den = t.value if isinstance(t.value, tuple) else (t.value, 1)
-        return den / num if num else 1.0
+        return den / num if num else None
 
-    return one("YResolution"), one("XResolution")
+    y, x = one("YResolution"), one("XResolution")
+    return None if y is None or x is None else (y, x)
+
+
+def _spacing(tif, name: str) -> tuple[tuple[float, float, float], dict]:
+    """The voxel size ``(z, y, x)`` and notes on where it came from: OME's physical sizes,
+    ImageJ's calibration (its unit and slice spacing), or nothing physical (a TIFF's own
+    resolution tags are a print resolution in dots per inch or centimetre, and say nothing of
+    the slices): then one unit a voxel, noted as guessed."""
+    if tif.is_ome and tif.ome_metadata:
+        got = _ome_spacing(tif.ome_metadata)
+        if got is not None:
+            return got[0], {"unit": got[1]}
+    page = tif.pages[0]
+    if tif.is_imagej:
+        meta = tif.imagej_metadata or {}
+        res = _resolution_spacing(page)
+        unit = str(meta.get("unit", "")).strip() or "pixel"
+        if res is not None and unit.lower() not in ("pixel", ""):
+            unit = unit.replace("\\u00B5", "µ")
+            return (float(meta.get("spacing", res[1])), res[0], res[1]), {"unit": unit}
+    return (1.0, 1.0, 1.0), {"spacing": "guessed: the file gives no physical voxel size (1 unit a voxel)"}
 
 
 def read_tiff(path: Path, *, max_voxels: int) -> Volume:
@@ -71,24 +112,25 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
     with tif:
         series = tif.series[0]
         shape = tuple(int(n) for n in series.shape)
+        axes = str(series.axes)
+        planes = [a for a, n in zip(axes, shape) if n > 1 and a not in "SC"]
+        if any(a in "SC" and n > 1 for a, n in zip(axes, shape)):
+            what = "2D colour or multichannel image" if len(planes) == 2 else "colour or multichannel stack"
+            raise ReadError(f"cannot read {name!r}: a {what} (axes {axes}, shape {shape}), not a volume of scalars")
         squeezed = tuple(n for n in shape if n != 1)
         if len(squeezed) != 3:
             raise ReadError(f"cannot read {name!r}: need a 3D stack (z, y, x), found shape {shape} ({series.axes})")
         check_voxel_count(name, squeezed, max_voxels)
         if all(page.compression == 1 for page in tif.pages[:4]):  # uncompressed: bounded by the file
             check_data_size(name, int(np.prod(squeezed)) * series.dtype.itemsize, path.stat().st_size)
-        spacing = None
-        if tif.is_ome and tif.ome_metadata:
-            spacing = _ome_spacing(tif.ome_metadata)
-        if spacing is None:
-            sy, sx = _resolution_spacing(tif.pages[0])
-            sz = float((tif.imagej_metadata or {}).get("spacing", 1.0)) if tif.is_imagej else 1.0
-            spacing = (sz, sy, sx)
+        spacing, notes = _spacing(tif, name)
         try:
             data = series.asarray().reshape(squeezed)
         except Exception as e:
             raise ReadError(f"cannot read {name!r}: the image data is damaged or truncated ({e})") from None
-    return Volume(data, spacing=spacing, name=path.name)
+    vol = Volume(data, spacing=spacing, name=path.name)
+    vol.notes.update(notes)
+    return vol
 
 
 def read_slice_folder(path: Path, *, max_voxels: int) -> Volume:

@@ -13,12 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from voxray._errors import ParameterError, ReadError
+from voxray._errors import LimitError, ParameterError, ReadError
 from voxray.io.load import check_voxel_count
 from voxray.io.paths import checked_tree
 from voxray.volume import Volume
 
-__all__ = ["read_zarr", "write_ome_zarr", "is_zarr"]
+__all__ = ["read_zarr", "write_ome_zarr", "is_zarr", "MAX_CHUNKS"]
+
+#: Most chunks a store may have: each is a file (or an object) to open.
+MAX_CHUNKS = 1 << 17
 
 
 def is_zarr(path: Path) -> bool:
@@ -107,6 +110,13 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
     if len(squeezed) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D (z, y, x) image, found shape {shape}")
     check_voxel_count(name, squeezed, max_voxels)
+    chunks = tuple(int(c) for c in (arr.chunks or shape))
+    count = 1
+    for n, c in zip(shape, chunks):
+        count *= -(-n // max(1, c))
+    if count > MAX_CHUNKS:
+        raise LimitError(f"cannot read {name!r}: {count} chunks of {'x'.join(map(str, chunks))} voxels, above the "
+                         f"limit of {MAX_CHUNKS} (each chunk is a file to open): rewrite it with larger chunks")
     return Volume(_Lazy(arr, squeezed, name), spacing=spacing, origin=origin, direction=direction, name=path.name)
 
 

@@ -21,6 +21,8 @@ INTERACTIVE_STEP = 2.0
 COARSE_SIDE = 256
 #: Largest frame side a client may ask for.
 MAX_SIDE = 4096
+#: Most samples one frame may take (a client cannot hold the server for more than seconds).
+MAX_SAMPLES = 2e10
 
 _LABELS = {0: ("R", "L"), 1: ("A", "P"), 2: ("S", "I")}  # world RAS+: +x R, +y A, +z S
 _MEDICAL = ("nifti", "dicom", "nrrd", "metaimage")
@@ -132,20 +134,25 @@ def scene_for(loaded: Loaded, request: dict) -> Scene:
 
 def _size(size, scale=1.0) -> tuple[int, int]:
     try:
+        if isinstance(size, (str, bytes)) or any(isinstance(v, (bool, str)) for v in size):
+            raise TypeError
         w, h = (int(v) for v in size)
-    except (TypeError, ValueError):
-        raise ParameterError(f"invalid parameter `size`: must be [width, height], got {size!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"invalid parameter `size`: must be [width, height] in pixels, got "
+                             f"{str(size)[:40]!r}") from None
     if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
         raise ParameterError(f"invalid parameter `size`: each side must be 1 to {MAX_SIDE}, got {w}x{h}")
     return max(1, round(w * scale)), max(1, round(h * scale))
 
 
-def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None = None) -> tuple[dict, bytes]:
-    """Render the 3D view: (metadata, PNG). Interactive frames are smaller, with a larger step."""
+def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None = None,
+          cancel=None) -> tuple[dict, bytes]:
+    """Render the 3D view: (metadata, PNG). Interactive frames are smaller, with a larger step;
+    ``cancel`` (a :class:`voxray.Cancel`) stops the render."""
     scene = scene_for(loaded, request)
     t0 = time.perf_counter()
     size = _size(scene.size, INTERACTIVE_SCALE if interactive else 1.0)
-    overrides = {"threads": threads}
+    overrides = {"threads": threads, "cancel": cancel, "max_samples": MAX_SAMPLES}
     volume, level = loaded.volume, 0
     if interactive and loaded.coarse is not None:
         # Level of detail: the coarser level, at its own default step.
@@ -183,17 +190,18 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
     return meta, data
 
 
-def pick(loaded: Loaded, request: dict, row: float, col: float) -> dict:
+def pick(loaded: Loaded, request: dict, row: float, col: float, cancel=None) -> dict:
     """The world point under pixel ``(row, col)`` of the full-size view: the first sample past
     half opacity (DVR), the surface (iso), or the maximum along the ray (the projections)."""
     scene = scene_for(loaded, request)
     w, h = _size(scene.size)
-    if not (0 <= row < h and 0 <= col < w):
+    if not (math.isfinite(row) and math.isfinite(col) and 0 <= row < h and 0 <= col < w):
         raise ParameterError(f"invalid parameter `pick`: pixel ({row}, {col}) is outside the {w}x{h} view")
+    limits = {"cancel": cancel, "max_samples": MAX_SAMPLES}
     if scene.mode in ("dvr", "iso"):
-        img = scene.render(volume=loaded.volume, box=False)
+        img = scene.render(volume=loaded.volume, box=False, **limits)
     else:
-        img = scene.with_(mode="mip").render(volume=loaded.volume, depth=True)
+        img = scene.with_(mode="mip").render(volume=loaded.volume, depth=True, **limits)
     p = img.world_point(int(row), int(col))
     if p is None:
         return {"type": "pick", "world": None, "voxel": None}
@@ -216,9 +224,11 @@ def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, c
     vol = loaded.volume
     n = vol.shape[AXES[axis]]
     try:
+        if isinstance(index, (bool, str)):
+            raise TypeError
         index = int(index)
-    except (TypeError, ValueError):
-        raise ParameterError(f"invalid parameter `index`: must be an integer, got {index!r}") from None
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"invalid parameter `index`: must be an integer, got {str(index)[:40]!r}") from None
     index = min(max(index, 0), n - 1)
     sl = voxray.slice(vol, axis=axis, index=index)
     both = window is not None and level is not None

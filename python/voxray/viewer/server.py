@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import secrets
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from urllib.parse import unquote
 
-from voxray._errors import ParameterError, VoxrayError
+from voxray._errors import CancelledError, ParameterError, VoxrayError
 from voxray.viewer import frames
 
 STATIC = Path(__file__).with_name("static")
 #: Largest WebSocket message a client may send; larger ones get an error reply. The transport
 #: takes up to TRANSPORT_LIMIT so that the reply can be sent instead of closing the socket.
 MAX_MESSAGE = 1 << 18
+#: Longest file name a client may ask to open.
+MAX_NAME = 1024
 TRANSPORT_LIMIT = 1 << 24
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
 _TYPES = {".html": "text/html", ".js": "text/javascript", ".css": "text/css", ".svg": "image/svg+xml"}
@@ -58,6 +61,8 @@ class Viewer:
         self.static = {p.name: p for p in STATIC.iterdir() if p.suffix in _TYPES}
         self.pool = ThreadPoolExecutor(max_workers=4, thread_name_prefix="voxray-render")
         self.volumes: dict[str, frames.Loaded] = {}
+        # The renders running for every session, cancelled at shutdown.
+        self.sessions: set[Session] = set()
         self.first = self._load(source, confine=False)
 
     def _load(self, source: str, confine: bool = True) -> frames.Loaded:
@@ -147,6 +152,8 @@ class Viewer:
         return None
 
     async def _shutdown(self, app) -> None:
+        for session in list(self.sessions):
+            session.cancel_all()
         self.pool.shutdown(wait=False, cancel_futures=True)
 
     async def index(self, request):
@@ -168,14 +175,18 @@ class Viewer:
         from aiohttp import web
 
         try:
-            loaded = self._load(self.resolve(request.query.get("volume", self.first.key))
-                                if "volume" in request.query else self.first.key)
+            name = request.query.get("volume")
+            if name is not None and len(name) > MAX_NAME:
+                raise ParameterError(f"invalid parameter `volume`: a name of {len(name)} characters is over the "
+                                     f"limit of {MAX_NAME}")
+            source = self.resolve(name) if name is not None else self.first.key
+            loaded = await asyncio.get_running_loop().run_in_executor(self.pool, self._load, source)
             level = float(request.query.get("level", "nan"))
-            if level != level:
-                raise ParameterError("invalid parameter `level`: give the iso level")
+            if not math.isfinite(level):
+                raise ParameterError("invalid parameter `level`: give the iso level, a finite number")
             data = await asyncio.get_running_loop().run_in_executor(self.pool, frames.mesh_ply, loaded, level)
-        except (VoxrayError, ValueError) as e:
-            return web.Response(status=400, text=f"voxray: {e}\n")
+        except Exception as e:  # every failure is the client's one-line answer, never a 500
+            return web.Response(status=400, text=f"voxray: {_one_line(e)}\n")
         return web.Response(body=data, content_type="application/octet-stream",
                             headers={"Content-Disposition": 'attachment; filename="isosurface.ply"'})
 
@@ -187,6 +198,7 @@ class Viewer:
         ws = web.WebSocketResponse(max_msg_size=TRANSPORT_LIMIT, heartbeat=30)
         await ws.prepare(request)
         session = Session(self, ws)
+        self.sessions.add(session)
         workers = [asyncio.create_task(session.worker(kind)) for kind in Session.KINDS]
         try:
             await session.send_json(self.first.info)
@@ -198,6 +210,9 @@ class Viewer:
                 elif msg.type == WSMsgType.ERROR:
                     break
         finally:
+            # The client left: its renders stop, and nothing more is sent.
+            session.cancel_all()
+            self.sessions.discard(session)
             for w in workers:
                 w.cancel()
         return ws
@@ -214,6 +229,12 @@ class Session:
         self.loaded = viewer.first
         self.pending: dict[str, dict | None] = {k: None for k in self.KINDS}
         self.wake = {k: asyncio.Event() for k in self.KINDS}
+        # The running render of each kind, cancelled when a newer request of its kind arrives.
+        self.running: dict[str, object] = {}
+
+    def cancel_all(self) -> None:
+        for cancel in list(self.running.values()):
+            cancel.cancel()
 
     async def send_json(self, obj: dict) -> None:
         async with self.lock:
@@ -253,6 +274,8 @@ class Session:
                 return
         if kind in self.KINDS:
             self.pending[kind] = msg  # latest wins
+            if kind in self.running and kind != "pick":
+                self.running[kind].cancel()  # a newer frame makes the one being rendered moot
             self.wake[kind].set()
         elif kind == "open":
             await self._open(msg)
@@ -264,20 +287,31 @@ class Session:
     async def _open(self, msg: dict) -> None:
         loop = asyncio.get_running_loop()
         try:
-            source = self.viewer.resolve(msg.get("path"))
+            path = msg.get("path")
+            if isinstance(path, str) and len(path) > MAX_NAME:
+                raise ParameterError(f"invalid parameter `path`: a name of {len(path)} characters is over the limit "
+                                     f"of {MAX_NAME}")
+            source = self.viewer.resolve(path)
             self.loaded = await loop.run_in_executor(self.viewer.pool, self.viewer._load, source)
-        except VoxrayError as e:
-            await self.send_json({"type": "error", "message": str(e)})
+        except Exception as e:  # a file that cannot be shown is the client's error line
+            await self.send_json({"type": "error", "message": _one_line(e)})
             return
         await self.send_json(self.loaded.info)
 
     async def _scene(self, msg: dict) -> None:
         try:
             scene = frames.scene_for(self.loaded, msg.get("scene") or {})
-        except (VoxrayError, TypeError) as e:
-            await self.send_json({"type": "error", "message": str(e)})
+            frames._size(scene.size)
+            reply = json.dumps({"type": "scene", "scene": scene.to_dict()}, allow_nan=False)
+        except Exception as e:
+            await self.send_json({"type": "error", "message": _one_line(e)})
             return
-        await self.send_json({"type": "scene", "scene": scene.to_dict()})
+        async with self.lock:
+            if not self.ws.closed:
+                try:
+                    await self.ws.send_str(reply)
+                except (ConnectionError, RuntimeError):
+                    pass
 
     async def worker(self, kind: str) -> None:
         loop = asyncio.get_running_loop()
@@ -287,11 +321,14 @@ class Session:
             msg, self.pending[kind] = self.pending[kind], None
             if msg is None:
                 continue
+            from voxray.cancel import Cancel
+
+            cancel = self.running[kind] = Cancel()
             try:
                 if kind == "render":
                     meta, data = await loop.run_in_executor(
                         self.viewer.pool, frames.frame, self.loaded, msg.get("scene") or {},
-                        bool(msg.get("interactive")), self.viewer.threads)
+                        bool(msg.get("interactive")), self.viewer.threads, cancel)
                     meta["id"] = msg.get("id")
                     await self.send_pair(meta, data)
                 elif kind.startswith("slice"):
@@ -302,25 +339,54 @@ class Session:
                     meta["id"] = msg.get("id")
                     await self.send_pair(meta, data)
                 else:
+                    row, col = _number(msg.get("row", -1), "row"), _number(msg.get("col", -1), "col")
                     out = await loop.run_in_executor(
-                        self.viewer.pool, frames.pick, self.loaded, msg.get("scene") or {},
-                        float(msg.get("row", -1)), float(msg.get("col", -1)))
+                        self.viewer.pool, frames.pick, self.loaded, msg.get("scene") or {}, row, col, cancel)
                     out["id"] = msg.get("id")
                     await self.send_json(out)
-            except (VoxrayError, ValueError, TypeError) as e:
-                await self.send_json({"type": "error", "id": msg.get("id"), "request": kind,
-                                      "message": str(e).splitlines()[0] if str(e) else type(e).__name__})
+            except CancelledError:
+                pass  # a newer request of this kind took its place, or the client left
+            except Exception as e:  # every request gets its answer, and the connection lives on
+                await self.send_json({"type": "error", "id": _id(msg), "request": kind, "message": _one_line(e)})
+            finally:
+                if self.running.get(kind) is cancel:
+                    del self.running[kind]
+
+
+def _one_line(e: Exception) -> str:
+    """An exception as one line of a client's answer, never longer than a few hundred
+    characters."""
+    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    if not isinstance(e, VoxrayError):
+        text = f"{type(e).__name__}: {text}"
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def _number(value, name: str) -> float:
+    try:
+        if isinstance(value, (bool, str)):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"invalid parameter `{name}`: must be a number, got {str(value)[:40]!r}") from None
+
+
+def _id(msg: dict):
+    i = msg.get("id")
+    return i if isinstance(i, (int, str)) and len(str(i)) <= 64 else None
 
 
 def serve(source: str, root: Path, host: str = "127.0.0.1", port: int = 0, open_browser: bool = True,
-          threads: int | None = None, token: str | None = None, announce=print) -> None:
-    """Run the viewer until interrupted (Ctrl-C stops it cleanly)."""
+          threads: int | None = None, token: str | None = None, announce=print, idle_timeout: float = 20.0) -> None:
+    """Run the viewer until interrupted (Ctrl-C stops it cleanly, cancelling the renders that
+    run). A connection that sends nothing for ``idle_timeout`` seconds (one that never finishes
+    its request, say) is closed."""
     from aiohttp import web
 
     viewer = Viewer(source, root, token=token, threads=threads, host=host)
 
     async def main() -> None:
-        runner = web.AppRunner(viewer.app(), handle_signals=True)
+        runner = web.AppRunner(viewer.app(), handle_signals=True, keepalive_timeout=idle_timeout)
         await runner.setup()
         site = web.TCPSite(runner, host, port)
         await site.start()

@@ -12,7 +12,9 @@ pub mod raster;
 mod row_mask;
 mod stats;
 
-pub use marching_cubes::{isosurface, isosurface_brick, isosurface_slab_times, IsoSettings};
+pub use marching_cubes::{
+    isosurface, isosurface_brick, isosurface_slab_times, IsoSettings, DEFAULT_MAX_TRIANGLES,
+};
 pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 

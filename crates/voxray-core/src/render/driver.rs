@@ -18,6 +18,8 @@
 use rayon::prelude::*;
 
 use crate::camera::ResolvedCamera;
+use crate::cancel::Cancel;
+use crate::error::{try_reserve, Error, Result};
 use crate::render::integrate::{ColorPixel, Integrator, ProjectionPixel, Ray};
 use crate::render::span::{sample_offset, Setup, Span};
 use crate::render::traversal::footprint::Footprints;
@@ -46,6 +48,8 @@ pub(crate) struct Pass<'p> {
     pub offset: [f32; 3],
     /// First hits may take eight rays at a time through the AVX2 kernels.
     pub vector: bool,
+    /// Set by the caller to stop the render.
+    pub cancel: Option<&'p Cancel>,
 }
 
 /// An image being written: planes of values allocated up front, each pixel written by one
@@ -54,7 +58,9 @@ pub(crate) trait Film: Sync {
     /// What one pixel holds.
     type Pixel: Copy;
     /// Allocate the planes of a `width x height` image.
-    fn new(width: usize, height: usize) -> Self;
+    fn new(width: usize, height: usize) -> Result<Self>
+    where
+        Self: Sized;
     /// Set pixel `i` (row-major).
     ///
     /// # Safety
@@ -67,10 +73,11 @@ pub(crate) trait Film: Sync {
     unsafe fn written(&mut self);
 }
 
-/// The start of `n` slots of spare capacity of `v`, for a plane written pixel by pixel.
-fn plane<V>(v: &mut Vec<V>, n: usize) -> *mut V {
-    v.reserve_exact(n);
-    v.as_mut_ptr()
+/// The start of `n` slots of spare capacity of `v`, for a plane written pixel by pixel
+/// (allocated fallibly: an image the machine cannot hold is an error, not an abort).
+fn plane<V>(v: &mut Vec<V>, n: usize) -> Result<*mut V> {
+    try_reserve(v, n, "the image")?;
+    Ok(v.as_mut_ptr())
 }
 
 /// A raw plane pointer that tasks share; each writes only its own pixels (see [`Film::put`]).
@@ -96,21 +103,21 @@ pub(crate) struct ProjectionFilm {
 impl Film for ProjectionFilm {
     type Pixel = ProjectionPixel;
 
-    fn new(width: usize, height: usize) -> Self {
+    fn new(width: usize, height: usize) -> Result<Self> {
         let n = width * height;
         let (mut value, mut depth, mut chord) = (Vec::new(), Vec::new(), Vec::new());
         let planes = (
-            Plane(plane(&mut value, n)),
-            Plane(plane(&mut depth, n)),
-            Plane(plane(&mut chord, n)),
+            Plane(plane(&mut value, n)?),
+            Plane(plane(&mut depth, n)?),
+            Plane(plane(&mut chord, n)?),
         );
-        ProjectionFilm {
+        Ok(ProjectionFilm {
             n,
             value,
             depth,
             chord,
             planes,
-        }
+        })
     }
 
     #[inline]
@@ -146,16 +153,19 @@ pub(crate) struct ColorFilm {
 impl Film for ColorFilm {
     type Pixel = ColorPixel;
 
-    fn new(width: usize, height: usize) -> Self {
+    fn new(width: usize, height: usize) -> Result<Self> {
         let n = width * height;
         let (mut rgba, mut depth) = (Vec::new(), Vec::new());
-        let planes = (Plane(plane(&mut rgba, 4 * n)), Plane(plane(&mut depth, n)));
-        ColorFilm {
+        let planes = (
+            Plane(plane(&mut rgba, 4 * n)?),
+            Plane(plane(&mut depth, n)?),
+        );
+        Ok(ColorFilm {
             n,
             rgba,
             depth,
             planes,
-        }
+        })
     }
 
     #[inline]
@@ -192,8 +202,9 @@ fn pieces(tiles_x: usize, tiles_y: usize, workers: usize) -> Vec<(usize, usize, 
         .collect()
 }
 
-/// Render every pixel of `pass` through `integrator` into a new film.
-pub(crate) fn drive<I, F>(integrator: &I, pass: &Pass<'_>) -> F
+/// Render every pixel of `pass` through `integrator` into a new film; an error when the film
+/// cannot be allocated or the render was cancelled.
+pub(crate) fn drive<I, F>(integrator: &I, pass: &Pass<'_>) -> Result<F>
 where
     I: Integrator,
     F: Film<Pixel = I::Pixel>,
@@ -202,7 +213,8 @@ where
     let (w, h) = (camera.width, camera.height);
     let (tiles_x, tiles_y) = (w.div_ceil(TILE), h.div_ceil(TILE));
     let miss = integrator.miss();
-    let mut film = F::new(w, h);
+    let mut film = F::new(w, h)?;
+    let cancelled = || pass.cancel.is_some_and(Cancel::is_cancelled);
     let mut tasks = pieces(tiles_x, tiles_y, rayon::current_num_threads());
     let footprints = match pass.skip {
         Skip::Nothing => None,
@@ -243,6 +255,10 @@ where
             let r0 = ty * TILE;
             let rows = (r0 + TILE).min(h) - r0;
             for tx in tx0..tx1 {
+                // A cancelled render leaves its film unwritten; it is dropped below.
+                if cancelled() {
+                    return;
+                }
                 let t = ty * tiles_x + tx;
                 let c0 = tx * TILE;
                 let cols = (c0 + TILE).min(w) - c0;
@@ -306,10 +322,14 @@ where
                 }
             }
         });
-    // SAFETY: the tasks cover every pixel and each put all of its own; `for_each` returned,
-    // so none runs any more (a panic in one propagates before this point).
+    if cancelled() {
+        return Err(Error::Cancelled);
+    }
+    // SAFETY: the tasks cover every pixel and each put all of its own (none returned early:
+    // only a cancel makes them, and it is never unset); `for_each` returned, so none runs any
+    // more (a panic in one propagates before this point).
     unsafe { film.written() };
-    film
+    Ok(film)
 }
 
 #[cfg(test)]

@@ -23,6 +23,7 @@ pub mod transfer;
 pub(crate) mod traversal;
 
 use crate::camera::{Camera, ResolvedCamera};
+use crate::cancel::Cancel;
 use crate::clip::Clipping;
 use crate::error::{ensure_param, Error, Result};
 use crate::exec::Exec;
@@ -35,6 +36,9 @@ pub use look::{Classify, Dvr, Look, RgbaImage};
 
 /// Tile side in pixels.
 pub(crate) const TILE: usize = 16;
+
+/// The default of [`RenderSettings::max_samples`]: some minutes of a two-core machine at most.
+pub const DEFAULT_MAX_SAMPLES: f64 = 2.0e11;
 
 /// Most samples a single ray may take; a smaller step is refused, not run for hours.
 pub const MAX_SAMPLES_PER_RAY: f64 = 4.0e6;
@@ -91,6 +95,9 @@ pub struct RenderSettings {
     pub skipping: bool,
     /// How the render runs: kernels, fast paths, threads ([`Exec`]); never the picture.
     pub exec: Exec,
+    /// Most samples the render may take (pixels times the samples of a ray through the
+    /// volume's diagonal, estimated before any is taken); more is an [`Error::Limit`].
+    pub max_samples: f64,
     /// The crop box and clip planes (world coordinates).
     pub clipping: Clipping,
 }
@@ -106,6 +113,7 @@ impl Default for RenderSettings {
             depth: false,
             skipping: true,
             exec: Exec::default(),
+            max_samples: DEFAULT_MAX_SAMPLES,
             clipping: Clipping::default(),
         }
     }
@@ -141,6 +149,12 @@ impl RenderSettings {
             self.background
         );
         self.exec.validate()?;
+        ensure_param!(
+            self.max_samples > 0.0,
+            "max_samples",
+            "must be positive, got {}",
+            self.max_samples
+        );
         if self.depth {
             ensure_param!(
                 matches!(self.mode, Mode::Mip | Mode::Minip),
@@ -175,6 +189,16 @@ pub struct Image {
 /// Render the projection `settings.mode` of `volume` seen by `camera`: the one-brick case of
 /// [`render_brick`] and [`Partial::finish`].
 pub fn render(volume: &AnyVolume<'_>, camera: &Camera, settings: &RenderSettings) -> Result<Image> {
+    render_cancellable(volume, camera, settings, None)
+}
+
+/// [`render`], stopping with [`Error::Cancelled`] once `cancel` is set.
+pub fn render_cancellable(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    cancel: Option<&Cancel>,
+) -> Result<Image> {
     settings.validate()?;
     let global = GlobalGrid {
         dims: volume.dims(),
@@ -182,7 +206,7 @@ pub fn render(volume: &AnyVolume<'_>, camera: &Camera, settings: &RenderSettings
     };
     let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
     let partial = with_volume!(volume, v => plan::project(
-        &Brick::whole(v.grid), &global, &rc, settings, v.prepared
+        &Brick::whole(v.grid), &global, &rc, settings, v.prepared, cancel
     ))?;
     Ok(partial.finish(settings.background))
 }
@@ -197,7 +221,7 @@ pub fn render_brick<T: Voxel>(
     settings.validate()?;
     brick.validate(global)?;
     let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
-    plan::project(brick, global, &rc, settings, None)
+    plan::project(brick, global, &rc, settings, None, None)
 }
 
 /// Render `volume` in colour.
@@ -220,13 +244,25 @@ pub fn render_rgba_until(
     look: &Look,
     far: Option<&[f32]>,
 ) -> Result<RgbaImage> {
+    render_rgba_cancellable(volume, camera, settings, look, far, None)
+}
+
+/// [`render_rgba_until`], stopping with [`Error::Cancelled`] once `cancel` is set.
+pub fn render_rgba_cancellable(
+    volume: &AnyVolume<'_>,
+    camera: &Camera,
+    settings: &RenderSettings,
+    look: &Look,
+    far: Option<&[f32]>,
+    cancel: Option<&Cancel>,
+) -> Result<RgbaImage> {
     settings.validate()?;
     let dims = volume.dims();
     let geometry = *volume.geometry();
     let global = GlobalGrid { dims, geometry };
     let rc = camera.resolve(&geometry.box_corners(dims))?;
     with_volume!(volume, v => plan::shade(
-        &Brick::whole(v.grid), &global, &rc, settings, look, far, v.prepared
+        &Brick::whole(v.grid), &global, &rc, settings, look, far, v.prepared, cancel
     ))
 }
 
@@ -266,5 +302,5 @@ pub fn render_rgba_brick<T: Voxel>(
         }),
         other => other.clone(),
     };
-    plan::shade(brick, global, &rc, settings, &look, None, None)
+    plan::shade(brick, global, &rc, settings, &look, None, None, None)
 }

@@ -11,7 +11,8 @@
 use std::ops::Deref;
 
 use crate::camera::{Camera, ResolvedCamera};
-use crate::error::{ensure_param, Result};
+use crate::cancel::Cancel;
+use crate::error::{ensure_limit, ensure_param, Result};
 use crate::exec::Traversal;
 use crate::minmax::CellBounds;
 use crate::prepared::{BlockLevels, Prepared, PAD};
@@ -95,6 +96,20 @@ impl Choices {
             _ => Traversal::Walk,
         };
         let vector = settings.interpolation == Interpolation::Trilinear && exec.kernels.avx2();
+        // The work asked for, bounded before any: every pixel's ray at most the volume's
+        // diagonal long (the step's own check bounds a ray).
+        let corners = global.geometry.box_corners(global.dims);
+        let per_ray = ((corners[0] - corners[7]).length() / step).ceil() + 1.0;
+        let samples = (camera.width * camera.height) as f64 * per_ray;
+        ensure_limit!(
+            samples <= settings.max_samples,
+            "the render would take up to {samples:.3e} samples ({} x {} pixels, up to {per_ray:.0} \
+             samples a ray), above the limit of {:.3e}: raise max_samples (--max-samples), or use \
+             a larger step or a smaller image",
+            camera.width,
+            camera.height,
+            settings.max_samples
+        );
         Ok(Choices {
             step,
             blocks,
@@ -162,6 +177,7 @@ pub(crate) fn project<T: Voxel>(
     camera: &ResolvedCamera,
     settings: &RenderSettings,
     prepared: Option<&Prepared>,
+    cancel: Option<&Cancel>,
 ) -> Result<Partial> {
     let family = Family::Projection(settings.mode);
     let choices = Choices::decide(brick, global, camera, settings, family, prepared)?;
@@ -176,7 +192,7 @@ pub(crate) fn project<T: Voxel>(
         let cells = match (choices.cell_bounds, prepared) {
             (false, _) => None,
             (true, Some(p)) => Some(Kept::Borrowed(p.cell_bounds(&brick.grid, max)?)),
-            (true, None) => Some(Kept::Owned(CellBounds::build(&brick.grid, max))),
+            (true, None) => Some(Kept::Owned(CellBounds::build(&brick.grid, max)?)),
         };
         let sampler = Sampler::with_offset(&brick.grid, brick.offset);
         let blocks = levels.as_deref().map(|l| Blocks {
@@ -204,6 +220,7 @@ pub(crate) fn project<T: Voxel>(
             skip: footprints.as_ref().map_or(Skip::Nothing, Skip::Tiles),
             offset: sampler.offset(),
             vector,
+            cancel,
         };
         let interpolation = settings.interpolation;
         let cells = cells.as_deref();
@@ -215,15 +232,15 @@ pub(crate) fn project<T: Voxel>(
                     vector,
                     blocks,
                 };
-                drive(&line, &pass)
+                drive(&line, &pass)?
             }
             Mode::Mip => {
                 let e = Extreme::<T, true>::new(&sampler, interpolation, vector, blocks, cells);
-                drive(&e, &pass)
+                drive(&e, &pass)?
             }
             Mode::Minip => {
                 let e = Extreme::<T, false>::new(&sampler, interpolation, vector, blocks, cells);
-                drive(&e, &pass)
+                drive(&e, &pass)?
             }
         };
         let want_depth = settings.depth && matches!(settings.mode, Mode::Mip | Mode::Minip);
@@ -257,6 +274,7 @@ fn layout<'g, T>(
 
 /// Render `brick` of `global` in colour, each ray stopping at `far[pixel]` when given
 /// (`prepared`: the brick's kept structures; it is then the whole volume).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn shade<T: Voxel>(
     brick: &Brick<'_, T>,
     global: &GlobalGrid,
@@ -265,6 +283,7 @@ pub(crate) fn shade<T: Voxel>(
     look: &Look,
     far: Option<&[f32]>,
     prepared: Option<&Prepared>,
+    cancel: Option<&Cancel>,
 ) -> Result<RgbaImage> {
     validate_look(look)?;
     if let Some(far) = far {
@@ -319,6 +338,7 @@ pub(crate) fn shade<T: Voxel>(
             offset: sampler.offset(),
             // The first hits' eight-ray test needs AVX2 only.
             vector: settings.exec.kernels.avx2(),
+            cancel,
         };
         let film: ColorFilm = match look {
             Look::Dvr(dvr) => {
@@ -335,7 +355,7 @@ pub(crate) fn shade<T: Voxel>(
                 if let Some(fp) = &first_hits {
                     pass.skip = Skip::FirstHits(fp);
                 }
-                drive(&integrator, &pass)
+                drive(&integrator, &pass)?
             }
             Look::Iso {
                 level,
@@ -349,7 +369,7 @@ pub(crate) fn shade<T: Voxel>(
                     color: *color,
                     lights: Lights::new(lighting, camera.forward),
                 };
-                drive(&iso, &pass)
+                drive(&iso, &pass)?
             }
         };
         Ok(RgbaImage {

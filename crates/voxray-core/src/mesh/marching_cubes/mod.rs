@@ -45,7 +45,7 @@ use std::mem::MaybeUninit;
 use glam::{DMat3, DVec3, Mat3, Vec3};
 use rayon::prelude::*;
 
-use crate::error::{ensure_param, Result};
+use crate::error::{ensure_param, try_reserve, Result};
 use crate::exec::{Exec, Kernels};
 use crate::mesh::cell_surface::{
     all_surfaces, cell_counts_table, quick_surfaces, surface_index, CellSurface, AMBIGUOUS, CENTRE,
@@ -65,6 +65,22 @@ pub struct IsoSettings {
     pub level: f32,
     /// Kernels and threads (the mesh is the same to the bit whatever they are).
     pub exec: Exec,
+    /// Most triangles the mesh may have (counted before any is written); more is an
+    /// [`Error::Limit`](crate::Error::Limit).
+    pub max_triangles: usize,
+}
+
+/// The default of [`IsoSettings::max_triangles`]: about 5 GiB of vertices and triangles.
+pub const DEFAULT_MAX_TRIANGLES: usize = 1 << 28;
+
+impl Default for IsoSettings {
+    fn default() -> Self {
+        IsoSettings {
+            level: 0.0,
+            exec: Exec::default(),
+            max_triangles: DEFAULT_MAX_TRIANGLES,
+        }
+    }
 }
 
 const SLAB: usize = 8;
@@ -89,6 +105,7 @@ pub fn isosurface<T: Voxel>(
     let cells = ([0; 3], [d[0] - 1, d[1] - 1, d[2] - 1]);
     let ctx = Ctx {
         want_ids: false,
+        max_triangles: settings.max_triangles,
         ..Ctx::new(
             grid,
             geometry,
@@ -174,15 +191,18 @@ pub fn isosurface_brick<T: Voxel>(
     if (0..3).any(|a| c_lo[a] >= c_hi[a]) {
         return Ok((Mesh::default(), Vec::new()));
     }
-    let ctx = Ctx::new(
-        grid,
-        geometry,
-        settings.level,
-        offset,
-        global_dims,
-        (c_lo, c_hi),
-        settings.exec.kernels,
-    );
+    let ctx = Ctx {
+        max_triangles: settings.max_triangles,
+        ..Ctx::new(
+            grid,
+            geometry,
+            settings.level,
+            offset,
+            global_dims,
+            (c_lo, c_hi),
+            settings.exec.kernels,
+        )
+    };
     ctx.run(&settings.exec)
 }
 
@@ -236,6 +256,8 @@ struct Ctx<'g, 'a, T> {
     kernels: Kernels,
     /// Whether the AVX-512 kernels run.
     wide: bool,
+    /// Most triangles the mesh may have.
+    max_triangles: usize,
 }
 
 impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
@@ -248,8 +270,6 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         cells: ([usize; 3], [usize; 3]),
         kernels: Kernels,
     ) -> Self {
-        let dir = DMat3::from_cols_array_2d(&g.direction);
-        let inv_s = DMat3::from_diagonal(DVec3::from_array(g.spacing).recip());
         Ctx {
             grid,
             level,
@@ -259,10 +279,11 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
             cells,
             to_world: g.index_to_world_linear(),
             origin: DVec3::from_array(g.origin),
-            grad_to_world: (dir * inv_s).as_mat3(),
+            grad_to_world: g.gradient_to_world().as_mat3(),
             want_ids: true,
             kernels,
             wide: kernels.avx512(),
+            max_triangles: DEFAULT_MAX_TRIANGLES,
         }
     }
 
@@ -294,6 +315,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
                 "the mesh would have {total} vertices, more than 32-bit indices can number"
             )));
         }
+        if n_tri > self.max_triangles {
+            return Err(crate::error::Error::Limit(format!(
+                "the mesh would have {n_tri} triangles, above the limit of {}: raise \
+                 max_triangles (--max-triangles), or mesh a smaller region or a smoother level",
+                self.max_triangles
+            )));
+        }
         let firsts: Vec<u32> = vertex_counts
             .iter()
             .scan(0usize, |n, &c| {
@@ -305,10 +333,18 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         // Written once, in parallel, into uninitialised memory: zeroing it first would be a
         // serial pass as long as the filling (the allocator reuses freed memory, which must
         // then be cleared).
-        let mut vertices: Vec<[f64; 3]> = Vec::with_capacity(total);
-        let mut normals: Vec<[f32; 3]> = Vec::with_capacity(total);
-        let mut ids: Vec<u64> = Vec::with_capacity(if self.want_ids { total } else { 0 });
-        let mut triangles: Vec<[u32; 3]> = Vec::with_capacity(n_tri);
+        let mut vertices: Vec<[f64; 3]> = Vec::new();
+        let mut normals: Vec<[f32; 3]> = Vec::new();
+        let mut ids: Vec<u64> = Vec::new();
+        let mut triangles: Vec<[u32; 3]> = Vec::new();
+        try_reserve(&mut vertices, total, "the mesh's vertices")?;
+        try_reserve(&mut normals, total, "the mesh's normals")?;
+        try_reserve(
+            &mut ids,
+            if self.want_ids { total } else { 0 },
+            "the mesh's ids",
+        )?;
+        try_reserve(&mut triangles, n_tri, "the mesh's triangles")?;
         let id_counts = if self.want_ids {
             vertex_counts.clone()
         } else {

@@ -1,6 +1,6 @@
 //! Reading the field and its gradient for the colour modes (DVR and iso).
 
-use glam::{DMat3, DVec3, Mat3, Vec3};
+use glam::{Mat3, Vec3};
 
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{Geometry, Voxel};
@@ -23,9 +23,7 @@ impl<'s, 'a, T: Voxel> Field<'s, 'a, T> {
         Field {
             sampler,
             interpolation,
-            to_world: (DMat3::from_cols_array_2d(&geometry.direction)
-                * DMat3::from_diagonal(DVec3::from_array(geometry.spacing).recip()))
-            .as_mat3(),
+            to_world: geometry.gradient_to_world().as_mat3(),
         }
     }
 

@@ -180,7 +180,7 @@ fn beyond_matches_the_cell_bounds<T: Voxel>(make: impl Fn(u64) -> T) {
     let mut seed = 5u64;
     let mut seen = 0;
     for max in [true, false] {
-        let cb = crate::minmax::CellBounds::build(&g, max);
+        let cb = crate::minmax::CellBounds::build(&g, max).unwrap();
         for _ in 0..3000 {
             let a = [0, 1, 2].map(|k| rnd(&mut seed) * (dims[k] + 2) as f32 - 1.5);
             let delta = [0, 1, 2].map(|_| (rnd(&mut seed) - 0.5) * 0.8);
