@@ -108,6 +108,34 @@ def test_a_zarr_of_countless_tiny_chunks_is_refused_quickly(tmp_path):
     assert time.perf_counter() - t0 < 5
 
 
+def test_info_on_a_big_zarr_with_no_chunk_files_reads_nothing(tmp_path):
+    """A 1024^3 ``.zarray`` with no chunk files: ``info`` answers from the fill value at once."""
+    zarr = pytest.importorskip("zarr")
+    path = tmp_path / "empty.zarr"
+    zarr.open(str(path), mode="w", shape=(1024, 1024, 1024), chunks=(64, 64, 64), dtype="u2", zarr_format=2)
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "voxray.cli", "info", str(path)], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert time.perf_counter() - t0 < 5
+    assert "values:      0 .. 0" in r.stdout and str(1024 ** 3) in r.stdout
+
+
+@pytest.mark.parametrize("dtype", ["int16", "uint16", "uint8", "float32"])
+def test_info_histogram_read_in_slabs_equals_numpys(dtype):
+    from voxray.cli import _value_summary
+
+    rng = np.random.default_rng(3)
+    data = (rng.normal(0, 900, (70, 33, 41)) if dtype != "uint8" else rng.integers(0, 255, (70, 33, 41)))
+    data = np.abs(data) if dtype.startswith("u") else data
+    vol = voxray.Volume(data.astype(dtype))
+    lo, hi, counts, edges = _value_summary(vol, slab_bytes=33 * 41 * 4 * 9)  # eight slabs
+    assert (lo, hi) == (float(vol.data.min()), float(vol.data.max()))
+    ref, ref_edges = np.histogram(vol.data, bins=8, range=(lo, hi))
+    np.testing.assert_array_equal(edges, ref_edges)
+    np.testing.assert_array_equal(counts, ref)
+
+
 def test_a_mesh_of_too_many_triangles_is_refused_after_counting():
     noise = voxray.Volume(np.random.default_rng(1).integers(0, 255, (40, 40, 40), dtype=np.uint8))
     with pytest.raises(voxray.LimitError, match="triangles, above the limit of 1000"):

@@ -331,7 +331,7 @@ def _cmd_info(args) -> int:
 
     kind = format_of(args.input)
     vol = _load(args)
-    lo, hi = vol.value_range()
+    lo, hi, counts, edges = _value_summary(vol)
     print(f"input:       {args.input}")
     print(f"format:      {_FORMAT_NAMES.get(kind, kind)}")
     if kind == "dicom":
@@ -351,13 +351,53 @@ def _cmd_info(args) -> int:
     print(f"memory:      {vol.nbytes / 2**20:.1f} MiB")
     for key, note in vol.notes.items():
         print(f"note:        {key}: {note}")
-    if np.isfinite(lo) and np.isfinite(hi):
-        counts, edges = np.histogram(vol.data, bins=8, range=(lo, hi if hi > lo else lo + 1))
+    if counts is not None:
         peak = counts.max() or 1
         print("histogram:")
         for c, a, b in zip(counts, edges[:-1], edges[1:]):
             print(f"  {a:>10.4g} .. {b:<10.4g} {c:>12d} {'#' * int(round(30 * c / peak))}")
     return 0
+
+
+def _value_summary(vol, bins: int = 8, slab_bytes: int = 64 << 20):
+    """The finite value range and an 8-bin histogram, read in z-slabs of about 64 MiB so that
+    a large lazy volume is never held whole; a store with no chunks is its fill value alone."""
+    import numpy as np
+
+    uniform = getattr(vol._lazy, "uniform", lambda: None)() if not vol.is_loaded else None
+    n = int(np.prod(vol.shape))
+    if uniform is not None:
+        v = float(uniform)
+        edges = np.linspace(v, v + 1, bins + 1)
+        return v, v, np.array([n] + [0] * (bins - 1)), edges
+    nz, ny, nx = vol.shape
+    step = max(1, slab_bytes // max(1, ny * nx * vol.dtype.itemsize))
+    slabs = range(0, nz, step)
+
+    def slab(z):
+        block = vol.read_block((z, 0, 0), (min(nz, z + step), ny, nx))
+        return block[np.isfinite(block)] if block.dtype.kind == "f" else block
+
+    lo, hi = np.inf, -np.inf
+    for z in slabs:
+        b = slab(z)
+        if b.size:
+            lo, hi = min(lo, float(b.min())), max(hi, float(b.max()))
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return float("nan"), float("nan"), None, None
+    counts = np.zeros(bins, np.int64)
+    edges = np.linspace(lo, hi if hi > lo else lo + 1, bins + 1)
+    # Integers of at most 16 bits: count each value once, then bin the distinct values (the
+    # same counts as np.histogram, many times faster on large volumes).
+    small = vol.dtype.kind in "iu" and vol.dtype.itemsize <= 2
+    for z in slabs:
+        b = slab(z)
+        if small:
+            per = np.bincount((b.ravel().astype(np.int64) - int(lo)), minlength=int(hi - lo) + 1)
+            counts += np.histogram(np.arange(per.size) + lo, bins=edges, weights=per)[0].astype(np.int64)
+        else:
+            counts += np.histogram(b, bins=edges)[0]
+    return lo, hi, counts, edges
 
 
 _FORMAT_NAMES = {

@@ -126,6 +126,16 @@ class _Lazy:
     def __init__(self, arr, shape, name):
         self._arr, self.shape, self.dtype, self._name = arr, shape, arr.dtype, name
 
+    def uniform(self):
+        """The fill value when the store holds no chunk at all (every voxel is that value, and
+        nothing needs reading), else None."""
+        try:
+            if self._arr.nchunks_initialized == 0:
+                return self._arr.fill_value if self._arr.fill_value is not None else 0
+        except Exception:
+            pass
+        return None
+
     def __getitem__(self, key):
         try:
             if isinstance(key, tuple) and len(key) == 3 and all(isinstance(k, slice) for k in key):
