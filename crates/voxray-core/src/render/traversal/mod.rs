@@ -25,13 +25,13 @@ pub(crate) const RUN_QUANTUM: i64 = 32;
 const MIN_RUN: i64 = 32;
 
 /// Per ray, what the block walk needs: where sample 0 sits in the block's index space, the
-/// reciprocal steps, and `eps`, a bound (in samples) on how far a computed face crossing and a
-/// sample's rounded position can disagree.
+/// reciprocal steps, and per axis `eps`, a bound (in samples) on how far a computed crossing
+/// of that axis's faces and a sample's rounded position can disagree.
 pub(crate) struct Walk {
     start: [f32; 3],
     inv_delta: [f32; 3],
     forward: [bool; 3],
-    eps: f32,
+    eps: [f32; 3],
 }
 
 impl Walk {
@@ -39,11 +39,14 @@ impl Walk {
     pub(crate) fn new(span: &Span, offset: [f32; 3]) -> Self {
         let inv = |d: f32| if d != 0.0 { 1.0 / d } else { 0.0 };
         let inv_delta = [inv(span.delta[0]), inv(span.delta[1]), inv(span.delta[2])];
-        let steepest = inv_delta.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        // Position rounding (span.margin, index units) seen in samples, plus a few ulps of the
-        // largest parameter for the face computation itself; doubled for safety.
+        // Position rounding (span.margin, index units) seen in samples along each axis, plus a
+        // few ulps of the largest parameter for the face computation itself; doubled for
+        // safety. Per axis: along an axis the rays barely move, the rounding spans many
+        // samples, but only near that axis's own faces, which such a ray rarely crosses. One
+        // bound for all axes (the largest) made every face as uncertain, and near-axial views
+        // of a rotated grid visited every sample.
         let ulps = 4.0 * f32::EPSILON * (span.j1 as f32 + 1.0);
-        let eps = 2.0 * (span.margin * steepest + ulps) + 1e-6;
+        let eps = inv_delta.map(|v| 2.0 * (span.margin * v.abs() + ulps) + 1e-6);
         Walk {
             start: [
                 span.a[0] - offset[0],
@@ -61,8 +64,8 @@ impl Walk {
     }
 
     /// The samples of `span` whose cells lie in the box `[lo, hi)` (index space relative to
-    /// the walk's offset), give or take the samples within `eps` of its faces: the run the
-    /// walk would visit if it kept that block. Empty when `start >= end`.
+    /// the walk's offset), give or take the samples within `eps` of its faces (each axis's
+    /// own): the run the walk would visit if it kept that block. Empty when `start >= end`.
     #[inline]
     pub(crate) fn samples_in(&self, span: &Span, lo: [f32; 3], hi: [f32; 3]) -> (i64, i64) {
         let (mut t0, mut t1) = (f32::NEG_INFINITY, f32::INFINITY);
@@ -80,18 +83,18 @@ impl Walk {
                 (hi[a] - s) * self.inv_delta[a],
             );
             let (near, far) = if self.forward[a] { (ta, tb) } else { (tb, ta) };
-            t0 = t0.max(near);
-            t1 = t1.min(far);
+            t0 = t0.max(near - self.eps[a]);
+            t1 = t1.min(far + self.eps[a]);
         }
         let start = if t0 == f32::NEG_INFINITY {
             span.j0
         } else {
-            ceil_to(t0 - self.eps, span.j1).max(span.j0)
+            ceil_to(t0, span.j1).max(span.j0)
         };
         let end = if t1 == f32::INFINITY {
             span.j1
         } else {
-            ceil_to(t1 + self.eps, span.j1)
+            ceil_to(t1, span.j1)
         };
         (start, end)
     }
@@ -102,7 +105,7 @@ impl Walk {
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 pub(crate) struct Walks {
     start: [Vec<f32>; 3],
-    eps: Vec<f32>,
+    eps: [Vec<f32>; 3],
     j0: Vec<f32>,
     j1: Vec<f32>,
     inv_delta: [f32; 3],
@@ -138,7 +141,7 @@ impl Walks {
         let n = spans.len() + avx2::LANES;
         let mut out = Walks {
             start: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
-            eps: vec![0.0; n],
+            eps: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
             j0: vec![0.0; n],
             j1: vec![0.0; n],
             inv_delta: w0.inv_delta,
@@ -149,8 +152,8 @@ impl Walks {
             if let (Some(span), Some(walk)) = (span, walk) {
                 for a in 0..3 {
                     out.start[a][i] = walk.start[a];
+                    out.eps[a][i] = walk.eps[a];
                 }
-                out.eps[i] = walk.eps;
                 // Exact: a ray has at most `MAX_SAMPLES_PER_RAY` (4e6 < 2^24) samples.
                 out.j0[i] = span.j0 as f32;
                 out.j1[i] = span.j1 as f32;
@@ -173,7 +176,7 @@ impl Walks {
         hi: [f32; 3],
     ) -> (u32, [i32; avx2::LANES]) {
         use std::arch::x86_64::*;
-        debug_assert!(i + avx2::LANES <= self.eps.len());
+        debug_assert!(i + avx2::LANES <= self.j0.len());
         // SAFETY: every vector holds the rays plus eight lanes, and `i + 8` is within them.
         let at = |v: &[f32]| unsafe { _mm256_loadu_ps(v.as_ptr().add(i)) };
         let f = _mm256_set1_ps;
@@ -193,21 +196,22 @@ impl Walks {
             let ta = _mm256_mul_ps(_mm256_sub_ps(f(lo[a]), s), inv);
             let tb = _mm256_mul_ps(_mm256_sub_ps(f(hi[a]), s), inv);
             let (near, far) = if self.forward[a] { (ta, tb) } else { (tb, ta) };
+            let eps = at(&self.eps[a]);
             // Neither is NaN, so these are `f32::max` and `f32::min`.
-            t0 = _mm256_max_ps(t0, near);
-            t1 = _mm256_min_ps(t1, far);
+            t0 = _mm256_max_ps(t0, _mm256_sub_ps(near, eps));
+            t1 = _mm256_min_ps(t1, _mm256_add_ps(far, eps));
         }
         let (j0, j1) = (at(&self.j0), at(&self.j1));
         // `ceil_to`: NaN and negatives to 0, then at most j1, then up to an integer.
         let ceil_to =
             |t: __m256| _mm256_ceil_ps(_mm256_min_ps(_mm256_max_ps(t, _mm256_setzero_ps()), j1));
         let start = _mm256_blendv_ps(
-            _mm256_max_ps(ceil_to(_mm256_sub_ps(t0, at(&self.eps))), j0),
+            _mm256_max_ps(ceil_to(t0), j0),
             j0,
             _mm256_cmp_ps::<_CMP_EQ_OQ>(t0, f(f32::NEG_INFINITY)),
         );
         let end = _mm256_blendv_ps(
-            ceil_to(_mm256_add_ps(t1, at(&self.eps))),
+            ceil_to(t1),
             j1,
             _mm256_cmp_ps::<_CMP_EQ_OQ>(t1, f(f32::INFINITY)),
         );
@@ -277,9 +281,10 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
     /// `go_on(j)` false stops.
     ///
     /// Block faces are crossed at sample parameters computed afresh at each step (no drift),
-    /// within `walk.eps` samples. A sample that close to a face may belong to either block, so
-    /// it is visited if either is kept: a kept block's run reaches `eps` past its exit and a
-    /// skipped block's run stops `eps` short of it. Skipping is therefore exact.
+    /// within `walk.eps` samples (those of the face's axis). A sample that close to a face may
+    /// belong to either block, so it is visited if either is kept: a kept block's run reaches
+    /// `eps` past its exit and a skipped block's run stops `eps` short of it. Skipping is
+    /// therefore exact.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn walk_blocks(
@@ -328,9 +333,9 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             let end = if t_exit.is_finite() {
                 ceil_to(
                     if kept {
-                        t_exit + walk.eps
+                        t_exit + walk.eps[a]
                     } else {
-                        t_exit - walk.eps
+                        t_exit - walk.eps[a]
                     },
                     j1,
                 )
@@ -454,7 +459,7 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             }
         }
         let last = (j1 - 1) as f32;
-        let (mut j, mut run, mut t_entry) = (j0, false, f32::NEG_INFINITY);
+        let (mut j, mut run, mut t_entry, mut e_entry) = (j0, false, f32::NEG_INFINITY, 0.0);
         let stride = [1, mm.blocks[0], mm.blocks[0] * mm.blocks[1]];
         let mut id = (b[2] * mm.blocks[1] + b[1]) * mm.blocks[0] + b[0];
         loop {
@@ -465,6 +470,8 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             let t01 = if m01 { tn[1] } else { tn[0] };
             let on2 = tn[2] < t01;
             let t_exit = if on2 { tn[2] } else { t01 };
+            let e01 = if m01 { walk.eps[1] } else { walk.eps[0] };
+            let e_exit = if on2 { walk.eps[2] } else { e01 };
             let crossing = [!m01 && !on2, m01 && !on2, on2];
             let kept = keep(BlockRef {
                 level,
@@ -474,10 +481,10 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             if kept != run {
                 if kept {
                     // The skipped blocks before end `eps` short of this block's entry.
-                    j = j.max(ceil_to(t_entry - walk.eps, j1));
+                    j = j.max(ceil_to(t_entry - e_entry, j1));
                 } else {
                     // The kept run reaches `eps` past its last block's exit.
-                    let end = ceil_to(t_entry + walk.eps, j1);
+                    let end = ceil_to(t_entry + e_entry, j1);
                     if end > j {
                         horizon = visit(j, end)?;
                         j = end;
@@ -488,22 +495,22 @@ impl<'s, 'a, T: Voxel> Blocks<'s, 'a, T> {
             // This block's samples reach the last one: `ceil(x) >= j1` exactly when
             // `x > j1 - 1`.
             let reach = if kept {
-                t_exit + walk.eps
+                t_exit + e_exit
             } else {
-                t_exit - walk.eps
+                t_exit - e_exit
             };
             if !t_exit.is_finite() || reach > last {
                 break;
             }
             if kept && reach - j as f32 > horizon.max(min_run) as f32 {
-                let end = ceil_to(t_exit + walk.eps, j1);
+                let end = ceil_to(t_exit + e_exit, j1);
                 let end = j + (end - j) / RUN_QUANTUM * RUN_QUANTUM;
                 if end > j {
                     horizon = visit(j, end)?;
                     j = end;
                 }
             }
-            t_entry = t_exit;
+            (t_entry, e_entry) = (t_exit, e_exit);
             for k in 0..3 {
                 let on = crossing[k];
                 b[k] = b[k].wrapping_add_signed(if on { db[k] } else { 0 });

@@ -24,6 +24,10 @@ fn span_through(dims: [usize; 3], seed: &mut u64) -> Option<Span> {
     if rnd(seed) < 0.1 {
         d = [0.0, 0.0, 1.0];
     }
+    // Some barely move along an axis (a near-axial view of a rotated grid).
+    if rnd(seed) < 0.15 {
+        d[(rnd(seed) * 3.0) as usize % 3] = (rnd(seed) - 0.5) * 1e-6;
+    }
     let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();
     if len == 0.0 {
         return None;
@@ -131,6 +135,69 @@ fn runs_visit_what_the_brick_walk_visits() {
         visited += in_runs.iter().filter(|&&v| v).count();
     }
     assert!(rays > 1500 && visited > 10000, "{rays} {visited}");
+}
+
+/// A ray that barely moves along x (as near-axial views of a rotated grid give) crosses the
+/// faces of the other axes as sharply as any ray: the runs kept for one block hold that
+/// block's samples and a few more, not the whole ray, and a block beside the ray holds none.
+#[test]
+fn nearly_axial_rays_keep_their_runs_tight() {
+    let dims = [64usize, 64, 64];
+    let mut data = vec![0u8; dims.iter().product()];
+    // One hot block at block coordinates (3, 3, 3): voxels 24..32 on each axis.
+    for z in 24..32 {
+        for y in 24..32 {
+            for x in 24..32 {
+                data[(z * 64 + y) * 64 + x] = 200;
+            }
+        }
+    }
+    let grid = Grid::new(&data, dims).unwrap();
+    let sampler = Sampler::new(&grid);
+    let fine = MinMaxGrid::build(&grid);
+    let coarse = fine.coarsen(COARSE_SHIFT);
+    let ctx = Blocks {
+        sampler: &sampler,
+        fine: &fine,
+        coarse: &coarse,
+    };
+    let step = 0.25f32;
+    for slope in [1e-9f32, 1e-7, 1e-5] {
+        let a = [27.3f32, 28.6, -0.4];
+        let delta = [slope * step, 0.0, step];
+        let n = (64.0 / step) as i64;
+        let span = Span {
+            a,
+            delta,
+            j0: 0,
+            j1: n,
+            n,
+            t0: 0.0,
+            step: step as f64,
+            t_in: 0.0,
+            t_out: 64.0,
+            margin: 8.0 * f32::EPSILON * 64.0,
+        };
+        let mut visited = 0;
+        ctx.walk_runs(
+            &span,
+            |b| b.range.1 > 0.0,
+            i64::MAX,
+            |j, end| {
+                visited += end - j;
+                ControlFlow::Continue(i64::MAX)
+            },
+        );
+        // Kept: the hot block and the one before it along z, whose last cells have corners
+        // in it (16 voxels, 64 samples); the whole ray is 256.
+        assert!(visited <= (17.0 / step) as i64, "slope {slope}: {visited} samples");
+        assert!(visited >= (8.0 / step) as i64, "slope {slope}: {visited} samples");
+        let walk = Walk::new(&span, [0.0; 3]);
+        let (ja, jb) = walk.samples_in(&span, [24.0; 3], [32.0; 3]);
+        assert!(jb - ja <= (9.0 / step) as i64 && jb > ja, "slope {slope}: {ja}..{jb}");
+        let (ja, jb) = walk.samples_in(&span, [32.0, 24.0, 24.0], [40.0, 32.0, 32.0]);
+        assert!(ja >= jb, "slope {slope}: a block beside the ray holds {ja}..{jb}");
+    }
 }
 
 /// A visit that returns true ends the walk there.
