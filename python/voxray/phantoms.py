@@ -26,6 +26,8 @@ __all__ = [
     "shepp_logan",
     "marschner_lobb",
     "orientation",
+    "ct_body",
+    "specimen",
     "ellipsoid_line_integral",
     "sample",
     "SAMPLES",
@@ -311,6 +313,171 @@ def orientation(shape: int | Sequence[int] = 64) -> Volume:
     out[(np.abs(x) < 0.15) & (np.abs(y - 0.6) < 0.15) & (np.abs(z) < 0.15)] = v["y_cube"]
     out[(x**2 + y**2 < 0.12**2) & (np.abs(z - 0.6) < 0.25)] = v["z_cylinder"]
     return Volume(out, name="orientation")
+
+
+def ct_body(shape: int | Sequence[int] = (400, 512, 512), *,
+            spacing: Sequence[float] = (0.8, 0.7, 0.7)) -> Volume:
+    """A CT-like trunk in Hounsfield units (int16), for benchmarks and tests at clinical sizes.
+
+    Air (-1000) around an elliptical body with a fat layer (-100), soft tissue (40 with a gentle
+    texture), lungs (-850), heart, liver and kidneys, a contrast-filled aorta (250), a spine of
+    vertebrae (cortical 900 around cancellous 300, discs between), ribs, a pelvis and the
+    scanner table under the back. Index axes are world RAS+ (the default geometry): +y
+    anterior, +z superior, slice 0 at the feet. Structure, not noise: smooth everywhere but at
+    tissue boundaries.
+
+    Examples
+    --------
+    >>> from voxray import phantoms
+    >>> vol = phantoms.ct_body((40, 64, 64))
+    >>> str(vol.dtype), vol.value_range()
+    ('int16', (-1000.0, 900.0))
+    """
+    nz, ny, nx = _shape(shape)
+    sz, sy, sx = (float(v) for v in spacing)
+    x = (np.arange(nx, dtype=np.float32) - (nx - 1) / 2) * sx
+    y = (np.arange(ny, dtype=np.float32) - (ny - 1) / 2) * sy
+    X, Y = np.meshgrid(x, y)
+    half_w, half_h = nx * sx / 2, ny * sy / 2
+    out = np.empty((nz, ny, nx), np.int16)
+
+    def ellipse(cx, cy, ax, ay):
+        return ((X - cx) / ax) ** 2 + ((Y - cy) / ay) ** 2 < 1
+
+    def bulge(t, t0, t1):
+        """How far along an organ spanning ``t0..t1`` slice ``t`` cuts it (0 outside, 1 mid)."""
+        u = (t - (t0 + t1) / 2) / ((t1 - t0) / 2)
+        return float(np.sqrt(max(0.0, 1 - u * u)))
+
+    for k in range(nz):
+        t = k / max(1, nz - 1)
+        z = k * sz
+        a = 0.86 * half_w * (0.93 + 0.07 * np.cos(np.pi * (t - 0.6)))
+        b = 0.58 * half_h * (0.93 + 0.07 * np.cos(np.pi * (t - 0.6)))
+        rho = np.sqrt((X / a) ** 2 + (Y / b) ** 2)
+        sl = np.full((ny, nx), -1000.0, np.float32)
+        # The table: a curved plate under the back, outside the body.
+        table = (np.abs(X) < 0.9 * half_w) & (Y > -b * 1.12) & (Y < -b * 1.06)
+        sl[table] = 150.0
+        sl[rho < 1] = -100.0
+        texture = 12 * np.sin(X / 9.0 + z / 23.0) * np.cos(Y / 7.0 - z / 31.0)
+        inner = rho < 0.9
+        sl[inner] = (40 + texture)[inner]
+        if 0.55 < t < 0.95:
+            f = bulge(t, 0.55, 0.95)
+            for side in (-1, 1):
+                lung = ellipse(side * 0.45 * a, 0.05 * b, 0.3 * a * f + 1e-3, 0.55 * b * f + 1e-3)
+                sl[lung] = (-850 + 2 * texture)[lung]
+        if 0.55 < t < 0.78:
+            f = bulge(t, 0.55, 0.78)
+            sl[ellipse(0.1 * a, 0.25 * b, 0.25 * a * f + 1e-3, 0.3 * b * f + 1e-3)] = 45
+        if 0.33 < t < 0.56:
+            f = bulge(t, 0.33, 0.56)
+            sl[ellipse(-0.35 * a, 0.1 * b, 0.45 * a * f + 1e-3, 0.5 * b * f + 1e-3)] = 60
+        if 0.28 < t < 0.42:
+            f = bulge(t, 0.28, 0.42)
+            for side in (-1, 1):
+                sl[ellipse(side * 0.38 * a, -0.42 * b, 0.1 * a * f + 1e-3, 0.17 * b * f + 1e-3)] = 35
+        if 0.2 < t < 0.85:
+            sl[ellipse(0.06 * a, -0.36 * b, 0.06 * b, 0.06 * b)] = 250
+        if 0.5 < t < 0.95 and (z % 25.0) < 8.0:
+            rib = (rho > 0.78) & (rho < 0.83) & (Y < 0.55 * b)
+            sl[rib] = 800
+        if t < 0.25:
+            for side in (-1, 1):
+                ring = ellipse(side * 0.5 * a, -0.1 * b, 0.3 * a, 0.45 * b) & ~ellipse(
+                    side * 0.5 * a, -0.1 * b, 0.26 * a, 0.41 * b)
+                sl[ring] = 600
+        # The spine, whole length: vertebral bodies with discs every 30 mm, the canal behind.
+        vy, vr = -0.62 * b, 0.13 * b
+        if (z % 30.0) < 24.0:
+            sl[ellipse(0, vy, vr, vr)] = 900
+            sl[ellipse(0, vy, 0.85 * vr, 0.85 * vr)] = 300
+        else:
+            sl[ellipse(0, vy, vr, vr)] = 80
+        sl[ellipse(0, vy - 1.5 * vr, 0.75 * vr, 0.65 * vr)] = 700
+        sl[ellipse(0, vy - 1.5 * vr, 0.45 * vr, 0.4 * vr)] = 20
+        out[k] = np.clip(np.round(sl), -1024, 3071).astype(np.int16)
+    return Volume(out, spacing=(sz, sy, sx), name="ct-body")
+
+
+def specimen(shape: int | Sequence[int] = (256, 1024, 1024), *, dtype="uint16", seed: int = 0) -> Volume:
+    """A micro-CT-like scan of a porous cylinder (uint16 by default), for benchmarks at the
+    sizes such scanners write.
+
+    A cylinder along z (matrix about 20000, varying smoothly) in air (500), with pores (4000),
+    dense inclusions (52000) and fibres (36000) placed by ``seed``; their number grows with the
+    volume so that the density of structure is the same at every size.
+
+    Examples
+    --------
+    >>> from voxray import phantoms
+    >>> vol = phantoms.specimen((32, 64, 64))
+    >>> str(vol.dtype), vol.value_range()
+    ('uint16', (500.0, 52000.0))
+    """
+    nz, ny, nx = _shape(shape)
+    dt = np.dtype(dtype)
+    if dt not in (np.dtype("uint8"), np.dtype("uint16"), np.dtype("int16"), np.dtype("float32")):
+        raise ParameterError(f"invalid parameter `dtype`: must be uint8, uint16, int16 or float32, got {dtype!r}")
+    rng = np.random.default_rng(seed)
+    scale = nz * ny * nx / (256 * 1024 * 1024)
+    cx, cy, radius = (nx - 1) / 2, (ny - 1) / 2, 0.46 * min(nx, ny)
+    side = min(nx, ny) / 1024
+
+    def balls(count, r_lo, r_hi):
+        n = max(4, int(round(count * scale ** (1 / 3) * scale ** (2 / 3))))
+        ang, rad = rng.uniform(0, 2 * np.pi, n), radius * np.sqrt(rng.uniform(0, 0.85, n))
+        return np.stack([cx + rad * np.cos(ang), cy + rad * np.sin(ang), rng.uniform(0, nz - 1, n),
+                         rng.uniform(r_lo, r_hi, n) * max(side, 2 / r_hi)], 1)
+
+    pores, inclusions = balls(500, 3, 30), balls(120, 2, 10)
+    n_fibres = max(2, int(round(40 * scale)))
+    fibres = []
+    for _ in range(n_fibres):
+        p = np.array([cx, cy, nz / 2]) + rng.uniform(-0.6, 0.6, 3) * np.array([radius, radius, nz / 2])
+        d = rng.normal(size=3)
+        d[2] = np.sign(d[2] or 1) * max(abs(d[2]), 0.5)
+        fibres.append((p, d / np.linalg.norm(d), max(1.5, 4 * side)))
+    X, Y = np.meshgrid(np.arange(nx, dtype=np.float32), np.arange(ny, dtype=np.float32))
+    cyl = (X - cx) ** 2 + (Y - cy) ** 2 < radius ** 2
+    hi_value = 255 if dt == np.dtype("uint8") else 52000
+    k = hi_value / 52000
+    out = np.empty((nz, ny, nx), dt)
+
+    def disks(sl, found, z, value):
+        for bx, by, bz, r in found:
+            h = r * r - (z - bz) ** 2
+            if h <= 0:
+                continue
+            rr = np.sqrt(h)
+            x0, x1 = max(0, int(bx - rr)), min(nx, int(bx + rr) + 2)
+            y0, y1 = max(0, int(by - rr)), min(ny, int(by + rr) + 2)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            sub = (X[y0:y1, x0:x1] - bx) ** 2 + (Y[y0:y1, x0:x1] - by) ** 2 < h
+            sl[y0:y1, x0:x1][sub & cyl[y0:y1, x0:x1]] = value
+
+    for z in range(nz):
+        sl = np.full((ny, nx), 500.0 * k, np.float32)
+        matrix = (20000 + 2500 * np.sin(X / (37 * side + 1)) * np.cos(Y / (53 * side + 1) + z / (41 * side + 1))) * k
+        sl[cyl] = matrix[cyl]
+        disks(sl, pores, z, 4000 * k)
+        for p, d, r in fibres:
+            c = p + d * (z - p[2]) / d[2]
+            reach = r / abs(d[2]) + 1
+            x0, x1 = max(0, int(c[0] - reach)), min(nx, int(c[0] + reach) + 2)
+            y0, y1 = max(0, int(c[1] - reach)), min(ny, int(c[1] + reach) + 2)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            q = np.stack([X[y0:y1, x0:x1] - p[0], Y[y0:y1, x0:x1] - p[1],
+                          np.full((y1 - y0, x1 - x0), z - p[2], np.float32)])
+            along = np.tensordot(d, q, 1)
+            dist2 = (q ** 2).sum(0) - along ** 2
+            sl[y0:y1, x0:x1][(dist2 < r * r) & cyl[y0:y1, x0:x1]] = 36000 * k
+        disks(sl, inclusions, z, 52000 * k)
+        out[z] = sl.astype(dt) if dt.kind == "f" else np.round(sl).astype(dt)
+    return Volume(out, name="specimen")
 
 
 def _sample_ellipsoid() -> Volume:

@@ -153,6 +153,23 @@ class Volume:
         """
         self._kept = None
 
+    @property
+    def kept_bytes(self) -> int:
+        """Bytes held by what renders of this volume built and keep for the next ones (skipping
+        blocks, the cell bounds of MIP and MinIP, a padded copy for DVR); 0 before any render.
+
+        Examples
+        --------
+        >>> import voxray
+        >>> vol = voxray.phantoms.ball(32)
+        >>> vol.kept_bytes
+        0
+        >>> _ = voxray.render(vol, "mip", size=16)
+        >>> 0 < vol.kept_bytes <= 2 * vol.nbytes
+        True
+        """
+        return 0 if self._kept is None else int(self._kept.kept_bytes)
+
     def _prepared(self):
         """The structures this volume's renders keep (built by the core on first use)."""
         if self._kept is None:

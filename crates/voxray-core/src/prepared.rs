@@ -88,10 +88,10 @@ struct Shape {
 #[derive(Default)]
 pub struct Prepared {
     blocks: OnceLock<(Shape, BlockLevels)>,
-    /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]).
-    padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>)>,
-    /// The `CellBounds<T>` of the grid's minima (MinIP) and maxima (MIP).
-    cells: [OnceLock<(Shape, Box<dyn Any + Send + Sync>)>; 2],
+    /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]), and its size in bytes.
+    padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>, usize)>,
+    /// The `CellBounds<T>` of the grid's minima (MinIP) and maxima (MIP), and their bytes.
+    cells: [OnceLock<(Shape, Box<dyn Any + Send + Sync>, usize)>; 2],
 }
 
 impl std::fmt::Debug for Prepared {
@@ -152,6 +152,23 @@ impl Prepared {
         self.blocks.get().is_some()
     }
 
+    /// Bytes held by what has been built so far: the blocks, the padded copy and the cell
+    /// bounds of each kind.
+    pub fn kept_bytes(&self) -> usize {
+        let range = std::mem::size_of::<(f32, f32)>();
+        let blocks = self.blocks.get().map_or(0, |(_, l)| {
+            (l.fine.ranges.len() + l.coarse.ranges.len()) * range
+        });
+        let padded = self.padded.get().map_or(0, |p| p.2);
+        blocks
+            + padded
+            + self
+                .cells
+                .iter()
+                .map(|c| c.get().map_or(0, |c| c.2))
+                .sum::<usize>()
+    }
+
     /// Whether a grid of `dims` gets a padded copy (it must stay within a grid's limits).
     pub fn pads(dims: [usize; 3]) -> bool {
         dims.iter()
@@ -185,11 +202,10 @@ impl Prepared {
         if !Self::pads(grid.dims()) {
             return Ok(None);
         }
-        let (built, data) = get_or_build(&self.padded, || {
-            Ok((
-                shape,
-                Box::new(Padded::build(grid)?) as Box<dyn Any + Send + Sync>,
-            ))
+        let (built, data, _) = get_or_build(&self.padded, || {
+            let copy = Padded::build(grid)?;
+            let bytes = copy.len() * std::mem::size_of::<T>();
+            Ok((shape, Box::new(copy) as Box<dyn Any + Send + Sync>, bytes))
         })?;
         same_shape::<T>(*built, shape)?;
         let data = data
@@ -211,11 +227,10 @@ impl Prepared {
             dims: grid.dims(),
             kind: T::KIND,
         };
-        let (built, cells) = get_or_build(&self.cells[max as usize], || {
-            Ok((
-                shape,
-                Box::new(CellBounds::build(grid, max)?) as Box<dyn Any + Send + Sync>,
-            ))
+        let (built, cells, _) = get_or_build(&self.cells[max as usize], || {
+            let cells = CellBounds::build(grid, max)?;
+            let bytes = cells.values.len() * std::mem::size_of::<T>();
+            Ok((shape, Box::new(cells) as Box<dyn Any + Send + Sync>, bytes))
         })?;
         same_shape::<T>(*built, shape)?;
         Ok(cells

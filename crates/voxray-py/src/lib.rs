@@ -34,6 +34,12 @@ impl PyPrepared {
     fn is_built(&self) -> bool {
         self.0.is_built()
     }
+
+    /// Bytes held by the structures built so far.
+    #[getter]
+    fn kept_bytes(&self) -> usize {
+        self.0.kept_bytes()
+    }
 }
 
 /// A flag that stops a running render ([`voxray_core::Cancel`]): the viewer sets it when a

@@ -190,13 +190,25 @@ fn nearly_axial_rays_keep_their_runs_tight() {
         );
         // Kept: the hot block and the one before it along z, whose last cells have corners
         // in it (16 voxels, 64 samples); the whole ray is 256.
-        assert!(visited <= (17.0 / step) as i64, "slope {slope}: {visited} samples");
-        assert!(visited >= (8.0 / step) as i64, "slope {slope}: {visited} samples");
+        assert!(
+            visited <= (17.0 / step) as i64,
+            "slope {slope}: {visited} samples"
+        );
+        assert!(
+            visited >= (8.0 / step) as i64,
+            "slope {slope}: {visited} samples"
+        );
         let walk = Walk::new(&span, [0.0; 3]);
         let (ja, jb) = walk.samples_in(&span, [24.0; 3], [32.0; 3]);
-        assert!(jb - ja <= (9.0 / step) as i64 && jb > ja, "slope {slope}: {ja}..{jb}");
+        assert!(
+            jb - ja <= (9.0 / step) as i64 && jb > ja,
+            "slope {slope}: {ja}..{jb}"
+        );
         let (ja, jb) = walk.samples_in(&span, [32.0, 24.0, 24.0], [40.0, 32.0, 32.0]);
-        assert!(ja >= jb, "slope {slope}: a block beside the ray holds {ja}..{jb}");
+        assert!(
+            ja >= jb,
+            "slope {slope}: a block beside the ray holds {ja}..{jb}"
+        );
     }
 }
 
