@@ -64,6 +64,9 @@ struct Shape {
     kind: VoxelKind,
 }
 
+/// A structure built for one grid: its shape, the type-erased value and its size in bytes.
+type Kept = (Shape, Box<dyn Any + Send + Sync>, usize);
+
 /// Per-volume structures, each built on first use and kept (safe to share between threads:
 /// two renders that need one at once build it once).
 ///
@@ -89,9 +92,9 @@ struct Shape {
 pub struct Prepared {
     blocks: OnceLock<(Shape, BlockLevels)>,
     /// A `Vec<T>` of the grid's voxels, padded (see [`Padded`]), and its size in bytes.
-    padded: OnceLock<(Shape, Box<dyn Any + Send + Sync>, usize)>,
+    padded: OnceLock<Kept>,
     /// The `CellBounds<T>` of the grid's minima (MinIP) and maxima (MIP), and their bytes.
-    cells: [OnceLock<(Shape, Box<dyn Any + Send + Sync>, usize)>; 2],
+    cells: [OnceLock<Kept>; 2],
 }
 
 impl std::fmt::Debug for Prepared {

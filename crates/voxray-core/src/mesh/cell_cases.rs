@@ -113,6 +113,7 @@ mod tests {
     }
 
     #[test]
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     fn vector_cases_equal_the_portable_ones() {
         if !crate::cpu::test_can_run("avx512", crate::cpu::has_avx512()) {
             return;
