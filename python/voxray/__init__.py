@@ -18,6 +18,7 @@ from voxray._execution import Execution
 from voxray.camera import Camera
 from voxray.cancel import Cancel
 from voxray.contours import Contour, contours
+from voxray.animation import movie
 from voxray.image import Image, over
 from voxray.io import load
 from voxray.mesh import Mesh, isosurface, render_mesh
@@ -50,6 +51,7 @@ __all__ = [
     "contours",
     "isosurface",
     "load",
+    "movie",
     "phantoms",
     "render",
     "render_mesh",

@@ -231,6 +231,29 @@ def _cmd_render(args) -> int:
                   f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
         return 0
     t0 = time.perf_counter()
+    kw = _mode_options(args, colour)
+    common = dict(camera=cam, size=_size(args.size), depth=args.depth is not None)
+    if args.dask or args.bricked:
+        img = _render_bricked(args, vol, {**kw, **common})
+    else:
+        img = voxray.render(vol, args.mode, **kw, **common)
+    dt = time.perf_counter() - t0
+    from voxray.image import all_or_nothing, save_array
+
+    with all_or_nothing():  # the image and the depth map, or neither
+        img.save(out, window=args.window, level=args.level, colormap=args.colormap)
+        if args.depth is not None and img.depth is not None:
+            save_array(args.depth, img.depth)
+    h, w = img.shape
+    if not args.quiet:
+        print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
+        if args.depth is not None:
+            print(f"wrote {args.depth} (depth)")
+    return 0
+
+
+def _mode_options(args, colour: bool) -> dict:
+    """The render keywords of the option flags, the transfer function and the background."""
     kw = _render_options(args, colour)
     if colour:
         if args.tf and args.preset:
@@ -250,24 +273,7 @@ def _cmd_render(args) -> int:
             if given:
                 raise _UsageError(f"{flag} applies to --mode dvr or iso")
         kw["background"] = _number(args.background, "--background")
-    common = dict(camera=cam, size=_size(args.size), depth=args.depth is not None)
-    if args.dask or args.bricked:
-        img = _render_bricked(args, vol, {**kw, **common})
-    else:
-        img = voxray.render(vol, args.mode, **kw, **common)
-    dt = time.perf_counter() - t0
-    from voxray.image import all_or_nothing, save_array
-
-    with all_or_nothing():  # the image and the depth map, or neither
-        img.save(out, window=args.window, level=args.level, colormap=args.colormap)
-        if args.depth is not None and img.depth is not None:
-            save_array(args.depth, img.depth)
-    h, w = img.shape
-    if not args.quiet:
-        print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
-        if args.depth is not None:
-            print(f"wrote {args.depth} (depth)")
-    return 0
+    return kw
 
 
 def _render_bricked(args, vol, kw):
@@ -290,16 +296,24 @@ def _render_bricked(args, vol, kw):
 
 
 class _progress_bar:
-    """``[#####     ] 12/40 bricks`` on stderr, redrawn in place."""
+    """``[#####     ] 12/40 bricks`` on stderr, redrawn in place (with ``eta``: the rate and
+    the time left)."""
 
-    def __init__(self, what: str) -> None:
-        self.what, self.shown = what, False
+    def __init__(self, what: str, eta: bool = False, draw: bool = True) -> None:
+        self.what, self.shown, self.eta, self.total, self.draw = what, False, eta, 0, draw
+        self.t0 = time.perf_counter()
 
     def __call__(self, done: int, total: int) -> None:
-        if done != total and done % max(1, total // 100):
+        self.total = total
+        if not self.draw or done != total and done % max(1, total // 100):
             return  # at most about a hundred redraws
         n = int(30 * done / max(total, 1))
-        sys.stderr.write(f"\r[{'#' * n}{' ' * (30 - n)}] {done}/{total} {self.what}")
+        tail = ""
+        if self.eta and done:
+            dt = time.perf_counter() - self.t0
+            left = dt / done * (total - done)
+            tail = f", {done / max(dt, 1e-9):.1f}/s, {int(left // 60)}:{int(left % 60):02d} left"
+        sys.stderr.write(f"\r[{'#' * n}{' ' * (30 - n)}] {done}/{total} {self.what}{tail}  ")
         sys.stderr.flush()
         self.shown = True
 
@@ -321,6 +335,57 @@ def _render_scene(args, out: Path) -> int:
     if not args.quiet:
         h, w = img.shape
         print(f"wrote {out} ({w}x{h}, {scene.mode} from {args.scene}, {dt * 1000:.0f} ms)")
+    return 0
+
+
+def _cmd_movie(args) -> int:
+    import voxray
+
+    out = Path(args.output)
+    scenes = [i for i in args.inputs if i.lower().endswith(".json")]
+    if scenes and len(scenes) != len(args.inputs):
+        raise _UsageError("give one volume, or scene files (.json) only")
+    if not scenes and len(args.inputs) != 1:
+        raise _UsageError("give one volume (or two or more keyframe scenes, .json)")
+    if (args.window is None) != (args.level is None):
+        raise _UsageError("--window and --level go together")
+    path_kw = dict(turntable=args.turntable, degrees=args.degrees, axis=args.axis, sweep=args.sweep,
+                   clip=args.clip, frames=args.frames, fps=args.fps, quality=args.quality,
+                   size=_size(args.size) if args.size else None, threads=_threads(args))
+    if args.sweep_range:
+        path_kw["sweep_range"] = _floats(args.sweep_range, 2, "--range")
+    if scenes:
+        source, kw = scenes, {}
+    else:
+        args.input = args.inputs[0]
+        colour = args.mode in ("dvr", "iso")
+        kw = _mode_options(args, colour)
+        kw.pop("threads", None)  # frames at once (path_kw), not threads per frame
+        if args.max_samples is not None:
+            raise _UsageError("--max-samples does not apply to movies")
+        kw.pop("max_samples", None)
+        kw.update(mode=args.mode, camera=_camera(args))
+        if not colour:
+            kw.update(window=args.window, level=args.level, colormap=args.colormap)
+        source = _load(args)
+    client = None
+    if args.dask:
+        from voxray import distributed
+
+        client = distributed.parse_dask(args.dask)
+    bar = _progress_bar("frames", eta=True, draw=not args.quiet and sys.stderr.isatty())
+    t0 = time.perf_counter()
+    try:
+        written = voxray.movie(source, out, client=client, progress=bar, **path_kw, **kw)
+    finally:
+        bar.close()
+        if client is not None:
+            client.close()
+            if args.dask.startswith("local"):
+                client.cluster.close()
+    if not args.quiet:
+        dt = time.perf_counter() - t0
+        print(f"wrote {written} ({bar.total} frames, {dt:.1f} s, {bar.total / max(dt, 1e-9):.1f} frames/s)")
     return 0
 
 
@@ -618,6 +683,41 @@ def _parser() -> argparse.ArgumentParser:
     _add_input_args(r)
     _add_camera_args(r)
     r.set_defaults(func=_cmd_render)
+
+    mv = sub.add_parser("movie", help="a turntable, sweep or keyframe animation as MP4, WebM, GIF or PNGs",
+                        description="Render a movie headless: a turntable (default, 72 frames), an elevation or "
+                        "slice sweep, a moving clip plane, or keyframes between scene files "
+                        "(voxray movie a.json b.json --frames 49 -o anim.mp4). Each frame is rendered once and "
+                        "streamed to the encoder; the file takes its name only when complete.")
+    mv.add_argument("inputs", nargs="+", metavar="INPUT", help="a volume (or sample:NAME), or scene files (.json)")
+    mv.add_argument("-o", "--output", required=True,
+                    help="output: .mp4 (H.264), .webm (VP9), .gif (looping), or a folder of PNG frames")
+    mv.add_argument("--turntable", type=int, metavar="N", help="N frames turning by --degrees (default 72)")
+    mv.add_argument("--degrees", type=float, default=360.0, help="turntable: degrees in all (default 360)")
+    mv.add_argument("--axis", default="up", choices=("up", "x", "y", "z"),
+                    help="turntable: the camera's up axis (an orbit), or a world axis the volume turns about")
+    mv.add_argument("--sweep", choices=("elevation", "z", "y", "x"),
+                    help="the camera's elevation, or slices along an array axis")
+    mv.add_argument("--range", dest="sweep_range", metavar="FROM,TO",
+                    help="sweep: elevations in degrees (default -90,90) or slice indices (default all)")
+    mv.add_argument("--clip", choices=("x", "y", "z"), help="a clip plane moving through the volume along a world axis")
+    mv.add_argument("--frames", type=int, help="frames of a sweep, clip or keyframe movie")
+    mv.add_argument("--fps", type=float, default=24.0, help="frames per second (default 24)")
+    mv.add_argument("--quality", type=int, default=8, help="video quality 0-10, 10 best (default 8)")
+    mv.add_argument("--size", help="frame size N or WxH in pixels (default: the scene's, or 512)")
+    mv.add_argument("--dask", metavar="SPEC", help="render the frames on Dask: local, local:N or tcp://HOST:PORT")
+    mv.add_argument("--mode", default="mip", choices=MODES + COLOR_MODES, help="what each ray computes (default mip)")
+    mv.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file")
+    mv.add_argument("--preset", choices=PRESETS, help="dvr: a built-in transfer function")
+    _add_render_options(mv)
+    mv.add_argument("--colormap", choices=COLORMAPS, help="projections and slices: colormap (default grey)")
+    mv.add_argument("--window", type=float, help="window width (with --level; default: the first frame's range)")
+    mv.add_argument("--level", type=float, help="window centre (with --window)")
+    mv.add_argument("--background", default="0", help="as for render (default 0)")
+    mv.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_input_args(mv)
+    _add_camera_args(mv)
+    mv.set_defaults(func=_cmd_movie)
 
     i = sub.add_parser("info", help="describe a volume", description="Print shape, type, geometry and values of a volume.")
     i.add_argument("input", help="volume file or sample:NAME")

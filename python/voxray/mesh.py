@@ -303,9 +303,7 @@ def render_mesh(
         raise ParameterError(f"invalid parameter `lighting`: must be (ambient, diffuse, specular, shininess) >= 0, "
                              f"got {lighting!r}")
     if volume is not None:
-        nx, ny, nz = volume.dims
-        corners = [tuple(volume.index_to_world([i, j, k])) for k in (-0.5, nz - 0.5) for j in (-0.5, ny - 0.5)
-                   for i in (-0.5, nx - 0.5)]
+        corners = volume.box_corners()
     elif len(mesh.vertices):
         lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
         corners = [(x, y, z) for z in (lo[2], hi[2]) for y in (lo[1], hi[1]) for x in (lo[0], hi[0])]

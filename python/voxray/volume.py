@@ -36,6 +36,12 @@ def _convert(data: np.ndarray) -> np.ndarray:
     raise VolumeError(f"volume dtype {dt} is not supported (use an integer or float array)")
 
 
+def _c_aligned(data: np.ndarray) -> np.ndarray:
+    """``data`` C-contiguous and aligned for its type (copied only where it is not): arrays
+    that arrive through a transport's buffers (Dask's) can sit at any byte offset."""
+    return np.require(data, requirements=("C", "A"))
+
+
 class Volume:
     """A 3D scalar grid placed in world space.
 
@@ -92,7 +98,7 @@ class Volume:
                 raise VolumeError(f"dimension along {axis} is zero (shape {shape})")
         self._lazy = data if lazy else None
         self._shape = shape
-        self._data = None if lazy else np.ascontiguousarray(_convert(np.asarray(data)))
+        self._data = None if lazy else _c_aligned(_convert(np.asarray(data)))
         self._kept = None
         #: What the reader noted about the volume (a gantry tilt, a guessed spacing), shown by
         #: ``voxray info``.
@@ -125,7 +131,7 @@ class Volume:
         """The voxels, ``(Z, Y, X)``, C-contiguous; read now if the volume was opened lazily.
         After changing them in place, call :meth:`modified`."""
         if self._data is None:
-            self._data = np.ascontiguousarray(_convert(np.asarray(self._lazy[...])))
+            self._data = _c_aligned(_convert(np.asarray(self._lazy[...])))
             self._lazy = None
         return self._data
 
@@ -191,6 +197,11 @@ class Volume:
         state["_kept"] = None
         return state
 
+    def __setstate__(self, state: dict) -> None:
+        if state.get("_data") is not None:
+            state["_data"] = _c_aligned(state["_data"])
+        self.__dict__.update(state)
+
     def read_block(self, lo: Sequence[int], hi: Sequence[int]) -> np.ndarray:
         """Voxels ``[lo, hi)`` per axis ``(z, y, x)``, C-contiguous, read without loading the
         rest of a lazily opened volume (out-of-core renders read brick by brick this way).
@@ -206,7 +217,7 @@ class Volume:
         if len(key) != 3 or any(not (0 <= k.start < k.stop <= n) for k, n in zip(key, self._shape)):
             raise VolumeError(f"block {tuple(lo)}..{tuple(hi)} is not inside the volume's shape {self.shape}")
         src = self._data if self._data is not None else self._lazy
-        return np.ascontiguousarray(_convert(np.asarray(src[key])))
+        return _c_aligned(_convert(np.asarray(src[key])))
 
     @property
     def is_loaded(self) -> bool:
@@ -260,6 +271,20 @@ class Volume:
     def center(self) -> np.ndarray:
         """World position of the box centre."""
         return self.index_to_world([(n - 1) / 2 for n in self.dims])
+
+    def box_corners(self) -> list[tuple[float, float, float]]:
+        """World ``(x, y, z)`` of the eight corners of the voxels' box (voxel centres +- half a
+        voxel), x varying fastest: the box cameras frame.
+
+        Examples
+        --------
+        >>> import voxray
+        >>> voxray.Volume(__import__("numpy").zeros((2, 3, 4), "uint8")).box_corners()[-1]
+        (3.5, 2.5, 1.5)
+        """
+        nx, ny, nz = self.dims
+        return [tuple(float(v) for v in self.index_to_world([i, j, k])) for k in (-0.5, nz - 0.5)
+                for j in (-0.5, ny - 0.5) for i in (-0.5, nx - 0.5)]
 
     @property
     def nbytes(self) -> int:

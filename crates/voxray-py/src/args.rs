@@ -70,7 +70,8 @@ impl<'py> Voxels<'py> {
     }
 }
 
-/// A typed slice and its `[nx, ny, nz]`, or an error when the array is not C-contiguous.
+/// A typed slice and its `[nx, ny, nz]`, or an error when the array is not C-contiguous (or not
+/// aligned for its type, which numpy allows for arrays over foreign buffers).
 pub fn slice_of<'a, T: numpy::Element>(
     a: &'a PyReadonlyArray3<'_, T>,
 ) -> Result<(&'a [T], [usize; 3])> {
@@ -78,7 +79,7 @@ pub fn slice_of<'a, T: numpy::Element>(
     let dims = [s[2], s[1], s[0]];
     let data = a
         .as_slice()
-        .map_err(|_| parameter("volume", "must be C-contiguous"))?;
+        .map_err(|_| parameter("volume", "must be C-contiguous and aligned"))?;
     Ok((data, dims))
 }
 

@@ -106,6 +106,19 @@ pub fn mesh_stats<'py>(
     Ok(out)
 }
 
+/// The camera as it frames a box with `box_corners` (8 world points), without rendering: the
+/// dict every image keeps (for camera paths that interpolate between views).
+#[pyfunction]
+pub fn resolve_camera<'py>(
+    py: Python<'py>,
+    box_corners: [[f64; 3]; 8],
+    camera: CameraArgs,
+) -> Result<Bound<'py, PyDict>> {
+    let camera = camera.to_core()?;
+    let rc = camera.resolve(&box_corners.map(glam::DVec3::from_array))?;
+    Ok(camera_dict(py, &rc)?)
+}
+
 /// Rasterize a mesh under a camera framed on `box_corners` (8 world points): returns
 /// ((H, W, 4) premultiplied RGBA float32, (H, W) depth, camera dict).
 #[pyfunction]

@@ -134,6 +134,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(geometry::isosurface, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::mesh_stats, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::render_mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(geometry::resolve_camera, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::slice, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::contours, m)?)?;
     m.add_function(wrap_pyfunction!(geometry::resample, m)?)?;
