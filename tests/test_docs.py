@@ -24,6 +24,13 @@ MODULES = [
     "voxray.slicing",
     "voxray.contours",
     "voxray.transfer",
+    "voxray.scene",
+    "voxray._execution",
+    "voxray.viewer.frames",
+    "voxray.animation",
+    "voxray.animation.paths",
+    "voxray.animation.keyframes",
+    "voxray.animation.encode",
 ]
 
 

@@ -31,4 +31,7 @@ mesh = voxray.isosurface(engine, 150)
 fog = TransferFunction([(0, 0.3, 0.5, 1, 0), (40, 0.3, 0.5, 1, 0), (80, 0.3, 0.5, 1, 0.02), (255, 0.3, 0.5, 1, 0.02)])
 voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=fog, mesh=mesh).save(
     out / "engine-mesh-in-fog.png")
-print("wrote", ", ".join(p.name for p in sorted(out.glob("engine-*.png"))))
+# The turntable of the README (36 frames, one palette, looping).
+voxray.movie(engine, out / "engine-turntable.gif", turntable=36, size=200, fps=12, mode="dvr", transfer_function=metal,
+             shade=True, camera=Camera(elevation=20))
+print("wrote", ", ".join(p.name for p in sorted(out.glob("engine-*.*"))))

@@ -22,6 +22,7 @@ from voxray.animation import movie
 from voxray.image import Image, over
 from voxray.io import load
 from voxray.mesh import Mesh, isosurface, render_mesh
+from voxray.notebook import show
 from voxray.render import MODES, render
 from voxray.slicing import Slice
 from voxray.transfer import TransferFunction, TransferFunction2D, load_transfer_function
@@ -55,6 +56,7 @@ __all__ = [
     "phantoms",
     "render",
     "render_mesh",
+    "show",
     "slice",
 ]
 

@@ -118,7 +118,7 @@ def clip_sweep(scene: Scene, volume, frames: int, axis: str = "z") -> list[Job]:
     >>> from voxray.animation.paths import clip_sweep
     >>> jobs = clip_sweep(Scene(volume="sample:ball"), voxray.phantoms.ball(8), 2, "x")
     >>> [j.scene.clip_planes[-1][0][0] for j in jobs]
-    [-2.0, 2.0]
+    [1.5, 5.5]
     """
     frames = _count("frames", frames)
     if axis not in ("x", "y", "z"):

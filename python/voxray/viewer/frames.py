@@ -70,14 +70,19 @@ def edge_labels(right, up) -> dict:
     return {"right": label(r), "left": label(-r), "top": label(u), "bottom": label(-u)}
 
 
-def load(key: str, path_for_load) -> Loaded:
-    """Load ``path_for_load`` (a path or ``sample:NAME``) and describe it for the page."""
-    import voxray
-    from voxray.io import format_of
+def describe(key: str, vol, kind: str | None = None) -> Loaded:
+    """A volume held for a client, with what its page needs to know (``kind``: the file
+    format it came from, which says whether its axes are anatomical).
+
+    Examples
+    --------
+    >>> import voxray
+    >>> from voxray.viewer.frames import describe
+    >>> describe("ball", voxray.phantoms.ball(8)).info["shape"]
+    [8, 8, 8]
+    """
     from voxray.transfer import PRESETS, preset, robust_range
 
-    vol = voxray.load(path_for_load)
-    kind = format_of(path_for_load)
     lo, hi = vol.value_range()
     data = np.asarray(vol.data)
     stride = max(1, round((data.size / 2e6) ** (1 / 3)))
@@ -89,8 +94,7 @@ def load(key: str, path_for_load) -> Loaded:
     for name in PRESETS:
         tf = preset(name, rr if name in ("mr", "grey") else None)
         presets[name] = [list(p) for p in tf.points]
-    corners = np.array([vol.index_to_world([i, j, k]) for i in (-0.5, vol.dims[0] - 0.5)
-                        for j in (-0.5, vol.dims[1] - 0.5) for k in (-0.5, vol.dims[2] - 0.5)])
+    corners = np.array(vol.box_corners())
     info = {
         "type": "info",
         "name": str(key),
@@ -107,6 +111,17 @@ def load(key: str, path_for_load) -> Loaded:
         "medical": kind in _MEDICAL,
         "orientation": vol.orientation_code(),
     }
+    return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info)
+
+
+def load(key: str, path_for_load) -> Loaded:
+    """Load ``path_for_load`` (a path or ``sample:NAME``) and describe it for the page."""
+    import voxray
+    from voxray.io import format_of
+
+    vol = voxray.load(path_for_load)
+    kind = format_of(path_for_load)
+    loaded = describe(key, vol, kind)
     coarse, coarse_level = None, 0
     if kind == "zarr":
         from voxray.io.zarr_io import zarr_levels
@@ -119,9 +134,9 @@ def load(key: str, path_for_load) -> Loaded:
                 break
         if coarse_level:
             coarse = voxray.load(path_for_load, level=coarse_level)
-            info["levels"] = [list(s) for s in levels]
-    return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info, coarse=coarse,
-                  coarse_level=coarse_level)
+            loaded.info["levels"] = [list(s) for s in levels]
+    loaded.coarse, loaded.coarse_level = coarse, coarse_level
+    return loaded
 
 
 def scene_for(loaded: Loaded, request: dict) -> Scene:
@@ -210,6 +225,45 @@ def pick(loaded: Loaded, request: dict, row: float, col: float, cancel=None) -> 
 
 
 AXES = {"z": 0, "y": 1, "x": 2}
+
+
+def _number(value, name: str) -> float:
+    try:
+        if isinstance(value, (bool, str)):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"invalid parameter `{name}`: must be a number, got {str(value)[:40]!r}") from None
+
+
+def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -> tuple[dict, bytes | None]:
+    """Answer one request of the render protocol (``render``, ``slice`` or ``pick``, as the
+    viewer's page and the notebook widget send them): the reply's metadata and its PNG (None
+    for a pick). The server and the widget both answer through this.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> from voxray.viewer.frames import describe, handle
+    >>> loaded = describe("ball", voxray.phantoms.ball(8))
+    >>> meta, png = handle(loaded, {"type": "render", "id": 1, "scene": {"mode": "mip", "size": [16, 16]}})
+    >>> meta["type"], meta["id"], png[:4]
+    ('frame', 1, b'\\x89PNG')
+    """
+    kind = msg.get("type")
+    if kind == "render":
+        meta, data = frame(loaded, msg.get("scene") or {}, bool(msg.get("interactive")), threads, cancel)
+    elif kind == "slice":
+        meta, data = slice_view(loaded, msg.get("axis"), msg.get("index", 0), msg.get("window"), msg.get("level"),
+                                msg.get("colormap"), msg.get("contours") or ())
+    elif kind == "pick":
+        row, col = _number(msg.get("row", -1), "row"), _number(msg.get("col", -1), "col")
+        meta, data = pick(loaded, msg.get("scene") or {}, row, col, cancel), None
+    else:
+        raise ParameterError(f"invalid parameter `type`: unknown request {str(kind)[:40]!r} "
+                             "(render, slice or pick)")
+    meta["id"] = msg.get("id")
+    return meta, data
 
 
 def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, colormap=None,

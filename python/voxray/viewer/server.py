@@ -325,25 +325,12 @@ class Session:
 
             cancel = self.running[kind] = Cancel()
             try:
-                if kind == "render":
-                    meta, data = await loop.run_in_executor(
-                        self.viewer.pool, frames.frame, self.loaded, msg.get("scene") or {},
-                        bool(msg.get("interactive")), self.viewer.threads, cancel)
-                    meta["id"] = msg.get("id")
-                    await self.send_pair(meta, data)
-                elif kind.startswith("slice"):
-                    meta, data = await loop.run_in_executor(
-                        self.viewer.pool, lambda: frames.slice_view(
-                            self.loaded, msg.get("axis"), msg.get("index", 0), msg.get("window"), msg.get("level"),
-                            msg.get("colormap"), msg.get("contours") or ()))
-                    meta["id"] = msg.get("id")
-                    await self.send_pair(meta, data)
+                meta, data = await loop.run_in_executor(
+                    self.viewer.pool, frames.handle, self.loaded, msg, self.viewer.threads, cancel)
+                if data is None:
+                    await self.send_json(meta)
                 else:
-                    row, col = _number(msg.get("row", -1), "row"), _number(msg.get("col", -1), "col")
-                    out = await loop.run_in_executor(
-                        self.viewer.pool, frames.pick, self.loaded, msg.get("scene") or {}, row, col, cancel)
-                    out["id"] = msg.get("id")
-                    await self.send_json(out)
+                    await self.send_pair(meta, data)
             except CancelledError:
                 pass  # a newer request of this kind took its place, or the client left
             except Exception as e:  # every request gets its answer, and the connection lives on
@@ -360,15 +347,6 @@ def _one_line(e: Exception) -> str:
     if not isinstance(e, VoxrayError):
         text = f"{type(e).__name__}: {text}"
     return text if len(text) <= 300 else text[:297] + "..."
-
-
-def _number(value, name: str) -> float:
-    try:
-        if isinstance(value, (bool, str)):
-            raise TypeError
-        return float(value)
-    except (TypeError, ValueError, OverflowError):
-        raise ParameterError(f"invalid parameter `{name}`: must be a number, got {str(value)[:40]!r}") from None
 
 
 def _id(msg: dict):
