@@ -72,3 +72,23 @@ def test_help_is_complete():
     for flag in ("--mode", "--azimuth", "--elevation", "--roll", "--rotate", "--eye", "--perspective",
                  "--zoom", "--view-width", "--size", "--step", "--interpolation", "--window", "--depth", "--threads"):
         assert flag in r.stdout
+
+
+def test_eye_without_target_looks_at_the_volume_centre(tmp_path):
+    r = run_cli("render", "sample:orientation", "--eye", "120,30,40", "--mode", "mip", "--size", "32",
+                "-o", str(tmp_path / "a.npy"))
+    assert r.returncode == 0, r.stderr
+    vol = voxray.load("sample:orientation")
+    want = voxray.render(vol, "mip", size=32, camera=Camera(eye=(120, 30, 40), target=tuple(vol.center)))
+    assert np.array_equal(np.load(tmp_path / "a.npy"), want.values)
+
+
+def test_a_dask_run_ends_quietly(tmp_path):
+    import pytest
+
+    pytest.importorskip("distributed")
+    for args in (("render", "sample:ball", "--size", "32"), ("movie", "sample:ball", "--turntable", "3", "--size", "16")):
+        out = tmp_path / ("d.png" if args[0] == "render" else "d.gif")
+        r = run_cli(*args, "--dask", "local:2", "-o", str(out))
+        assert r.returncode == 0 and out.exists(), r.stderr
+        assert "Traceback" not in r.stderr and "Error" not in r.stderr, r.stderr

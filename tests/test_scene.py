@@ -74,3 +74,37 @@ def test_render_needs_an_input_or_a_scene(tmp_path):
     (tmp_path / "s.json").write_text('{"volume": "sample:ball"}')
     r = run_cli("render", "sample:ball", "--scene", str(tmp_path / "s.json"), "-o", str(tmp_path / "x.png"))
     assert r.returncode == 2 and "--scene names its own volume" in r.stderr
+
+
+def test_a_scene_file_finds_its_volume_from_anywhere(tmp_path):
+    """The issue's case: ``cp scene.json ~/Downloads && cd ~/Downloads && voxray render --scene
+    scene.json`` (the absolute path), and a folder moved with its scene (the relative one)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from voxray.io import save
+
+    work = tmp_path / "work"
+    work.mkdir()
+    save(voxray.phantoms.ellipsoid(20), work / "e.nii.gz")
+    path = Scene(volume=str(work / "e.nii.gz"), mode="mip", size=(16, 16)).save(work / "scene.json")
+    stored = json.loads(path.read_text())
+    assert stored["volume"] == str((work / "e.nii.gz").resolve()) and stored["volume_relative"] == "e.nii.gz"
+    want = voxray.render(voxray.load(work / "e.nii.gz"), "mip", size=16).values
+
+    downloads = tmp_path / "Downloads"
+    downloads.mkdir()
+    shutil.copy(path, downloads / "scene.json")
+    r = subprocess.run([sys.executable, "-m", "voxray.cli", "render", "--scene", "scene.json", "-o", "p.npy"],
+                       cwd=downloads, capture_output=True, text=True, env=dict(os.environ))
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(np.load(downloads / "p.npy"), want)
+
+    moved = tmp_path / "moved"
+    shutil.move(str(work), moved)  # the absolute path is gone; the relative one is beside the scene
+    assert np.array_equal(load_scene(moved / "scene.json").render().values, want)
+
+    with pytest.raises(voxray.ReadError, match="not found: tried .*Downloads.*e.nii.gz' and '.*work.*e.nii.gz'"):
+        load_scene(downloads / "scene.json")

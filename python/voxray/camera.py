@@ -38,8 +38,9 @@ class Camera:
     rotations : (3,) sequence of float, optional
         Turn the volume about world x, then y, then z, in degrees, instead of orbiting.
     eye, target, up : (3,) sequence of float, optional
-        Look-at camera in world ``(x, y, z)``; ``eye`` switches it on. ``target`` alone moves
-        the point an orbit camera looks at (default: the centre of the volume's box).
+        Look-at camera in world ``(x, y, z)``; ``eye`` switches it on. ``target`` is the point
+        looked at (default, for look-at and orbit cameras alike: the centre of the volume's
+        box); alone it moves the point an orbit camera looks at.
     projection : {"orthographic", "perspective"}
         Parallel rays (as in classic X-ray and MIP renderers) or rays through one eye.
     fov : float
@@ -145,6 +146,22 @@ class Camera:
         2.0
         """
         return replace(self, **changes)
+
+    def framing(self, corners) -> "Camera":
+        """This camera for a box with ``corners`` (8 world points): a look-at camera without a
+        target looks at the box's centre.
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> box = [(x, y, z) for z in (0, 2) for y in (0, 2) for x in (0, 2)]
+        >>> Camera(eye=(1, 1, -10)).framing(box).target
+        (1.0, 1.0, 1.0)
+        """
+        if self.eye is None or self.target is not None:
+            return self
+        centre = [sum(c[k] for c in corners) / len(corners) for k in range(3)]
+        return self.replace(target=tuple(float(v) for v in centre))
 
     def _core_args(self, width: int, height: int) -> dict:
         if self.eye is not None:

@@ -98,7 +98,7 @@ def _add_camera_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--elevation", type=float, default=0.0, help="degrees; positive moves the eye up, -90 looks from +y (default 0)")
     g.add_argument("--roll", type=float, default=0.0, help="degrees; positive turns the picture counterclockwise (default 0)")
     g.add_argument("--rotate", metavar="X,Y,Z", help="turn the volume about world x, then y, then z (degrees) instead of orbiting")
-    g.add_argument("--eye", metavar="X,Y,Z", help="look-at camera: eye position in world coordinates (needs --target)")
+    g.add_argument("--eye", metavar="X,Y,Z", help="look-at camera: eye position in world coordinates (looking at --target)")
     g.add_argument("--target", metavar="X,Y,Z", help="point looked at (default: the volume's centre)")
     g.add_argument("--up", metavar="X,Y,Z", default="0,-1,0", help="look-at camera: world direction shown upward (default 0,-1,0)")
     g.add_argument("--perspective", action="store_true", help="perspective projection (default orthographic)")
@@ -118,10 +118,7 @@ def _camera(args):
         target=_floats(args.target, 3, "--target") if args.target else None,
     )
     if args.eye:
-        eye = _floats(args.eye, 3, "--eye")
-        if not args.target:
-            raise _UsageError("--eye needs --target")
-        return Camera(eye=eye, up=_floats(args.up, 3, "--up"), **kw)
+        return Camera(eye=_floats(args.eye, 3, "--eye"), up=_floats(args.up, 3, "--up"), **kw)
     if args.rotate:
         return Camera(rotations=_floats(args.rotate, 3, "--rotate"), **kw)
     return Camera(azimuth=args.azimuth, elevation=args.elevation, roll=args.roll, **kw)
@@ -289,10 +286,32 @@ def _render_bricked(args, vol, kw):
     finally:
         if bar is not None:
             bar.close()
-        if client is not None:
-            client.close()
-            if args.dask.startswith("local"):
-                client.cluster.close()
+        _close_dask(client, args.dask)
+
+
+def _close_dask(client, spec: str | None) -> None:
+    """Close the client (and the local cluster it started) quietly: a worker's comm closing
+    while the cluster shuts down is logged by distributed as an error with a traceback, after
+    the work has succeeded."""
+    if client is None:
+        return
+    import logging
+
+    loggers = [logging.getLogger(n) for n in ("distributed", "distributed.nanny", "distributed.worker",
+                                               "distributed.scheduler", "distributed.core", "tornado")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        cluster = client.cluster if spec and spec.startswith("local") else None
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    except Exception:  # nothing is left to lose at this point; the result is written
+        pass
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 class _progress_bar:
@@ -379,10 +398,7 @@ def _cmd_movie(args) -> int:
         written = voxray.movie(source, out, client=client, progress=bar, **path_kw, **kw)
     finally:
         bar.close()
-        if client is not None:
-            client.close()
-            if args.dask.startswith("local"):
-                client.cluster.close()
+        _close_dask(client, args.dask)
     if not args.quiet:
         dt = time.perf_counter() - t0
         print(f"wrote {written} ({bar.total} frames, {dt:.1f} s, {bar.total / max(dt, 1e-9):.1f} frames/s)")

@@ -311,7 +311,7 @@ def render_mesh(
         corners = [(float(x), float(y), float(z)) for z in (0, 1) for y in (0, 1) for x in (0, 1)]
     rgba, depth, cam = _core.render_mesh(
         np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.normals, np.float32),
-        np.ascontiguousarray(mesh.faces, np.uint32), corners, camera._core_args(w, h),
+        np.ascontiguousarray(mesh.faces, np.uint32), corners, camera.framing(corners)._core_args(w, h),
         (tuple(float(c) for c in color), *weights),
         execution_args(threads, execution),
     )

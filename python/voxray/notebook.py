@@ -27,7 +27,7 @@ def _client_scene(scene, volume) -> dict:
     as the scene's own camera does, whatever form that took."""
     from voxray import _core
 
-    cam = scene.camera_object()
+    cam = scene.camera_object().framing(volume.box_corners())
     w, h = scene.size
     d = _core.resolve_camera(volume.box_corners(), cam._core_args(w, h))
     forward = np.asarray(d["forward"], float)

@@ -270,6 +270,7 @@ def prepare(
     camera = Camera() if camera is None else camera
     if not isinstance(camera, Camera):
         raise ParameterError(f"invalid parameter `camera`: must be a voxray.Camera, got {type(camera).__name__}")
+    camera = camera.framing(volume.box_corners())
     width, height = _size(size)
     if step is not None:
         try:

@@ -2,10 +2,14 @@
 
 The viewer saves the view it shows as a scene; ``voxray render --scene scene.json --size 2048
 -o poster.png`` renders exactly that view from the shell at any size. A scene holds the volume
-(a path, relative to the scene file, or ``sample:NAME``), the mode, the camera, the transfer
-function, window/level and colormap, clipping, light and the sampling settings::
+(``sample:NAME``, or a file: its absolute path in ``volume`` and, where the scene file was
+written knowing its own place, the path relative to the scene file in ``volume_relative``;
+reading tries the relative one first, so a folder moved with its scenes still works, then the
+absolute one), the mode, the camera, the transfer function, window/level and colormap,
+clipping, light and the sampling settings::
 
-    {"voxray_scene": 1, "volume": "engine.nii.gz", "mode": "dvr", "size": [512, 512],
+    {"voxray_scene": 1, "volume": "/data/engine.nii.gz", "volume_relative": "engine.nii.gz",
+     "mode": "dvr", "size": [512, 512],
      "camera": {"eye": [...], "target": [...], "up": [0, -1, 0], "zoom": 1.0,
                 "projection": "orthographic"},
      "transfer_function": {"preset": "grey"}, "shade": true, ...}
@@ -94,14 +98,17 @@ class Scene:
         version = d.pop("voxray_scene", VERSION)
         if version != VERSION:
             raise _problem("voxray_scene", f"version {version!r} is not supported (this is {VERSION})")
+        relative = d.pop("volume_relative", None)
+        if relative is not None and not isinstance(relative, str):
+            raise _problem("volume_relative", "must be a path relative to the scene file")
         names = {f.name for f in fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
             raise _problem(unknown[0], f"unknown key (allowed: {', '.join(sorted(names))})")
         if "volume" not in d or not isinstance(d["volume"], str):
             raise _problem("volume", "missing: give a path or sample:NAME")
-        if base is not None and not d["volume"].startswith("sample:") and not os.path.isabs(d["volume"]):
-            d["volume"] = str(Path(base) / d["volume"])
+        if base is not None and not d["volume"].startswith("sample:"):
+            d["volume"] = _volume_path(d["volume"], relative, Path(base))
         if "size" in d:
             from voxray.render import _size
 
@@ -189,7 +196,8 @@ class Scene:
                 "colormap": self.colormap}
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write the scene as JSON, atomically.
+        """Write the scene as JSON, atomically, with the volume's absolute path and its path
+        relative to the scene file.
 
         Examples
         --------
@@ -201,12 +209,32 @@ class Scene:
         """
         from voxray.image import atomic_write
 
-        text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        d = self.to_dict()
+        if not self.volume.startswith("sample:") and Path(self.volume).exists():
+            volume = Path(self.volume).resolve()
+            d["volume"] = str(volume)
+            try:
+                d = {"voxray_scene": d.pop("voxray_scene"), "volume": d.pop("volume"),
+                     "volume_relative": os.path.relpath(volume, Path(path).resolve().parent), **d}
+            except ValueError:  # another drive (Windows): the absolute path alone
+                pass
+        text = json.dumps(d, indent=1, allow_nan=False)
         return atomic_write(path, lambda f: f.write(text.encode()))
 
     def with_(self, **changes) -> "Scene":
         """A copy with some fields changed."""
         return replace(self, **changes)
+
+
+def _volume_path(volume: str, relative: str | None, base: Path) -> str:
+    """The scene's volume file: relative to the scene file's folder first, then as stored
+    (absolute, or relative to the scene file in scenes of before ``volume_relative``)."""
+    tried = []
+    for candidate in ([base / relative] if relative else []) + [Path(volume) if os.path.isabs(volume) else base / volume]:
+        if candidate.exists():
+            return str(candidate)
+        tried.append(str(candidate))
+    raise _problem("volume", f"not found: tried {' and '.join(repr(t) for t in dict.fromkeys(tried))}")
 
 
 def load_scene(path: str | os.PathLike) -> Scene:

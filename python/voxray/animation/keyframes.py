@@ -45,7 +45,7 @@ def resolve(scene: Scene, volume, size: tuple[int, int]) -> CameraKey:
     """
     from voxray import _core
 
-    cam = scene.camera_object()
+    cam = scene.camera_object().framing(volume.box_corners())
     w, h = size
     d = _core.resolve_camera(volume.box_corners(), cam._core_args(w, h))
     right, up, forward = (np.asarray(d[k], dtype=np.float64) for k in ("right", "up", "forward"))

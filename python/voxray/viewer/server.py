@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+import os
 import secrets
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -302,7 +303,10 @@ class Session:
         try:
             scene = frames.scene_for(self.loaded, msg.get("scene") or {})
             frames._size(scene.size)
-            reply = json.dumps({"type": "scene", "scene": scene.to_dict()}, allow_nan=False)
+            d = scene.to_dict()
+            if not d["volume"].startswith("sample:"):
+                d["volume"] = os.path.abspath(d["volume"])  # the download lands anywhere
+            reply = json.dumps({"type": "scene", "scene": d}, allow_nan=False)
         except Exception as e:
             await self.send_json({"type": "error", "message": _one_line(e)})
             return
