@@ -163,3 +163,65 @@ def test_render_cli_mesh_level(tmp_path):
     assert "mesh at level 0.5" in r.stdout
     img = np.asarray(PILImage.open(tmp_path / "m.png"))
     assert img.shape == (48, 48, 3) and img[24, 24].max() > 100 and img[0, 0].max() == 0
+
+
+def _stl_normals(path) -> np.ndarray:
+    """The facet normals of a binary STL, read by hand (80-byte header, count, 50 bytes each)."""
+    raw = open(path, "rb").read()
+    n = int(np.frombuffer(raw[80:84], "<u4")[0])
+    rec = np.frombuffer(raw[84:84 + 50 * n], dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", 9), ("a", "<u2")]))
+    return rec["n"]
+
+
+def _levelled_ball(dtype) -> Volume:
+    """Integer distances from the centre: many voxels hold exactly the level."""
+    z, y, x = np.mgrid[:40, :40, :40]
+    r = np.sqrt((x - 19.5) ** 2 + (y - 19.5) ** 2 + (z - 19.5) ** 2)
+    return Volume(np.clip(np.round(15 - r), 0, 255).astype(dtype))
+
+
+@pytest.mark.parametrize("dtype, level", [(np.uint8, 5), (np.int16, 3), (np.float32, 7)])
+def test_voxels_at_the_level_give_no_zero_area_triangles(dtype, level):
+    from skimage.measure import marching_cubes, mesh_surface_area
+
+    vol = _levelled_ball(dtype)
+    assert (vol.data == level).sum() > 500
+    mesh = voxray.isosurface(vol, level)
+    v, f = mesh.vertices, mesh.faces.astype(np.int64)
+    area = np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    assert area.min() > 0
+    s = mesh.stats()
+    assert s.watertight and s.euler_characteristic == 2 and s.components == 1
+    # The surface itself is unchanged: scikit-image's (with its zero-area triangles) has its area.
+    sv, sf, _, _ = marching_cubes(vol.data.astype(np.float32), level)
+    assert s.area == pytest.approx(mesh_surface_area(sv, sf), rel=0.005)
+
+
+def test_engine_stl_has_defined_normals_and_says_why_it_is_open(tmp_path, shared_data):
+    from conftest import data_file
+
+    engine = data_file(shared_data, "engine.nii.gz")
+    r = run_cli("mesh", str(engine), "--iso-level", "100", "-o", str(tmp_path / "e.stl"))
+    assert r.returncode == 0, r.stderr
+    assert "open: " in r.stdout and "where the object meets the volume's box (--cap closes it there)" in r.stdout
+    normals = _stl_normals(tmp_path / "e.stl")
+    assert np.isfinite(normals).all() and np.allclose(np.linalg.norm(normals, axis=1), 1, atol=1e-3)
+    r = run_cli("mesh", str(engine), "--iso-level", "100", "--cap", "-o", str(tmp_path / "c.ply"))
+    assert r.returncode == 0 and ", watertight," in r.stdout and "open:" not in r.stdout, r.stdout
+
+
+def test_cap_closes_the_surface_on_the_box_faces():
+    cube = Volume(np.ones((4, 5, 6), np.float32), spacing=(2, 1, 0.5), origin=(10, 20, 30))
+    open_mesh = voxray.isosurface(cube, 0.5)
+    assert open_mesh.stats().watertight  # all above the level and nothing to cross: no surface
+    assert len(open_mesh.faces) == 0
+    capped = voxray.isosurface(cube, 0.5, cap=True)
+    s = capped.stats()
+    assert s.watertight and s.components == 1 and s.euler_characteristic == 2
+    # Every face of the box gets a flat cap half a voxel beyond the outer voxel centres.
+    ijk = (np.c_[capped.vertices, np.ones(len(capped.vertices))] @ np.linalg.inv(cube.affine).T)[:, :3]
+    for axis, n in enumerate(cube.dims):
+        assert np.isclose(ijk[:, axis], -0.5).any() and np.isclose(ijk[:, axis], n - 0.5).any()
+        assert ijk[:, axis].min() >= -0.5 - 1e-9 and ijk[:, axis].max() <= n - 0.5 + 1e-9
+    # Flat caps: the box's volume less its bevelled edges and corners, nothing beyond it.
+    assert 0.85 * 120 < s.volume < 120

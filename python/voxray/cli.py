@@ -506,6 +506,8 @@ def _cmd_mesh(args) -> int:
 
         if level is None:
             raise _UsageError("--dask and --bricked need --iso-level (the default reads the whole volume)")
+        if args.cap:
+            raise _UsageError("--cap is not available with --dask or --bricked")
         client = distributed.parse_dask(args.dask) if args.dask else None
         bar = _progress_bar("bricks") if not args.quiet and sys.stderr.isatty() else None
         try:
@@ -513,17 +515,17 @@ def _cmd_mesh(args) -> int:
         finally:
             if bar is not None:
                 bar.close()
-            if client is not None:
-                client.close()
-                if args.dask.startswith("local"):
-                    client.cluster.close()
+            _close_dask(client, args.dask)
     else:
-        mesh = voxray.isosurface(vol, level, threads=args.threads, max_triangles=args.max_triangles)
+        mesh = voxray.isosurface(vol, level, threads=args.threads, max_triangles=args.max_triangles, cap=args.cap)
     dt = time.perf_counter() - t0
     path = mesh.save(args.output)
     if not args.quiet:
         print(f"wrote {path} ({dt * 1000:.0f} ms)")
-        print(mesh.stats())
+        stats = mesh.stats()
+        print(stats)
+        if not stats.watertight:
+            print(mesh.openings(vol).replace("cap=True or ", ""))
     return 0
 
 
@@ -748,6 +750,8 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--iso-level", type=float, help="iso level (default: the middle of the value range)")
     m.add_argument("--level", type=float, help=argparse.SUPPRESS)  # the old name of --iso-level
     m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    m.add_argument("--cap", action="store_true",
+                   help="close the surface where the object meets the volume's box (flat caps on its faces)")
     m.add_argument("--max-triangles", type=int, default=1 << 28,
                    help="refuse a mesh with more triangles (default 2^28)")
     m.add_argument("--dask", metavar="SPEC", help="mesh brick by brick on Dask: local, local:N or tcp://HOST:PORT")

@@ -360,7 +360,7 @@ def weld(parts: list) -> "Mesh":
     vertices = np.concatenate([p[0] for p in parts])[first]
     normals = np.concatenate([p[1] for p in parts])[first]
     faces = np.concatenate([inverse[p[2].astype(np.int64) + s] for p, s in zip(parts, starts)]).astype(np.uint32)
-    return Mesh(vertices, normals, faces)
+    return Mesh(vertices, normals, faces).merged()
 
 
 def isosurface(

@@ -61,6 +61,86 @@ class Mesh:
         self.normals = normals
         self.faces = faces
 
+    def merged(self) -> "Mesh":
+        """The mesh with vertices at the same position made one, and the triangles that then
+        repeat a vertex (zero area: where the field equals the level at a voxel, marching cubes
+        puts the vertices of every edge through that voxel on it) dropped. What remains is
+        still closed where the mesh was: each dropped triangle took one pair of opposite
+        half-edges with it.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from voxray import Mesh
+        >>> v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]], float)
+        >>> m = Mesh(v, np.zeros((4, 3), np.float32), np.array([[0, 1, 2], [1, 3, 2]], np.uint32)).merged()
+        >>> len(m.vertices), m.faces.tolist()
+        (3, [[0, 1, 2]])
+        """
+        v = np.ascontiguousarray(self.vertices, dtype=np.float64)
+        if len(v) == 0:
+            return self
+        # +0.0 makes -0.0 and 0.0 one key; the rows' bytes are the keys.
+        keys = np.ascontiguousarray(v + 0.0).view(np.dtype((np.void, 24))).ravel()
+        _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+        if len(first) == len(v):
+            return self
+        # Keep the vertices in their first-seen order (deterministic, and close to the original).
+        order = np.argsort(first, kind="stable")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        faces = rank[inverse.ravel()][np.asarray(self.faces, dtype=np.int64)]
+        keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+        kept = first[order]
+        return Mesh(v[kept], np.asarray(self.normals)[kept], faces[keep].astype(np.uint32))
+
+    def boundary_edges(self) -> np.ndarray:
+        """The (E, 2) vertex pairs of edges with one triangle only: where the mesh is open.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from voxray import Mesh
+        >>> tri = Mesh(np.eye(3), np.zeros((3, 3), np.float32), np.array([[0, 1, 2]], np.uint32))
+        >>> len(tri.boundary_edges())
+        3
+        """
+        f = np.asarray(self.faces, dtype=np.int64)
+        if len(f) == 0:
+            return np.zeros((0, 2), np.int64)
+        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        pairs, counts = np.unique(e, axis=0, return_counts=True)
+        return pairs[counts == 1]
+
+    def openings(self, volume: Volume) -> str:
+        """Why the mesh is open, in one line ("" when it is watertight): whether its open edges
+        lie where the object meets the volume's box (then ``isosurface(..., cap=True)`` closes
+        it there) or inside the volume.
+
+        Examples
+        --------
+        >>> import numpy as np, voxray
+        >>> cube = voxray.Volume(np.ones((4, 4, 4), np.float32))
+        >>> voxray.isosurface(cube, 0.5).openings(cube)
+        ''
+        >>> half = voxray.Volume(np.pad(np.ones((4, 4, 2), np.float32), ((0, 0), (0, 0), (0, 2))))
+        >>> voxray.isosurface(half, 0.5).openings(half)
+        'open: 24 edges, all where the object meets the volume's box (cap=True or --cap closes it there)'
+        """
+        edges = self.boundary_edges()
+        if len(edges) == 0:
+            return ""
+        ids = np.unique(edges)
+        inv = np.linalg.inv(volume.affine)
+        ijk = (np.c_[self.vertices[ids], np.ones(len(ids))] @ inv.T)[:, :3]
+        dims = np.asarray(volume.dims, float)
+        tol = 1e-6 * max(1.0, float(dims.max()))
+        on_box = np.any((np.abs(ijk) <= tol) | (np.abs(ijk - (dims - 1)) <= tol), axis=1)
+        if on_box.all():
+            return (f"open: {len(edges)} edges, all where the object meets the volume's box "
+                    "(cap=True or --cap closes it there)")
+        return f"open: {len(edges)} edges, {int((~on_box).sum())} of their vertices inside the volume"
+
     def stats(self) -> MeshStats:
         """Vertex and triangle counts, area, enclosed volume, watertightness, Euler
         characteristic and connected components.
@@ -124,7 +204,7 @@ MAX_TRIANGLES = 1 << 28
 
 
 def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int | None = None, execution=None,
-               max_triangles: int = MAX_TRIANGLES, level: float | None = None) -> Mesh:
+               max_triangles: int = MAX_TRIANGLES, cap: bool = False, level: float | None = None) -> Mesh:
     """Extract the surface where ``volume`` crosses ``iso_level`` by marching cubes.
 
     Parameters
@@ -141,6 +221,10 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
     max_triangles : int
         Refuse (``LimitError``, after counting, before writing any) a mesh with more
         triangles.
+    cap : bool
+        Close the surface where the object (the values above the level) meets the volume's
+        box, with flat caps on the box faces (half a voxel beyond the outer voxel centres). It
+        meshes a float32 copy of the volume one voxel larger on every side.
     level : float, optional
         Deprecated name of ``iso_level``.
 
@@ -149,7 +233,7 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
     Mesh
         Watertight where the surface closes inside the volume (ambiguous faces are resolved by
         the asymptotic decider, the same way from both sides), consistently oriented, with the
-        normals toward lower values.
+        normals toward lower values, and without zero-area triangles (see :meth:`Mesh.merged`).
 
     References
     ----------
@@ -185,8 +269,28 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
         raise ParameterError(f"invalid parameter `iso_level`: must be finite, got {level}")
     if isinstance(max_triangles, bool) or not isinstance(max_triangles, (int, np.integer)) or max_triangles < 1:
         raise ParameterError(f"invalid parameter `max_triangles`: must be a positive integer, got {max_triangles!r}")
+    if cap:
+        volume = _capped(volume, level)
     v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution), int(max_triangles))
-    return Mesh(v, n, t)
+    return Mesh(v, n, t).merged()
+
+
+def _capped(volume: Volume, level: float) -> Volume:
+    """The volume with one more voxel on every side, valued so that the surface leaves each
+    boundary voxel above ``level`` exactly half way: on the box face. Each pad voxel mirrors
+    its neighbour ``v`` about the level (``2 * level - v``, kept below it); voxels below the
+    level are copied, so nothing new appears outside the object."""
+    data = np.asarray(volume.data, dtype=np.float32)
+    lvl = np.float32(level)
+    below = np.nextafter(lvl, np.float32(-np.inf))
+    for axis in range(3):
+        first = np.take(data, [0], axis=axis)
+        last = np.take(data, [-1], axis=axis)
+        mirror = lambda v: np.where(v >= lvl, np.minimum(2 * lvl - v, below), v)  # noqa: E731
+        data = np.concatenate([mirror(first), data, mirror(last)], axis=axis)
+    origin = volume.index_to_world([-1.0, -1.0, -1.0])
+    return Volume(np.ascontiguousarray(data), spacing=volume.spacing, origin=tuple(origin),
+                  direction=volume.direction)
 
 
 class MeshRender:
