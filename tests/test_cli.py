@@ -56,7 +56,9 @@ def test_info_describes_a_sample():
 
 
 def test_demo_renders_every_sample_in_every_mode(tmp_path):
-    r = run_cli("demo", "-o", str(tmp_path / "demo"), "--size", "48")
+    import numpy as np
+
+    r = run_cli("demo", "-o", str(tmp_path / "demo"), "--size", "48", cwd=tmp_path)  # no ../shared/data there
     assert r.returncode == 0, r.stderr
     files = sorted(p.name for p in (tmp_path / "demo").iterdir())
     assert len(files) == len(voxray.phantoms.SAMPLES) * (len(voxray.MODES) * 2 + 4 + 3)
@@ -65,6 +67,22 @@ def test_demo_renders_every_sample_in_every_mode(tmp_path):
                  "marschner-lobb-contours-z.svg"):
         assert name in files
     assert f"{len(files)} files" in r.stdout
+    # Every picture shows something: none is one value all over (MinIP included, through a slab).
+    for name in files:
+        if name.endswith(".png"):
+            a = np.asarray(PILImage.open(tmp_path / "demo" / name))
+            assert a.min() != a.max(), name
+
+
+def test_demo_renders_a_real_volume_when_given_one(tmp_path):
+    from voxray.io import save
+
+    save(voxray.phantoms.shepp_logan(40), tmp_path / "head.nii.gz")
+    r = run_cli("demo", str(tmp_path / "head.nii.gz"), "-o", str(tmp_path / "demo"), "--size", "32", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    for name in ("head-mip.png", "head-dvr.png", "head-iso.png", "head-slice-z.png"):
+        assert (tmp_path / "demo" / name).exists(), name
+    assert "head.nii.gz" in r.stdout
 
 
 def test_help_is_complete():

@@ -340,3 +340,33 @@ def test_vector_kernels_give_the_scalar_picture():
         else:
             assert np.nanmax(np.abs(a)) > 0, key
             np.testing.assert_array_equal(a, b, err_msg=key)
+
+
+@pytest.mark.parametrize("name", ["engine.nii.gz", "CT_AVM.nii.gz", "MR_Gd.nii.gz", "dicom-mr-head"])
+def test_the_default_dvr_shows_the_object(name, shared_data):
+    """The first DVR of a file shows it: where scikit-image's Otsu threshold of the MIP says the
+    object is, the default render is not black; where it says background, it is."""
+    from skimage.filters import threshold_otsu
+
+    from conftest import data_file
+
+    vol = voxray.load(data_file(shared_data, name))
+    if name == "dicom-mr-head":
+        assert vol.modality == "MR"  # read from the files: the mr preset
+    cam = voxray.Camera(azimuth=30, elevation=20)
+    mip = voxray.render(vol, "mip", camera=cam, size=96).values
+    obj = mip > threshold_otsu(mip)
+    img = voxray.render(vol, "dvr", camera=cam, size=96)
+    lum = img.to_uint8()[..., :3].max(axis=2)
+    assert (lum[obj] > 40).mean() > 0.6, (name, (lum[obj] > 40).mean())
+    assert (lum[~obj] > 40).mean() < 0.35, name
+
+
+def test_the_default_transfer_function_follows_the_modality():
+    from voxray.transfer import auto_transfer_function, preset, robust_range
+
+    ct = voxray.phantoms.ct_body((24, 32, 32))  # Hounsfield units, no modality said
+    assert auto_transfer_function(ct).points == preset("ct-bone").points
+    mr = voxray.Volume(np.random.default_rng(0).integers(0, 900, (16, 16, 16)).astype(np.uint16))
+    mr.modality = "MR"
+    assert auto_transfer_function(mr).points == preset("mr", robust_range(mr.data)).points

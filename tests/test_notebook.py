@@ -56,7 +56,7 @@ def test_widget_answers_the_viewer_protocol():
     import io
 
     frame = np.asarray(Image.open(io.BytesIO(sent[0][1][0])))
-    want = voxray.render(voxray.load("sample:orientation"), "dvr", size=64, transfer_function="grey")
+    want = voxray.render(voxray.load("sample:orientation"), "dvr", size=64)
     assert frame.shape[:2] == (64, 64) and frame.max() > 0
     # The frame is the scene's render, mapped to 8 bits as `voxray render` writes it.
     assert np.array_equal(frame[..., :3], want.to_uint8()[..., :3])

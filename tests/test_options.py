@@ -48,7 +48,7 @@ def test_every_scene_option_is_a_scene_key_with_its_default_and_nothing_else_is(
         f = fields[o.name]
         default = f.default_factory() if f.default is dataclasses.MISSING else f.default
         if o.name == "transfer_function":
-            assert default == {"preset": "grey"}
+            assert default == {"preset": "auto"}
         elif o.name == "clip_planes":
             assert list(default) == list(o.default)
         else:
@@ -83,7 +83,7 @@ def test_a_scene_with_every_option_set_renders_as_the_api_and_the_cli(tmp_path):
               "iso_level": 0.4, "color": (0.2, 0.9, 0.5), "early_stop": 0.9, "box": False}
     for mode in ("dvr", "iso"):
         kw = {k: v for k, v in values.items() if not (mode == "iso" and k in ("preintegrate",))}
-        want = voxray.render(vol, mode, size=40, transfer_function="grey", **kw).values
+        want = voxray.render(vol, mode, size=40, **kw).values
         scene = Scene(volume=str(path), mode=mode, size=(40, 40),
                       **{k: (list(map(list, v)) if k == "clip_planes" else v) for k, v in kw.items()})
         again = Scene.from_dict(json.loads(json.dumps(scene.to_dict())))

@@ -603,7 +603,10 @@ def _cmd_demo(args) -> int:
         vol = voxray.load(f"sample:{name}")
         for mode in voxray.MODES:
             for view, cam in views.items():
-                img = voxray.render(vol, mode, camera=cam, size=size, threads=args.threads)
+                # MinIP as it is read clinically: through a slab (the phantoms' air around the
+                # object is the minimum of every whole ray).
+                crop = _central_slab(vol) if mode == "minip" else None
+                img = voxray.render(vol, mode, camera=cam, size=size, threads=args.threads, crop=crop)
                 wrote(img.save(out / f"{name}-{mode}-{view}.png"))
         # Geometry: the isosurface half way up the value range, a slice and its contours.
         lo, hi = vol.value_range()
@@ -625,10 +628,46 @@ def _cmd_demo(args) -> int:
         sl = voxray.slice(vol, axis="z", index=vol.shape[0] // 2)
         wrote(sl.save(out / f"{name}-slice-z.png"))
         wrote(save_contours(out / f"{name}-contours-z.svg", voxray.contours(sl, [level]), sl))
+    real = _demo_volume(args.input)
+    if real is not None:
+        vol = voxray.load(real)
+        stem = Path(str(real).replace("sample:", "")).name.split(".")[0] or "volume"
+        cam = views["oblique"]
+        wrote(voxray.render(vol, "mip", camera=cam, size=size, threads=args.threads).save(out / f"{stem}-mip.png"))
+        wrote(voxray.render(vol, "dvr", camera=cam, size=size, shade=True, threads=args.threads).save(
+            out / f"{stem}-dvr.png"))
+        from voxray.transfer import _subsample, otsu_threshold
+
+        level = otsu_threshold(_subsample(vol.data))
+        wrote(voxray.render(vol, "iso", camera=cam, size=size, iso_level=level, threads=args.threads).save(
+            out / f"{stem}-iso.png"))
+        wrote(voxray.slice(vol, axis="z", index=vol.shape[0] // 2).save(out / f"{stem}-slice-z.png"))
     if not args.quiet:
-        print(f"{len(written)} files from {len(SAMPLES)} samples ({len(voxray.MODES)} projections, dvr, iso, meshes, "
-              f"slices, contours) in {time.perf_counter() - t0:.1f} s, in {out}/")
+        extra = f" and {real}" if real is not None else ""
+        print(f"{len(written)} files from {len(SAMPLES)} samples{extra} ({len(voxray.MODES)} projections, dvr, iso, "
+              f"meshes, slices, contours) in {time.perf_counter() - t0:.1f} s, in {out}/")
     return 0
+
+
+def _central_slab(vol) -> tuple[float, ...]:
+    """The world box of the volume cut to its middle tenth along z (and whole along x, y)."""
+    corners = vol.box_corners()
+    lo = [min(c[a] for c in corners) for a in range(3)]
+    hi = [max(c[a] for c in corners) for a in range(3)]
+    mid, half = (lo[2] + hi[2]) / 2, (hi[2] - lo[2]) / 20
+    return (lo[0], hi[0], lo[1], hi[1], mid - half, mid + half)
+
+
+def _demo_volume(given: str | None):
+    """The real volume the demo renders: the one given, else engine.nii.gz from ../shared/data
+    (beside the working folder or the source tree) when it is there."""
+    if given:
+        return given
+    here = Path(__file__).resolve()
+    for base in (Path.cwd().parent / "shared" / "data", *(p.parent / "shared" / "data" for p in here.parents[1:4])):
+        if (base / "engine.nii.gz").is_file():
+            return base / "engine.nii.gz"
+    return None
 
 
 def _cmd_view(args) -> int:
@@ -826,6 +865,8 @@ def _parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="render every built-in sample in every mode, with meshes, slices, contours",
                        description="Render the built-in phantoms in every mode from two views, extract and draw "
                        "an isosurface, cut a slice and trace its contours, into a folder.")
+    d.add_argument("input", nargs="?", help="a real volume to render too (default: ../shared/data/engine.nii.gz "
+                                           "when it is there)")
     d.add_argument("-o", "--output", default="voxray-demo", help="folder to write into (default ./voxray-demo)")
     d.add_argument("--size", default="256", help="image size (default 256)")
     d.add_argument("--threads", type=int, help="worker threads")

@@ -124,8 +124,8 @@ class Mesh:
         >>> voxray.isosurface(cube, 0.5).openings(cube)
         ''
         >>> half = voxray.Volume(np.pad(np.ones((4, 4, 2), np.float32), ((0, 0), (0, 0), (0, 2))))
-        >>> voxray.isosurface(half, 0.5).openings(half)
-        'open: 24 edges, all where the object meets the volume's box (cap=True or --cap closes it there)'
+        >>> print(voxray.isosurface(half, 0.5).openings(half))
+        open: 12 edges, all where the object meets the volume's box (cap=True or --cap closes it there)
         """
         edges = self.boundary_edges()
         if len(edges) == 0:

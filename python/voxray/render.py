@@ -133,7 +133,8 @@ def render(
         Keep only the world-axis-aligned box between these bounds.
     transfer_function : TransferFunction, TransferFunction2D or str, optional
         ``dvr``: colour and opacity per value (and gradient), or a preset name from
-        :data:`voxray.transfer.PRESETS` (default: ``"grey"``, a ramp over the data's range).
+        :data:`voxray.transfer.PRESETS` (default ``"auto"``: chosen from the data so that the
+        object shows, see :func:`voxray.transfer.auto_transfer_function`).
     shade : bool
         ``dvr``: Blinn-Phong shading by the gradient (``iso`` is always shaded).
     light : (x, y, z), optional
@@ -369,10 +370,10 @@ def _color_background(background):
 
 
 def _look(volume, mode, tf, shade, light, lighting, preintegrate, level, color, early_stop) -> dict:
-    from voxray.transfer import TransferFunction, TransferFunction2D, preset, robust_range
+    from voxray.transfer import TransferFunction, TransferFunction2D, auto_transfer_function, preset, robust_range
 
-    if tf is None:
-        tf = "grey"
+    if tf is None or tf == "auto":
+        tf = auto_transfer_function(volume)
     if isinstance(tf, str):
         tf = preset(tf, robust_range(volume.data) if tf in ("mr", "grey") else None)
     elif not isinstance(tf, (TransferFunction, TransferFunction2D)):

@@ -12,7 +12,7 @@ clipping, light and the sampling settings::
      "mode": "dvr", "size": [512, 512],
      "camera": {"eye": [...], "target": [...], "up": [0, -1, 0], "zoom": 1.0,
                 "projection": "orthographic"},
-     "transfer_function": {"preset": "grey"}, "shade": true, ...}
+     "transfer_function": {"preset": "auto"}, "shade": true, ...}
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class Scene:
     window: float | None = None
     level: float | None = None
     colormap: str | None = None
-    transfer_function: dict = field(default_factory=lambda: {"preset": "grey"})
+    transfer_function: dict = field(default_factory=lambda: {"preset": "auto"})
     shade: bool = False
     light: tuple[float, float, float] | None = None
     lighting: tuple[float, float, float, float] = (0.2, 0.7, 0.3, 40.0)
@@ -133,7 +133,7 @@ class Scene:
             d["crop"] = tuple(d["crop"])
         if isinstance(d.get("background"), list):
             d["background"] = tuple(d["background"])
-        tf = d.get("transfer_function", {"preset": "grey"})
+        tf = d.get("transfer_function", {"preset": "auto"})
         if not isinstance(tf, dict) or not ({"preset", "points", "regions"} & set(tf)):
             raise _problem("transfer_function", "give {\"preset\": NAME}, {\"points\": ...} or {\"regions\": ...}")
         return cls(**d)

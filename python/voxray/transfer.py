@@ -29,10 +29,11 @@ import numpy as np
 
 from voxray._errors import ParameterError, ReadError
 
-__all__ = ["TransferFunction", "TransferFunction2D", "PRESETS", "preset", "load_transfer_function"]
+__all__ = ["TransferFunction", "TransferFunction2D", "PRESETS", "preset", "auto_transfer_function", "otsu_threshold",
+           "load_transfer_function"]
 
 #: Built-in transfer functions: CT ones in Hounsfield units, the others over the data's range.
-PRESETS = ("ct-bone", "ct-soft", "ct-angio", "mr", "grey")
+PRESETS = ("auto", "ct-bone", "ct-soft", "ct-angio", "mr", "grey")
 
 _CT = {
     # Bone: clear below 150 HU, ivory and nearly opaque above 700 HU.
@@ -323,6 +324,81 @@ def load_transfer_function(path: str | os.PathLike) -> AnyTransferFunction:
         raise ReadError(f"cannot read {str(path)!r}: {message}") from None
 
 
+def _subsample(data: np.ndarray, n: float = 2e6) -> np.ndarray:
+    """About ``n`` finite values of ``data``, every k-th along each axis."""
+    a = np.asarray(data)
+    stride = max(1, round((a.size / n) ** (1 / max(a.ndim, 1))))
+    sub = a[(slice(None, None, stride),) * a.ndim].ravel()
+    if not np.issubdtype(sub.dtype, np.integer):
+        sub = sub.astype(np.float64, copy=False)
+        sub = sub[np.isfinite(sub)]
+    return sub
+
+
+def otsu_threshold(values: np.ndarray, bins: int = 256) -> float:
+    """Otsu's threshold: the split of the values' histogram with the largest variance between
+    the two classes (background and object).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from voxray.transfer import otsu_threshold
+    >>> v = np.r_[np.zeros(1000), np.full(200, 10.0)]
+    >>> 0 < otsu_threshold(v) < 10
+    True
+    """
+    v = np.asarray(values, dtype=np.float64).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0 or v.min() == v.max():
+        return float(v.min()) if v.size else 0.0
+    counts, edges = np.histogram(v, bins=bins)
+    mids = (edges[:-1] + edges[1:]) / 2
+    w0 = np.cumsum(counts).astype(np.float64)
+    w1 = w0[-1] - w0
+    m0 = np.cumsum(counts * mids)
+    mean0 = m0 / np.maximum(w0, 1)
+    mean1 = (m0[-1] - m0) / np.maximum(w1, 1)
+    between = w0 * w1 * (mean0 - mean1) ** 2
+    return float(edges[1:][np.argmax(between[:-1])])
+
+
+def auto_transfer_function(volume) -> "TransferFunction":
+    """A first transfer function chosen from the data, so that the first render shows the
+    object: ``ct-bone`` for CT (the file says so, or the values are Hounsfield units: air near
+    -1000 and bone above 300), ``mr`` over the robust range for MR, and otherwise the values
+    below Otsu's threshold (the background) clear, a warm ramp to opacity 0.3 at the object's
+    median and 0.6 at its 90th percentile, white and 0.9 at the top.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> from voxray.transfer import auto_transfer_function
+    >>> tf = auto_transfer_function(voxray.phantoms.ct_body((24, 32, 32)))  # Hounsfield units
+    >>> tf.points == voxray.transfer.preset("ct-bone").points
+    True
+    """
+    modality = (getattr(volume, "modality", None) or "").upper()
+    sub = _subsample(volume.data)
+    if sub.size == 0:
+        return preset("grey", (0.0, 1.0))
+    lo, hi = float(sub.min()), float(sub.max())
+    if modality == "CT" or (modality in ("", "OT") and lo <= -500 and 300 <= hi <= 5000):
+        return preset("ct-bone")
+    if modality == "MR":
+        return preset("mr", robust_range(volume.data))
+    t0 = otsu_threshold(sub)
+    obj = sub[sub > t0]
+    if obj.size == 0 or hi <= lo:
+        return preset("grey", robust_range(volume.data))
+    t1, t2 = (float(q) for q in np.quantile(obj, [0.5, 0.9]))
+    eps = 1e-3 * (hi - lo)
+    t1 = max(t1, t0 + eps)
+    t2 = max(t2, t1 + eps)
+    top = max(hi, t2 + eps)
+    return TransferFunction([(lo, 0, 0, 0, 0), (t0, 0, 0, 0, 0), (t1, 0.8, 0.5, 0.3, 0.3),
+                             (t2, 0.9, 0.8, 0.7, 0.6), (top, 1, 1, 1, 0.9)])
+
+
 def robust_range(data: np.ndarray) -> tuple[float, float]:
     """The 1st and 99.5th percentile of the finite values (on a subsample of large arrays).
 
@@ -334,13 +410,7 @@ def robust_range(data: np.ndarray) -> tuple[float, float]:
     >>> round(lo), round(hi)
     (10, 994)
     """
-    a = np.asarray(data)
-    stride = max(1, round((a.size / 2e6) ** (1 / max(a.ndim, 1))))
-    sub = a[(slice(None, None, stride),) * a.ndim].ravel()
-    if not np.issubdtype(sub.dtype, np.integer):
-        # Integers are all finite, and their percentiles come out the same without a copy.
-        sub = sub.astype(np.float64, copy=False)
-        sub = sub[np.isfinite(sub)]
+    sub = _subsample(data)
     if sub.size == 0:
         return 0.0, 1.0
     lo, hi = np.percentile(sub, [1.0, 99.5])
@@ -358,6 +428,7 @@ def preset(name: str, value_range: tuple[float, float] | None = None) -> Transfe
     ----------
     name : {"ct-bone", "ct-soft", "ct-angio", "mr", "grey"}
         CT presets are in Hounsfield units; ``mr`` and ``grey`` are laid over ``value_range``.
+        (``"auto"`` needs the volume: see :func:`auto_transfer_function`.)
     value_range : (lo, hi), optional
         Needed by ``mr`` and ``grey``: the values to spread the function over (for a volume,
         :func:`robust_range` of its data).
@@ -379,4 +450,7 @@ def preset(name: str, value_range: tuple[float, float] | None = None) -> Transfe
             raise ParameterError(f"invalid parameter `value_range`: preset {name!r} needs the volume's value range")
         lo, hi = (float(v) for v in value_range)
         return TransferFunction([(lo + f * (hi - lo), *rest) for f, *rest in _RELATIVE[name]])
+    if name == "auto":
+        raise ParameterError("invalid parameter `preset`: 'auto' is chosen from a volume: "
+                             "use auto_transfer_function(volume)")
     raise ParameterError(f"invalid parameter `preset`: must be one of {', '.join(PRESETS)}, got {name!r}")

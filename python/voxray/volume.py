@@ -103,6 +103,9 @@ class Volume:
         #: What the reader noted about the volume (a gantry tilt, a guessed spacing), shown by
         #: ``voxray info``.
         self.notes: dict[str, object] = {}
+        #: The imaging modality where the file says (DICOM's ``CT``, ``MR``, ...), else None:
+        #: the automatic transfer function reads it.
+        self.modality: str | None = None
         self.spacing = _triple("spacing", spacing)
         self.origin = _triple("origin", origin)
         if direction is None:

@@ -214,7 +214,8 @@ def _read_series(name: str, info: SeriesInfo, max_voxels: int) -> Volume:
         inter = float(ds.get("RescaleIntercept", 0) or 0)
         slopes.append((slope, inter))
         data[n] = px * slope + inter if (slope, inter) != (1.0, 0.0) else px
-    return _volume(name, _narrow(data, slopes), origin, direction, (spacing, float(ps[0]), float(ps[1])), tilt)
+    return _volume(name, _narrow(data, slopes), origin, direction, (spacing, float(ps[0]), float(ps[1])), tilt,
+                   str(first.get("Modality", "")))
 
 
 def _pixels(name: str, f: Path, ds) -> np.ndarray:
@@ -285,8 +286,9 @@ def _stack(name: str, pos: np.ndarray, iop: np.ndarray, labels: list[str], fallb
     return order, _LPS_TO_RAS @ pos[0], direction, spacing, tilt
 
 
-def _volume(name: str, data: np.ndarray, origin, direction, spacing, tilt: float) -> Volume:
+def _volume(name: str, data: np.ndarray, origin, direction, spacing, tilt: float, modality: str = "") -> Volume:
     vol = Volume(data, spacing=spacing, origin=origin, direction=direction, name=Path(name).name)
+    vol.modality = modality.strip().upper() or None
     if tilt:
         vol.notes["gantry tilt"] = f"{tilt:.2f} degrees (kept as a sheared grid: each slice where the scanner put it)"
     return vol
@@ -378,7 +380,7 @@ def _read_multiframe(name: str, path: Path, max_voxels: int) -> Volume:
         slope, inter = slopes[k]
         data[n] = px[k] * slope + inter if (slope, inter) != (1.0, 0.0) else px[k]
     return _volume(name, _narrow(data, [slopes[k] for k in order]), origin, direction,
-                   (spacing, float(ps[0]), float(ps[1])), tilt)
+                   (spacing, float(ps[0]), float(ps[1])), tilt, str(head.get("Modality", "")))
 
 
 def _narrow(data: np.ndarray, slopes) -> np.ndarray:

@@ -81,7 +81,7 @@ def describe(key: str, vol, kind: str | None = None) -> Loaded:
     >>> describe("ball", voxray.phantoms.ball(8)).info["shape"]
     [8, 8, 8]
     """
-    from voxray.transfer import PRESETS, preset, robust_range
+    from voxray.transfer import PRESETS, auto_transfer_function, preset, robust_range
 
     lo, hi = vol.value_range()
     data = np.asarray(vol.data)
@@ -92,7 +92,7 @@ def describe(key: str, vol, kind: str | None = None) -> Loaded:
     rr = robust_range(data)
     presets = {}
     for name in PRESETS:
-        tf = preset(name, rr if name in ("mr", "grey") else None)
+        tf = auto_transfer_function(vol) if name == "auto" else preset(name, rr if name in ("mr", "grey") else None)
         presets[name] = [list(p) for p in tf.points]
     corners = np.array(vol.box_corners())
     info = {
@@ -177,12 +177,12 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
         base = scene.step if scene.step is not None else 0.5 * min(volume.spacing)
         overrides["step"] = base * INTERACTIVE_STEP
     name = scene.transfer_function.get("preset")
-    if scene.mode in ("dvr", "iso") and name in ("mr", "grey"):
-        # The presets over the volume's percentiles: taken once at load, not on every frame
-        # (the coarse level of detail then keeps the full volume's window, too).
-        from voxray.transfer import preset
+    if scene.mode in ("dvr", "iso") and name in ("mr", "grey", "auto"):
+        # The presets that follow the data, taken once at load, not on every frame (the coarse
+        # level of detail then keeps the full volume's, too).
+        from voxray.transfer import TransferFunction
 
-        overrides["transfer_function"] = preset(name, tuple(loaded.info["robust_range"]))
+        overrides["transfer_function"] = TransferFunction([tuple(p) for p in loaded.info["presets"][name]])
     img = scene.render(volume=volume, size=size, **overrides)
     pixels = img.to_uint8(**scene.png_args())
     render_ms = (time.perf_counter() - t0) * 1e3

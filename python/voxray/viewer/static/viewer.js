@@ -19,7 +19,7 @@ function rotate(v, k, deg) {
 
 // -- state ----------------------------------------------------------------------------------
 const state = {
-  info: null, mode: "mip", colormap: "gray", window: null, level: null, preset: "grey", tf: [],
+  info: null, mode: "mip", colormap: "gray", window: null, level: null, preset: "auto", tf: [],
   shade: false, isoLevel: 0, stepFactor: 1, interpolation: "trilinear", projection: "orthographic",
   crop: [0, 1, 0, 1, 0, 1], size: [512, 512], cursor: [0, 0, 0],
   camera: { forward: [0, 0, 1], up: [0, -1, 0], target: [0, 0, 0], zoom: 1 },
@@ -110,7 +110,7 @@ function init(info) {
   const sel = $("preset");
   sel.innerHTML = "";
   for (const name of Object.keys(info.presets)) sel.add(new Option(name, name));
-  sel.value = state.preset in info.presets ? state.preset : "grey";
+  sel.value = state.preset in info.presets ? state.preset : "auto";
   state.tf = info.presets[sel.value].map((p) => p.slice());
   const iso = $("iso-level");
   iso.min = info.range[0];
