@@ -370,3 +370,20 @@ def test_the_default_transfer_function_follows_the_modality():
     mr = voxray.Volume(np.random.default_rng(0).integers(0, 900, (16, 16, 16)).astype(np.uint16))
     mr.modality = "MR"
     assert auto_transfer_function(mr).points == preset("mr", robust_range(mr.data)).points
+
+
+@pytest.mark.parametrize("mode, view", [("dvr", (0, 0)), ("iso", (0, -90)), ("dvr", (90, 0))])
+def test_the_box_shows_in_face_on_views(mode, view):
+    """Face-on, the box's outline would be the image's border: the framing leaves a margin, and
+    the outline is drawn inside it (away from the ball, on the black background)."""
+    ball = voxray.phantoms.ball(32)
+    cam = Camera(azimuth=view[0], elevation=view[1])
+    plain = voxray.render(ball, mode, camera=cam, size=100, iso_level=0.5).to_uint8()[..., :3].max(axis=2)
+    boxed = voxray.render(ball, mode, camera=cam, size=100, iso_level=0.5, box=True).to_uint8()[..., :3].max(axis=2)
+    assert (boxed[0] == 0).all() and (boxed[:, 0] == 0).all()  # the margin
+    rows = np.flatnonzero((boxed > 60).any(axis=1))
+    # Lines near the top and bottom of the frame, inside it: the box's edges.
+    assert rows.min() in range(1, 8) and rows.max() in range(92, 99)
+    # The ball itself is smaller than without the box (the framing widened by BOX_MARGIN):
+    # fewer lit pixels, outline included.
+    assert (plain > 0).sum() > (boxed > 0).sum() > 0

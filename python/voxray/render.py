@@ -20,6 +20,9 @@ MODES = ("xray", "mip", "minip", "average")
 COLOR_MODES = ("dvr", "iso")
 #: Allowed values of ``interpolation``.
 INTERPOLATIONS = ("nearest", "trilinear")
+#: How much wider than the box the default framing is when the box is drawn.
+BOX_MARGIN = 1.1
+
 #: Largest image side in pixels.
 MAX_SIZE = 16384
 
@@ -154,7 +157,8 @@ def render(
         Colour modes: a surface drawn inside the volume, composited by depth.
     box : bool
         Colour modes: draw the volume's bounding box, its x, y and z edges red, green and blue,
-        hidden where the volume in front is opaque.
+        hidden where the volume in front is opaque. With the default framing the view then
+        leaves a margin round the box (``BOX_MARGIN``), so that its edges show in face-on views.
     execution : Execution, optional
         Vector kernels, fast paths and thread pinning (:class:`voxray.Execution`); the image
         is the same either way (default: what the environment says, see
@@ -191,6 +195,10 @@ def render(
         iso_level = level if iso_level is None else iso_level
     if mode in MODES and (mesh is not None or box):
         raise ParameterError("invalid parameter `mesh`: meshes and the box overlay go with dvr and iso")
+    if box and isinstance(camera, Camera) and camera.view_width is None:
+        camera = camera.replace(zoom=camera.zoom / BOX_MARGIN)
+    elif box and camera is None:
+        camera = Camera(zoom=1 / BOX_MARGIN)
     p = prepare(volume, mode, camera=camera, size=size, step=step, interpolation=interpolation, depth=depth,
                 background=background, jitter=jitter, threads=threads, skipping=skipping, clip_planes=clip_planes,
                 crop=crop, transfer_function=transfer_function, shade=shade, light=light, lighting=lighting,
