@@ -387,3 +387,24 @@ def test_the_box_shows_in_face_on_views(mode, view):
     # The ball itself is smaller than without the box (the framing widened by BOX_MARGIN):
     # fewer lit pixels, outline included.
     assert (plain > 0).sum() > (boxed > 0).sum() > 0
+
+
+def test_iso_cut_faces_are_shaded_by_the_cutting_plane(shared_data):
+    """Where a clip plane cuts the engine open, the face is flat: one colour, that of the plane
+    facing the camera (a solid cube's face under the same plane), not the field's noisy
+    gradient."""
+    engine = voxray.load(data_file(shared_data, "engine.nii.gz"))
+    centre = tuple(float(c) for c in engine.center)
+    clip = [(centre, (0.0, 0.0, 1.0))]  # keeps z beyond the centre; the camera looks along +z
+    img = voxray.render(engine, "iso", iso_level=100, size=128, clip_planes=clip)
+    d = img.depth
+    face = np.isfinite(d) & np.isclose(d, np.nanmin(d), atol=1e-3)
+    assert face.sum() > 500  # the metal under the plane
+    colours = img.values[face][:, :3]
+    assert np.ptp(colours, axis=0).max() <= 1e-6
+    cube = Volume(np.ones((40, 40, 40), np.float32))
+    c = tuple(float(v) for v in cube.center)
+    wall = voxray.render(cube, "iso", iso_level=0.5, size=32, clip_planes=[(c, (0.0, 0.0, 1.0))])
+    np.testing.assert_allclose(colours[0], wall.values[16, 16, :3], atol=1e-6)
+    # Brighter than the ambient term alone (what a flat field's zero gradient gave).
+    assert colours[0].max() > 0.5

@@ -368,6 +368,7 @@ pub(crate) fn shade<T: Voxel>(
                     level: *level,
                     color: *color,
                     lights: Lights::new(lighting, camera.forward),
+                    setup: &setup,
                 };
                 drive(&iso, &pass)?
             }

@@ -160,6 +160,34 @@ impl Setup {
         }
     }
 
+    /// The outward normal, in index space (a covector, as the half-spaces are), of the surface
+    /// a ray enters the kept volume through at index point `p`: the clip plane or box face
+    /// that `p` lies on (the nearest of them, within rounding).
+    pub(crate) fn entry_normal(&self, p: [f64; 3]) -> [f64; 3] {
+        let mut best = (f64::INFINITY, [0.0; 3]);
+        for h in &self.clip {
+            let len = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+            if len > 0.0 {
+                let d = (h[0] * p[0] + h[1] * p[1] + h[2] * p[2] + h[3]).abs() / len;
+                if d < best.0 {
+                    best = (d, [-h[0], -h[1], -h[2]]);
+                }
+            }
+        }
+        for a in 0..3 {
+            let mut n = [0.0; 3];
+            for (face, sign) in [(-0.5, -1.0), (self.global_hi[a], 1.0)] {
+                let d = (p[a] - face).abs();
+                if d < best.0 {
+                    n[a] = sign;
+                    best = (d, n);
+                    n = [0.0; 3];
+                }
+            }
+        }
+        best.1
+    }
+
     /// The span of samples this brick owns on the ray through `(row, col)` and its global
     /// chord length (inside the box, the clip surfaces and `t_max`), or `None` when the ray
     /// misses what is left of the volume.
