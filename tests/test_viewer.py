@@ -700,3 +700,25 @@ def test_interactive_frames_of_a_multiscale_zarr_use_the_coarser_level(tmp_path)
     # The same ball in the same place at both levels.
     fine_small = fine.reshape(32, 2, 32, 2).mean(axis=(1, 3))
     assert np.abs(coarse - fine_small).mean() < 20
+
+
+def test_opening_another_file_resets_what_depends_on_the_data(page):
+    """Crop, window/level and the transfer function of one file do not carry over to the next
+    (the issue: the DICOM head opened half cropped and saturated after engine)."""
+    page.fill("#window", "0.2")
+    page.fill("#level", "0.9")
+    page.dispatch_event("#window", "change")
+    page.evaluate("() => { const v = window.voxrayViewer; v.state.crop = [0.2, 0.8, 0, 1, 0, 1]; "
+                  "v.state.preset = 'mr'; }")
+    page.select_option("#mode", "dvr")
+    n = page.evaluate("() => window.voxrayViewer.stats.frames")
+    page.fill("#open-path", "ellipsoid.nii.gz")
+    page.click("#open")
+    page.wait_for_function(f"() => window.voxrayViewer.state.info.name.includes('ellipsoid') && "
+                           f"window.voxrayViewer.stats.frames > {n}", timeout=30000)
+    state = page.evaluate("() => { const s = window.voxrayViewer.state; return {crop: s.crop, window: s.window, "
+                          "level: s.level, preset: s.preset, mode: s.mode, w: document.getElementById('window').value}; }")
+    assert state["crop"] == [0, 1, 0, 1, 0, 1]
+    assert state["window"] is None and state["level"] is None and state["w"] == ""
+    assert state["preset"] == "auto"
+    assert state["mode"] == "dvr"  # how to look (not what the data needs) carries over

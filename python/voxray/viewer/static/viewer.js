@@ -105,7 +105,17 @@ ws.onmessage = (ev) => {
 };
 
 function init(info) {
+  // A new volume starts afresh in what depends on its data (crop, window/level, the transfer
+  // function, the iso level, slices, camera); the mode and projection carry over.
+  const first = state.info === null;
   state.info = info;
+  if (!first) {
+    state.crop = [0, 1, 0, 1, 0, 1];
+    state.window = state.level = null;
+    $("window").value = "";
+    $("level").value = "";
+    state.preset = "auto";
+  }
   $("volume-name").textContent = `${info.name}: ${info.shape.join(" x ")} ${info.dtype}, values ${info.range.map((v) => +v.toPrecision(4)).join(" .. ")}`;
   const sel = $("preset");
   sel.innerHTML = "";
