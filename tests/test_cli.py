@@ -110,3 +110,32 @@ def test_a_dask_run_ends_quietly(tmp_path):
         r = run_cli(*args, "--dask", "local:2", "-o", str(out))
         assert r.returncode == 0 and out.exists(), r.stderr
         assert "Traceback" not in r.stderr and "Error" not in r.stderr, r.stderr
+
+
+def test_named_views_show_the_anatomy_whatever_the_storage(tmp_path):
+    """--view anterior: superior (the +z cylinder) up and the patient's right (the +x ball) on
+    the left; inferior (axial from the feet): anterior (the +y cube) up, right on the left. A
+    file storing the same world with x and y flipped renders the same picture."""
+    import numpy as np
+
+    from voxray.io import save
+
+    ph = voxray.phantoms.orientation(40)
+    n = ph.shape[0] - 1
+    save(ph, tmp_path / "ras.nii.gz")
+    save(voxray.Volume(np.ascontiguousarray(ph.data[:, ::-1, ::-1]), origin=(n, n, 0),
+                       direction=np.diag([-1.0, -1.0, 1.0])), tmp_path / "lps.nii.gz")
+    for view, top, left in (("anterior", 0.5, 1.0), ("inferior", 0.75, 1.0)):
+        imgs = []
+        for name in ("ras", "lps"):
+            out = tmp_path / f"{name}-{view}.npy"
+            r = run_cli("render", str(tmp_path / f"{name}.nii.gz"), "--view", view, "--size", "64", "-o", str(out))
+            assert r.returncode == 0, r.stderr
+            imgs.append(np.load(out))
+        np.testing.assert_allclose(imgs[0], imgs[1], atol=1e-5)
+        img = imgs[0]
+        rows, _ = np.nonzero(np.isclose(img, top))
+        _, cols = np.nonzero(np.isclose(img, left))
+        assert rows.mean() < 28 and cols.mean() < 28, view  # above the centre; on the left
+    r = run_cli("render", "sample:ball", "--view", "anterior", "--azimuth", "30", "-o", str(tmp_path / "x.png"))
+    assert r.returncode == 2 and "--view sets the direction" in r.stderr

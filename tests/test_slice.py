@@ -103,3 +103,64 @@ def test_slice_cli(tmp_path):
     assert (tmp_path / "o.png").stat().st_size > 100
     r = run_cli("slice", "sample:ball", "--axis", "q", "--index", "1", "-o", str(tmp_path / "x.png"))
     assert r.returncode == 2 and "voxray: error:" in r.stderr
+
+
+def _orientation_files(tmp_path):
+    """The orientation phantom in one world, stored four ways: RAS, LPS (x and y flipped), with
+    the array axes permuted, and tilted 20 degrees about x."""
+    from voxray.io import save
+
+    ph = voxray.phantoms.orientation(40)
+    d = ph.data
+    n = d.shape[0] - 1
+    out = {}
+    out["ras"] = save(voxray.Volume(d), tmp_path / "ras.nii.gz")
+    out["lps"] = save(voxray.Volume(np.ascontiguousarray(d[:, ::-1, ::-1]), origin=(n, n, 0),
+                                    direction=np.diag([-1.0, -1.0, 1.0])), tmp_path / "lps.nii.gz")
+    # Array [y, z, x]: index i runs along world x, j along world z, k along world y.
+    perm = np.ascontiguousarray(d.transpose(1, 0, 2))
+    out["permuted"] = save(voxray.Volume(perm, direction=np.array([[1.0, 0, 0], [0, 0, 1], [0, 1, 0]])),
+                           tmp_path / "permuted.nii.gz")
+    t = np.radians(20)
+    tilt = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+    out["tilted"] = save(voxray.Volume(d, direction=tilt), tmp_path / "tilted.nii.gz")
+    return out
+
+
+@pytest.mark.parametrize("stored", ["ras", "lps", "permuted", "tilted"])
+def test_viewer_panels_follow_the_anatomy_not_the_storage(tmp_path, stored):
+    """Coronal: superior (the +z cylinder) up, the patient's right (the +x ball) on the left;
+    axial from the feet: anterior (the +y cube) up, right on the left; sagittal: superior up,
+    anterior on the left. Whatever order the file keeps its voxels in."""
+    import io
+
+    from PIL import Image
+
+    from voxray.viewer.frames import load, slice_view
+
+    path = _orientation_files(tmp_path)[stored]
+    loaded = load(str(path), str(path))
+    planes = {}
+    for axis in "zyx":
+        meta, png = slice_view(loaded, axis, loaded.volume.shape["zyx".index(axis)] // 2)
+        planes[meta["plane"]] = (meta, np.asarray(Image.open(io.BytesIO(png)).convert("L")).astype(int))
+    assert set(planes) == {"axial", "coronal", "sagittal"}
+
+    def centroid(img, lo, hi):
+        rows, cols = np.nonzero((img >= lo) & (img <= hi))
+        assert len(rows), (lo, hi)
+        return rows.mean() / img.shape[0], cols.mean() / img.shape[1]
+
+    # Grey levels over each slice's own range: ball 1.0, cube 0.75, cylinder 0.5, core 0.25.
+    meta, img = planes["coronal"]  # ball, cylinder, core: 0.5 -> 128
+    assert meta["labels"] == {"top": "S", "bottom": "I", "left": "R", "right": "L"}
+    assert centroid(img, 110, 145)[0] < 0.45  # the cylinder above the centre
+    assert centroid(img, 240, 255)[1] < 0.45  # the ball on the screen's left
+    meta, img = planes["axial"]  # ball, cube (0.75 -> 191), core
+    assert meta["labels"] == {"top": "A", "bottom": "P", "left": "R", "right": "L"}
+    assert centroid(img, 175, 205)[0] < 0.45  # the cube (anterior) above the centre
+    assert centroid(img, 240, 255)[1] < 0.45  # the ball on the left
+    meta, img = planes["sagittal"]  # cube (-> 255), cylinder (0.5 -> 170), core
+    assert meta["labels"] == {"top": "S", "bottom": "I", "left": "A", "right": "P"}
+    assert centroid(img, 155, 185)[0] < 0.45  # the cylinder above
+    assert centroid(img, 240, 255)[1] < 0.45  # the cube (anterior) on the left

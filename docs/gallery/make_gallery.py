@@ -35,3 +35,19 @@ voxray.render(engine, "dvr", camera=cam, size=size, transfer_function=fog, mesh=
 voxray.movie(engine, out / "engine-turntable.gif", turntable=36, size=200, fps=12, mode="dvr", transfer_function=metal,
              shade=True, camera=Camera(elevation=20))
 print("wrote", ", ".join(p.name for p in sorted(out.glob("engine-*.*"))))
+
+# The named anatomical views (docs/conventions.md) of the DICOM MR head, labelled.
+from PIL import Image, ImageDraw  # noqa: E402
+
+head = voxray.load(Path(args.data) / "dicom-mr-head")
+views = ["anterior", "posterior", "left", "right", "superior", "inferior"]
+tile = 180
+sheet = Image.new("RGB", (tile * 3, (tile + 18) * 2), "black")
+for k, view in enumerate(views):
+    img = voxray.render(head, "dvr", camera=Camera.anatomical(view), size=tile)
+    pic = Image.fromarray(img.to_uint8()[..., :3])
+    x, y = (k % 3) * tile, (k // 3) * (tile + 18)
+    sheet.paste(pic, (x, y + 18))
+    ImageDraw.Draw(sheet).text((x + 4, y + 3), f"--view {view}", fill="white")
+sheet.save(out / "anatomical-views.png")
+print("wrote anatomical-views.png")

@@ -21,10 +21,23 @@ from typing import Sequence
 
 from voxray._errors import ParameterError
 
-__all__ = ["Camera", "PROJECTIONS"]
+__all__ = ["Camera", "PROJECTIONS", "ANATOMICAL_VIEWS"]
 
 #: Allowed values of ``Camera.projection``.
 PROJECTIONS = ("orthographic", "perspective")
+
+#: The named views of a medical volume in its RAS+ world (+x the patient's right... left to
+#: right, +y posterior to anterior, +z inferior to superior): (viewing direction, screen up).
+#: As radiologists read them: superior up in anterior, posterior and side views; the patient's
+#: right on the screen's left when seen from the front (anterior) and from the feet (inferior).
+ANATOMICAL_VIEWS = {
+    "anterior": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+    "posterior": ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0)),
+    "left": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "right": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "superior": ((0.0, 0.0, -1.0), (0.0, 1.0, 0.0)),
+    "inferior": ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
+}
 
 
 @dataclass(frozen=True)
@@ -50,6 +63,9 @@ class Camera:
     view_width : float, optional
         World units across the image (at the target for perspective). By default the
         volume's box fills the view.
+    view : str, optional
+        A named anatomical view instead of the orbit angles: ``anterior``, ``posterior``,
+        ``left``, ``right``, ``superior``, ``inferior`` (see :data:`ANATOMICAL_VIEWS`).
 
     Examples
     --------
@@ -71,8 +87,16 @@ class Camera:
     fov: float = 30.0
     zoom: float = 1.0
     view_width: float | None = field(default=None)
+    view: str | None = None
 
     def __post_init__(self) -> None:
+        if self.view is not None:
+            if self.view not in ANATOMICAL_VIEWS:
+                raise ParameterError(f"invalid parameter `view`: must be one of {', '.join(ANATOMICAL_VIEWS)}, "
+                                     f"got {self.view!r}")
+            if self.eye is not None or self.rotations is not None:
+                raise ParameterError("invalid parameter `view`: a named view sets the direction; give no eye or "
+                                     "rotations with it")
         for name in ("azimuth", "elevation", "roll", "fov", "zoom"):
             object.__setattr__(self, name, _finite(name, getattr(self, name)))
         if self.projection not in PROJECTIONS:
@@ -147,6 +171,21 @@ class Camera:
         """
         return replace(self, **changes)
 
+    @classmethod
+    def anatomical(cls, view: str, **kw) -> "Camera":
+        """A named view of a medical volume (see :data:`ANATOMICAL_VIEWS`): ``"anterior"``
+        looks at the patient's face with superior up and the patient's right on the screen's
+        left; ``"inferior"`` is the axial view from the feet. It looks at the volume's centre
+        (or ``target``), from far enough for a perspective camera to see the whole box.
+
+        Examples
+        --------
+        >>> from voxray import Camera
+        >>> Camera.anatomical("anterior").view
+        'anterior'
+        """
+        return cls(view=view, **kw)
+
     def framing(self, corners) -> "Camera":
         """This camera for a box with ``corners`` (8 world points): a look-at camera without a
         target looks at the box's centre.
@@ -158,12 +197,24 @@ class Camera:
         >>> Camera(eye=(1, 1, -10)).framing(box).target
         (1.0, 1.0, 1.0)
         """
+        centre = tuple(float(sum(c[k] for c in corners) / len(corners)) for k in range(3))
+        if self.view is not None:
+            import numpy as np
+
+            forward, up = ANATOMICAL_VIEWS[self.view]
+            target = np.asarray(self.target if self.target is not None else centre)
+            radius = max(float(np.linalg.norm(np.asarray(c) - target)) for c in corners)
+            distance = radius / math.sin(math.radians(self.fov) / 2) if self.projection == "perspective" else 2 * radius
+            eye = target - np.asarray(forward) * max(distance, 1e-9)
+            return self.replace(view=None, eye=tuple(float(v) for v in eye), target=tuple(float(v) for v in target),
+                                up=up)
         if self.eye is None or self.target is not None:
             return self
-        centre = [sum(c[k] for c in corners) / len(corners) for k in range(3)]
-        return self.replace(target=tuple(float(v) for v in centre))
+        return self.replace(target=centre)
 
     def _core_args(self, width: int, height: int) -> dict:
+        if self.view is not None:
+            raise ParameterError("invalid parameter `view`: a named view needs the volume (Camera.framing)")
         if self.eye is not None:
             orientation, angles = "look_at", (0.0, 0.0, 0.0)
             if self.target is None:

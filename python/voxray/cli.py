@@ -97,6 +97,9 @@ def _add_camera_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--azimuth", type=float, default=0.0, help="degrees about the view's up axis; 90 looks from +x (default 0)")
     g.add_argument("--elevation", type=float, default=0.0, help="degrees; positive moves the eye up, -90 looks from +y (default 0)")
     g.add_argument("--roll", type=float, default=0.0, help="degrees; positive turns the picture counterclockwise (default 0)")
+    g.add_argument("--view", choices=("anterior", "posterior", "left", "right", "superior", "inferior"),
+                   help="a named view of a medical volume (RAS+ world): anterior shows the face, superior up, the "
+                        "patient's right on the screen's left; inferior is the axial view from the feet")
     g.add_argument("--rotate", metavar="X,Y,Z", help="turn the volume about world x, then y, then z (degrees) instead of orbiting")
     g.add_argument("--eye", metavar="X,Y,Z", help="look-at camera: eye position in world coordinates (looking at --target)")
     g.add_argument("--target", metavar="X,Y,Z", help="point looked at (default: the volume's centre)")
@@ -117,6 +120,10 @@ def _camera(args):
         view_width=args.view_width,
         target=_floats(args.target, 3, "--target") if args.target else None,
     )
+    if args.view:
+        if args.eye or args.rotate or args.azimuth or args.elevation or args.roll:
+            raise _UsageError("--view sets the direction: give no --eye, --rotate or orbit angles with it")
+        return Camera(view=args.view, **kw)
     if args.eye:
         return Camera(eye=_floats(args.eye, 3, "--eye"), up=_floats(args.up, 3, "--up"), **kw)
     if args.rotate:

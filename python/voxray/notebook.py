@@ -167,7 +167,8 @@ def show(source, mode: str | None = None, size: int | tuple[int, int] = 400, thr
         scene = Scene(volume=str(name))
     elif isinstance(source, (str, os.PathLike)):
         loaded = load(os.fspath(source), os.fspath(source))
-        scene = Scene(volume=os.fspath(source))
+        # Medical files open in the anterior view, as in `voxray view`.
+        scene = Scene(volume=os.fspath(source), camera={"view": "anterior"} if loaded.medical else {})
     else:
         raise ParameterError(f"invalid parameter `source`: must be a Volume, a Scene or a path, got "
                              f"{type(source).__name__}")

@@ -29,7 +29,7 @@ __all__ = ["Scene", "load_scene"]
 
 VERSION = 1
 _CAMERA_KEYS = {"azimuth", "elevation", "roll", "rotations", "eye", "target", "up", "projection", "fov", "zoom",
-                "view_width"}
+                "view_width", "view"}
 
 
 def _problem(name: str, message: str) -> ParameterError:

@@ -298,13 +298,23 @@ def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, c
     a_row = to_vox @ (-py * np.asarray(sl.up))
     a0 = to_vox @ (origin_world - np.asarray(vol.origin))
     pix_to_vox = np.stack([a_col, a_row, a0], axis=1)[::-1]  # rows z, y, x over [col, row, 1]
+    right, up, aspect = np.asarray(sl.right, float), np.asarray(sl.up, float), py / px
+    if loaded.medical:
+        # Shown as radiologists read it, whatever order the file keeps its voxels in.
+        pixels, to_old, right, up, aspect = orient_panel(pixels, right, up, aspect)
+        pix_to_vox = pix_to_vox @ to_old
+        h, w = pixels.shape[:2]
+    else:
+        to_old = np.eye(3)
     m = pix_to_vox[:, :2]
     vox_to_pix = np.linalg.pinv(m)  # (2, 3): [col, row] from (voxel - offset)
     lines = []
     levels = [float(v) for v in contours if v is not None and math.isfinite(float(v))]
     if levels:
+        from_old = np.linalg.inv(to_old)
         for c in voxray.contours(sl, levels):
-            pts = np.asarray(c.points)[:, ::-1]  # (col, row)
+            pts = np.asarray(c.points)[:, ::-1]  # (col, row) of the slice as cut
+            pts = (np.c_[pts, np.ones(len(pts))] @ from_old.T)[:, :2]
             lines.append({"level": c.level, "closed": bool(c.closed), "points": np.round(pts, 2).tolist()})
     meta = {
         "type": "slice",
@@ -313,14 +323,65 @@ def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, c
         "count": n,
         "width": w,
         "height": h,
-        "aspect": py / px,
+        "aspect": aspect,
         "pixel_to_voxel": pix_to_vox.tolist(),
         "voxel_to_pixel": {"matrix": vox_to_pix.tolist(), "offset": pix_to_vox[:, 2].tolist()},
         "contours": lines,
     }
     if loaded.medical:
-        meta["labels"] = edge_labels(sl.right, sl.up)
+        meta["labels"] = edge_labels(right, up)
+        meta["plane"] = _plane_name(np.cross(right, up))
     return meta, png_bytes(pixels)
+
+
+#: Screen right and up of each plane in the RAS+ world, as radiologists read it: axial from the
+#: feet and coronal from the front (the patient's right on the screen's left), sagittal with
+#: the face to the left; superior up in coronal and sagittal, anterior up in axial.
+PANEL_AXES = {"sagittal": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+              "coronal": ((-1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+              "axial": ((-1.0, 0.0, 0.0), (0.0, 1.0, 0.0))}
+
+
+def _plane_name(normal) -> str:
+    return ("sagittal", "coronal", "axial")[int(np.argmax(np.abs(np.asarray(normal, float))))]
+
+
+def orient_panel(pixels: np.ndarray, right, up, aspect: float):
+    """A slice image turned and flipped (whole pixels, no resampling) so that its columns run
+    nearest the plane's screen right and its rows nearest its screen down (:data:`PANEL_AXES`).
+    Returns the image, the map from its pixel ``[col, row, 1]`` to the slice's as cut, its
+    right and up world directions and its pixel aspect (height over width).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from voxray.viewer.frames import orient_panel
+    >>> img = np.arange(6).reshape(2, 3)  # a coronal slice cut with +x right and -z up
+    >>> out, to_old, right, up, aspect = orient_panel(img, (1, 0, 0), (0, 0, -1), 1.0)
+    >>> out.tolist(), right.tolist(), up.tolist()
+    ([[5, 4, 3], [2, 1, 0]], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    """
+    right, up = np.asarray(right, float), np.asarray(up, float)
+    want_right, want_up = (np.asarray(v) for v in PANEL_AXES[_plane_name(np.cross(right, up))])
+    h, w = pixels.shape[:2]
+    # [col, row, 1] of the slice as cut from those of the shown image.
+    to_old = np.eye(3)
+    if abs(right @ want_up) > abs(right @ want_right):
+        # The columns run up the screen: transpose (new columns along the old rows).
+        pixels = pixels.swapaxes(0, 1)
+        right, up = -up, -right
+        to_old = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, 1]]) @ to_old
+        aspect = 1 / aspect
+        h, w = w, h
+    if right @ want_right < 0:
+        pixels = pixels[:, ::-1]
+        right = -right
+        to_old = to_old @ np.array([[-1.0, 0, w - 1], [0, 1, 0], [0, 0, 1]])
+    if up @ want_up < 0:
+        pixels = pixels[::-1]
+        up = -up
+        to_old = to_old @ np.array([[1.0, 0, 0], [0, -1, h - 1], [0, 0, 1]])
+    return np.ascontiguousarray(pixels), to_old, right, up, aspect
 
 
 def mesh_ply(loaded: Loaded, level: float) -> bytes:

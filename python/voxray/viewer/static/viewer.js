@@ -38,7 +38,11 @@ function send(msg) {
 }
 
 function resetCamera() {
-  state.camera = { forward: [0, 0, 1], up: [0, -1, 0], target: state.info.center.slice(), zoom: 1 };
+  // Medical volumes open in the anterior view (superior up, the patient's right on the
+  // screen's left, as the coronal panel); others in the array's own x right, y down.
+  const medical = state.info.medical;
+  state.camera = { forward: medical ? [0, -1, 0] : [0, 0, 1], up: medical ? [0, 0, 1] : [0, -1, 0],
+                   target: state.info.center.slice(), zoom: 1 };
 }
 
 function cropWorld() {

@@ -161,8 +161,8 @@ function render({ model, el }) {
     wheelTimer = setTimeout(() => { publish(); requestRender(false); }, 150);
   }, { passive: false });
   const reset = () => {
-    cam.forward = [0, 0, 1];
-    cam.up = [0, -1, 0];
+    cam.forward = info.medical ? [0, -1, 0] : [0, 0, 1];
+    cam.up = info.medical ? [0, 0, 1] : [0, -1, 0];
     cam.target = info.center.slice();
     cam.zoom = 1;
     publish();
