@@ -148,7 +148,10 @@ def test_the_token_is_required_and_only_own_files_are_served(server):
 
 def test_the_page_shows_a_rendered_frame(page):
     img = full_frame(page)
-    assert img.shape == (512, 512, 3)
+    # The 3D view is rendered at the size it has on the page (it fills its part of the window).
+    w, h = page.evaluate("() => [document.getElementById('view3d').clientWidth, "
+                         "document.getElementById('view3d').clientHeight]")
+    assert img.shape == (h, w, 3)
     assert img.std() > 10  # not blank: the ball on black
 
 
@@ -163,11 +166,14 @@ def test_a_drag_changes_the_image_and_ends_in_a_full_frame(page):
     for k in range(12):
         page.mouse.move(x + 12 * k, y + 5 * k)
         page.wait_for_timeout(30)
+    # The last interactive frame lands before the button is let go.
+    page.wait_for_function("window.voxrayViewer.stats.interactiveFrames > 0", timeout=30000)
     page.mouse.up()
     after = full_frame(page, last_id(page) - 1)
     stats = page.evaluate("window.voxrayViewer.stats")
     assert stats["interactiveFrames"] > 0
-    assert stats["lastMeta"]["width"] == 512 and not stats["lastMeta"]["interactive"]
+    size = page.evaluate("window.voxrayViewer.state.size")
+    assert stats["lastMeta"]["width"] == size[0] and not stats["lastMeta"]["interactive"]
     assert np.abs(after - before).mean() > 1.0
 
 
@@ -224,15 +230,15 @@ def test_save_png_and_a_scene_that_renders_the_same_from_the_shell(page, tmp_pat
     from PIL import Image as PILImage
 
     saved = np.asarray(PILImage.open(png).convert("RGB")).astype(int)
-    assert saved.shape == (512, 512, 3) and np.array_equal(saved, frame)
+    assert saved.shape == frame.shape and np.array_equal(saved, frame)
     with page.expect_download() as d:
         page.click("#save-scene")
     scene = tmp_path / "scene.json"
     d.value.save_as(scene)
     assert json.loads(scene.read_text())["mode"] == "dvr"
     out = tmp_path / "poster.png"
-    r = subprocess.run([sys.executable, "-m", "voxray.cli", "render", "--scene", str(scene), "--size", "512",
-                        "-o", str(out)], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "voxray.cli", "render", "--scene", str(scene), "-o", str(out)],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     shell = np.asarray(PILImage.open(out).convert("RGB")).astype(int)
     assert np.array_equal(shell, frame)
@@ -722,3 +728,87 @@ def test_opening_another_file_resets_what_depends_on_the_data(page):
     assert state["window"] is None and state["level"] is None and state["w"] == ""
     assert state["preset"] == "auto"
     assert state["mode"] == "dvr"  # how to look (not what the data needs) carries over
+
+
+def _boxes_overlap(a, b) -> bool:
+    return not (a["x"] + a["width"] <= b["x"] + 0.5 or b["x"] + b["width"] <= a["x"] + 0.5
+                or a["y"] + a["height"] <= b["y"] + 0.5 or b["y"] + b["height"] <= a["y"] + 0.5)
+
+
+@pytest.mark.parametrize("width, height", [(900, 600), (1920, 1080)])
+def test_the_panels_never_overlap_and_the_3d_view_follows_the_window(browser, server, width, height):
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    pg = ctx.new_page()
+    try:
+        pg.goto(server["url"])
+        pg.wait_for_function("window.voxrayViewer && window.voxrayViewer.stats.frames > 0 && "
+                             "window.voxrayViewer.stats.slices >= 3", timeout=30000)
+        pg.fill("#open-path", "x" * 300)  # a long path stays in the sidebar
+        names = ["#controls", "#view3d"] + [f".slice[data-axis={a}]" for a in "zyx"]
+        boxes = {n: pg.locator(n).bounding_box() for n in names}
+        for i, a in enumerate(names):
+            assert boxes[a]["x"] >= 0 and boxes[a]["x"] + boxes[a]["width"] <= width + 0.5, a
+            assert boxes[a]["y"] >= 0 and boxes[a]["y"] + boxes[a]["height"] <= height + 0.5, a
+            for b in names[i + 1:]:
+                assert not _boxes_overlap(boxes[a], boxes[b]), (a, b)
+        # Each slice canvas and the 3D view's edge labels stay inside their own panel.
+        for a in "zyx":
+            c, p = pg.locator(f".slice[data-axis={a}] canvas").bounding_box(), boxes[f".slice[data-axis={a}]"]
+            assert c["x"] >= p["x"] - 0.5 and c["x"] + c["width"] <= p["x"] + p["width"] + 0.5
+        assert pg.evaluate("document.getElementById('controls').scrollWidth <= "
+                           "document.getElementById('controls').clientWidth + 1")
+        # The 3D frame is rendered at the view's size, and again when the window changes.
+        size = pg.evaluate("window.voxrayViewer.state.size")
+        view = boxes["#view3d"]
+        assert abs(size[0] - view["width"]) <= 1 and abs(size[1] - view["height"]) <= 1
+        pg.set_viewport_size({"width": width - 200, "height": height - 100})
+        pg.wait_for_function(f"window.voxrayViewer.stats.lastMeta.width < {size[0]} && "
+                             "!window.voxrayViewer.stats.lastMeta.interactive", timeout=30000)
+    finally:
+        ctx.close()
+
+
+def test_wheel_pages_a_slice_and_right_drag_sets_window_and_level(page):
+    box = page.locator(".slice[data-axis=z] canvas")
+    before = int(box.get_attribute("data-index"))
+    b = box.bounding_box()
+    page.mouse.move(b["x"] + b["width"] / 2, b["y"] + b["height"] / 2)
+    for _ in range(3):
+        page.mouse.wheel(0, 100)
+        page.wait_for_timeout(50)
+    page.wait_for_function(f"Number(document.querySelector('.slice[data-axis=z] canvas').dataset.index) "
+                           f"=== {before + 3}", timeout=30000)
+    assert page.evaluate("window.voxrayViewer.state.window") is None
+    n = last_id(page)
+    page.mouse.down(button="right")
+    page.mouse.move(b["x"] + b["width"] / 2 + 40, b["y"] + b["height"] / 2 + 20, steps=4)
+    page.mouse.up(button="right")
+    state = page.evaluate("() => ({w: window.voxrayViewer.state.window, l: window.voxrayViewer.state.level, "
+                          "rr: window.voxrayViewer.state.info.robust_range, "
+                          "fw: document.getElementById('window').value})")
+    span = state["rr"][1] - state["rr"][0]
+    assert state["w"] > span and state["l"] < (state["rr"][0] + state["rr"][1]) / 2  # wider, lower
+    assert float(state["fw"]) == pytest.approx(state["w"], rel=1e-4)
+    full_frame(page, n)  # and the view was rendered with it
+
+
+def test_question_mark_lists_the_shortcuts_and_the_editor_sets_colours(page):
+    page.locator("#view3d").focus()
+    page.keyboard.press("?")
+    assert page.locator("#help").is_visible() and "right-drag" in page.inner_text("#help")
+    page.keyboard.press("Escape")
+    assert page.locator("#help").count() == 0
+    page.select_option("#mode", "dvr")
+    full_frame(page, last_id(page) - 1)
+    tf = page.evaluate("window.voxrayViewer.state.tf")
+    p = tf[-1]
+    ed = page.locator("#tf-editor").bounding_box()
+    lo, hi = page.evaluate("window.voxrayViewer.state.info.range")
+    x = ed["x"] + (p[0] - lo) / (hi - lo or 1) * ed["width"]
+    y = ed["y"] + (1 - p[4]) * ed["height"]
+    page.mouse.click(min(x, ed["x"] + ed["width"] - 1), max(y, ed["y"] + 1))
+    n = last_id(page)
+    page.locator("#tf-colour").evaluate("(el) => { el.value = '#ff0000'; el.dispatchEvent(new Event('input')); }")
+    last = page.evaluate("window.voxrayViewer.state.tf")[-1]
+    assert last[1:4] == [1, 0, 0]
+    full_frame(page, n)

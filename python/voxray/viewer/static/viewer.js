@@ -67,6 +67,17 @@ function scene() {
   };
 }
 
+// The 3D view fills its part of the window and follows its size.
+let resizeTimer = null;
+new ResizeObserver(() => {
+  const el = $("view3d");
+  const w = Math.max(64, Math.min(2048, Math.round(el.clientWidth))), h = Math.max(64, Math.min(2048, Math.round(el.clientHeight)));
+  if (w === state.size[0] && h === state.size[1]) return;
+  state.size = [w, h];
+  clearTimeout(resizeTimer);
+  resizeTimer = setTimeout(() => { requestRender(false); for (const a of ["z", "y", "x"]) drawSlice(a); }, 120);
+}).observe($("view3d"));
+
 function requestRender(interactive) {
   if (!state.info) return;
   stats.lastId = nextId++;
@@ -232,6 +243,7 @@ function drawSlice(axis) {
   g.stroke();
   g.restore();
   canvas.dataset.cross = `${px[0].toFixed(2)},${px[1].toFixed(2)}`;
+  box.querySelector(".caption").textContent = `${meta.plane || `${axis} slice`} ${meta.index + 1}/${meta.count}`;
   showLabels(box.querySelector(".labels"), meta.labels);
 }
 
@@ -250,6 +262,50 @@ for (const box of document.querySelectorAll(".slice")) {
     drawSlice(box.dataset.axis);
     requestSlices(["z", "y", "x"].filter((a) => a !== box.dataset.axis));
   });
+}
+
+// The wheel over a slice pages through its slices; a right-drag anywhere sets window/level.
+for (const box of document.querySelectorAll(".slice")) {
+  const canvas = box.querySelector("canvas");
+  box.addEventListener("wheel", (ev) => {
+    ev.preventDefault();
+    const s = slices[box.dataset.axis];
+    if (!s) return;
+    const i = { z: 0, y: 1, x: 2 }[box.dataset.axis];
+    state.cursor[i] = clampIndex(state.cursor[i] + (ev.deltaY > 0 ? 1 : -1), i);
+    requestSlices([box.dataset.axis]);
+  }, { passive: false });
+  canvas.addEventListener("contextmenu", (ev) => ev.preventDefault());
+  canvas.addEventListener("pointerdown", (ev) => { if (ev.button === 2) startLevelling(ev, canvas); });
+}
+
+// Window/level by right-drag: right widens the window, down lowers the level (as in most
+// medical viewers), in steps of the volume's robust range per panel width.
+let levelling = null;
+function startLevelling(ev, el) {
+  const rr = state.info.robust_range;
+  const span = rr[1] - rr[0] || 1;
+  levelling = { x: ev.clientX, y: ev.clientY, w: state.window ?? span, l: state.level ?? (rr[0] + rr[1]) / 2,
+                span, width: el.clientWidth || 300 };
+  el.setPointerCapture(ev.pointerId);
+  el.addEventListener("pointermove", moveLevelling);
+  el.addEventListener("pointerup", function done() {
+    el.removeEventListener("pointermove", moveLevelling);
+    el.removeEventListener("pointerup", done);
+    levelling = null;
+    requestRender(false);
+    requestSlices();
+  });
+}
+function moveLevelling(ev) {
+  if (!levelling) return;
+  const k = levelling.span / levelling.width;
+  state.window = Math.max(levelling.w + (ev.clientX - levelling.x) * k, levelling.span * 1e-3);
+  state.level = levelling.l - (ev.clientY - levelling.y) * k;
+  $("window").value = +state.window.toPrecision(5);
+  $("level").value = +state.level.toPrecision(5);
+  requestRender(true);
+  requestSlices();
 }
 
 function clampIndex(v, axis) {
@@ -271,8 +327,9 @@ let drag = null;
 
 img.addEventListener("contextmenu", (ev) => ev.preventDefault());
 img.addEventListener("pointerdown", (ev) => {
+  if (ev.button === 2 && !ev.shiftKey) { startLevelling(ev, img); return; }
   img.setPointerCapture(ev.pointerId);
-  drag = { x: ev.clientX, y: ev.clientY, x0: ev.clientX, y0: ev.clientY, pan: ev.shiftKey || ev.button === 2, moved: false };
+  drag = { x: ev.clientX, y: ev.clientY, x0: ev.clientX, y0: ev.clientY, pan: ev.shiftKey || ev.button === 1, moved: false };
   view.focus();
 });
 img.addEventListener("pointermove", (ev) => {
@@ -320,6 +377,29 @@ img.addEventListener("wheel", (ev) => {
   clearTimeout(wheelTimer);
   wheelTimer = setTimeout(() => requestRender(false), 150);
 }, { passive: false });
+const SHORTCUTS = [
+  ["drag", "turn the view"], ["shift-drag, middle-drag", "pan"], ["right-drag", "window (left/right) and level (up/down)"],
+  ["wheel", "zoom the 3D view; page through a slice"], ["click", "pick a point (slices follow)"],
+  ["double-click", "reset the camera"], ["arrow keys", "turn by 5 degrees"], ["+ / -", "zoom"], ["?", "this list"],
+];
+function toggleHelp() {
+  let box = $("help");
+  if (!box) {
+    box = document.createElement("div");
+    box.id = "help";
+    box.innerHTML = "<h2>Shortcuts</h2><table>" +
+      SHORTCUTS.map(([k, v]) => `<tr><th>${k}</th><td>${v}</td></tr>`).join("") + "</table>";
+    box.addEventListener("click", () => box.remove());
+    document.body.appendChild(box);
+  } else {
+    box.remove();
+  }
+}
+document.addEventListener("keydown", (ev) => {
+  if (ev.key === "?" && !(ev.target instanceof HTMLInputElement)) { ev.preventDefault(); toggleHelp(); }
+  else if (ev.key === "Escape" && $("help")) $("help").remove();
+});
+
 view.addEventListener("keydown", (ev) => {
   const c = state.camera;
   const right = norm(cross(c.forward, c.up));
@@ -383,10 +463,25 @@ function nearestPoint(ev) {
   return { best, x, y };
 }
 
+let selected = null; // the point the colour input edits
 editor.addEventListener("pointerdown", (ev) => {
   if (ev.button !== 0) return;
   const { best } = nearestPoint(ev);
-  if (best >= 0) { editing = best; editor.setPointerCapture(ev.pointerId); }
+  if (best >= 0) {
+    editing = selected = best;
+    editor.setPointerCapture(ev.pointerId);
+    const p = state.tf[best];
+    const hex = (v) => Math.round(v * 255).toString(16).padStart(2, "0");
+    $("tf-colour").value = `#${hex(p[1])}${hex(p[2])}${hex(p[3])}`;
+  }
+});
+$("tf-colour").addEventListener("input", (ev) => {
+  if (selected === null || !state.tf[selected]) return;
+  const v = ev.target.value;
+  const p = state.tf[selected];
+  [1, 3, 5].forEach((k, i) => { p[1 + i] = parseInt(v.slice(k, k + 2), 16) / 255; });
+  drawEditor();
+  requestRender(false);
 });
 editor.addEventListener("pointermove", (ev) => {
   if (editing === null) return;
