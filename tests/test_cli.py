@@ -139,3 +139,36 @@ def test_named_views_show_the_anatomy_whatever_the_storage(tmp_path):
         assert rows.mean() < 28 and cols.mean() < 28, view  # above the centre; on the left
     r = run_cli("render", "sample:ball", "--view", "anterior", "--azimuth", "30", "-o", str(tmp_path / "x.png"))
     assert r.returncode == 2 and "--view sets the direction" in r.stderr
+
+
+def test_colorbar_ticks_name_the_window_and_the_bar_shows_the_colormap(tmp_path):
+    import numpy as np
+
+    from voxray.colormaps import apply_colormap
+    from voxray.figure import annotate
+
+    vol = voxray.load("sample:shepp-logan")
+    img = voxray.render(vol, "mip", size=200)
+    window, level = 0.8, 0.5
+    pixels = img.to_uint8(window=window, level=level, colormap="viridis")
+    out, where = annotate(pixels, img, colorbar=True, window=window, level=level, colormap="viridis",
+                          scale_bar=True, triad=True)
+    values = [v for v, _ in where["ticks"]]
+    assert values == [0.2, 0.4, 0.6, 0.8]  # round values inside level -+ window / 2 = 0.1 .. 0.9
+    x0, x1, top, bottom = where["bar"]
+    for value, row in where["ticks"]:
+        # The bar's colour at a tick's row is the colormap's colour of the tick's value.
+        want = apply_colormap(np.array([[value]]), "viridis", window, level)[0, 0]
+        assert np.abs(out[row, (x0 + x1) // 2].astype(int) - want).max() <= 3, value
+    assert out[top, (x0 + x1) // 2].tolist() == apply_colormap(np.array([[0.9]]), "viridis", window, level)[0, 0].tolist()
+    length, npx = where["scale"]
+    # 128 units across 200 pixels: a fifth is 25.6 units, the round length below it 20.
+    assert length == 20.0 and npx == round(20.0 / img.camera["pixel"])
+    r = run_cli("render", "sample:shepp-logan", "--colorbar", "--scale-bar", "--triad", "--window", "0.8",
+                "--level", "0.5", "--colormap", "viridis", "--size", "200", "-o", str(tmp_path / "f.png"))
+    assert r.returncode == 0, r.stderr
+    assert np.array_equal(np.asarray(PILImage.open(tmp_path / "f.png")), out)
+    r = run_cli("render", "sample:ball", "--colorbar", "-o", str(tmp_path / "f.npy"))
+    assert r.returncode == 2 and "draw on a PNG" in r.stderr
+    r = run_cli("render", "sample:ball", "--mode", "dvr", "--colorbar", "-o", str(tmp_path / "g.png"))
+    assert r.returncode == 2 and "projection modes" in r.stderr

@@ -31,6 +31,7 @@ MODULES = [
     "voxray.animation.paths",
     "voxray.animation.keyframes",
     "voxray.animation.encode",
+    "voxray.figure",
 ]
 
 

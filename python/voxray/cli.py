@@ -245,7 +245,10 @@ def _cmd_render(args) -> int:
     from voxray.image import all_or_nothing, save_array
 
     with all_or_nothing():  # the image and the depth map, or neither
-        img.save(out, window=args.window, level=args.level, colormap=args.colormap)
+        if args.colorbar or args.scale_bar or args.triad:
+            _save_figure(args, img, out)
+        else:
+            img.save(out, window=args.window, level=args.level, colormap=args.colormap)
         if args.depth is not None and img.depth is not None:
             save_array(args.depth, img.depth)
     h, w = img.shape
@@ -254,6 +257,31 @@ def _cmd_render(args) -> int:
         if args.depth is not None:
             print(f"wrote {args.depth} (depth)")
     return 0
+
+
+def _save_figure(args, img, out: Path) -> None:
+    """The PNG with the colorbar, scale bar and triad asked for."""
+    import io
+
+    from PIL import Image as PILImage
+
+    from voxray.figure import annotate
+    from voxray.image import atomic_write
+    from voxray.io import format_of
+
+    if out.suffix.lower() != ".png":
+        raise _UsageError("--colorbar, --scale-bar and --triad draw on a PNG; write -o FILE.png")
+    try:
+        medical = format_of(args.input) in ("nifti", "dicom", "nrrd", "metaimage")
+    except Exception:  # a source without a format (sample:NAME)
+        medical = False
+    pixels = img.to_uint8(window=args.window, level=args.level, colormap=args.colormap)
+    pic, _ = annotate(pixels, img, colorbar=args.colorbar, window=args.window, level=args.level,
+                      colormap=args.colormap, scale_bar=args.scale_bar, triad=args.triad, medical=medical,
+                      units="mm" if medical else "")
+    buf = io.BytesIO()
+    PILImage.fromarray(pic).save(buf, format="PNG")
+    atomic_write(out, lambda f: f.write(buf.getvalue()))
 
 
 def _mode_options(args, colour: bool) -> dict:
@@ -740,6 +768,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--window", type=float, help="PNG window width (with --level)")
     r.add_argument("--level", type=float, help="PNG window centre (with --window)")
     r.add_argument("--depth", metavar="FILE", help="also write the depth of the extreme (mip, minip) to FILE (.npy, .tif)")
+    fig = r.add_argument_group("figure (drawn on the PNG)")
+    fig.add_argument("--colorbar", action="store_true", help="projections: the colormap with the window's values")
+    fig.add_argument("--scale-bar", action="store_true", help="orthographic: a bar of a round length in world units")
+    fig.add_argument("--triad", action="store_true", help="the world axes (x, y, z; R, A, S for medical files)")
     r.add_argument("--background", default="0",
                    help="projections: value where rays miss; dvr, iso: grey, R,G,B in 0..1, or 'none' for "
                         "a transparent PNG (default 0)")

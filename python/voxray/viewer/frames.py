@@ -381,7 +381,7 @@ def orient_panel(pixels: np.ndarray, right, up, aspect: float):
         pixels = pixels[::-1]
         up = -up
         to_old = to_old @ np.array([[1.0, 0, 0], [0, -1, h - 1], [0, 0, 1]])
-    return np.ascontiguousarray(pixels), to_old, right, up, aspect
+    return np.ascontiguousarray(pixels), to_old, right + 0.0, up + 0.0, aspect
 
 
 def mesh_ply(loaded: Loaded, level: float) -> bytes:
