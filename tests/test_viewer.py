@@ -812,3 +812,36 @@ def test_question_mark_lists_the_shortcuts_and_the_editor_sets_colours(page):
     last = page.evaluate("window.voxrayViewer.state.tf")[-1]
     assert last[1:4] == [1, 0, 0]
     full_frame(page, n)
+
+
+def test_picks_measure_and_the_sphere_at_the_cursor_has_its_statistics(page):
+    from voxray.measure import roi_stats
+
+    page.select_option("#mode", "iso")
+    full_frame(page, last_id(page) - 1)
+    box = page.locator("#frame").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    worlds = []
+    for dx in (0, box["width"] / 8):
+        n = page.evaluate("window.voxrayViewer.stats.picks")
+        page.mouse.click(cx + dx, cy)
+        page.wait_for_function(f"window.voxrayViewer.stats.picks > {n}", timeout=30000)
+        worlds.append(page.evaluate("window.voxrayViewer.stats.lastPick.world"))
+    d = float(np.linalg.norm(np.subtract(worlds[1], worlds[0])))
+    assert d > 1
+    assert f"distance {d:.2f}" in page.inner_text("#measure")
+    page.fill("#roi-radius", "5")
+    page.click("#roi")
+    page.wait_for_function("window.voxrayViewer.stats.lastRoi", timeout=30000)
+    got = page.evaluate("window.voxrayViewer.stats.lastRoi")
+    cursor = page.evaluate("window.voxrayViewer.state.cursor")  # (z, y, x) of the last pick
+    ball = voxray.load("sample:ball")
+    centre = ball.index_to_world([cursor[2], cursor[1], cursor[0]])
+    want = roi_stats(ball, centre=centre, radius=5)
+    assert got["voxels"] == want["voxels"] > 0 and got["mean"] == pytest.approx(want["mean"])
+    # The figure furniture goes on the frames (and so on the saved PNG).
+    page.select_option("#mode", "mip")
+    plain = full_frame(page, last_id(page) - 1)
+    page.check("#figure")
+    fig = full_frame(page, last_id(page) - 1)
+    assert fig.shape == plain.shape and (fig != plain).any(axis=2).sum() > 200

@@ -110,6 +110,7 @@ def describe(key: str, vol, kind: str | None = None) -> Loaded:
         "presets": presets,
         "medical": kind in _MEDICAL,
         "orientation": vol.orientation_code(),
+        "affine": vol.affine.tolist(),
     }
     return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info)
 
@@ -161,9 +162,10 @@ def _size(size, scale=1.0) -> tuple[int, int]:
 
 
 def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None = None,
-          cancel=None) -> tuple[dict, bytes]:
+          cancel=None, figure: bool = False) -> tuple[dict, bytes]:
     """Render the 3D view: (metadata, PNG). Interactive frames are smaller, with a larger step;
-    ``cancel`` (a :class:`voxray.Cancel`) stops the render."""
+    ``cancel`` (a :class:`voxray.Cancel`) stops the render; ``figure`` draws the colorbar
+    (projections), the scale bar (orthographic) and the triad on full frames."""
     scene = scene_for(loaded, request)
     t0 = time.perf_counter()
     size = _size(scene.size, INTERACTIVE_SCALE if interactive else 1.0)
@@ -185,6 +187,14 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
         overrides["transfer_function"] = TransferFunction([tuple(p) for p in loaded.info["presets"][name]])
     img = scene.render(volume=volume, size=size, **overrides)
     pixels = img.to_uint8(**scene.png_args())
+    if figure and not interactive:
+        from voxray.figure import annotate
+
+        args = scene.png_args()
+        pixels, _ = annotate(pixels, img, colorbar=scene.mode not in ("dvr", "iso"), window=args.get("window"),
+                             level=args.get("level"), colormap=args.get("colormap"),
+                             scale_bar=not img.camera.get("perspective"), triad=True, medical=loaded.medical,
+                             units="mm" if loaded.medical else "")
     render_ms = (time.perf_counter() - t0) * 1e3
     data = png_bytes(pixels)
     cam = img.camera
@@ -237,9 +247,9 @@ def _number(value, name: str) -> float:
 
 
 def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -> tuple[dict, bytes | None]:
-    """Answer one request of the render protocol (``render``, ``slice`` or ``pick``, as the
-    viewer's page and the notebook widget send them): the reply's metadata and its PNG (None
-    for a pick). The server and the widget both answer through this.
+    """Answer one request of the render protocol (``render``, ``slice``, ``pick`` or ``roi``, as
+    the viewer's page and the notebook widget send them): the reply's metadata and its PNG (None
+    for a pick or region statistics). The server and the widget both answer through this.
 
     Examples
     --------
@@ -252,16 +262,26 @@ def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -
     """
     kind = msg.get("type")
     if kind == "render":
-        meta, data = frame(loaded, msg.get("scene") or {}, bool(msg.get("interactive")), threads, cancel)
+        meta, data = frame(loaded, msg.get("scene") or {}, bool(msg.get("interactive")), threads, cancel,
+                           figure=bool(msg.get("figure")))
     elif kind == "slice":
         meta, data = slice_view(loaded, msg.get("axis"), msg.get("index", 0), msg.get("window"), msg.get("level"),
                                 msg.get("colormap"), msg.get("contours") or ())
     elif kind == "pick":
         row, col = _number(msg.get("row", -1), "row"), _number(msg.get("col", -1), "col")
         meta, data = pick(loaded, msg.get("scene") or {}, row, col, cancel), None
+    elif kind == "roi":
+        from voxray.measure import roi_stats
+
+        if msg.get("box") is not None:
+            stats = roi_stats(loaded.volume, box=msg["box"])
+        else:
+            stats = roi_stats(loaded.volume, centre=msg.get("centre"), radius=msg.get("radius"))
+        meta, data = {"type": "roi", **{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                                        for k, v in stats.items()}}, None
     else:
         raise ParameterError(f"invalid parameter `type`: unknown request {str(kind)[:40]!r} "
-                             "(render, slice or pick)")
+                             "(render, slice, pick or roi)")
     meta["id"] = msg.get("id")
     return meta, data
 

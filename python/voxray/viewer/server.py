@@ -222,7 +222,7 @@ class Viewer:
 class Session:
     """One browser tab: its volume, and the latest pending request of each kind."""
 
-    KINDS = ("render", "slice:z", "slice:y", "slice:x", "pick")
+    KINDS = ("render", "slice:z", "slice:y", "slice:x", "pick", "roi")
 
     def __init__(self, viewer: Viewer, ws) -> None:
         self.viewer, self.ws = viewer, ws
@@ -275,7 +275,7 @@ class Session:
                 return
         if kind in self.KINDS:
             self.pending[kind] = msg  # latest wins
-            if kind in self.running and kind != "pick":
+            if kind in self.running and kind not in ("pick", "roi"):
                 self.running[kind].cancel()  # a newer frame makes the one being rendered moot
             self.wake[kind].set()
         elif kind == "open":

@@ -81,7 +81,8 @@ new ResizeObserver(() => {
 function requestRender(interactive) {
   if (!state.info) return;
   stats.lastId = nextId++;
-  send({ type: "render", id: stats.lastId, interactive, scene: scene(), sent: performance.now() });
+  send({ type: "render", id: stats.lastId, interactive, scene: scene(), sent: performance.now(),
+         figure: $("figure").checked });
   sentAt.set(stats.lastId, performance.now());
 }
 const sentAt = new Map();
@@ -113,7 +114,13 @@ ws.onmessage = (ev) => {
   else if (msg.type === "info") init(msg);
   else if (msg.type === "pick") onPick(msg);
   else if (msg.type === "scene") download(new Blob([JSON.stringify(msg.scene, null, 1)], { type: "application/json" }), "scene.json");
-  else if (msg.type === "error") {
+  else if (msg.type === "roi") {
+    stats.lastRoi = msg;
+    const unit = state.info.medical ? " mm3" : "";
+    $("roi-result").textContent = msg.voxels ? `${msg.voxels} voxels, ${msg.volume.toPrecision(4)}${unit}; mean ` +
+      `${msg.mean.toPrecision(4)} +- ${msg.std.toPrecision(3)}, min ${msg.min.toPrecision(4)}, max ${msg.max.toPrecision(4)}`
+      : "no voxel inside";
+  } else if (msg.type === "error") {
     stats.errors.push(msg.message);
     $("error").textContent = msg.message;
   }
@@ -130,6 +137,9 @@ function init(info) {
     $("window").value = "";
     $("level").value = "";
     state.preset = "auto";
+    measured.length = 0;
+    $("measure").textContent = "";
+    $("roi-result").textContent = "";
   }
   $("volume-name").textContent = `${info.name}: ${info.shape.join(" x ")} ${info.dtype}, values ${info.range.map((v) => +v.toPrecision(4)).join(" .. ")}`;
   const sel = $("preset");
@@ -312,10 +322,33 @@ function clampIndex(v, axis) {
   return Math.min(Math.max(v, 0), state.info.shape[axis] - 1);
 }
 
+// The last picked points, for distances and angles (world units).
+const measured = [];
+function showMeasure() {
+  const unit = state.info.medical ? " mm" : "";
+  const n = measured.length;
+  let text = n ? `point (${measured[n - 1].map((v) => v.toFixed(1)).join(", ")})` : "";
+  if (n >= 2) text += `; distance ${Math.hypot(...measured[n - 1].map((v, i) => v - measured[n - 2][i])).toFixed(2)}${unit}`;
+  if (n >= 3) {
+    const u = measured[n - 3].map((v, i) => v - measured[n - 2][i]), w = measured[n - 1].map((v, i) => v - measured[n - 2][i]);
+    const c = dot(u, w) / (Math.hypot(...u) * Math.hypot(...w));
+    text += `; angle ${((Math.acos(Math.min(Math.max(c, -1), 1)) * 180) / Math.PI).toFixed(1)} degrees`;
+  }
+  $("measure").textContent = text;
+}
+
+function cursorWorld() {
+  const a = state.info.affine, [z, y, x] = state.cursor;
+  return [0, 1, 2].map((r) => a[r][0] * x + a[r][1] * y + a[r][2] * z + a[r][3]);
+}
+
 function onPick(msg) {
   stats.picks++;
   stats.lastPick = msg;
   if (!msg.voxel) return;
+  measured.push(msg.world);
+  if (measured.length > 3) measured.shift();
+  showMeasure();
   state.cursor = msg.voxel.map((v, i) => clampIndex(Math.round(v), i));
   requestSlices();
 }
@@ -589,6 +622,9 @@ $("ply").addEventListener("click", () => {
   a.click();
   a.remove();
 });
+$("roi").addEventListener("click", () => send({ type: "roi", id: nextId++, centre: cursorWorld(),
+                                                 radius: parseFloat($("roi-radius").value) }));
+$("figure").addEventListener("change", () => requestRender(false));
 $("open").addEventListener("click", () => send({ type: "open", path: $("open-path").value }));
 
 // For tests and the curious: the page's state and counters.
