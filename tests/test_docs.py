@@ -32,6 +32,7 @@ MODULES = [
     "voxray.animation.keyframes",
     "voxray.animation.encode",
     "voxray.figure",
+    "voxray.measure",
 ]
 
 
