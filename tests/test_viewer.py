@@ -845,3 +845,36 @@ def test_picks_measure_and_the_sphere_at_the_cursor_has_its_statistics(page):
     page.check("#figure")
     fig = full_frame(page, last_id(page) - 1)
     assert fig.shape == plain.shape and (fig != plain).any(axis=2).sum() > 200
+
+
+@pytest.mark.parametrize("stored", ["lps", "tilted"])
+def test_the_coronal_panel_shows_superior_up_for_any_storage(page, root, stored):
+    """The orientation phantom stored with x and y flipped (LPS) or tilted: the page's coronal
+    panel has S at the top and the +z cylinder above the crosshair."""
+    from voxray.io import save
+
+    ph = voxray.phantoms.orientation(40)
+    n = ph.shape[0] - 1
+    if stored == "lps":
+        vol = voxray.Volume(np.ascontiguousarray(ph.data[:, ::-1, ::-1]), origin=(n, n, 0),
+                            direction=np.diag([-1.0, -1.0, 1.0]))
+    else:
+        t = np.radians(20)
+        vol = voxray.Volume(ph.data, direction=[[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+    save(vol, root / f"orient-{stored}.nii.gz")
+    page.fill("#open-path", f"orient-{stored}.nii.gz")
+    page.click("#open")
+    page.wait_for_function("window.voxrayViewer.state.info.name.includes('orient') && "
+                           "[...document.querySelectorAll('.slice .caption')].some(c => c.textContent.startsWith('coronal'))",
+                           timeout=30000)
+    panel = page.locator(".slice", has=page.locator(".caption", has_text="coronal"))
+    assert panel.locator(".labels .top").inner_text() == "S"
+    assert panel.locator(".labels .left").inner_text() == "R"
+    img = page.evaluate("""() => { const box = [...document.querySelectorAll('.slice')].find(
+            b => b.querySelector('.caption').textContent.startsWith('coronal'));
+        const c = box.querySelector('canvas'); const g = c.getContext('2d');
+        const d = g.getImageData(0, 0, c.width, c.height).data;
+        return {w: c.width, h: c.height, d: Array.from(d)}; }""")
+    a = np.asarray(img["d"], dtype=np.uint8).reshape(img["h"], img["w"], 4)[..., 0].astype(int)
+    rows = np.nonzero((a > 110) & (a < 150))[0]  # the cylinder (0.5 of the slice's range)
+    assert len(rows) and rows.mean() < 0.45 * img["h"]
