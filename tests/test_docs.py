@@ -33,6 +33,7 @@ MODULES = [
     "voxray.animation.encode",
     "voxray.figure",
     "voxray.measure",
+    "voxray.labels",
 ]
 
 

@@ -443,6 +443,9 @@ def _cmd_movie(args) -> int:
 def _cmd_info(args) -> int:
     import numpy as np
 
+    if args.labels:
+        return _info_labels(args)
+
     from voxray.io import format_of
 
     kind = format_of(args.input)
@@ -472,6 +475,20 @@ def _cmd_info(args) -> int:
         print("histogram:")
         for c, a, b in zip(counts, edges[:-1], edges[1:]):
             print(f"  {a:>10.4g} .. {b:<10.4g} {c:>12d} {'#' * int(round(30 * c / peak))}")
+    return 0
+
+
+def _info_labels(args) -> int:
+    from voxray.labels import label_stats
+
+    vol = _load(args)
+    table = _label_table(args, vol)
+    stats = label_stats(vol, table)
+    print(f"{len(stats)} labels in {args.input} (0, the background, left out)")
+    print(f"{'label':>6}  {'name':<32} {'voxels':>10} {'volume':>12}  centroid (x, y, z)")
+    for s in stats:
+        c = ", ".join(f"{v:.2f}" for v in s["centroid"])
+        print(f"{s['label']:>6}  {s['name'][:32]:<32} {s['voxels']:>10} {s['volume']:>12.6g}  ({c})")
     return 0
 
 
@@ -535,6 +552,8 @@ def _cmd_mesh(args) -> int:
 
     vol = _load(args)
     t0 = time.perf_counter()
+    if args.labels:
+        return _mesh_labels(args, vol, t0)
     level = _mesh_level(args)
     if args.dask or args.bricked:
         from voxray import distributed
@@ -561,6 +580,36 @@ def _cmd_mesh(args) -> int:
         print(stats)
         if not stats.watertight:
             print(mesh.openings(vol).replace("cap=True or ", ""))
+    return 0
+
+
+def _label_table(args, vol):
+    from voxray.labels import default_label_table, read_label_table
+
+    if getattr(args, "lut", None):
+        return read_label_table(args.lut)
+    import numpy as np
+
+    return default_label_table(np.unique(vol.data))
+
+
+def _mesh_labels(args, vol, t0) -> int:
+    from voxray.labels import label_meshes, save_label_meshes
+
+    if args.dask or args.bricked or args.cap or args.iso_level is not None or args.level is not None:
+        raise _UsageError("--labels meshes each label at its boundary; give no --iso-level, --cap, --dask or --bricked")
+    wanted = [int(v) for v in _floats(args.only, len(args.only.split(",")), "--only")] if args.only else None
+    meshes = label_meshes(vol, wanted, threads=args.threads)
+    table = _label_table(args, vol)
+    paths = save_label_meshes(meshes, args.output, table)
+    if not args.quiet:
+        where = paths[0] if len(paths) == 1 else f"{len(paths)} files in {args.output}"
+        print(f"wrote {where} ({len(meshes)} labels, {(time.perf_counter() - t0) * 1000:.0f} ms)")
+        for v, m in sorted(meshes.items()):
+            st = m.stats()
+            name = table[v].name if v in table else str(v)
+            print(f"  {v:>5} {name[:32]:<32} {st.triangles:>8} triangles, area {st.area:.6g}, volume {st.volume:.6g}, "
+                  f"{'watertight' if st.watertight else 'open'}")
     return 0
 
 
@@ -817,6 +866,8 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="describe a volume", description="Print shape, type, geometry and values of a volume.")
     i.add_argument("input", help="volume file or sample:NAME")
+    i.add_argument("--labels", action="store_true", help="a label map: per-label voxels, volume and centroid")
+    i.add_argument("--lut", metavar="FILE", help="with --labels: colour table for the names")
     _add_input_args(i)
     i.set_defaults(func=_cmd_info)
 
@@ -828,6 +879,12 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--iso-level", type=float, help="iso level (default: the middle of the value range)")
     m.add_argument("--level", type=float, help=argparse.SUPPRESS)  # the old name of --iso-level
     m.add_argument("--threads", type=int, help="worker threads (default $VOXRAY_THREADS or all cores)")
+    m.add_argument("--labels", action="store_true",
+                   help="a label map: one watertight surface per label (neighbours share their boundary vertices); "
+                        "-o FILE.ply holds them all with a label per face, -o FOLDER one file each")
+    m.add_argument("--only", metavar="A,B,...", help="with --labels: these labels only")
+    m.add_argument("--lut", metavar="FILE", help="with --labels: colour table (ITK-SNAP, FreeSurfer LUT, NiiVue JSON) "
+                                                "for the names")
     m.add_argument("--cap", action="store_true",
                    help="close the surface where the object meets the volume's box (flat caps on its faces)")
     m.add_argument("--max-triangles", type=int, default=1 << 28,

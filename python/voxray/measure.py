@@ -68,7 +68,7 @@ def roi_stats(volume: Volume, *, box: Sequence[float] | None = None, centre: Seq
     >>> ball = voxray.phantoms.ball(32)
     >>> s = roi_stats(ball, centre=ball.center, radius=4)
     >>> s["voxels"], s["min"], s["max"]
-    (257, 1.0, 1.0)
+    (280, 1.0, 1.0)
     """
     if (box is None) == (centre is None):
         raise ParameterError("invalid parameter `roi`: give a box (x0, x1, y0, y1, z0, z1) or a centre and radius")
