@@ -44,10 +44,15 @@ def test_voxel_limit_is_checked_before_reading(tmp_path):
         voxray.load(tmp_path / "a.nii", max_voxels=999)
 
 
-def test_4d_nifti_is_refused_with_the_shape(tmp_path):
-    nib.save(nib.Nifti1Image(np.zeros((4, 4, 4, 3), np.uint8), np.eye(4)), tmp_path / "a.nii")
-    with pytest.raises(voxray.ReadError, match=r"need a 3D image, found shape \(4, 4, 4, 3\)"):
+def test_4d_nifti_says_its_frames_and_reads_one(tmp_path):
+    data = np.arange(4 * 4 * 4 * 3, dtype=np.uint8).reshape(4, 4, 4, 3)
+    nib.save(nib.Nifti1Image(data, np.eye(4)), tmp_path / "a.nii")
+    with pytest.raises(voxray.ReadError, match=r"a 4D series of 3 frames of \(4, 4, 4\).*--frame T, 0 to 2"):
         voxray.load(tmp_path / "a.nii")
+    np.testing.assert_array_equal(voxray.load(tmp_path / "a.nii", frame=2).data, data[..., 2].T)
+    nib.save(nib.Nifti1Image(np.zeros((4, 4, 4, 3, 2), np.uint8), np.eye(4)), tmp_path / "b.nii")
+    with pytest.raises(voxray.ReadError, match=r"need a 3D image, found shape \(4, 4, 4, 3, 2\)"):
+        voxray.load(tmp_path / "b.nii")
 
 
 def test_dtype_conversion_rule():

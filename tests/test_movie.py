@@ -229,3 +229,30 @@ def test_bad_movie_requests_say_what_is_wrong(tmp_path, capsys):
     assert "give one volume" in capsys.readouterr().err
     assert main(["movie", "sample:ball", "--window", "3", "-o", str(tmp_path / "x.gif")]) == 2
     assert "--window and --level go together" in capsys.readouterr().err
+
+
+def test_a_4d_series_reads_frame_by_frame_and_its_movie_shows_each(tmp_path, shared_data):
+    import nibabel as nib
+
+    from conftest import data_file
+
+    path = data_file(shared_data, "pcasl.nii.gz")
+    raw = nib.load(path)
+    with pytest.raises(voxray.ReadError, match="a 4D series of 10 frames"):
+        voxray.load(path)
+    for k in (0, 7):
+        vol = voxray.load(path, frame=k)
+        np.testing.assert_array_equal(vol.data, np.asarray(raw.dataobj[..., k], np.float32).T)
+    with pytest.raises(voxray.ReadError, match="frame 10 is not one of 0 to 9"):
+        voxray.load(path, frame=10)
+    out = tmp_path / "series"
+    assert main(["movie", str(path), "--sweep", "time", "--size", "40", "-o", str(out), "-q"]) == 0
+    got = _png_frames(out)
+    assert len(got) == 10
+    first = voxray.render(voxray.load(path, frame=0), "mip", size=40)
+    lo, hi = float(first.values[first.hit].min()), float(first.values[first.hit].max())
+    for k in (0, 4, 9):
+        img = voxray.render(voxray.load(path, frame=k), "mip", size=40)
+        want = img.to_uint8(window=hi - lo, level=(hi + lo) / 2)
+        assert np.array_equal(got[k][..., 0], want), k
+    assert not all(np.array_equal(got[0], g) for g in got[1:])  # the series changes

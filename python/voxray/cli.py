@@ -68,6 +68,7 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
     g.add_argument("--series", metavar="UID", help="DICOM: the SeriesInstanceUID to read (default: the largest)")
     g.add_argument("--scale-level", type=int, default=0, help="OME-Zarr: multiscale level, 0 the finest (default 0)")
+    g.add_argument("--frame", type=int, help="4D NIfTI series: the 3D frame to read (0-based)")
     g.add_argument("--shape", metavar="Z,Y,X", help="raw input: voxels per axis (Y,X per file for a glob)")
     g.add_argument("--dtype", help="raw input: numpy type, e.g. uint8, int16, uint16, float32")
     g.add_argument("--endian", default="little", choices=("little", "big"), help="raw input byte order")
@@ -84,6 +85,7 @@ def _load(args):
         max_voxels=args.max_voxels,
         series=args.series,
         level=args.scale_level,
+        frame=args.frame,
         shape=shape,
         dtype=args.dtype,
         endian=args.endian,
@@ -421,7 +423,8 @@ def _cmd_movie(args) -> int:
         kw.update(mode=args.mode, camera=_camera(args))
         if not colour:
             kw.update(window=args.window, level=args.level, colormap=args.colormap)
-        source = _load(args)
+        # A 4D series is read frame by frame, as the movie reaches each.
+        source = args.inputs[0] if args.sweep == "time" else _load(args)
     client = None
     if args.dask:
         from voxray import distributed
@@ -841,8 +844,8 @@ def _parser() -> argparse.ArgumentParser:
     mv.add_argument("--degrees", type=float, default=360.0, help="turntable: degrees in all (default 360)")
     mv.add_argument("--axis", default="up", choices=("up", "x", "y", "z"),
                     help="turntable: the camera's up axis (an orbit), or a world axis the volume turns about")
-    mv.add_argument("--sweep", choices=("elevation", "z", "y", "x"),
-                    help="the camera's elevation, or slices along an array axis")
+    mv.add_argument("--sweep", choices=("elevation", "z", "y", "x", "time"),
+                    help="the camera's elevation, slices along an array axis, or the frames of a 4D series")
     mv.add_argument("--range", dest="sweep_range", metavar="FROM,TO",
                     help="sweep: elevations in degrees (default -90,90) or slice indices (default all)")
     mv.add_argument("--clip", choices=("x", "y", "z"), help="a clip plane moving through the volume along a world axis")

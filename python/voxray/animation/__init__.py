@@ -92,6 +92,8 @@ def frame_jobs(source, *, turntable: int | None = None, degrees: float = 360.0, 
     from voxray.render import _size
     from voxray.volume import Volume
 
+    if sweep == "time":
+        return _time_jobs(source, frames, size, mode, camera, options)
     if isinstance(source, Volume):
         volume = source
         scenes = [_scene_of(source, mode, camera, options)]
@@ -137,6 +139,39 @@ def frame_jobs(source, *, turntable: int | None = None, degrees: float = 360.0, 
                                          axis)
 
 
+def _time_jobs(source, frames, size, mode, camera, options):
+    """The jobs of a movie through the frames of a 4D NIfTI series (a path, or a scene naming
+    one): each frame read when its turn comes."""
+    import voxray
+    from voxray.animation import paths
+    from voxray.io.nifti import nifti_frames
+    from voxray.render import _size
+    from voxray.scene import Scene
+
+    if isinstance(source, Scene):
+        scene = source
+    elif isinstance(source, (str, os.PathLike)) and not os.fspath(source).lower().endswith(".json"):
+        scene = None
+    else:
+        scenes = _scenes(source)
+        if len(scenes) != 1:
+            raise ParameterError("invalid parameter `sweep`: a time sweep takes one series (a path or a scene)")
+        scene = scenes[0]
+    path = os.fspath(source) if scene is None else scene.volume
+    if not path.lower().endswith((".nii", ".nii.gz")):
+        raise ParameterError("invalid parameter `sweep`: time sweeps read 4D NIfTI series; give the file's path")
+    n = nifti_frames(Path(path))
+    first = voxray.load(path, frame=0 if n > 1 else None)
+    if scene is None:
+        scene = _scene_of(first, mode, camera, options).with_(volume=path)
+    size = _size(size) if size is not None else tuple(scene.size)
+    scene = scene if tuple(scene.size) == size else scene.with_(size=size)
+    jobs = paths.time_sweep(scene, n, frames)
+    if n == 1:
+        jobs = [Job(j.scene, frame=None) for j in jobs]
+    return first, size, jobs
+
+
 def _rgb(pixels: np.ndarray) -> np.ndarray:
     if pixels.ndim == 2:
         return np.repeat(pixels[..., None], 3, axis=2)
@@ -161,6 +196,10 @@ def render_frame(volume, job: Job, size: tuple[int, int], threads: int | None = 
     (10, 12, 3)
     """
     scene = job.scene
+    if job.frame is not None:
+        import voxray
+
+        volume = voxray.load(scene.volume, frame=job.frame)
     if job.slice_axis is None:
         img = scene.render(volume=volume, size=size, threads=threads)
         return _rgb(img.to_uint8(**scene.png_args()))
@@ -196,7 +235,7 @@ def _fixed_window(volume, jobs: list[Job], size, threads) -> tuple[list[Job], tu
     v = img.values[img.hit & np.isfinite(img.values)] if img.hit is not None else img.values[np.isfinite(img.values)]
     lo, hi = (float(v.min()), float(v.max())) if v.size else (0.0, 1.0)
     window, level = max(hi - lo, 1e-12), (hi + lo) / 2
-    jobs = [Job(j.scene.with_(window=window, level=level), j.slice_axis, j.slice_index) for j in jobs]
+    jobs = [Job(j.scene.with_(window=window, level=level), j.slice_axis, j.slice_index, j.frame) for j in jobs]
     return jobs, None, {0: _rgb(img.to_uint8(**jobs[0].scene.png_args()))}
 
 
@@ -297,10 +336,11 @@ def movie(
         Frames of a turn by ``degrees`` about ``axis`` (``"up"``: the camera orbits; ``"x"``,
         ``"y"``, ``"z"``: the volume turns about that world axis). Frame ``i`` is at
         ``i * degrees / turntable``, so a full turn loops. The default path (72 frames).
-    sweep : {"elevation", "z", "y", "x"}, optional
+    sweep : {"elevation", "z", "y", "x", "time"}, optional
         The camera's elevation from ``sweep_range[0]`` to ``sweep_range[1]`` (default -90
-        to 90 degrees), or slices through the volume along an array axis (every slice, or
-        ``frames`` of them, within ``sweep_range`` slice indices).
+        to 90 degrees), slices through the volume along an array axis (every slice, or
+        ``frames`` of them, within ``sweep_range`` slice indices), or the frames of a 4D
+        NIfTI series (``source`` its path or a scene naming it; each frame read in turn).
     clip : {"x", "y", "z"}, optional
         A clip plane moving through the volume along a world axis.
     frames : int, optional

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from voxray._errors import ParameterError
 from voxray.scene import Scene
 
-__all__ = ["Job", "turntable", "elevation_sweep", "clip_sweep", "slice_sweep", "keyframes", "AXES"]
+__all__ = ["Job", "time_sweep", "turntable", "elevation_sweep", "clip_sweep", "slice_sweep", "keyframes", "AXES"]
 
 #: Turntable axes: the camera's up axis (an orbit), or a world axis the volume turns about.
 AXES = ("up", "x", "y", "z")
@@ -27,6 +27,8 @@ class Job:
     scene: Scene
     slice_axis: str | None = None
     slice_index: int | None = None
+    #: The frame of a 4D series this job shows (read from ``scene.volume`` when rendered).
+    frame: int | None = None
 
 
 def _count(name: str, n) -> int:
@@ -186,3 +188,22 @@ def keyframes(scenes: list[Scene], volume, frames: int, size: tuple[int, int]) -
     last = len(scenes) - 1
     return [Job(between(scenes, keys, last * i / (frames - 1) if i < frames - 1 else float(last)))
             for i in range(frames)]
+
+
+def time_sweep(scene: Scene, frames: int, count: int | None = None) -> list[Job]:
+    """The frames of the 4D series ``scene.volume`` holds (``frames`` of them), every one or
+    ``count`` evenly spaced.
+
+    Examples
+    --------
+    >>> from voxray.scene import Scene
+    >>> from voxray.animation.paths import time_sweep
+    >>> [j.frame for j in time_sweep(Scene(volume="series.nii.gz"), 10, 4)]
+    [0, 3, 6, 9]
+    """
+    if count is None:
+        indices = list(range(frames))
+    else:
+        count = _count("frames", count)
+        indices = [round(i * (frames - 1) / max(count - 1, 1)) for i in range(count)]
+    return [Job(scene, frame=k) for k in indices]

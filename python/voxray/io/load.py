@@ -105,6 +105,7 @@ def load(
     max_voxels: int = DEFAULT_MAX_VOXELS,
     series: str | None = None,
     level: int = 0,
+    frame: int | None = None,
     shape: Sequence[int] | None = None,
     dtype: str | None = None,
     endian: str = "little",
@@ -128,6 +129,9 @@ def load(
         DICOM: the SeriesInstanceUID to read (default: the series with the most files).
     level : int
         OME-Zarr: the multiscale level (0 is the finest).
+    frame : int, optional
+        A 4D NIfTI series (time, or several volumes): the 3D frame to read (0-based). A 4D
+        file read without it says how many frames it has.
     shape, dtype, endian, spacing, offset
         Raw files: ``(Z, Y, X)`` (or ``(Y, X)`` per slice for a glob), numpy dtype name,
         ``"little"`` or ``"big"``, spacing ``(z, y, x)``, bytes to skip. ``spacing`` also
@@ -178,7 +182,10 @@ def load(
         raise ReadError(f"cannot read {text!r}: no such file")
     checked(p, folder=True)
     try:
-        vol = _read(p, _kind(p), max_voxels=max_voxels, series=series, level=level)
+        kind = _kind(p)
+        if frame is not None and kind != "nifti":
+            raise ParameterError(f"invalid parameter `frame`: frames are read from 4D NIfTI series, not {kind}")
+        vol = _read(p, kind, max_voxels=max_voxels, series=series, level=level, frame=frame)
     except VoxrayError:
         raise
     except MemoryError:
@@ -192,12 +199,13 @@ def load(
     return vol
 
 
-def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int) -> Volume:
+def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int,
+          frame: int | None = None) -> Volume:
     """Dispatch to the reader for ``kind``."""
     if kind == "nifti":
         from voxray.io.nifti import read_nifti
 
-        vol = read_nifti(p, max_voxels=max_voxels)
+        vol = read_nifti(p, max_voxels=max_voxels, frame=frame)
     elif kind == "nrrd":
         from voxray.io.nrrd import read_nrrd
 

@@ -33,11 +33,31 @@ def geometry_from_affine(affine: np.ndarray) -> tuple[tuple[float, float, float]
     return tuple(float(s) for s in spacing), origin, direction  # type: ignore[return-value]
 
 
-def read_nifti(path: Path, *, max_voxels: int) -> Volume:
+def nifti_frames(path: Path) -> int:
+    """The number of 3D frames of a NIfTI image (its 4th axis; 1 for a 3D image)."""
+    import nibabel as nib
+
+    try:
+        img = nib.load(checked(path))
+    except VoxrayError:
+        raise
+    except Exception as e:
+        raise ReadError(f"cannot read {str(path)!r}: not a readable NIfTI file ({e})") from None
+    shape = tuple(int(n) for n in img.shape)
+    if len(shape) == 3 or all(n == 1 for n in shape[3:]):
+        return 1
+    if len(shape) == 4:
+        return shape[3]
+    raise ReadError(f"cannot read {str(path)!r}: a {len(shape)}D image (shape {shape}) is not a 3D volume or a "
+                    "series of them")
+
+
+def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None) -> Volume:
     """Read a NIfTI file: values with scl_slope / scl_inter applied, world geometry (RAS+).
 
     Stored integers come back unchanged when the file has no scaling; a scale factor gives
-    float32 physical values. The data is transposed to ``[z, y, x]`` without a copy.
+    float32 physical values. The data is transposed to ``[z, y, x]`` without a copy. A 4D
+    series (the fourth axis: time, or volumes) is read one 3D ``frame`` at a time.
     """
     import nibabel as nib
 
@@ -53,8 +73,15 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
     shape = tuple(int(n) for n in img.shape)
     if len(shape) > 3 and all(n == 1 for n in shape[3:]):
         shape = shape[:3]
+    if len(shape) == 4:
+        if frame is None:
+            raise ReadError(f"cannot read {name!r}: a 4D series of {shape[3]} frames of {shape[:3]}; "
+                            f"read one with frame=T (--frame T, 0 to {shape[3] - 1})")
+        return _read_frame(path, img, shape, frame, max_voxels)
     if len(shape) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D image, found shape {tuple(img.shape)}")
+    if frame not in (None, 0):
+        raise ReadError(f"cannot read {name!r}: frame {frame} of a 3D image (it has one, frame 0)")
     check_voxel_count(name, shape, max_voxels)
     # The header's claim against the bytes there are, before anything is allocated.
     dtype = img.get_data_dtype()
@@ -102,3 +129,32 @@ def read_nifti(path: Path, *, max_voxels: int) -> Volume:
         return Volume(data.T, spacing=sp[::-1], origin=origin, direction=direction, name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+
+
+def _read_frame(path: Path, img, shape: tuple, frame, max_voxels: int) -> Volume:
+    """One 3D frame of a 4D NIfTI series, after the header's claim is checked against the file."""
+    name = str(path)
+    if isinstance(frame, bool) or not isinstance(frame, (int, np.integer)) or not 0 <= frame < shape[3]:
+        raise ReadError(f"cannot read {name!r}: frame {frame!r} is not one of 0 to {shape[3] - 1}")
+    check_voxel_count(name, shape[:3], max_voxels)
+    need = int(np.prod(shape)) * img.get_data_dtype().itemsize
+    offset = int(getattr(img.dataobj, "offset", img.header.get("vox_offset", 0)))
+    isize = gzip_size(path)
+    if isize is None:
+        check_data_size(name, offset + need, path.stat().st_size)
+    elif offset + need < 2**32:
+        check_data_size(name, offset + need, isize, "its uncompressed data")
+    try:
+        raw = np.asanyarray(img.dataobj[..., int(frame)])  # nibabel reads (and scales) that frame alone
+    except Exception as e:
+        raise ReadError(f"cannot read {name!r}: the voxel data is damaged or truncated ({e})") from None
+    scaled = not (img.dataobj.slope in (1, None) and img.dataobj.inter in (0, None))
+    data = raw.astype(np.float32, copy=False) if scaled or raw.dtype == np.float64 else raw
+    sp, origin, direction = geometry_from_affine(img.affine if img.affine is not None else np.eye(4))
+    try:
+        vol = Volume(np.ascontiguousarray(data.T), spacing=sp[::-1], origin=origin, direction=direction,
+                     name=f"{path.name}[{int(frame)}]")
+    except VolumeError as e:
+        raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+    vol.notes["series"] = f"frame {int(frame)} of {shape[3]}"
+    return vol
