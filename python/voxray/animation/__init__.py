@@ -375,7 +375,7 @@ def movie(
     >>> Image.open(out).n_frames
     8
     """
-    from voxray.animation.encode import GifWriter, open_writer
+    from voxray.animation.encode import BackgroundWriter, GifWriter, open_writer
 
     volume, size, jobs = frame_jobs(source, turntable=turntable, degrees=degrees, axis=axis, sweep=sweep,
                                     sweep_range=sweep_range, clip=clip, frames=frames, size=size, mode=mode,
@@ -383,9 +383,11 @@ def movie(
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
         raise ParameterError(f"invalid parameter `threads`: must be a whole number >= 1, got {threads!r}")
     writer = open_writer(path, fps=fps, quality=quality)
+    gif = isinstance(writer, GifWriter)
+    writer = BackgroundWriter(writer)
     try:
         jobs, slice_window, cached = _fixed_window(volume, jobs, size, None if threads and threads > 1 else threads)
-        if isinstance(writer, GifWriter):
+        if gif:
             if _grey(jobs[0]):
                 writer.set_palette([np.zeros((1, 1, 3), np.uint8)])
             else:

@@ -17,7 +17,7 @@ import numpy as np
 
 from voxray._errors import ParameterError
 
-__all__ = ["SUFFIXES", "Writer", "open_writer", "PYAV_MISSING", "even"]
+__all__ = ["SUFFIXES", "Writer", "BackgroundWriter", "open_writer", "PYAV_MISSING", "even"]
 
 #: What each output suffix writes; a path with no suffix (or ending in a slash) is a PNG folder.
 SUFFIXES = {".mp4": "mp4", ".m4v": "mp4", ".webm": "webm", ".gif": "gif"}
@@ -110,7 +110,7 @@ class VideoWriter(_FileWriter):
         self.stream = self.container.add_stream(codec, rate=Fraction(fps).limit_denominator(1001))
         self.stream.pix_fmt = "yuv420p"
         if kind == "mp4":
-            self.stream.options = {"crf": str(round(40 - 3 * quality)), "preset": "medium"}
+            self.stream.options = {"crf": str(round(40 - 3 * quality)), "preset": "faster"}
         else:
             self.stream.options = {"crf": str(round(60 - 5 * quality)), "b": "0", "row-mt": "1"}
         self.size: tuple[int, int] | None = None
@@ -221,6 +221,63 @@ class PngFolderWriter(Writer):
 
     def abort(self) -> None:
         shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+class BackgroundWriter:
+    """A writer fed from another thread: the encoder works on frame ``k`` while the renderer
+    makes frame ``k + 1`` (both release the GIL). At most ``depth`` frames wait in between; an
+    encoder error comes back at the next :meth:`write` or at :meth:`close`."""
+
+    def __init__(self, writer: Writer, depth: int = 3) -> None:
+        import queue
+        import threading
+
+        self.writer, self.error = writer, None
+        self.queue: queue.Queue = queue.Queue(maxsize=depth)
+        self.thread = threading.Thread(target=self._run, name="voxray-encoder", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while True:
+            rgb = self.queue.get()
+            if rgb is None:
+                return
+            if self.error is None:
+                try:
+                    self.writer.write(rgb)
+                except BaseException as e:  # handed to the caller's thread
+                    self.error = e
+
+    def _check(self) -> None:
+        if self.error is not None:
+            raise self.error
+
+    def write(self, rgb: np.ndarray) -> None:
+        self._check()
+        self.queue.put(rgb)
+
+    def set_palette(self, samples) -> None:
+        self.writer.set_palette(samples)  # before the first frame, so no race with the thread
+
+    def _finish(self) -> None:
+        self.queue.put(None)
+        self.thread.join()
+
+    def close(self) -> Path:
+        self._finish()
+        self._check()
+        return self.writer.close()
+
+    def abort(self) -> None:
+        # Drop what waits, then stop the thread and remove the file.
+        try:
+            while True:
+                self.queue.get_nowait()
+        except Exception:
+            pass
+        self.error = self.error or RuntimeError("aborted")
+        self._finish()
+        self.writer.abort()
 
 
 def _umask() -> int:
