@@ -129,3 +129,31 @@ def test_mesh_labels_cli_writes_one_file_or_one_per_label(tmp_path):
     assert r.returncode == 2 and "`labels`" in r.stderr
     r = run_cli("info", str(tmp_path / "seg.nii.gz"), "--labels")
     assert r.returncode == 0 and "3 labels" in r.stdout
+
+
+@pytest.mark.parametrize("table_file", ["AllenAtlas.json", "AllenAtlas_itksnap.txt"])
+def test_a_label_map_renders_each_structure_in_its_table_colour_where_it_is_frontmost(shared_data, table_file,
+                                                                                     tmp_path):
+    """Looking along +z with one pixel per voxel, each pixel shows the colour the table gives
+    the first labelled voxel of its column (numpy finds it), from either colour table file."""
+    atlas_path = data_file(shared_data, "AllenAtlas.nii.gz")
+    table_path = data_file(shared_data, table_file)
+    atlas = voxray.load(atlas_path)
+    table = read_label_table(table_path)
+    nz, ny, nx = atlas.shape
+    out = tmp_path / "labels.npy"
+    r = run_cli("render", str(atlas_path), "--mode", "dvr", "--label-table", str(table_path),
+                "--size", f"{nx}x{ny}", "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    rgba = np.load(out)
+    data = atlas.data
+    hit = (data > 0).any(axis=0)
+    first = np.argmax(data > 0, axis=0)
+    front = np.take_along_axis(data, first[None], axis=0)[0]
+    want = np.zeros((ny, nx, 3))
+    for v in np.unique(front[hit]):
+        want[(front == v) & hit] = table[int(v)].color if int(v) in table else (np.nan, np.nan, np.nan)
+    known = hit & np.isfinite(want[..., 0])
+    assert known.sum() > 0.3 * hit.sum()
+    np.testing.assert_allclose(rgba[known][:, :3], want[known], atol=1e-5)
+    assert (rgba[~hit][:, 3] == 0).all()  # no label: clear

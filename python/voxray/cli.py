@@ -238,6 +238,8 @@ def _cmd_render(args) -> int:
         return 0
     t0 = time.perf_counter()
     kw = _mode_options(args, colour)
+    if args.label_table:
+        _label_look(args, vol, kw)
     common = dict(camera=cam, size=_size(args.size), depth=args.depth is not None)
     if args.dask or args.bricked:
         img = _render_bricked(args, vol, {**kw, **common})
@@ -586,6 +588,23 @@ def _cmd_mesh(args) -> int:
     return 0
 
 
+def _label_look(args, vol, kw: dict) -> None:
+    """``--label-table``: the volume is a label map, shown in its table's colours (DVR, nearest)."""
+    import numpy as np
+
+    from voxray.labels import default_label_table, label_transfer_function, read_label_table
+
+    if args.mode != "dvr":
+        raise _UsageError("--label-table goes with --mode dvr")
+    if args.tf or args.preset:
+        raise _UsageError("--label-table makes the transfer function; give no --tf or --preset")
+    if args.interpolation not in (None, "nearest"):
+        raise _UsageError("--label-table samples label numbers as they are: give no --interpolation trilinear")
+    values = np.unique(vol.data)
+    table = default_label_table(values) if args.label_table == "default" else read_label_table(args.label_table)
+    kw.update(transfer_function=label_transfer_function(table, values), interpolation="nearest")
+
+
 def _label_table(args, vol):
     from voxray.labels import default_label_table, read_label_table
 
@@ -807,6 +826,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="what each ray computes (default mip); dvr and iso give colour images")
     r.add_argument("--tf", metavar="FILE.json", help="dvr: transfer function file, 1D or 2D (default: --preset grey)")
     r.add_argument("--preset", choices=PRESETS, help="dvr: a built-in transfer function (CT ones in HU)")
+    r.add_argument("--label-table", metavar="FILE",
+                   help="dvr of a label map: each label in its colour from FILE (ITK-SNAP, FreeSurfer LUT, NiiVue "
+                        "JSON) or 'default' (distinct colours); nearest sampling")
     _add_render_options(r)
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--dask", metavar="SPEC",

@@ -21,7 +21,7 @@ from voxray._errors import ParameterError, ReadError
 from voxray.volume import Volume
 
 __all__ = ["Label", "LabelTable", "read_label_table", "default_label_table", "label_stats", "label_meshes",
-           "save_label_meshes"]
+           "save_label_meshes", "label_transfer_function"]
 
 #: Label values a label map may hold (refused beyond, as an allocation sized from data).
 MAX_LABEL = 1 << 24
@@ -175,6 +175,37 @@ def default_label_table(values) -> LabelTable:
         light = 0.5 if v % 2 else 0.65
         out[v] = Label(str(v), tuple(float(c) for c in colorsys.hls_to_rgb(h, light, 0.75)), 1.0, True)
     return LabelTable(out)
+
+
+def label_transfer_function(table: LabelTable, values, opacity: float | None = None):
+    """A transfer function that shows each label of ``values`` in its table colour and opacity
+    (``opacity`` overrides every visible label's; hidden labels and 0 are clear), for a DVR
+    with ``interpolation="nearest"`` (label numbers are never interpolated): a plateau of the
+    label's colour over ``value -+ 0.25``, so that exact label values read exactly it.
+    Labels missing from the table get the default colours.
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray.labels import default_label_table, label_transfer_function
+    >>> tf = label_transfer_function(default_label_table([0, 1, 2]), [0, 1, 2])
+    >>> [p[0] for p in tf.points]
+    [-0.25, 0.25, 0.75, 1.25, 1.75, 2.25]
+    """
+    from voxray.transfer import TransferFunction
+
+    vals = sorted({int(v) for v in values})
+    if not vals:
+        raise ParameterError("invalid parameter `values`: no label values")
+    fallback = default_label_table(vals)
+    points = []
+    for v in vals:
+        lab = table[v] if v in table else fallback[v]
+        a = 0.0 if (v == 0 or not lab.visible) else (lab.opacity if opacity is None else float(opacity))
+        rgb = lab.color
+        points.append((v - 0.25, *rgb, a))
+        points.append((v + 0.25, *rgb, a))
+    return TransferFunction(points)
 
 
 def _labels_of(volume: Volume) -> np.ndarray:
