@@ -51,3 +51,13 @@ for k, view in enumerate(views):
     ImageDraw.Draw(sheet).text((x + 4, y + 3), f"--view {view}", fill="white")
 sheet.save(out / "anatomical-views.png")
 print("wrote anatomical-views.png")
+
+# A label map in its own colours (the Allen atlas with its NiiVue table).
+from voxray.labels import label_transfer_function, read_label_table  # noqa: E402
+import numpy as np  # noqa: E402
+
+atlas = voxray.load(Path(args.data) / "AllenAtlas.nii.gz")
+table = read_label_table(Path(args.data) / "AllenAtlas.json")
+voxray.render(atlas, "dvr", camera=Camera.anatomical("left"), size=320, interpolation="nearest", shade=True,
+              transfer_function=label_transfer_function(table, np.unique(atlas.data))).save(out / "atlas-labels.png")
+print("wrote atlas-labels.png")
