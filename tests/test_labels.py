@@ -157,3 +157,14 @@ def test_a_label_map_renders_each_structure_in_its_table_colour_where_it_is_fron
     assert known.sum() > 0.3 * hit.sum()
     np.testing.assert_allclose(rgba[known][:, :3], want[known], atol=1e-5)
     assert (rgba[~hit][:, 3] == 0).all()  # no label: clear
+
+
+def test_a_nifti_of_intent_label_renders_as_labels_by_default(shared_data, tmp_path):
+    atlas_path = data_file(shared_data, "AllenAtlas.nii.gz")
+    assert voxray.load(atlas_path).intent == "label"  # the header says so
+    a, b = tmp_path / "a.npy", tmp_path / "b.npy"
+    for out, extra in ((a, []), (b, ["--label-table", "default"])):
+        r = run_cli("render", str(atlas_path), "--mode", "dvr", "--size", "64", "-o", str(out), *extra)
+        assert r.returncode == 0, r.stderr
+    np.testing.assert_array_equal(np.load(a), np.load(b))
+    assert voxray.load("sample:ball").intent is None

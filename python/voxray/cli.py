@@ -238,7 +238,8 @@ def _cmd_render(args) -> int:
         return 0
     t0 = time.perf_counter()
     kw = _mode_options(args, colour)
-    if args.label_table:
+    if args.label_table or (args.mode == "dvr" and getattr(vol, "intent", None) == "label"
+                            and not (args.tf or args.preset)):
         _label_look(args, vol, kw)
     common = dict(camera=cam, size=_size(args.size), depth=args.depth is not None)
     if args.dask or args.bricked:
@@ -601,7 +602,8 @@ def _label_look(args, vol, kw: dict) -> None:
     if args.interpolation not in (None, "nearest"):
         raise _UsageError("--label-table samples label numbers as they are: give no --interpolation trilinear")
     values = np.unique(vol.data)
-    table = default_label_table(values) if args.label_table == "default" else read_label_table(args.label_table)
+    given = args.label_table or "default"  # a NIfTI of intent LABEL without a table: distinct colours
+    table = default_label_table(values) if given == "default" else read_label_table(given)
     kw.update(transfer_function=label_transfer_function(table, values), interpolation="nearest")
 
 

@@ -106,6 +106,9 @@ class Volume:
         #: The imaging modality where the file says (DICOM's ``CT``, ``MR``, ...), else None:
         #: the automatic transfer function reads it.
         self.modality: str | None = None
+        #: What the values mean where the file says: ``"label"`` for a label map (NIfTI intent
+        #: LABEL), else None. A label map's default DVR shows each label in its own colour.
+        self.intent: str | None = None
         self.spacing = _triple("spacing", spacing)
         self.origin = _triple("origin", origin)
         if direction is None:

@@ -126,9 +126,19 @@ def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None) -> Volu
     sp, origin, direction = geometry_from_affine(affine)
     # nibabel indexes [i, j, k] (x fastest on disk): the transpose is [k, j, i] = [z, y, x].
     try:
-        return Volume(data.T, spacing=sp[::-1], origin=origin, direction=direction, name=path.name)
+        vol = Volume(data.T, spacing=sp[::-1], origin=origin, direction=direction, name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+    vol.intent = _intent(img)
+    return vol
+
+
+def _intent(img) -> str | None:
+    """``"label"`` for a NIfTI whose intent code says its values are labels (NIFTI_INTENT_LABEL)."""
+    try:
+        return "label" if img.header.get_intent()[0] == "label" else None
+    except Exception:  # an unknown intent code names nothing we use
+        return None
 
 
 def _read_frame(path: Path, img, shape: tuple, frame, max_voxels: int) -> Volume:
