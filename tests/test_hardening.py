@@ -123,7 +123,7 @@ def test_info_on_a_big_zarr_with_no_chunk_files_reads_nothing(tmp_path):
 
 @pytest.mark.parametrize("dtype", ["int16", "uint16", "uint8", "float32"])
 def test_info_histogram_read_in_slabs_equals_numpys(dtype):
-    from voxray.cli import _value_summary
+    from voxray.cli._data import _value_summary
 
     rng = np.random.default_rng(3)
     data = (rng.normal(0, 900, (70, 33, 41)) if dtype != "uint8" else rng.integers(0, 255, (70, 33, 41)))

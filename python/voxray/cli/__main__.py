@@ -1,0 +1,5 @@
+"""``python -m voxray.cli``."""
+
+from voxray.cli import main
+
+raise SystemExit(main())
