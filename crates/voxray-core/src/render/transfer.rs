@@ -1,7 +1,8 @@
 //! Transfer functions: value (and gradient magnitude) -> colour and opacity, as lookup tables.
 //!
-//! - [`TransferFunction`]: piecewise-linear RGBA over the value, in data units, sampled into
-//!   [`LUT_SIZE`] entries (fine enough for 16-bit data over its whole range).
+//! - [`TransferFunction`]: piecewise-linear RGBA over the value, in data units, read through
+//!   one kind of table (`StepTable`: interpolated, as many entries as its narrowest piece
+//!   needs, its opacity corrected for one sample length).
 //! - [`Curve`]: a piecewise-linear factor in `[0, 1]`, used to modulate opacity by the
 //!   gradient magnitude.
 //! - [`TransferFunction2D`]: RGBA over (value, gradient magnitude), from rectangles as in
@@ -13,7 +14,7 @@
 
 use crate::error::{ensure_param, Result};
 
-/// Entries of a 1D lookup table.
+/// The most entries a transfer-function table has (fine enough for 16-bit data over its range).
 pub const LUT_SIZE: usize = 65536;
 
 /// Entries of a [`PreIntegrated`] running integral.
@@ -110,15 +111,14 @@ fn check_points<const N: usize>(points: &[(f32, [f32; N])], name: &'static str) 
     Ok(())
 }
 
-/// A piecewise-linear RGBA transfer function in data units, sampled into a lookup table.
+/// A piecewise-linear RGBA transfer function in data units, read through a [`StepTable`].
 #[derive(Debug, Clone)]
 pub struct TransferFunction {
     points: Vec<(f32, [f32; 4])>,
-    axis: Axis,
-    /// Sampled on first use: the 1D renders read compact per-step tables
-    /// ([`Self::for_step`]) instead, and the Python package converts the function on every
-    /// call, so a megabyte built each time would be wasted.
-    lut: std::sync::OnceLock<Vec<[f32; 4]>>,
+    /// The table of one reference step, built on first use: the renders read their own
+    /// per-step tables ([`Self::for_step`]) and the Python package converts the function on
+    /// every call, so a table built each time would mostly be wasted.
+    table: std::sync::OnceLock<StepTable>,
 }
 
 /// The table follows from the points.
@@ -136,30 +136,27 @@ impl TransferFunction {
         for (_, c) in points {
             check_rgba(c)?;
         }
-        let axis = Axis::new(points[0].0, points[points.len() - 1].0, LUT_SIZE);
         Ok(TransferFunction {
             points: points.to_vec(),
-            axis,
-            lut: std::sync::OnceLock::new(),
+            table: std::sync::OnceLock::new(),
         })
     }
 
-    /// The nearest-entry table, sampled on first use.
-    fn lut(&self) -> &[[f32; 4]] {
-        self.lut.get_or_init(|| {
-            (0..LUT_SIZE)
-                .map(|k| interpolate(&self.points, self.axis.value(k)))
-                .collect()
-        })
+    /// The table of one reference step, straight colour, built on first use.
+    fn table(&self) -> &StepTable {
+        self.table
+            .get_or_init(|| StepTable::new(&self.points, 1.0, false))
     }
 
-    /// RGBA at `v` (nearest table entry, clamped at the ends; NaN is transparent).
+    /// The values of the first and the last control point.
+    fn span(&self) -> (f32, f32) {
+        (self.points[0].0, self.points[self.points.len() - 1].0)
+    }
+
+    /// RGBA at `v` (the table interpolated, clamped at the ends; NaN is transparent).
     #[inline(always)]
     pub fn lookup(&self, v: f32) -> [f32; 4] {
-        if v.is_nan() {
-            return [0.0; 4];
-        }
-        self.lut()[self.axis.index(v)]
+        self.table().lookup(v)
     }
 
     /// The table for samples that stand for `ratio` reference steps: opacity corrected to
@@ -171,7 +168,7 @@ impl TransferFunction {
     /// The skipping structure: the largest opacity over any value range. Rebuilt on every
     /// change of the function; it must stay cheap (benchmarks time it).
     pub fn alpha_range(&self) -> AlphaRange {
-        AlphaRange::new(self.axis, self.lut().iter().map(|c| c[3]).collect())
+        self.table().alpha_range()
     }
 
     /// Build what a render of this function builds for samples `ratio` reference steps long
@@ -189,11 +186,12 @@ const STEP_TABLE_PER_PIECE: f32 = 64.0;
 
 /// A transfer function's table for one sample length, read by linear interpolation.
 ///
-/// The big nearest-entry table ([`LUT_SIZE`] entries, a megabyte) is too large to stay in
-/// cache, and a ray reads it at random; this one has as few entries as keep the narrowest
+/// A table of [`LUT_SIZE`] entries (a megabyte) would be too large to stay in cache, and a
+/// ray reads it at random; this one has as few entries as keep the narrowest
 /// linear piece of the function [`STEP_TABLE_PER_PIECE`] entries wide (at least 1024, at
 /// most [`LUT_SIZE`]), so it usually fits the first cache levels, and interpolation makes it
 /// exact on every piece except in the entry that holds a control point.
+#[derive(Debug, Clone)]
 pub(crate) struct StepTable {
     axis: Axis,
     lut: Vec<glam::Vec4>,
@@ -499,7 +497,9 @@ impl AlphaRange {
             return 0.0; // an empty range: a brick of NaNs only, which look up transparent
         }
         let (a, b) = if self.interpolated {
-            let (a, _) = self.axis.bracket(lo);
+            // A fraction of one (a value at or past the last entry) reads the next entry only.
+            let (a, f) = self.axis.bracket(lo);
+            let a = if f >= 1.0 { a + 1 } else { a };
             let (b, f) = self.axis.bracket(hi);
             (a, if f > 0.0 { b + 1 } else { b })
         } else {
@@ -545,7 +545,8 @@ impl PreIntegrated {
     /// mean colour (self-attenuation inside one segment is neglected, as is usual).
     pub fn new(tf: &TransferFunction, reference_step: f64, length: f64) -> Self {
         let n = PREINTEGRATION_BINS;
-        let axis = Axis::new(tf.axis.lo, tf.axis.value(LUT_SIZE - 1), n);
+        let (lo, hi) = tf.span();
+        let axis = Axis::new(lo, hi, n);
         let at: Vec<(f64, [f64; 3])> = (0..n)
             .map(|k| {
                 let c = tf.lookup(axis.value(k));

@@ -113,43 +113,6 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         list
     }
 
-    /// The vertices of edges `o .. o + n` of `list` into the same slots of `out`; returns
-    /// the slot after.
-    ///
-    /// # Safety
-    /// The CPU must have AVX-512 F and DQ.
-    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
-    #[inline(always)]
-    pub(super) unsafe fn put_wide(
-        &self,
-        m: &EdgeMaths<'_, T>,
-        list: &EdgeList,
-        o: usize,
-        n: usize,
-        out: &mut SlabOut<'_>,
-    ) -> usize {
-        let slots = VertexSlots {
-            positions: &mut out.vertices[o..o + n],
-            normals: &mut out.normals[o..o + n],
-        };
-        // SAFETY: the caller has the CPU features; `maths` is only made where the kernel is
-        // usable.
-        if unsafe { m.vertices16(list, o, slots) } {
-            if !out.ids.is_empty() {
-                for i in o..o + n {
-                    let (p, axis) = list.edge(i);
-                    out.ids[i].write(self.edge_id(p, axis));
-                }
-            }
-        } else {
-            for i in o..o + n {
-                let (p, axis) = list.edge(i);
-                self.put_vertex(p, axis, i, out);
-            }
-        }
-        o + n
-    }
-
     /// The batch's vertices into slots `o..` of `out`, emptying it; returns the slot after.
     #[cfg(all(target_arch = "x86_64", feature = "simd"))]
     #[inline(always)]
@@ -265,15 +228,15 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         let mut batch = Batch::new();
 
-        // With AVX-512: the edges listed first, then their vertices sixteen at a time.
+        // With AVX-512: the edges listed first, then their vertices eight at a time.
         #[cfg(all(target_arch = "x86_64", feature = "simd"))]
         let listed = if let (true, Some(m)) = (VECTOR, &maths) {
             // SAFETY: only `fill_avx512` sets VECTOR, compiled for what `list_edges` needs.
             let list = unsafe { self.list_edges(&rows, owned, k_start, count.edges) };
             let n = list.len();
             while o < n {
-                // SAFETY: as above (VECTOR: compiled for AVX-512 F and DQ).
-                o = unsafe { self.put_wide(m, &list, o, (n - o).min(WIDE), &mut out) };
+                let mut batch = list.batch(o, (n - o).min(LANES));
+                o = self.put_batch(m, &mut batch, o, &mut out);
             }
             EDGE_LIST.set(list);
             true

@@ -33,8 +33,8 @@
 //! The first pass keeps the slab's masks, the words of its mixed cells and their cases for the
 //! second. Where the CPU has AVX-512 with GFNI, a word of 64 cells' cases is one bit transpose
 //! (`cell_cases.rs`), a cell's twelve vertex numbers and triangles a few vector operations
-//! (`edge_ids.rs`), and the slab's crossed edges are listed first, then their vertices made
-//! sixteen at a time (`edge_list.rs`); the mesh is the same to the bit either way.
+//! (`edge_ids.rs`), and the slab's crossed edges are listed first (`edge_list.rs`), then their vertices made
+//! eight at a time by the same kernel as without it; the mesh is the same to the bit either way.
 //!
 //! The cell tables are in `cell_surface.rs`.
 
@@ -52,9 +52,9 @@ use crate::mesh::cell_surface::{
     CORNER, EDGES, EDGE_DX, FACES,
 };
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
-use crate::mesh::edge_list::{EdgeList, WIDE};
+use crate::mesh::edge_list::EdgeList;
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
-use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots};
+use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots, LANES};
 use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh};
 use crate::volume::{Geometry, Grid, Voxel};
 

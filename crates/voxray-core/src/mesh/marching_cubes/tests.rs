@@ -94,11 +94,11 @@ fn vector_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
     assert!(compared > 500, "{compared}");
 }
 
-/// The sixteen-lane kernel, on lists of every length from one to sixteen edges across
-/// rows and axes, gives every interior vertex to the bit of the one-vertex code, and
-/// refuses a list with an edge that is not interior.
-fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
-    if !crate::cpu::test_can_run("avx512", crate::cpu::has_avx512()) {
+/// The vertex kernel, on batches of every length from one to eight edges taken from an edge
+/// list across rows and axes, gives every interior vertex to the bit of the one-vertex code,
+/// and refuses a batch with an edge that is not interior.
+fn listed_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
+    if !crate::cpu::test_can_run("avx2", crate::cpu::has_avx2()) {
         return;
     }
     let dims = [13usize, 9, 8];
@@ -140,7 +140,7 @@ fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
             }
         }
         let mut start = 0;
-        for n in (1..=WIDE).cycle() {
+        for n in (1..=LANES).cycle() {
             if start + n > edges.len() {
                 break;
             }
@@ -161,11 +161,11 @@ fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
             assert!(m.usable());
             // SAFETY: the CPU features were checked above, and the grid is usable.
             assert!(
-                unsafe { m.vertices16(&list, 3, slots) },
+                unsafe { m.vertices8(&list.batch(3, n), slots) },
                 "{n} edges from {start}"
             );
             for (l, &(p, axis)) in some.iter().enumerate() {
-                // SAFETY: `vertices16` wrote every slot, as it returned true.
+                // SAFETY: `vertices8` wrote every slot, as it returned true.
                 let got = unsafe { (pos[l].assume_init(), nrm[l].assume_init()) };
                 let bits = |v: ([f64; 3], [f32; 3])| (v.0.map(f64::to_bits), v.1.map(f32::to_bits));
                 assert_eq!(bits(got), bits(ctx.vertex(p, axis)), "{p:?} {axis}");
@@ -194,17 +194,20 @@ fn wide_vertices_equal_scalar<T: Voxel>(make: impl Fn(u64) -> T) {
             };
             assert!(!m.interior(side, axis));
             // SAFETY: as above.
-            assert!(!unsafe { m.vertices16(&list, 0, slots) }, "{side:?} {axis}");
+            assert!(
+                !unsafe { m.vertices8(&list.batch(0, 6), slots) },
+                "{side:?} {axis}"
+            );
         }
     }
     assert!(compared > 1000, "{compared}");
 }
 
 #[test]
-fn wide_vertices_equal_scalar_for_integer_voxels() {
-    wide_vertices_equal_scalar(|i| ((i * 37 + 11) % 251) as u8);
-    wide_vertices_equal_scalar(|i| ((i * 7919 + 3) % 65521) as u16);
-    wide_vertices_equal_scalar(|i| (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3));
+fn listed_vertices_equal_scalar_for_integer_voxels() {
+    listed_vertices_equal_scalar(|i| ((i * 37 + 11) % 251) as u8);
+    listed_vertices_equal_scalar(|i| ((i * 7919 + 3) % 65521) as u16);
+    listed_vertices_equal_scalar(|i| (((i * 7919 + 3) % 65521) as u16 as i16).wrapping_sub(3));
 }
 
 /// The mesh of `data` with and without the AVX-512 kernels, the same to the bit.
