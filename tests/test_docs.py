@@ -34,6 +34,7 @@ MODULES = [
     "voxray.figure",
     "voxray.measure",
     "voxray.labels",
+    "voxray.layers",
 ]
 
 

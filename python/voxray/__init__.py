@@ -21,6 +21,7 @@ from voxray.contours import Contour, contours
 from voxray.animation import movie
 from voxray.image import Image, over
 from voxray.io import load
+from voxray.layers import Layer, render_layers
 from voxray.mesh import Mesh, isosurface, render_mesh
 from voxray.notebook import show
 from voxray.render import MODES, render
@@ -36,6 +37,7 @@ __all__ = [
     "Contour",
     "Execution",
     "Image",
+    "Layer",
     "LimitError",
     "Mesh",
     "MODES",
@@ -55,6 +57,7 @@ __all__ = [
     "movie",
     "phantoms",
     "render",
+    "render_layers",
     "render_mesh",
     "show",
     "slice",

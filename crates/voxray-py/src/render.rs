@@ -135,3 +135,83 @@ pub fn render_rgba<'py>(
         camera_dict(py, &rc)?,
     ))
 }
+
+/// One layer as the Python package passes it: the volume, its transfer function's control
+/// points (the layer's opacity folded in) and whether it is sampled nearest (labels).
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct LayerArg<'py> {
+    volume: VolumeArg<'py>,
+    points: Vec<(f32, [f32; 4])>,
+    nearest: bool,
+}
+
+/// A layered render (see `voxray_core::render_layers`): returns ((H, W, 4) premultiplied
+/// RGBA, (H, W) depth, camera).
+#[pyfunction]
+#[pyo3(signature = (layers, camera, settings, blend, reference_step, early_stop, cancel=None))]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
+pub fn render_layers<'py>(
+    py: Python<'py>,
+    layers: Vec<LayerArg<'py>>,
+    camera: CameraArgs,
+    settings: SettingsArgs,
+    blend: &str,
+    reference_step: f64,
+    early_stop: f32,
+    cancel: Option<Bound<'py, PyCancel>>,
+) -> Result<(
+    Bound<'py, numpy::PyArray3<f32>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+    Bound<'py, PyDict>,
+)> {
+    use crate::args::{slice_of, Voxels};
+    let cancel = cancel.as_ref().map(|c| &c.get().0);
+    let camera = camera.to_core()?;
+    let settings = settings.to_core()?;
+    let how = voxray_core::LayerSettings {
+        blend: voxray_core::Blend::parse(blend)?,
+        reference_step,
+        early_stop,
+    };
+    let voxels = layers
+        .iter()
+        .map(|l| Ok((l.volume.voxels()?, l.volume.geometry()?)))
+        .collect::<Result<Vec<_>>>()?;
+    let mut core_layers = Vec::with_capacity(layers.len());
+    for (l, (v, geometry)) in layers.iter().zip(&voxels) {
+        fn volume<'a, T: numpy::Element + voxray_core::Voxel>(
+            a: &'a numpy::PyReadonlyArray3<'_, T>,
+            geometry: voxray_core::Geometry,
+        ) -> Result<voxray_core::AnyVolume<'a>> {
+            let (s, d) = slice_of(a)?;
+            let grid = voxray_core::Grid::new(s, d)?;
+            Ok(voxray_core::Volume::new(grid, geometry).into())
+        }
+        let volume = match v {
+            Voxels::U8(a) => volume(a, *geometry)?,
+            Voxels::U16(a) => volume(a, *geometry)?,
+            Voxels::I16(a) => volume(a, *geometry)?,
+            Voxels::F32(a) => volume(a, *geometry)?,
+        };
+        core_layers.push(voxray_core::Layer {
+            volume,
+            transfer_function: voxray_core::TransferFunction::from_points(&l.points)?,
+            interpolation: if l.nearest {
+                voxray_core::Interpolation::Nearest
+            } else {
+                voxray_core::Interpolation::Trilinear
+            },
+        });
+    }
+    let img = crate::errors::detach_catching(py, || {
+        voxray_core::render_layers(&core_layers, &camera, &settings, &how, cancel)
+    })?;
+    let rc = img.camera;
+    let (h, w) = (rc.height, rc.width);
+    Ok((
+        array3(py, (h, w, 4), img.rgba)?,
+        array2(py, (h, w), img.depth)?,
+        camera_dict(py, &rc)?,
+    ))
+}

@@ -38,6 +38,17 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--label-table", metavar="FILE",
                    help="dvr of a label map: each label in its colour from FILE (ITK-SNAP, FreeSurfer LUT, NiiVue "
                         "JSON) or 'default' (distinct colours); nearest sampling")
+    lay = r.add_argument_group("layers (dvr: drawn with the input in one ray pass, each on its own grid)")
+    lay.add_argument("--labels", metavar="FILE", help="a label map drawn in its colours (--label-table, else distinct)")
+    lay.add_argument("--overlay", metavar="FILE", help="a second volume over the input (a statistical map, PET)")
+    lay.add_argument("--overlay-colormap", default="hot", help="the overlay's colormap (default hot) or a channel "
+                     "colour (green, magenta, cyan, yellow, red, blue, white)")
+    lay.add_argument("--overlay-threshold", metavar="T|LO,HI",
+                     help="overlay values between the thresholds are clear (T: -T,T for signed maps)")
+    lay.add_argument("--overlay-window", metavar="LO,HI", help="overlay values mapped onto its colormap")
+    lay.add_argument("--overlay-opacity", type=float, default=1.0, help="the overlay's opacity (default 1)")
+    lay.add_argument("--blend", default="over", choices=("over", "additive", "max"),
+                     help="how the layers combine (default over: in depth order)")
     _add_render_options(r)
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--dask", metavar="SPEC",

@@ -42,6 +42,8 @@ def _cmd_render(args) -> int:
                   f"{(time.perf_counter() - t0) * 1000:.0f} ms)")
         return 0
     t0 = time.perf_counter()
+    if args.labels or args.overlay:
+        return _render_layered(args, vol, cam, out, t0)
     kw = _mode_options(args, colour)
     if args.label_table or (args.mode == "dvr" and getattr(vol, "intent", None) == "label"
                             and not (args.tf or args.preset)):
@@ -66,6 +68,50 @@ def _cmd_render(args) -> int:
         print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
         if args.depth is not None:
             print(f"wrote {args.depth} (depth)")
+    return 0
+
+
+def _render_layered(args, vol, cam, out: Path, t0: float) -> int:
+    """The input with ``--labels`` and ``--overlay`` layers, in one ray pass."""
+    import voxray
+    from voxray.layers import Layer, render_layers
+
+    if args.mode != "dvr":
+        raise _UsageError("--labels and --overlay draw layers in dvr: add --mode dvr")
+    if args.dask or args.bricked:
+        raise _UsageError("--labels and --overlay render in one process: drop --dask and --bricked")
+    kw = _mode_options(args, True)
+    tf = kw.get("transfer_function")
+    if tf is None or tf == "auto":
+        from voxray.transfer import auto_transfer_function
+
+        tf = auto_transfer_function(vol)
+    layers = [Layer(vol, transfer_function=tf)]
+    if args.labels:
+        from voxray.labels import read_label_table
+
+        labels = voxray.load(args.labels)
+        layers.append(Layer(labels, labels=read_label_table(args.label_table) if args.label_table not in (None, "default")
+                            else "default"))
+    if args.overlay:
+        threshold = None
+        if args.overlay_threshold:
+            n = args.overlay_threshold.count(",") + 1
+            if n > 2:
+                raise _UsageError(f"--overlay-threshold takes T or LO,HI, got {args.overlay_threshold!r}")
+            t = _floats(args.overlay_threshold, n, "--overlay-threshold")
+            threshold = t[0] if n == 1 else t
+        window = _floats(args.overlay_window, 2, "--overlay-window") if args.overlay_window else None
+        layers.append(Layer(voxray.load(args.overlay), colormap=args.overlay_colormap, threshold=threshold,
+                            window=window, opacity=args.overlay_opacity))
+    keep = {k: kw[k] for k in ("step", "jitter", "threads", "clip_planes", "crop", "early_stop", "background")
+            if k in kw}
+    img = render_layers(layers, cam, blend=args.blend, size=_size(args.size), **keep)
+    dt = time.perf_counter() - t0
+    img.save(out)
+    if not args.quiet:
+        h, w = img.shape
+        print(f"wrote {out} ({w}x{h}, {len(layers)} layers, {args.blend}, {dt * 1000:.0f} ms)")
     return 0
 
 

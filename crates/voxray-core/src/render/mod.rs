@@ -15,6 +15,7 @@
 pub mod composite;
 pub(crate) mod driver;
 pub(crate) mod integrate;
+pub mod layers;
 pub mod lighting;
 pub mod look;
 pub mod plan;

@@ -3,17 +3,19 @@
 //! - [`mod@line`]: X-ray and average (the line integral of the field);
 //! - [`extreme`]: MIP and MinIP (the extreme sample and where it first occurs);
 //! - [`dvr`]: direct volume rendering (emission-absorption through a transfer function);
-//! - [`iso`]: the ray-cast isosurface (the first crossing of a level, shaded).
+//! - [`iso`]: the ray-cast isosurface (the first crossing of a level, shaded);
+//! - [`layers`]: several volumes read at the same ray positions (labels, channels, overlays).
 //!
 //! Each keeps its scalar and vector versions inside it. The tile driver
-//! ([`crate::render::driver`]) hands every integrator the same [`Ray`], whatever the mode; an
-//! integrator over several volumes sampled at one ray position (layers) is one more
+//! ([`crate::render::driver`]) hands every integrator the same [`Ray`], whatever the mode; the
+//! integrator over several volumes sampled at one ray position ([`layers`]) is one more
 //! implementation of [`Integrator`], with no change to the driver.
 
 pub(crate) mod dvr;
 pub(crate) mod extreme;
 pub(crate) mod field;
 pub(crate) mod iso;
+pub(crate) mod layers;
 pub(crate) mod line;
 
 use crate::render::span::Span;

@@ -1,0 +1,213 @@
+//! Rendering several volumes together in one ray pass: the layers' plan.
+//!
+//! The first layer is the base: its grid carries the rays (its box, crop and clip planes
+//! bound the render, the camera frames it), and the others are read at the same world points
+//! through [`crate::render::integrate::layers`]. The step follows the finest layer unless
+//! given.
+
+use crate::camera::Camera;
+use crate::cancel::Cancel;
+use crate::error::{ensure_param, Result};
+use crate::render::composite::GlobalGrid;
+use crate::render::driver::{drive, ColorFilm, Pass, Skip};
+use crate::render::integrate::layers::{AnySampler, LayerField, Layers};
+pub use crate::render::integrate::layers::{Blend, MAX_LAYERS};
+use crate::render::look::RgbaImage;
+use crate::render::span::Setup;
+use crate::render::transfer::TransferFunction;
+use crate::render::RenderSettings;
+use crate::sampling::Interpolation;
+use crate::volume::AnyVolume;
+
+impl Blend {
+    /// `over`, `additive` or `max`.
+    pub fn parse(name: &str) -> Result<Self> {
+        Ok(match name {
+            "over" => Blend::Over,
+            "additive" => Blend::Additive,
+            "max" => Blend::Max,
+            other => {
+                return Err(crate::Error::Parameter {
+                    name: "blend",
+                    message: format!("must be one of over, additive, max, got {other:?}"),
+                })
+            }
+        })
+    }
+}
+
+/// One volume of a layered render and how it is shown.
+#[derive(Debug, Clone)]
+pub struct Layer<'a> {
+    /// The voxels and their placement.
+    pub volume: AnyVolume<'a>,
+    /// Colour and opacity (per reference step) of a value; a layer's own opacity is folded
+    /// into it.
+    pub transfer_function: TransferFunction,
+    /// Nearest for label maps (label numbers are never blended), trilinear otherwise.
+    pub interpolation: Interpolation,
+}
+
+/// How a layered render composites.
+#[derive(Debug, Clone, Copy)]
+pub struct LayerSettings {
+    /// How the layers' samples combine.
+    pub blend: Blend,
+    /// World length the transfer functions' opacities are given for.
+    pub reference_step: f64,
+    /// Rays stop at this opacity.
+    pub early_stop: f32,
+}
+
+/// Render `layers` (the first is the base) seen by `camera`: premultiplied RGBA and depth.
+/// `settings.step` of `None` is half the smallest spacing of any layer.
+pub fn render_layers(
+    layers: &[Layer<'_>],
+    camera: &Camera,
+    settings: &RenderSettings,
+    how: &LayerSettings,
+    cancel: Option<&Cancel>,
+) -> Result<RgbaImage> {
+    settings.validate()?;
+    ensure_param!(
+        !layers.is_empty() && layers.len() <= MAX_LAYERS,
+        "layers",
+        "takes 1 to {MAX_LAYERS} layers, got {}",
+        layers.len()
+    );
+    ensure_param!(
+        how.reference_step.is_finite() && how.reference_step > 0.0,
+        "reference_step",
+        "must be positive"
+    );
+    ensure_param!(
+        (0.0..=1.0).contains(&how.early_stop),
+        "early_stop",
+        "must be in [0, 1], got {}",
+        how.early_stop
+    );
+    let base = &layers[0].volume;
+    let global = GlobalGrid {
+        dims: base.dims(),
+        geometry: *base.geometry(),
+    };
+    for (i, l) in layers.iter().enumerate().skip(1) {
+        ensure_param!(
+            overlaps(base, &l.volume),
+            "layers",
+            "layer {i} does not overlap the base layer's box (no world point lies in both)"
+        );
+    }
+    let finest = layers
+        .iter()
+        .map(|l| l.volume.geometry().min_spacing())
+        .fold(f64::INFINITY, f64::min);
+    let settings = RenderSettings {
+        step: Some(settings.step.unwrap_or(0.5 * finest)),
+        ..*settings
+    };
+    let step = settings.resolve_step(&global)?;
+    let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
+    let ratio = (step / how.reference_step) as f32;
+    let fields = layers
+        .iter()
+        .map(|l| {
+            let (linear, shift) = LayerField::map(&global.geometry, l.volume.geometry());
+            LayerField {
+                sampler: AnySampler::of(&l.volume),
+                interpolation: l.interpolation,
+                linear,
+                shift,
+                hi: l.volume.dims().map(|n| n as f64 - 0.5),
+                table: l.transfer_function.for_step(ratio, false),
+                base: l.transfer_function.for_step(1.0, false),
+            }
+        })
+        .collect();
+    let integrator = Layers {
+        layers: fields,
+        blend: how.blend,
+        early_stop: how.early_stop,
+    };
+    settings.exec.run(|| -> Result<RgbaImage> {
+        let setup = Setup::for_brick(&global, [0; 3], global.dims, step, &settings.clipping, &rc);
+        let pass = Pass {
+            setup: &setup,
+            camera: &rc,
+            jitter: settings.jitter_seed,
+            far: None,
+            skip: Skip::Nothing,
+            offset: [0.0; 3],
+            vector: false,
+            cancel,
+        };
+        let film: ColorFilm = drive(&integrator, &pass)?;
+        Ok(RgbaImage {
+            rgba: film.rgba,
+            depth: film.depth,
+            camera: rc,
+        })
+    })?
+}
+
+/// Whether the boxes of `a` and `b` share a world point: the separating-axis test of two
+/// oriented boxes (their face normals and the cross products of their edges).
+fn overlaps(a: &AnyVolume<'_>, b: &AnyVolume<'_>) -> bool {
+    let ca = a.geometry().box_corners(a.dims());
+    let cb = b.geometry().box_corners(b.dims());
+    let edges = |c: &[glam::DVec3; 8]| [c[1] - c[0], c[2] - c[0], c[4] - c[0]];
+    let (ea, eb) = (edges(&ca), edges(&cb));
+    let mut axes = Vec::with_capacity(15);
+    axes.extend(ea);
+    axes.extend(eb);
+    for x in ea {
+        for y in eb {
+            axes.push(x.cross(y));
+        }
+    }
+    axes.iter().filter(|n| n.length_squared() > 1e-18).all(|n| {
+        let range = |c: &[glam::DVec3; 8]| {
+            c.iter()
+                .map(|p| p.dot(*n))
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                    (lo.min(d), hi.max(d))
+                })
+        };
+        let ((a0, a1), (b0, b1)) = (range(&ca), range(&cb));
+        a0 <= b1 && b0 <= a1
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::volume::{Geometry, Grid, Volume};
+
+    fn boxed(data: &[u8], n: usize, origin: [f64; 3], direction: [[f64; 3]; 3]) -> AnyVolume<'_> {
+        let grid = Grid::new(data, [n, n, n]).unwrap();
+        Volume::new(grid, Geometry::new([1.0; 3], origin, direction).unwrap()).into()
+    }
+
+    #[test]
+    fn boxes_overlap_by_the_separating_axis_test() {
+        let data = vec![0u8; 27];
+        let eye = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let a = boxed(&data, 3, [0.0; 3], eye);
+        // Boxes [-0.5, 2.5]^3: touching at x = 2.5 overlaps, a gap does not.
+        assert!(overlaps(&a, &boxed(&data, 3, [3.0, 0.0, 0.0], eye)));
+        assert!(!overlaps(&a, &boxed(&data, 3, [3.01, 0.0, 0.0], eye)));
+        // A box turned 45 degrees about z: apart, and overlapping.
+        let (c, s) = (0.5f64.sqrt(), 0.5f64.sqrt());
+        let turned = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]];
+        let far = boxed(&data, 3, [5.2, -0.5, 0.0], turned);
+        assert!(!overlaps(&a, &far));
+        assert!(overlaps(&a, &boxed(&data, 3, [2.0, 0.0, 0.0], turned)));
+    }
+
+    #[test]
+    fn blends_parse_and_bad_names_say_which() {
+        assert_eq!(Blend::parse("additive").unwrap(), Blend::Additive);
+        let e = Blend::parse("screen").unwrap_err().to_string();
+        assert!(e.contains("blend") && e.contains("screen"), "{e}");
+    }
+}

@@ -1,0 +1,357 @@
+"""Several volumes rendered together in one ray pass: label maps, channels, overlays.
+
+A :class:`Layer` is a volume with its own grid and world placement plus how it is shown: a
+transfer function, or a colormap over a window (with thresholds for statistical maps), or a
+label table. :func:`render_layers` samples every layer at the same world points along each
+ray (no volume is resampled as a whole) and combines them:
+
+- ``over``: the layers' samples fused into one (opacities combine as independent layers,
+  colours weighted by opacity) and composited front to back, so a map over anatomy or a
+  segmentation in a CT is right wherever they overlap in depth;
+- ``additive``: each layer composited on its own along the ray, the colours summed
+  (microscopy's channel blend);
+- ``max``: each layer's maximum along the ray, coloured by its function, summed.
+
+The first layer is the base: its box, crop and clip planes bound the render and the camera
+frames it. The step is half the smallest spacing of any layer unless given.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from voxray._errors import ParameterError
+from voxray.volume import Volume
+
+__all__ = ["Layer", "render_layers", "BLENDS", "CHANNEL_COLORS"]
+
+#: How layers combine.
+BLENDS = ("over", "additive", "max")
+
+#: Single-colour ramps (black to the colour), the usual microscopy channel colours; the
+#: defaults of channels 0, 1, 2, ... in this order.
+CHANNEL_COLORS = {
+    "green": (0.0, 1.0, 0.0),
+    "magenta": (1.0, 0.0, 1.0),
+    "cyan": (0.0, 1.0, 1.0),
+    "yellow": (1.0, 1.0, 0.0),
+    "red": (1.0, 0.0, 0.0),
+    "blue": (0.0, 0.0, 1.0),
+    "white": (1.0, 1.0, 1.0),
+}
+
+# Points a colormap is sampled at along a window (its tables have 256 entries; 32 linear
+# pieces follow them closely).
+_COLORMAP_POINTS = 33
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One volume of a layered render and how it is shown.
+
+    Parameters
+    ----------
+    volume : Volume
+        The voxels and their world placement (any grid; layers need not share one).
+    transfer_function : TransferFunction or str, optional
+        Colour and opacity of a value (a preset name or a function). Without it (and without
+        ``labels``), ``colormap`` over ``window``.
+    colormap : str, optional
+        A colormap of :mod:`voxray.colormaps` or a channel colour of :data:`CHANNEL_COLORS`
+        (a ramp from black); default ``gray``.
+    window : (lo, hi), optional
+        Values mapped onto the colormap; default the volume's robust range (0.5 to 99.5 %).
+    opacity : float
+        A colormap layer's opacity at the top of its window, per reference step; for a
+        transfer function or labels, a factor on their opacities.
+    threshold : float or (lo, hi), optional
+        Values strictly between ``lo`` and ``hi`` are transparent (a float ``t`` is
+        ``(-t, t)`` for signed maps, and ``(-inf, t)`` when the data has no negative values);
+        above ``hi`` the colormap runs over ``[hi, window hi]``, below ``lo`` the
+        ``negative_colormap`` over ``[window lo, lo]`` (deepest colour furthest from zero).
+    negative_colormap : str
+        The colormap of values below the lower threshold.
+    ramp : bool
+        Colormap layers without a threshold: opacity rises from 0 at the window's bottom to
+        ``opacity`` at its top (so the background is clear); False gives the whole window
+        ``opacity``.
+    labels : LabelTable, str or path, optional
+        Show the volume as a label map: nearest sampling (label numbers are never
+        interpolated), each label in its table's colour (a table, a label file read by
+        :func:`voxray.labels.read_label_table`, or ``"default"`` for distinct colours).
+    visible : bool
+        A hidden layer is left out of the render.
+    name : str, optional
+        A name for panels and errors.
+
+    Examples
+    --------
+    >>> import voxray
+    >>> from voxray.layers import Layer
+    >>> ball = voxray.phantoms.ball(32)
+    >>> Layer(ball, colormap="green").colormap
+    'green'
+    >>> Layer(ball, opacity=2)
+    Traceback (most recent call last):
+    ...
+    voxray._errors.ParameterError: invalid parameter `opacity`: must be in [0, 1], got 2.0
+    """
+
+    volume: Volume
+    transfer_function: object = None
+    colormap: str | None = None
+    window: tuple[float, float] | None = None
+    opacity: float = 1.0
+    threshold: float | tuple[float, float] | None = None
+    negative_colormap: str = "cyan"
+    ramp: bool = True
+    labels: object = None
+    visible: bool = True
+    name: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.volume, Volume):
+            raise ParameterError(f"invalid parameter `volume`: a layer needs a voxray.Volume, got "
+                                 f"{type(self.volume).__name__}")
+        try:
+            opacity = float(self.opacity)
+        except (TypeError, ValueError):
+            raise ParameterError(f"invalid parameter `opacity`: must be a number, got {self.opacity!r}") from None
+        if not 0 <= opacity <= 1:
+            raise ParameterError(f"invalid parameter `opacity`: must be in [0, 1], got {opacity}")
+        object.__setattr__(self, "opacity", opacity)
+        for name in ("colormap", "negative_colormap"):
+            value = getattr(self, name)
+            if value is not None:
+                _check_colormap(value, name)
+        if self.labels is not None and (self.transfer_function is not None or self.colormap is not None):
+            raise ParameterError("invalid parameter `labels`: a label layer takes its colours from its table, "
+                                 "not from a transfer function or colormap")
+        if self.window is not None:
+            lo, hi = _pair(self.window, "window")
+            if not lo < hi:
+                raise ParameterError(f"invalid parameter `window`: needs lo < hi, got ({lo:g}, {hi:g})")
+            object.__setattr__(self, "window", (lo, hi))
+
+    def transfer(self):
+        """The layer's look as one transfer function (its opacity folded in), and whether it
+        is sampled nearest (labels).
+
+        Examples
+        --------
+        >>> import voxray
+        >>> from voxray.layers import Layer
+        >>> tf, nearest = Layer(voxray.phantoms.ball(16), colormap="red", window=(0, 1)).transfer()
+        >>> tf.points[0], tf.points[-1], nearest
+        ((0.0, 0.0, 0.0, 0.0, 0.0), (1.0, 1.0, 0.0, 0.0, 1.0), False)
+        """
+        from voxray.transfer import TransferFunction, preset, robust_range
+
+        if self.labels is not None:
+            from voxray.labels import _labels_of, label_transfer_function
+
+            values = np.unique(_labels_of(self.volume))
+            tf = label_transfer_function(_table(self.labels, values), values)
+            return _scaled(tf, self.opacity), True
+        tf = self.transfer_function
+        if tf is not None:
+            if isinstance(tf, str):
+                tf = preset(tf, robust_range(self.volume.data) if tf in ("mr", "grey") else None)
+            elif not isinstance(tf, TransferFunction):
+                tf = TransferFunction(tf)
+            return _scaled(tf, self.opacity), False
+        window = self.window or _window(self.volume)
+        return TransferFunction(_colormap_points(self, window)), False
+
+
+def _pair(value, name: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"invalid parameter `{name}`: must be (lo, hi), got {value!r}") from None
+    if not (np.isfinite(lo) or lo == -np.inf) or not (np.isfinite(hi) or hi == np.inf):
+        raise ParameterError(f"invalid parameter `{name}`: must be numbers, got {value!r}")
+    return lo, hi
+
+
+def _check_colormap(name: str, what: str) -> None:
+    from voxray.colormaps import COLORMAPS
+
+    if name not in CHANNEL_COLORS and name not in COLORMAPS and name != "grey":
+        raise ParameterError(f"invalid parameter `{what}`: must be one of "
+                             f"{', '.join(COLORMAPS + tuple(CHANNEL_COLORS))}, got {name!r}")
+
+
+def _colors(name: str, n: int) -> np.ndarray:
+    """``n`` colours evenly along colormap ``name``, dark end first."""
+    t = np.linspace(0, 1, n)
+    if name in CHANNEL_COLORS:
+        return t[:, None] * np.asarray(CHANNEL_COLORS[name])[None, :]
+    from voxray.colormaps import colormap_table
+
+    table = colormap_table(name).astype(np.float64) / 255
+    return np.stack([np.interp(t * 255, np.arange(256), table[:, c]) for c in range(3)], axis=1)
+
+
+def _window(volume: Volume) -> tuple[float, float]:
+    from voxray.transfer import robust_range
+
+    lo, hi = robust_range(volume.data)
+    return (float(lo), float(hi)) if hi > lo else (float(lo), float(lo) + 1.0)
+
+
+def _colormap_points(layer: Layer, window: tuple[float, float]) -> list[tuple]:
+    lo, hi = window
+    cmap = layer.colormap or "gray"
+    a = layer.opacity
+    if layer.threshold is None:
+        v = np.linspace(lo, hi, _COLORMAP_POINTS)
+        rgb = _colors(cmap, _COLORMAP_POINTS)
+        alpha = np.linspace(0, a, _COLORMAP_POINTS) if layer.ramp else np.full(_COLORMAP_POINTS, a)
+        return [(float(x), *map(float, c), float(al)) for x, c, al in zip(v, rgb, alpha)]
+    t = layer.threshold
+    if isinstance(t, (int, float, np.number)):
+        t = abs(float(t))
+        signed = float(np.nanmin(layer.volume.data)) < 0
+        t_lo, t_hi = (-t, t) if signed else (-np.inf, t)
+    else:
+        t_lo, t_hi = _pair(t, "threshold")
+        if not t_lo <= t_hi:
+            raise ParameterError(f"invalid parameter `threshold`: needs lo <= hi, got ({t_lo:g}, {t_hi:g})")
+    points: list[tuple] = []
+    if np.isfinite(t_lo) and lo < t_lo:
+        # Below the lower threshold: the negative colormap, deepest at the window's bottom.
+        v = np.linspace(lo, t_lo, _COLORMAP_POINTS)
+        rgb = _colors(layer.negative_colormap, _COLORMAP_POINTS)[::-1]
+        points += [(float(x), *map(float, c), a) for x, c in zip(v, rgb)]
+        points.append((t_lo, *map(float, rgb[-1]), 0.0))
+    else:
+        points.append((min(lo, t_hi), 0.0, 0.0, 0.0, 0.0))
+    top = max(hi, t_hi)
+    v = np.linspace(t_hi, top, _COLORMAP_POINTS) if top > t_hi else np.array([t_hi])
+    rgb = _colors(cmap, len(v))
+    points.append((t_hi, *map(float, rgb[0]), 0.0))
+    points += [(float(x), *map(float, c), a) for x, c in zip(v, rgb)]
+    return points
+
+
+def _scaled(tf, opacity: float):
+    from voxray.transfer import TransferFunction
+
+    if opacity == 1.0:
+        return tf
+    return TransferFunction([(p[0], p[1], p[2], p[3], p[4] * opacity) for p in tf.points])
+
+
+def _table(labels, values):
+    from voxray.labels import LabelTable, default_label_table, read_label_table
+
+    if isinstance(labels, LabelTable):
+        table = labels
+    elif isinstance(labels, str) and labels == "default":
+        return default_label_table(values)
+    elif isinstance(labels, (str, os.PathLike)):
+        table = read_label_table(labels)
+    else:
+        raise ParameterError(f"invalid parameter `labels`: must be a LabelTable, a label file or 'default', got "
+                             f"{type(labels).__name__}")
+    missing = [int(v) for v in table.labels if int(v) not in set(int(x) for x in values)]
+    if missing:
+        import warnings
+
+        warnings.warn(f"the label table names {len(missing)} labels the volume lacks (e.g. {missing[0]})",
+                      stacklevel=3)
+    return table
+
+
+def render_layers(
+    layers: Sequence[Layer | Volume],
+    camera=None,
+    *,
+    blend: str = "over",
+    size: int | Sequence[int] = 512,
+    step: float | None = None,
+    reference_step: float | None = None,
+    early_stop: float = 0.99,
+    background: float | Sequence[float] | None = 0.0,
+    jitter: int | None = None,
+    threads: int | None = None,
+    clip_planes: Sequence = (),
+    crop: Sequence[float] | None = None,
+    execution=None,
+    max_samples: float = 2.0e11,
+    cancel=None,
+):
+    """Render several volumes together in one ray pass.
+
+    Parameters
+    ----------
+    layers : sequence of Layer (or Volume)
+        The first visible layer is the base: its box, ``crop`` and ``clip_planes`` bound the
+        render and the camera frames it. A bare Volume is ``Layer(volume)``. At most 8.
+    camera : Camera, optional
+        As for :func:`voxray.render`.
+    blend : {"over", "additive", "max"}
+        ``over``: samples fused and composited in depth order; ``additive``: per-layer
+        composites summed (the sum of the single-layer renders); ``max``: per-layer maxima
+        coloured and summed.
+    size, step, jitter, threads, clip_planes, crop, execution, max_samples, cancel
+        As for :func:`voxray.render`; ``step`` defaults to half the smallest spacing of any
+        layer.
+    reference_step : float, optional
+        World length the opacities are given for; default the smallest spacing of any layer.
+    early_stop : float
+        Rays stop at this opacity.
+    background : float or (r, g, b) or None
+        Colour behind the volume (None keeps the transparent premultiplied image).
+
+    Returns
+    -------
+    Image
+        Premultiplied RGBA in ``values`` and the depth where the opacity passed one half.
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray.layers import Layer, render_layers
+    >>> ball = voxray.phantoms.ball(32)
+    >>> img = render_layers([Layer(ball, colormap="green"), Layer(ball, colormap="magenta")],
+    ...                     blend="additive", size=32, background=None)
+    >>> img.values.shape, bool(img.values[16, 16, 1] > 0 and img.values[16, 16, 0] > 0)
+    ((32, 32, 4), True)
+    """
+    from voxray import _core
+    from voxray.image import Image
+    from voxray.render import _cancel_arg, prepare
+
+    if blend not in BLENDS:
+        raise ParameterError(f"invalid parameter `blend`: must be one of {', '.join(BLENDS)}, got {blend!r}")
+    given = [ly if isinstance(ly, Layer) else Layer(ly) for ly in layers]
+    shown = [ly for ly in given if ly.visible]
+    if not shown:
+        raise ParameterError("invalid parameter `layers`: no visible layer to render")
+    if len(shown) > 8:
+        raise ParameterError(f"invalid parameter `layers`: at most 8 layers, got {len(shown)}")
+    base = shown[0].volume
+    p = prepare(base, "dvr", camera=camera, size=size, step=step, background=background, jitter=jitter,
+                threads=threads, clip_planes=clip_planes, crop=crop, transfer_function=((0, 0, 0, 0, 0),),
+                early_stop=early_stop, execution=execution, max_samples=max_samples)
+    if reference_step is None:
+        reference_step = min(min(ly.volume.spacing) for ly in shown)
+    reference_step = float(reference_step)
+    if not (np.isfinite(reference_step) and reference_step > 0):
+        raise ParameterError(f"invalid parameter `reference_step`: must be positive, got {reference_step}")
+    args = []
+    for ly in shown:
+        tf, nearest = ly.transfer()
+        if nearest and ly.volume.dtype == np.float32 and ly.volume.data.max(initial=0) >= 2**24:
+            raise ParameterError("invalid parameter `labels`: label values from 2^24 on are not exact as float32")
+        args.append({"volume": ly.volume._core(), "points": tf._core_look()["points"], "nearest": nearest})
+    rgba, depth, cam = _core.render_layers(args, p.camera._core_args(p.width, p.height), dict(p.settings, depth=False),
+                                           blend, reference_step, float(early_stop), _cancel_arg(cancel))
+    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
+                 background=p.background)

@@ -1,0 +1,219 @@
+"""Layers: several volumes in one ray pass. Oracles: SciPy's resampling of an overlay onto the
+base grid, numpy's first labelled voxel of each column and colour tables read from files,
+the sum of single-channel renders, and voxray's MIP (tested against numpy elsewhere) coloured
+by numpy's interpolation of the transfer function."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import voxray
+from voxray import Camera, TransferFunction, Volume
+from voxray.labels import default_label_table, read_label_table
+from voxray.layers import Layer, render_layers
+
+from conftest import data_file
+from test_errors import run_cli
+
+
+def _labelled_phantom(n: int = 40):
+    """Two balls and a box of labels 1, 2, 3 (the box overlaps ball 2, which wins there)."""
+    z, y, x = np.mgrid[:n, :n, :n].astype(np.float64)
+    lab = np.zeros((n, n, n), np.uint8)
+    lab[(x - 12) ** 2 + (y - 20) ** 2 + (z - 20) ** 2 <= 7 ** 2] = 1
+    lab[5:15, 25:35, 22:34] = 3
+    lab[(x - 28) ** 2 + (y - 20) ** 2 + (z - 20) ** 2 <= 6 ** 2] = 2
+    return lab
+
+
+def test_label_layer_shows_each_columns_first_label_in_its_table_colour():
+    """Looking along +z, one pixel per voxel, opaque labels: every pixel is exactly the table
+    colour of the first labelled voxel of its column (numpy), and no other colour appears."""
+    lab = _labelled_phantom()
+    n = lab.shape[0]
+    table = default_label_table([0, 1, 2, 3])
+    img = render_layers([Layer(Volume(lab), labels=table)], Camera(view_width=n), size=n, background=None)
+    rgba = img.values
+    hit = (lab > 0).any(axis=0)
+    first = np.argmax(lab > 0, axis=0)
+    front = np.take_along_axis(lab, first[None], axis=0)[0]
+    want = np.array([table[int(v)].color if v else (0, 0, 0) for v in front.ravel()]).reshape(n, n, 3)
+    np.testing.assert_allclose(rgba[hit][:, :3], want[hit], atol=1e-5)
+    assert (rgba[~hit] == 0).all()
+    colours = np.array([table[v].color for v in (1, 2, 3)])
+    dist = np.abs(rgba[hit][:, None, :3] - colours[None]).max(axis=-1)
+    assert dist.min(axis=1).max() < 1e-5  # no colour outside the table
+    assert len(set(dist.argmin(axis=1))) == 3
+
+
+@pytest.mark.parametrize("table_file", ["AllenAtlas.json", "AllenAtlas_itksnap.txt"])
+def test_atlas_labels_over_anatomy_show_their_table_colours(shared_data, table_file):
+    """The AllenAtlas as a label layer over its own intensities drawn faintly: where a label is
+    frontmost and opaque, the pixel has that structure's colour from either table file."""
+    atlas = voxray.load(data_file(shared_data, "AllenAtlas.nii.gz"))
+    table = read_label_table(data_file(shared_data, table_file))
+    nz, ny, nx = atlas.shape
+    anatomy = Volume((atlas.data > 0).astype(np.float32), spacing=atlas.spacing, origin=atlas.origin,
+                     direction=atlas.direction)
+    faint = TransferFunction([(0, 0, 0, 0, 0), (1, 1, 1, 1, 0.0)])
+    cam = Camera()
+    img = render_layers([Layer(anatomy, transfer_function=faint), Layer(atlas, labels=table)], cam,
+                        size=(nx, ny), background=None)
+    data = atlas.data
+    hit = (data > 0).any(axis=0)
+    first = np.argmax(data > 0, axis=0)
+    front = np.take_along_axis(data, first[None], axis=0)[0]
+    known = hit & np.isin(front, [v for v in table.labels if v])
+    want = np.array([table[int(v)].color for v in front[known]])
+    assert known.sum() > 0.3 * hit.sum()
+    np.testing.assert_allclose(img.values[known][:, :3], want, atol=1e-5)
+
+
+def _overlay_look(stat: Volume) -> dict:
+    return dict(colormap="hot", threshold=3.0, window=(-7.0, 12.0), opacity=0.6)
+
+
+def test_overlay_on_its_own_grid_equals_the_overlay_resampled_by_scipy(shared_data):
+    """spmMotor (2 mm, x flipped) over spm152 (0.74 mm): rendering it in place equals rendering
+    it after SciPy resamples it onto spm152's grid (trilinear, through the two world
+    placements), within the difference of one more interpolation."""
+    from scipy.ndimage import map_coordinates
+
+    base = voxray.load(data_file(shared_data, "spm152.nii.gz"))
+    stat = voxray.load(data_file(shared_data, "spmMotor.nii.gz"))
+    # The base grid, coarsened to keep the test short (every 2nd voxel).
+    b = Volume(np.ascontiguousarray(base.data[::2, ::2, ::2]), spacing=tuple(2 * s for s in base.spacing),
+               origin=base.origin, direction=base.direction)
+    zz, yy, xx = np.meshgrid(*(np.arange(s) for s in b.shape), indexing="ij")
+    idx = np.stack([xx, yy, zz], -1).reshape(-1, 3).astype(np.float64)
+    world = idx @ b.affine[:3, :3].T + np.asarray(b.origin)
+    ijk = (world - np.asarray(stat.origin)) @ np.linalg.inv(stat.affine[:3, :3]).T  # (x, y, z) of the overlay
+    inside = np.all((ijk >= -0.5) & (ijk <= np.array(stat.shape[::-1]) - 0.5), axis=1)
+    vals = map_coordinates(stat.data.astype(np.float64), ijk[:, ::-1].T, order=1, mode="nearest")
+    vals = np.where(inside, vals, 0.0).reshape(b.shape).astype(np.float32)
+    resampled = Volume(vals, spacing=b.spacing, origin=b.origin, direction=b.direction)
+    grey = TransferFunction([(0, 0, 0, 0, 0), (40, 0, 0, 0, 0), (255, 1, 1, 1, 0.05)])
+    cam = Camera.anatomical("left")
+    kw = dict(size=128, background=None, step=0.5 * min(b.spacing))
+    a = render_layers([Layer(b, transfer_function=grey), Layer(stat, **_overlay_look(stat))], cam, **kw).values
+    r = render_layers([Layer(b, transfer_function=grey), Layer(resampled, **_overlay_look(stat))], cam, **kw).values
+    base_only = render_layers([Layer(b, transfer_function=grey)], cam, **kw).values
+    coloured = np.abs(a - base_only).max(axis=-1) > 0.05
+    assert coloured.sum() > 100  # the map shows
+    diff = np.abs(a - r)
+    # (Ignoring the overlay's flipped x axis gives 0.017, 0.006 and 0.3.)
+    assert np.median(diff[coloured]) < 0.005
+    assert np.mean(diff) < 0.002
+    assert np.percentile(diff, 99.5) < 0.05
+
+
+def test_overlay_grid_shifted_by_whole_voxels_equals_the_same_map_on_the_base_grid():
+    """An overlay stored as a crop of the base grid (origin moved by whole voxels) renders
+    exactly as the same values on the base grid, zero outside the crop."""
+    rng = np.random.default_rng(1)
+    base = voxray.phantoms.shepp_logan(48)
+    full = np.zeros(base.shape, np.float32)
+    blob = np.zeros((20, 22, 18), np.float32)
+    blob[3:-3, 3:-3, 3:-3] = rng.uniform(0, 10, (14, 16, 12))
+    full[10:30, 12:34, 15:33] = blob
+    spacing = (1.2, 0.8, 1.0)
+    b = Volume(base.data, spacing=spacing, origin=(3.0, -2.0, 1.0))
+    crop = Volume(blob, spacing=spacing, origin=tuple(np.asarray(b.index_to_world(np.array([15, 12, 10]))).tolist()))
+    on_base = Volume(full, spacing=spacing, origin=b.origin)
+    look = dict(colormap="hot", threshold=2.0, window=(0.0, 10.0))
+    grey = TransferFunction([(0, 0, 0, 0, 0), (1, 1, 1, 1, 0.1)])
+    for view in (Camera(azimuth=30, elevation=20), Camera(azimuth=90)):
+        one = render_layers([Layer(b, transfer_function=grey), Layer(crop, **look)], view, size=64, background=None)
+        two = render_layers([Layer(b, transfer_function=grey), Layer(on_base, **look)], view, size=64,
+                            background=None)
+        np.testing.assert_allclose(one.values, two.values, atol=2e-6)
+
+
+def test_additive_channels_are_the_sum_of_the_single_channel_renders():
+    ball = voxray.phantoms.ball(40)
+    shepp = voxray.phantoms.shepp_logan(40)
+    a, b = Layer(ball, colormap="green"), Layer(shepp, colormap="magenta", window=(0.0, 1.0))
+    cam = Camera(azimuth=25, elevation=15)
+    kw = dict(size=48, background=None)
+    both = render_layers([a, b], cam, blend="additive", **kw).values
+    one, two = (render_layers([x], cam, blend="additive", **kw).values for x in (a, b))
+    np.testing.assert_allclose(both[..., :3], one[..., :3] + two[..., :3], atol=1e-5)
+    np.testing.assert_allclose(1 - both[..., 3], (1 - one[..., 3]) * (1 - two[..., 3]), atol=1e-5)
+    assert (both[..., 1] > 0).any() and (both[..., 0] > 0).any()
+
+
+def test_max_blend_is_each_channels_mip_coloured():
+    """Per channel: voxray's MIP (the projection mode, tested against numpy elsewhere) coloured
+    by its transfer function (numpy's interpolation of the points), premultiplied, summed."""
+    ball = voxray.phantoms.ball(40)
+    shepp = voxray.phantoms.shepp_logan(40)
+    layers = [Layer(ball, colormap="green", ramp=False, opacity=0.8),
+              Layer(shepp, colormap="magenta", window=(0.0, 1.0))]
+    cam = Camera(azimuth=40, elevation=-10)
+    img = render_layers(layers, cam, blend="max", size=48, background=None).values
+    want = np.zeros(img.shape[:2] + (3,))
+    keep = np.ones(img.shape[:2])
+    for ly in layers:
+        mip = voxray.render(ly.volume, "mip", camera=cam, size=48)
+        pts = np.array(ly.transfer()[0].points)
+        c = np.stack([np.interp(mip.values, pts[:, 0], pts[:, k]) for k in range(1, 5)], -1)
+        c[~mip.hit] = 0
+        want += c[..., :3] * c[..., 3:]
+        keep *= 1 - c[..., 3]
+    np.testing.assert_allclose(img[..., :3], want, atol=2e-3)
+    np.testing.assert_allclose(img[..., 3], 1 - keep, atol=2e-3)
+
+
+def test_layers_are_deterministic_across_thread_counts():
+    lab = Volume(_labelled_phantom(32))
+    base = voxray.phantoms.shepp_logan(32)
+    layers = [Layer(base, colormap="gray", opacity=0.2), Layer(lab, labels="default")]
+    cam = Camera(azimuth=33, elevation=21)
+    one = render_layers(layers, cam, size=40, threads=1, background=None).values
+    two = render_layers(layers, cam, size=40, threads=2, background=None).values
+    np.testing.assert_array_equal(one, two)
+
+
+def test_bad_layers_give_one_line_each(tmp_path):
+    ball = voxray.phantoms.ball(16)
+    far = Volume(ball.data, origin=(1000.0, 0.0, 0.0))
+    with pytest.raises(voxray.ParameterError, match="does not overlap"):
+        render_layers([ball, far], size=16)
+    with pytest.raises(voxray.ParameterError, match="whole numbers"):
+        render_layers([Layer(Volume(np.full((4, 4, 4), 0.5, np.float32)), labels="default")], size=8)
+    with pytest.raises(voxray.ParameterError, match="blend"):
+        render_layers([ball], blend="screen", size=8)
+    with pytest.raises(voxray.ParameterError, match="colormap"):
+        Layer(ball, colormap="rainbow")
+    with pytest.raises(voxray.ParameterError, match="at most 8"):
+        render_layers([ball] * 9, size=8)
+    with pytest.raises(voxray.ParameterError, match="visible"):
+        render_layers([Layer(ball, visible=False)], size=8)
+    lab = Volume(np.array([[[0, 1], [1, 9]]] * 2, np.uint8))
+    table = default_label_table([0, 1, 5])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        img = render_layers([Layer(lab, labels=table)], size=8, background=None)
+    assert any("lacks" in str(w.message) for w in caught)
+    assert img.values[..., 3].max() > 0  # label 9, above the table: the default colours
+
+
+def test_cli_overlay_and_labels_render_in_one_pass(tmp_path):
+    lab = _labelled_phantom(24)
+    import nibabel as nib
+
+    nib.save(nib.Nifti1Image(lab, np.eye(4)), tmp_path / "seg.nii.gz")
+    stat = np.zeros((24, 24, 24), np.float32)
+    stat[8:16, 8:16, 8:16] = 5
+    nib.save(nib.Nifti1Image(stat, np.eye(4)), tmp_path / "stat.nii.gz")
+    out = tmp_path / "fused.png"
+    r = run_cli("render", "sample:ball", "--mode", "dvr", "--labels", str(tmp_path / "seg.nii.gz"),
+                "--overlay", str(tmp_path / "stat.nii.gz"), "--overlay-threshold", "2", "--size", "32",
+                "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "3 layers" in r.stdout and out.exists()
+    r = run_cli("render", "sample:ball", "--labels", str(tmp_path / "seg.nii.gz"), "-o", str(out))
+    assert r.returncode == 2 and "--mode dvr" in r.stderr
