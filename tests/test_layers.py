@@ -217,3 +217,60 @@ def test_cli_overlay_and_labels_render_in_one_pass(tmp_path):
     assert "3 layers" in r.stdout and out.exists()
     r = run_cli("render", "sample:ball", "--labels", str(tmp_path / "seg.nii.gz"), "-o", str(out))
     assert r.returncode == 2 and "--mode dvr" in r.stderr
+
+
+def test_overlay_on_a_slice_equals_scipys_samples_blended_over_the_base(shared_data):
+    """An axial slice of spm152 with spmMotor over it: each pixel's overlay value is SciPy's
+    trilinear sample of the overlay at that pixel's world point, coloured by the layer's
+    function (numpy's interpolation) and blended over the base grey by its opacity."""
+    from scipy.ndimage import map_coordinates
+
+    from voxray.layers import slice_layers
+
+    base = voxray.load(data_file(shared_data, "spm152.nii.gz"))
+    stat = voxray.load(data_file(shared_data, "spmMotor.nii.gz"))
+    over = Layer(stat, colormap="hot", threshold=2.5, window=(-7.0, 12.0), opacity=0.8)
+    window = (0.0, 200.0)
+    rgb = slice_layers([Layer(base, window=window), over], axis="z", index=150)
+    s = voxray.slice(base, axis="z", index=150)
+    h, w = s.values.shape
+    rows, cols = np.mgrid[:h, :w]
+    world = (s.centre + ((cols + 0.5 - w / 2) * s.pixel_size[0])[..., None] * s.right
+             - ((rows + 0.5 - h / 2) * s.pixel_size[1])[..., None] * s.up)
+    ijk = (world.reshape(-1, 3) - np.asarray(stat.origin)) @ np.linalg.inv(stat.affine[:3, :3]).T
+    inside = np.all((ijk >= -0.5) & (ijk <= np.array(stat.shape[::-1]) - 0.5), axis=1).reshape(h, w)
+    vals = map_coordinates(stat.data.astype(np.float64), ijk[:, ::-1].T, order=1, mode="nearest").reshape(h, w)
+    pts = np.asarray(over.transfer()[0].points)
+    col = np.stack([np.interp(vals, pts[:, 0], pts[:, k]) for k in (1, 2, 3)], -1)
+    alpha = np.where(inside, np.interp(vals, pts[:, 0], pts[:, 4]), 0.0)
+    grey = np.clip(np.round((s.values - window[0]) / (window[1] - window[0]) * 255) / 255, 0, 1)
+    want = grey[..., None] * (1 - alpha[..., None]) + col * alpha[..., None]
+    assert (alpha > 0.1).sum() > 200  # the map shows on this slice
+    np.testing.assert_allclose(rgb, want, atol=2e-3)
+
+
+def test_labels_on_a_slice_are_fills_with_outlines_where_the_label_changes():
+    from voxray.layers import slice_layers
+
+    lab = _labelled_phantom()
+    table = default_label_table([0, 1, 2, 3])
+    grey = Volume(np.zeros(lab.shape, np.float32))
+    rgb = slice_layers([Layer(grey, window=(0.0, 1.0)), Layer(Volume(lab), labels=table)], axis="z", index=20,
+                       label_fill=0.4)
+    sl = lab[20]
+    edge = np.zeros(sl.shape, bool)
+    for axis in (0, 1):
+        d = np.diff(sl, axis=axis) != 0
+        if axis == 0:
+            edge[1:] |= d
+            edge[:-1] |= d
+        else:
+            edge[:, 1:] |= d
+            edge[:, :-1] |= d
+    for v in (1, 2):
+        c = np.asarray(table[v].color)
+        np.testing.assert_allclose(rgb[(sl == v) & edge], np.broadcast_to(c, rgb[(sl == v) & edge].shape), atol=1e-6)
+        inner = (sl == v) & ~edge
+        assert inner.sum() > 20
+        np.testing.assert_allclose(rgb[inner], np.broadcast_to(0.4 * c, rgb[inner].shape), atol=1e-6)
+    assert (rgb[sl == 0] == 0).all()

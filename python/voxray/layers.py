@@ -27,7 +27,7 @@ import numpy as np
 from voxray._errors import ParameterError
 from voxray.volume import Volume
 
-__all__ = ["Layer", "render_layers", "BLENDS", "CHANNEL_COLORS"]
+__all__ = ["Layer", "render_layers", "slice_layers", "BLENDS", "CHANNEL_COLORS"]
 
 #: How layers combine.
 BLENDS = ("over", "additive", "max")
@@ -247,7 +247,7 @@ def _scaled(tf, opacity: float):
     return TransferFunction([(p[0], p[1], p[2], p[3], p[4] * opacity) for p in tf.points])
 
 
-def _table(labels, values):
+def _table(labels, values, warn: bool = True):
     from voxray.labels import LabelTable, default_label_table, read_label_table
 
     if isinstance(labels, LabelTable):
@@ -259,7 +259,7 @@ def _table(labels, values):
     else:
         raise ParameterError(f"invalid parameter `labels`: must be a LabelTable, a label file or 'default', got "
                              f"{type(labels).__name__}")
-    missing = [int(v) for v in table.labels if int(v) not in set(int(x) for x in values)]
+    missing = [int(v) for v in table.labels if int(v) not in set(int(x) for x in values)] if warn else []
     if missing:
         import warnings
 
@@ -355,3 +355,100 @@ def render_layers(
                                            blend, reference_step, float(early_stop), _cancel_arg(cancel))
     return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
                  background=p.background)
+
+
+def slice_layers(
+    layers: Sequence[Layer | Volume],
+    *,
+    label_fill: float = 0.35,
+    outline: bool = True,
+    threads: int | None = None,
+    **plane,
+) -> np.ndarray:
+    """The layers on one plane, as an RGB image: the base in grey (its colormap over its
+    window), overlays blended over it by their transfer functions' opacity, label maps as fills
+    of ``label_fill`` opacity with their outlines (pixels beside another label) in full colour.
+
+    Every layer is sampled by :func:`voxray.slice` on the base's plane (the same world point
+    per pixel; label maps by nearest sampling); ``plane`` takes that function's plane
+    arguments (``axis`` with ``index``, or ``point`` and ``normal`` ...).
+
+    Returns
+    -------
+    (H, W, 3) float32 ndarray
+        RGB in ``[0, 1]``, row 0 at the top as :func:`voxray.slice` lays it out.
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray.layers import Layer, slice_layers
+    >>> lab = voxray.Volume((voxray.phantoms.ball(16).data > 0.5).astype(np.uint8))
+    >>> rgb = slice_layers([voxray.phantoms.ball(16), Layer(lab, labels="default")], axis="z", index=8)
+    >>> rgb.shape
+    (16, 16, 3)
+    """
+    from voxray.slicing import slice_volume
+
+    given = [ly if isinstance(ly, Layer) else Layer(ly) for ly in layers]
+    shown = [ly for ly in given if ly.visible]
+    if not shown:
+        raise ParameterError("invalid parameter `layers`: no visible layer to show")
+    base = shown[0]
+    first = slice_volume(base.volume, interpolation="nearest" if base.labels is not None else "trilinear",
+                         threads=threads, **plane)
+    h, w = first.values.shape
+    rgb = np.zeros((h, w, 3), np.float32)
+    for i, ly in enumerate(shown):
+        if i == 0:
+            s = first
+        else:
+            s = slice_volume(ly.volume, point=first.centre, normal=first.normal, up=first.up,
+                             pixel_size=first.pixel_size, size=(w, h), threads=threads,
+                             interpolation="nearest" if ly.labels is not None else "trilinear")
+        v = s.values
+        inside = np.isfinite(v)
+        if ly.labels is not None:
+            colour, alpha = _label_colours(ly, v, inside, label_fill, outline)
+        elif i == 0 and ly.transfer_function is None:
+            window = ly.window or _window(ly.volume)
+            t = np.clip((np.nan_to_num(v, nan=window[0]) - window[0]) / (window[1] - window[0]), 0, 1)
+            colour = _colors(ly.colormap or "gray", 256)[np.round(t * 255).astype(int)]
+            alpha = np.where(inside, 1.0, 0.0)
+        else:
+            tf, _ = ly.transfer()
+            pts = np.asarray(tf.points)
+            vv = np.nan_to_num(v, nan=pts[0, 0])
+            colour = np.stack([np.interp(vv, pts[:, 0], pts[:, k]) for k in (1, 2, 3)], -1)
+            alpha = np.where(inside, np.interp(vv, pts[:, 0], pts[:, 4]), 0.0)
+            if i == 0:
+                alpha = np.where(inside, 1.0, 0.0)  # the base is opaque: its grey is the picture
+        rgb = rgb * (1 - alpha[..., None]) + colour * alpha[..., None]
+    return np.clip(rgb, 0, 1).astype(np.float32)
+
+
+def _label_colours(ly: Layer, v: np.ndarray, inside: np.ndarray, fill: float, outline: bool):
+    """Per pixel of a label slice: the label's colour and its opacity (fill, outline)."""
+    lab = np.where(inside, v, 0).astype(np.int64)
+    values = np.unique(lab)
+    table = _table(ly.labels, values, warn=False)  # a slice shows only some labels
+    from voxray.labels import default_label_table
+
+    fallback = default_label_table(values)
+    lut_v = values
+    cols = np.zeros((len(values), 3))
+    shown = np.zeros(len(values))
+    for k, val in enumerate(values):
+        entry = table[int(val)] if int(val) in table else fallback[int(val)]
+        cols[k] = entry.color
+        shown[k] = 0.0 if (val == 0 or not entry.visible) else entry.opacity * ly.opacity
+    idx = np.searchsorted(lut_v, lab)
+    colour = cols[idx]
+    alpha = shown[idx] * fill
+    if outline:
+        edge = np.zeros(lab.shape, bool)
+        edge[1:] |= lab[1:] != lab[:-1]
+        edge[:-1] |= lab[:-1] != lab[1:]
+        edge[:, 1:] |= lab[:, 1:] != lab[:, :-1]
+        edge[:, :-1] |= lab[:, :-1] != lab[:, 1:]
+        alpha = np.where(edge & (lab > 0), shown[idx], alpha)
+    return colour, alpha

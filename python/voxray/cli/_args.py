@@ -61,7 +61,9 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--max-voxels", type=int, default=DEFAULT_MAX_VOXELS, help="refuse larger inputs (default 2^31)")
     g.add_argument("--series", metavar="UID", help="DICOM: the SeriesInstanceUID to read (default: the largest)")
     g.add_argument("--scale-level", type=int, default=0, help="OME-Zarr: multiscale level, 0 the finest (default 0)")
-    g.add_argument("--frame", type=int, help="4D NIfTI series: the 3D frame to read (0-based)")
+    g.add_argument("--frame", type=int, help="4D NIfTI or OME-Zarr series: the 3D frame to read (0-based)")
+    g.add_argument("--channel", type=int, help="an image with channels (OME-Zarr c, OME-TIFF, multi-component NRRD "
+                   "or MetaImage, RGB(A) NIfTI; a 4D NIfTI's fourth axis): the channel to read (0-based)")
     g.add_argument("--shape", metavar="Z,Y,X", help="raw input: voxels per axis (Y,X per file for a glob)")
     g.add_argument("--dtype", help="raw input: numpy type, e.g. uint8, int16, uint16, float32")
     g.add_argument("--endian", default="little", choices=("little", "big"), help="raw input byte order")
@@ -79,6 +81,7 @@ def _load(args):
         series=args.series,
         level=args.scale_level,
         frame=args.frame,
+        channel=getattr(args, "channel", None),
         shape=shape,
         dtype=args.dtype,
         endian=args.endian,

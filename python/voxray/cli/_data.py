@@ -17,10 +17,22 @@ def _cmd_info(args) -> int:
     from voxray.io import format_of
 
     kind = format_of(args.input)
+    channels = 1
+    if args.channel is None and kind in ("nifti", "nrrd", "metaimage", "tiff", "zarr"):
+        from voxray.io.load import channel_count
+
+        channels = channel_count(args.input, frame=args.frame) if args.frame is not None else \
+            channel_count(args.input)
+        if channels > 1:
+            args.channel = 0
     vol = _load(args)
     lo, hi, counts, edges = _value_summary(vol)
     print(f"input:       {args.input}")
     print(f"format:      {_FORMAT_NAMES.get(kind, kind)}")
+    if channels > 1:
+        print(f"channels:    {channels} (shown: channel 0; --channel C for another, render --channels all)")
+    elif "channel" in vol.notes:
+        print(f"channels:    {vol.notes['channel']}")
     if kind == "dicom":
         from voxray.io.dicom import list_series
 

@@ -47,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="overlay values between the thresholds are clear (T: -T,T for signed maps)")
     lay.add_argument("--overlay-window", metavar="LO,HI", help="overlay values mapped onto its colormap")
     lay.add_argument("--overlay-opacity", type=float, default=1.0, help="the overlay's opacity (default 1)")
+    lay.add_argument("--channels", metavar="C,C,...|all",
+                     help="the input's channels as layers, each in a channel colour (green, magenta, cyan, ...); "
+                          "with --blend additive (microscopy's default) or max")
     lay.add_argument("--blend", default="over", choices=("over", "additive", "max"),
                      help="how the layers combine (default over: in depth order)")
     _add_render_options(r)

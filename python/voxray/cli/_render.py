@@ -20,6 +20,8 @@ def _cmd_render(args) -> int:
     if args.size is None:
         args.size = "512"
     cam = _camera(args)
+    if args.channels:
+        return _render_channels(args, cam, out)
     vol = _load(args)
     colour = args.mode in ("dvr", "iso")
     if args.mode == "iso" and args.level is not None and args.window is None:
@@ -68,6 +70,45 @@ def _cmd_render(args) -> int:
         print(f"wrote {out} ({w}x{h}, {args.mode}, {dt * 1000:.0f} ms)")
         if args.depth is not None:
             print(f"wrote {args.depth} (depth)")
+    return 0
+
+
+def _render_channels(args, cam, out: Path) -> int:
+    """``--channels``: every asked channel of the input as a layer in its channel colour."""
+    from voxray.io.load import channel_count
+    from voxray.layers import CHANNEL_COLORS, Layer, render_layers
+
+    if args.mode != "dvr":
+        raise _UsageError("--channels draws the channels as layers in dvr: add --mode dvr")
+    if args.channel is not None or args.labels or args.overlay:
+        raise _UsageError("--channels goes alone: drop --channel, --labels and --overlay")
+    t0 = time.perf_counter()
+    n = channel_count(args.input)
+    if args.channels == "all":
+        picked = list(range(n))
+    else:
+        try:
+            picked = [int(c) for c in args.channels.split(",")]
+        except ValueError:
+            raise _UsageError(f"--channels takes C,C,... or all, got {args.channels!r}") from None
+    bad = [c for c in picked if not 0 <= c < n]
+    if bad or not picked:
+        raise _UsageError(f"--channels: {args.input} has channels 0 to {n - 1}, got {args.channels}")
+    colours = list(CHANNEL_COLORS)
+    layers = []
+    for i, c in enumerate(picked):
+        args.channel = c if n > 1 else None
+        layers.append(Layer(_load(args), colormap=colours[i % len(colours)]))
+    blend = "additive" if args.blend == "over" else args.blend
+    kw = _mode_options(args, True)
+    keep = {k: kw[k] for k in ("step", "jitter", "threads", "clip_planes", "crop", "early_stop", "background")
+            if k in kw}
+    img = render_layers(layers, cam, blend=blend, size=_size(args.size), **keep)
+    dt = time.perf_counter() - t0
+    img.save(out)
+    if not args.quiet:
+        h, w = img.shape
+        print(f"wrote {out} ({w}x{h}, {len(layers)} channels, {blend}, {dt * 1000:.0f} ms)")
     return 0
 
 

@@ -12,7 +12,7 @@ from voxray._errors import LimitError, ParameterError, ReadError, VoxrayError
 from voxray.io.paths import checked
 from voxray.volume import Volume
 
-__all__ = ["load", "format_of", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX", "FORMATS"]
+__all__ = ["load", "channel_count", "format_of", "DEFAULT_MAX_VOXELS", "check_voxel_count", "SAMPLE_PREFIX", "FORMATS"]
 
 #: Default voxel limit, checked against a header before anything is allocated.
 DEFAULT_MAX_VOXELS = 2**31
@@ -106,6 +106,7 @@ def load(
     series: str | None = None,
     level: int = 0,
     frame: int | None = None,
+    channel: int | None = None,
     shape: Sequence[int] | None = None,
     dtype: str | None = None,
     endian: str = "little",
@@ -130,8 +131,13 @@ def load(
     level : int
         OME-Zarr: the multiscale level (0 is the finest).
     frame : int, optional
-        A 4D NIfTI series (time, or several volumes): the 3D frame to read (0-based). A 4D
-        file read without it says how many frames it has.
+        A 4D NIfTI series (time, or several volumes) or an OME-Zarr image with a ``t`` axis:
+        the 3D frame to read (0-based). A series read without it says how many frames it has.
+    channel : int, optional
+        An image with channels: the one to read (0-based): OME-Zarr ``c``, OME-TIFF and
+        ImageJ channels or RGB samples, multi-component NRRD and MetaImage, RGB(A) NIfTI,
+        or a 4D NIfTI whose fourth axis holds channels. An image with channels read without
+        it says how many it has; :func:`channel_count` tells without reading voxels.
     shape, dtype, endian, spacing, offset
         Raw files: ``(Z, Y, X)`` (or ``(Y, X)`` per slice for a glob), numpy dtype name,
         ``"little"`` or ``"big"``, spacing ``(z, y, x)``, bytes to skip. ``spacing`` also
@@ -183,9 +189,12 @@ def load(
     checked(p, folder=True)
     try:
         kind = _kind(p)
-        if frame is not None and kind != "nifti":
-            raise ParameterError(f"invalid parameter `frame`: frames are read from 4D NIfTI series, not {kind}")
-        vol = _read(p, kind, max_voxels=max_voxels, series=series, level=level, frame=frame)
+        if frame is not None and kind not in ("nifti", "zarr"):
+            raise ParameterError(f"invalid parameter `frame`: frames are read from 4D NIfTI and OME-Zarr series, "
+                                 f"not {kind}")
+        if channel is not None and kind not in _WITH_CHANNELS:
+            raise ParameterError(f"invalid parameter `channel`: {kind} images have no channels")
+        vol = _read(p, kind, max_voxels=max_voxels, series=series, level=level, frame=frame, channel=channel)
     except VoxrayError:
         raise
     except MemoryError:
@@ -199,25 +208,29 @@ def load(
     return vol
 
 
+#: The formats whose readers take ``channel``.
+_WITH_CHANNELS = ("nifti", "nrrd", "metaimage", "tiff", "zarr")
+
+
 def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int,
-          frame: int | None = None) -> Volume:
+          frame: int | None = None, channel: int | None = None) -> Volume:
     """Dispatch to the reader for ``kind``."""
     if kind == "nifti":
         from voxray.io.nifti import read_nifti
 
-        vol = read_nifti(p, max_voxels=max_voxels, frame=frame)
+        vol = read_nifti(p, max_voxels=max_voxels, frame=frame, channel=channel)
     elif kind == "nrrd":
         from voxray.io.nrrd import read_nrrd
 
-        vol = read_nrrd(p, max_voxels=max_voxels)
+        vol = read_nrrd(p, max_voxels=max_voxels, channel=channel)
     elif kind == "metaimage":
         from voxray.io.metaimage import read_metaimage
 
-        vol = read_metaimage(p, max_voxels=max_voxels)
+        vol = read_metaimage(p, max_voxels=max_voxels, channel=channel)
     elif kind == "tiff":
         from voxray.io.tiff import read_tiff
 
-        vol = read_tiff(p, max_voxels=max_voxels)
+        vol = read_tiff(p, max_voxels=max_voxels, channel=channel)
     elif kind == "slices":
         from voxray.io.tiff import read_slice_folder
 
@@ -234,7 +247,7 @@ def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int
     elif kind == "zarr":
         from voxray.io.zarr_io import read_zarr
 
-        vol = read_zarr(p, level=level, max_voxels=max_voxels)
+        vol = read_zarr(p, level=level, max_voxels=max_voxels, channel=channel, frame=frame)
     elif kind == "raw":
         from voxray.io.raw import read_raw_with_sidecar
 
@@ -242,6 +255,32 @@ def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int
     else:
         vol = _read_npy(p, max_voxels)
     return vol
+
+
+def channel_count(path: str | os.PathLike, **kw) -> int:
+    """How many channels :func:`load` finds in ``path`` (1 for an image without a channel
+    axis), from what the reader says when asked for none; ``kw`` as for :func:`load`.
+
+    Examples
+    --------
+    >>> from voxray.io.load import channel_count
+    >>> channel_count("sample:ball")
+    1
+    """
+    import re
+
+    try:
+        load(path, max_voxels=1, **kw)
+    except ReadError as e:
+        m = re.search(r": (\d+) channels; read one with channel=C", str(e))
+        if m:
+            return int(m.group(1))
+        if "frame" in str(e) and "series" in str(e):
+            return 1
+        raise
+    except LimitError:
+        pass
+    return 1
 
 
 def gzip_size(path: Path) -> int | None:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError
+from voxray.io.channels import check_channel, no_channels, pick_channel
 from voxray.io.compressed import inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count
 from voxray.io.paths import checked
@@ -60,24 +61,33 @@ def _floats(fields, key, n, path, default=None):
     return vals
 
 
-def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
-    """Read a 3D MetaImage file."""
+def read_metaimage(path: Path, *, max_voxels: int, channel: int | None = None) -> Volume:
+    """Read a 3D MetaImage file (one ``channel`` of a multi-channel one: the channels of a
+    voxel are stored together)."""
     name = str(path)
     fields, data_start = _header(path)
     if fields.get("NDims", "3") != "3":
         raise ReadError(f"cannot read {name!r}: need NDims = 3, found {fields.get('NDims')}")
-    if int(fields.get("ElementNumberOfChannels", "1")) != 1:
-        raise ReadError(f"cannot read {name!r}: only single-channel images are supported")
+    try:
+        channels = int(fields.get("ElementNumberOfChannels", "1"))
+    except ValueError:
+        raise ReadError(f"cannot read {name!r}: ElementNumberOfChannels is not a whole number") from None
+    if not 1 <= channels <= 1024:
+        raise ReadError(f"cannot read {name!r}: ElementNumberOfChannels must be 1 to 1024, found {channels}")
+    if channels == 1:
+        no_channels(name, channel)
+    else:
+        check_channel(name, channel, channels)
     dims = [int(v) for v in _floats(fields, "DimSize", 3, path, [])]
     if len(dims) != 3 or min(dims) <= 0:
         raise ReadError(f"cannot read {name!r}: DimSize must be three positive numbers")
-    check_voxel_count(name, dims, max_voxels)
+    check_voxel_count(name, dims + ([channels] if channels > 1 else []), max_voxels)
     etype = fields.get("ElementType", "")
     if etype not in ELEMENT_TYPES:
         raise ReadError(f"cannot read {name!r}: ElementType {etype!r} is not one of {', '.join(ELEMENT_TYPES)}")
     msb = fields.get("BinaryDataByteOrderMSB", fields.get("ElementByteOrderMSB", "False")).lower() == "true"
     dtype = np.dtype(ELEMENT_TYPES[etype]).newbyteorder(">" if msb else "<")
-    count = dims[0] * dims[1] * dims[2]
+    count = dims[0] * dims[1] * dims[2] * channels
     nbytes = count * dtype.itemsize
     source = fields["ElementDataFile"]
     if source == "LOCAL":
@@ -101,7 +111,9 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
     if arr.size < count:
         raise ReadError(f"cannot read {name!r}: data holds {arr.size * dtype.itemsize} bytes, DimSize x {etype} "
                         f"needs {nbytes}")
-    arr = arr.reshape(dims[::-1])
+    arr = arr[:count].reshape(tuple(dims[::-1]) + ((channels,) if channels > 1 else ()))
+    if channels > 1:
+        arr = pick_channel(name, arr, 3, channel)
     arr = arr.astype(dtype.newbyteorder("="), copy=False)
     spacing = _floats(fields, "ElementSpacing", 3, path, [1.0, 1.0, 1.0])
     origin = _floats(fields, "Offset", 3, path) or _floats(fields, "Origin", 3, path) or \
@@ -112,10 +124,13 @@ def read_metaimage(path: Path, *, max_voxels: int) -> Volume:
     direction = np.array(matrix, dtype=np.float64).reshape(3, 3).T
     flip = np.diag([-1.0, -1.0, 1.0])
     try:
-        return Volume(arr, spacing=tuple(spacing[::-1]), origin=flip @ np.array(origin),
-                      direction=flip @ direction, name=path.name)
+        vol = Volume(arr, spacing=tuple(spacing[::-1]), origin=flip @ np.array(origin),
+                     direction=flip @ direction, name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+    if channels > 1:
+        vol.notes["channel"] = f"channel {channel} of {channels}"
+    return vol
 
 
 _DTYPE_TO_MET = {np.dtype(v).str[1:]: k for k, v in ELEMENT_TYPES.items()}

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError, VoxrayError
+from voxray.io.channels import check_channel, no_channels
 from voxray.io.compressed import inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count, gzip_size
 from voxray.io.paths import checked
@@ -52,12 +53,14 @@ def nifti_frames(path: Path) -> int:
                     "series of them")
 
 
-def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None) -> Volume:
+def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None, channel: int | None = None) -> Volume:
     """Read a NIfTI file: values with scl_slope / scl_inter applied, world geometry (RAS+).
 
     Stored integers come back unchanged when the file has no scaling; a scale factor gives
     float32 physical values. The data is transposed to ``[z, y, x]`` without a copy. A 4D
-    series (the fourth axis: time, or volumes) is read one 3D ``frame`` at a time.
+    series (the fourth axis: time, or volumes) is read one 3D ``frame`` at a time, or as
+    channels (``channel``: the fourth axis holds them); an RGB or RGBA image (the
+    RGB24/RGBA32 data types) one ``channel`` (red, green, blue, alpha) at a time.
     """
     import nibabel as nib
 
@@ -73,6 +76,15 @@ def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None) -> Volu
     shape = tuple(int(n) for n in img.shape)
     if len(shape) > 3 and all(n == 1 for n in shape[3:]):
         shape = shape[:3]
+    if len(shape) == 4 and channel is not None:
+        if frame is not None:
+            raise ReadError(f"cannot read {name!r}: give frame or channel for its fourth axis, not both")
+        vol = _read_frame(path, img, shape, check_channel(name, channel, shape[3]), max_voxels)
+        vol.notes["channel"] = vol.notes.pop("series").replace("frame", "channel")
+        return vol
+    fields = img.get_data_dtype().names
+    if fields and len(shape) == 3:
+        return _read_colour_channel(path, img, shape, fields, channel, max_voxels)
     if len(shape) == 4:
         if frame is None:
             raise ReadError(f"cannot read {name!r}: a 4D series of {shape[3]} frames of {shape[:3]}; "
@@ -82,6 +94,7 @@ def read_nifti(path: Path, *, max_voxels: int, frame: int | None = None) -> Volu
         raise ReadError(f"cannot read {name!r}: need a 3D image, found shape {tuple(img.shape)}")
     if frame not in (None, 0):
         raise ReadError(f"cannot read {name!r}: frame {frame} of a 3D image (it has one, frame 0)")
+    no_channels(name, channel)
     check_voxel_count(name, shape, max_voxels)
     # The header's claim against the bytes there are, before anything is allocated.
     dtype = img.get_data_dtype()
@@ -139,6 +152,32 @@ def _intent(img) -> str | None:
         return "label" if img.header.get_intent()[0] == "label" else None
     except Exception:  # an unknown intent code names nothing we use
         return None
+
+
+def _read_colour_channel(path: Path, img, shape: tuple, fields: tuple, channel, max_voxels: int) -> Volume:
+    """One component of an RGB24 / RGBA32 NIfTI (voxels of three or four uint8 fields)."""
+    name = str(path)
+    c = check_channel(name, channel, len(fields))
+    check_voxel_count(name, shape + (len(fields),), max_voxels)
+    need = int(np.prod(shape)) * img.get_data_dtype().itemsize
+    offset = int(getattr(img.dataobj, "offset", img.header.get("vox_offset", 0)))
+    isize = gzip_size(path)
+    if isize is None:
+        check_data_size(name, offset + need, path.stat().st_size)
+    elif offset + need < 2**32:
+        check_data_size(name, offset + need, isize, "its uncompressed data")
+    try:
+        raw = np.asanyarray(img.dataobj)[fields[c]]
+    except Exception as e:
+        raise ReadError(f"cannot read {name!r}: the voxel data is damaged or truncated ({e})") from None
+    sp, origin, direction = geometry_from_affine(img.affine if img.affine is not None else np.eye(4))
+    try:
+        vol = Volume(np.ascontiguousarray(raw.T), spacing=sp[::-1], origin=origin, direction=direction,
+                     name=f"{path.name}[{fields[c]}]")
+    except VolumeError as e:
+        raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+    vol.notes["channel"] = f"channel {c} ({fields[c]}) of {len(fields)}"
+    return vol
 
 
 def _read_frame(path: Path, img, shape: tuple, frame, max_voxels: int) -> Volume:

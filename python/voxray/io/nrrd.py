@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VolumeError, VoxrayError
+from voxray.io.channels import check_channel, no_channels, pick_channel
 from voxray.io.compressed import ENCODINGS, inflate_exact
 from voxray.io.load import check_data_size, check_voxel_count
 from voxray.io.paths import checked
@@ -27,8 +28,10 @@ SPACE_TO_RAS = {
 }
 
 
-def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
+def read_nrrd(path: Path, *, max_voxels: int, channel: int | None = None) -> Volume:
     """Read a 3D NRRD file; ``space`` is turned into RAS+ when it names an anatomical frame.
+    A multi-component image (one axis of kind vector, list, RGB-color, ...: no space
+    direction) is read one ``channel`` at a time.
 
     The header is parsed by pynrrd; the voxels are read here, so that a detached data file is
     checked like any file a reader opens (:mod:`voxray.io.paths`) and compressed data is
@@ -46,12 +49,25 @@ def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
     except Exception as e:
         raise ReadError(f"cannot read {name!r}: not a readable NRRD header ({e})") from None
     sizes = [int(n) for n in header.get("sizes", [])]
-    if len(sizes) != 3:
+    comp = _component_axis(header, sizes)
+    if len(sizes) != 3 and comp is None:
         raise ReadError(f"cannot read {name!r}: need a 3D scalar image, found sizes {sizes}")
     if min(sizes) <= 0:
         raise ReadError(f"cannot read {name!r}: sizes must be positive, found {sizes}")
+    if comp is None:
+        no_channels(name, channel)
+    else:
+        check_channel(name, channel, sizes[comp])
     check_voxel_count(name, sizes, max_voxels)
     data = _read_voxels(path, header, data_start, sizes)
+    if comp is not None:
+        # numpy's axes are NRRD's reversed (the first NRRD axis is the fastest).
+        data = pick_channel(name, data, len(sizes) - 1 - comp, channel)
+        header = dict(header)
+        if header.get("space directions") is not None:
+            header["space directions"] = [d for i, d in enumerate(header["space directions"]) if i != comp]
+        if header.get("spacings") is not None:
+            header["spacings"] = [d for i, d in enumerate(header["spacings"]) if i != comp]
     space = str(header.get("space", "")).lower()
     flip = np.array(SPACE_TO_RAS.get(space, (1, 1, 1)), dtype=np.float64)
     dirs = header.get("space directions")
@@ -67,10 +83,32 @@ def read_nrrd(path: Path, *, max_voxels: int) -> Volume:
     origin = flip * np.asarray(header.get("space origin", [0.0, 0.0, 0.0]), dtype=np.float64)
     spacing = np.linalg.norm(lin, axis=0)
     try:
-        return Volume(data, spacing=tuple(spacing[::-1]), origin=origin,
-                      direction=lin / np.where(spacing > 0, spacing, 1), name=path.name)
+        vol = Volume(data, spacing=tuple(spacing[::-1]), origin=origin,
+                     direction=lin / np.where(spacing > 0, spacing, 1), name=path.name)
     except VolumeError as e:
         raise ReadError(f"cannot read {name!r}: bad geometry in the header: {e}") from None
+    if comp is not None:
+        vol.notes["channel"] = f"channel {channel} of {sizes[comp]}"
+    return vol
+
+
+#: NRRD axis kinds of a non-spatial (component) axis.
+_COMPONENT_KINDS = {"vector", "covariant-vector", "normal", "list", "point", "2-vector", "3-vector", "4-vector",
+                    "3-color", "rgb-color", "hsv-color", "xyz-color", "4-color", "rgba-color", "complex", "stub"}
+
+
+def _component_axis(header: dict, sizes: list[int]) -> int | None:
+    """The NRRD axis of a 4-axis image's components: its kind says so, or it has no space
+    direction; None for a 3-axis image (or one whose fourth axis cannot be told)."""
+    if len(sizes) != 4:
+        return None
+    kinds = [str(k).lower() for k in header.get("kinds", [])]
+    found = [i for i, k in enumerate(kinds) if k in _COMPONENT_KINDS]
+    if len(found) != 1:
+        dirs = header.get("space directions")
+        found = [i for i, d in enumerate(dirs) if d is None or (np.ndim(d) and np.isnan(d).all())] \
+            if dirs is not None else []
+    return found[0] if len(found) == 1 else None
 
 
 #: NRRD type names (with their synonyms) and their numpy types.
@@ -105,7 +143,7 @@ def _read_voxels(path: Path, header: dict, data_start: int, sizes: list[int]) ->
         if endian not in ("little", "big"):
             raise ReadError(f"cannot read {name!r}: a {kind} image needs 'endian: little' or 'big'")
         dtype = dtype.newbyteorder("<" if endian == "little" else ">")
-    count = sizes[0] * sizes[1] * sizes[2]
+    count = int(np.prod(sizes))
     need = count * dtype.itemsize
     line_skip = int(header.get("line skip", header.get("lineskip", 0)))
     byte_skip = int(header.get("byte skip", header.get("byteskip", 0)))

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import ReadError, VoxrayError
+from voxray.io.channels import check_channel, no_channels, pick_channel
 from voxray.io.load import check_data_size, check_voxel_count
 from voxray.io.paths import allowed, checked
 from voxray.volume import Volume
@@ -98,8 +99,9 @@ def _spacing(tif, name: str) -> tuple[tuple[float, float, float], dict]:
     return (1.0, 1.0, 1.0), {"spacing": "guessed: the file gives no physical voxel size (1 unit a voxel)"}
 
 
-def read_tiff(path: Path, *, max_voxels: int) -> Volume:
-    """Read a 3D TIFF (pages are z) with its physical voxel size."""
+def read_tiff(path: Path, *, max_voxels: int, channel: int | None = None) -> Volume:
+    """Read a 3D TIFF (pages are z) with its physical voxel size; one ``channel`` of an
+    OME-TIFF or ImageJ stack with channels (axis C), or of an RGB stack (samples, axis S)."""
     import tifffile
 
     name = str(path)
@@ -114,11 +116,17 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
         shape = tuple(int(n) for n in series.shape)
         axes = str(series.axes)
         planes = [a for a, n in zip(axes, shape) if n > 1 and a not in "SC"]
-        if any(a in "SC" and n > 1 for a, n in zip(axes, shape)):
+        multi = [i for i, (a, n) in enumerate(zip(axes, shape)) if a in "SC" and n > 1]
+        if len(multi) > 1 or (multi and len(planes) != 3):
             what = "2D colour or multichannel image" if len(planes) == 2 else "colour or multichannel stack"
-            raise ReadError(f"cannot read {name!r}: a {what} (axes {axes}, shape {shape}), not a volume of scalars")
-        squeezed = tuple(n for n in shape if n != 1)
-        if len(squeezed) != 3:
+            raise ReadError(f"cannot read {name!r}: a {what} (axes {axes}, shape {shape}), not a volume")
+        if multi:
+            check_channel(name, channel, shape[multi[0]])
+        else:
+            no_channels(name, channel)
+        kept = [i for i, n in enumerate(shape) if n != 1 or i in multi]
+        squeezed = tuple(shape[i] for i in kept)
+        if len(squeezed) != 3 + len(multi):
             raise ReadError(f"cannot read {name!r}: need a 3D stack (z, y, x), found shape {shape} ({series.axes})")
         check_voxel_count(name, squeezed, max_voxels)
         if all(page.compression == 1 for page in tif.pages[:4]):  # uncompressed: bounded by the file
@@ -128,6 +136,9 @@ def read_tiff(path: Path, *, max_voxels: int) -> Volume:
             data = series.asarray().reshape(squeezed)
         except Exception as e:
             raise ReadError(f"cannot read {name!r}: the image data is damaged or truncated ({e})") from None
+        if multi:
+            data = pick_channel(name, data, kept.index(multi[0]), channel)
+            notes["channel"] = f"channel {channel} of {shape[multi[0]]}"
     vol = Volume(data, spacing=spacing, name=path.name)
     vol.notes.update(notes)
     return vol

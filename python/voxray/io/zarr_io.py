@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from voxray._errors import LimitError, ParameterError, ReadError
+from voxray.io.channels import check_channel, no_channels
 from voxray.io.load import check_voxel_count
 from voxray.io.paths import checked_tree
 from voxray.volume import Volume
@@ -66,8 +67,10 @@ def zarr_levels(path: Path) -> list[tuple[int, int, int]]:
     return [tuple(n for n in s if n != 1)[-3:] for s in shapes]  # type: ignore[misc]
 
 
-def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
-    """Read a 3D zarr array, or one level of an OME-Zarr image."""
+def read_zarr(path: Path, *, level: int = 0, max_voxels: int, channel: int | None = None,
+              frame: int | None = None) -> Volume:
+    """Read a 3D zarr array, or one level of an OME-Zarr image (one ``channel`` of its ``c``
+    axis and one ``frame`` of its ``t`` axis, read lazily: only that one's chunks)."""
     import zarr
 
     name = str(path)
@@ -78,6 +81,8 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
         raise ReadError(f"cannot read {name!r}: not a readable zarr store ({e})") from None
     spacing, origin = (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)
     direction = None
+    fixed: dict[int, int] = {}  # channel and time axes: the index read
+    what: dict[int, str] = {}
     if isinstance(node, zarr.Group):
         ms = _multiscales(dict(node.attrs))
         if not ms:
@@ -95,6 +100,25 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
             elif t.get("type") == "translation":
                 trans = np.asarray(t["translation"], float) + (0 if trans is None else trans)
         keep = [i for i, a in enumerate(axes) if a in ("z", "y", "x")] if axes else list(range(arr.ndim))[-3:]
+        kinds = [a.get("type") if isinstance(a, dict) else None for a in ms[0].get("axes", [])]
+        kinds += [None] * (len(axes) - len(kinds))
+        sizes = [int(arr.shape[i]) if i < arr.ndim else 1 for i in range(len(axes))]
+        # Channels first, so that a file with both says how many channels it has.
+        for i, a in enumerate(axes):
+            if a == "c" or kinds[i] == "channel":
+                fixed[i] = check_channel(name, channel, sizes[i]) if sizes[i] > 1 else 0
+                what[i] = "channel"
+        for i, a in enumerate(axes):
+            n = sizes[i]
+            if a == "t" or kinds[i] == "time":
+                if n > 1 and frame is None:
+                    raise ReadError(f"cannot read {name!r}: a series of {n} time points; read one with frame=T "
+                                    f"(--frame T, 0 to {n - 1})")
+                if frame is not None and not (isinstance(frame, (int, np.integer)) and not isinstance(frame, bool)
+                                              and 0 <= frame < n):
+                    raise ReadError(f"cannot read {name!r}: frame {frame!r} is not one of 0 to {n - 1}")
+                fixed[i] = int(frame or 0)
+                what[i] = "frame"
         if scale is not None:
             spacing = tuple(float(scale[i]) for i in keep)
         if trans is not None:
@@ -105,8 +129,12 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
             origin = tuple(extra["origin"])
     else:
         arr = node
+    if not fixed:
+        no_channels(name, channel)
+        if frame not in (None, 0):
+            raise ReadError(f"cannot read {name!r}: frame {frame!r} of an image without a time axis")
     shape = tuple(int(n) for n in arr.shape)
-    squeezed = tuple(n for n in shape if n != 1)
+    squeezed = tuple(n for i, n in enumerate(shape) if n != 1 and i not in fixed)
     if len(squeezed) != 3:
         raise ReadError(f"cannot read {name!r}: need a 3D (z, y, x) image, found shape {shape}")
     check_voxel_count(name, squeezed, max_voxels)
@@ -117,14 +145,20 @@ def read_zarr(path: Path, *, level: int = 0, max_voxels: int) -> Volume:
     if count > MAX_CHUNKS:
         raise LimitError(f"cannot read {name!r}: {count} chunks of {'x'.join(map(str, chunks))} voxels, above the "
                          f"limit of {MAX_CHUNKS} (each chunk is a file to open): rewrite it with larger chunks")
-    return Volume(_Lazy(arr, squeezed, name), spacing=spacing, origin=origin, direction=direction, name=path.name)
+    vol = Volume(_Lazy(arr, squeezed, name, fixed), spacing=spacing, origin=origin, direction=direction,
+                 name=path.name)
+    for i, v in fixed.items():
+        if shape[i] > 1:
+            vol.notes["channel" if what[i] == "channel" else "series"] = f"{what[i]} {v} of {shape[i]}"
+    return vol
 
 
 class _Lazy:
     """A zarr array seen as (z, y, x): read only when the voxels are first needed."""
 
-    def __init__(self, arr, shape, name):
+    def __init__(self, arr, shape, name, fixed=None):
         self._arr, self.shape, self.dtype, self._name = arr, shape, arr.dtype, name
+        self._fixed = fixed or {}
 
     def uniform(self):
         """The fill value when the store holds no chunk at all (every voxel is that value, and
@@ -141,10 +175,12 @@ class _Lazy:
             if isinstance(key, tuple) and len(key) == 3 and all(isinstance(k, slice) for k in key):
                 # A block: read only the chunks it touches, the unit axes of the array at 0.
                 keys = iter(key)
-                full = tuple(0 if n == 1 and self._arr.ndim > 3 else next(keys) for n in self._arr.shape)
+                full = tuple(self._fixed[i] if i in self._fixed else 0 if n == 1 and self._arr.ndim > 3
+                             else next(keys) for i, n in enumerate(self._arr.shape))
                 return np.asarray(self._arr[full]).reshape(tuple(len(range(*k.indices(n)))
                                                                   for k, n in zip(key, self.shape)))
-            return np.asarray(self._arr[...]).reshape(self.shape)[key]
+            every = tuple(self._fixed.get(i, slice(None)) for i in range(self._arr.ndim))
+            return np.asarray(self._arr[every]).reshape(self.shape)[key]
         except Exception as e:
             raise ReadError(f"cannot read {self._name!r}: chunk data is damaged or missing ({e})") from None
 
