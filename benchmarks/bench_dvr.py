@@ -275,8 +275,8 @@ def main(argv=None):
         "'skipping only' to 'both'.",
         "",
         f"Rebuilding after a transfer function change (the compact interpolated tables a render reads and "
-        f"the range-maximum tables the skipping reads; the 65536-entry nearest-entry table is built only by "
-        f"the paths that read it): {rebuild * 1e3:.2f} ms (median of 21). Each render then flags the bricks "
+        f"the range-maximum tables the skipping reads; every path reads tables of this one kind): "
+        f"{rebuild * 1e3:.2f} ms (median of 21). Each render then flags the bricks "
         "the function leaves visible, in parallel, inside its own time. The per-volume min/max bricks (and, "
         "for a uint8 volume's DVR, its padded copy) do not depend on the transfer function: a volume builds "
         "them on its first render and keeps them (`Volume.modified()` drops them).",
