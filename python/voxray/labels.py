@@ -303,7 +303,7 @@ def label_meshes(volume: Volume, labels=None, *, threads: int | None = None) -> 
         lin = aff[:3, :3]
         n = normals.astype(np.float64) @ np.linalg.inv(lin)  # gradients: index -> world
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
-        out[v] = Mesh(world, n.astype(np.float32), faces).merged()
+        out[v] = Mesh(world, n.astype(np.float32), faces).merged(grid=volume)
     return out
 
 

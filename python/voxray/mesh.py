@@ -61,12 +61,16 @@ class Mesh:
         self.normals = normals
         self.faces = faces
 
-    def merged(self) -> "Mesh":
+    def merged(self, grid: Volume | None = None) -> "Mesh":
         """The mesh with vertices at the same position made one, and the triangles that then
         repeat a vertex (zero area: where the field equals the level at a voxel, marching cubes
         puts the vertices of every edge through that voxel on it) dropped. What remains is
         still closed where the mesh was: each dropped triangle took one pair of opposite
         half-edges with it.
+
+        ``grid``: the volume whose marching cubes made the mesh. Two of its vertices can then
+        coincide only at a voxel centre (distinct edges share nothing else), so only the
+        vertices there are compared; the result is the same as comparing all.
 
         Examples
         --------
@@ -80,18 +84,26 @@ class Mesh:
         v = np.ascontiguousarray(self.vertices, dtype=np.float64)
         if len(v) == 0:
             return self
+        if grid is None:
+            candidates = np.arange(len(v))
+        else:
+            ijk = (v - np.asarray(grid.origin)) @ np.linalg.inv(grid.affine[:3, :3]).T
+            # A whole index (within rounding) on every axis: at a voxel centre.
+            candidates = np.flatnonzero((np.abs(ijk - np.round(ijk)) < 1e-6).all(axis=1))
+            if len(candidates) < 2:
+                return self
         # +0.0 makes -0.0 and 0.0 one key; the rows' bytes are the keys.
-        keys = np.ascontiguousarray(v + 0.0).view(np.dtype((np.void, 24))).ravel()
+        keys = np.ascontiguousarray(v[candidates] + 0.0).view(np.dtype((np.void, 24))).ravel()
         _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-        if len(first) == len(v):
+        if len(first) == len(candidates):
             return self
-        # Keep the vertices in their first-seen order (deterministic, and close to the original).
-        order = np.argsort(first, kind="stable")
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        faces = rank[inverse.ravel()][np.asarray(self.faces, dtype=np.int64)]
+        # Each vertex's representative: the first vertex at its position (itself if unique).
+        rep = np.arange(len(v))
+        rep[candidates] = candidates[first][inverse.ravel()]
+        kept = rep == np.arange(len(v))
+        new_index = np.cumsum(kept) - 1
+        faces = new_index[rep[np.asarray(self.faces, dtype=np.int64)]]
         keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
-        kept = first[order]
         return Mesh(v[kept], np.asarray(self.normals)[kept], faces[keep].astype(np.uint32))
 
     def boundary_edges(self) -> np.ndarray:
@@ -271,8 +283,9 @@ def isosurface(volume: Volume, iso_level: float | None = None, *, threads: int |
         raise ParameterError(f"invalid parameter `max_triangles`: must be a positive integer, got {max_triangles!r}")
     if cap:
         volume = _capped(volume, level)
+    # The core has made coincident vertices one already (see Mesh.merged).
     v, n, t = _core.isosurface(volume._core(), level, execution_args(threads, execution), int(max_triangles))
-    return Mesh(v, n, t).merged()
+    return Mesh(v, n, t)
 
 
 def _capped(volume: Volume, level: float) -> Volume:

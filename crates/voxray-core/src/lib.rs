@@ -52,8 +52,8 @@ pub use contour::{contours, Polyline};
 pub use error::{Error, Result};
 pub use exec::{Exec, Kernels, Traversal};
 pub use mesh::{
-    isosurface, isosurface_brick, isosurface_slab_times, render_mesh, IsoSettings, Mesh, MeshImage,
-    MeshStats, Shading, DEFAULT_MAX_TRIANGLES,
+    isosurface, isosurface_brick, isosurface_slab_times, merge_at_voxels, render_mesh, IsoSettings,
+    Mesh, MeshImage, MeshStats, Shading, DEFAULT_MAX_TRIANGLES,
 };
 pub use prepared::{BlockLevels, Prepared};
 pub use render::composite::{draw_box, front_to_back, over, render_with_mesh, BoxStyle};

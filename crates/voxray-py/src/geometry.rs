@@ -80,7 +80,10 @@ pub fn isosurface<'py>(
         max_triangles,
     };
     let mesh = with_grid!(py, &volume.voxels()?, |grid| {
-        voxray_core::isosurface(&grid, &geometry, &settings)
+        let mesh = voxray_core::isosurface(&grid, &geometry, &settings)?;
+        settings
+            .exec
+            .run(|| voxray_core::merge_at_voxels(mesh, &geometry))
     })?;
     mesh_arrays(py, mesh)
 }

@@ -1,4 +1,5 @@
-//! Triangle meshes: extraction by marching cubes ([`marching_cubes`]) and their statistics.
+//! Triangle meshes: extraction by marching cubes ([`marching_cubes`]), coincident vertices
+//! made one ([`merge`]), and their statistics.
 
 mod cell_cases;
 mod cell_surface;
@@ -8,6 +9,7 @@ mod edge_list;
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 mod edge_vertices;
 pub mod marching_cubes;
+pub mod merge;
 pub mod raster;
 mod row_mask;
 mod stats;
@@ -15,6 +17,7 @@ mod stats;
 pub use marching_cubes::{
     isosurface, isosurface_brick, isosurface_slab_times, IsoSettings, DEFAULT_MAX_TRIANGLES,
 };
+pub use merge::merge_at_voxels;
 pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 
