@@ -274,3 +274,59 @@ def test_labels_on_a_slice_are_fills_with_outlines_where_the_label_changes():
         assert inner.sum() > 20
         np.testing.assert_allclose(rgb[inner], np.broadcast_to(0.4 * c, rgb[inner].shape), atol=1e-6)
     assert (rgb[sl == 0] == 0).all()
+
+
+def test_a_scene_with_layers_renders_them_and_survives_a_moved_folder(tmp_path):
+    import shutil
+
+    import nibabel as nib
+
+    from voxray.scene import Scene, load_scene
+
+    folder = tmp_path / "study"
+    folder.mkdir()
+    lab = _labelled_phantom(24)
+    nib.save(nib.Nifti1Image(lab, np.eye(4)), folder / "seg.nii.gz")
+    base = voxray.phantoms.shepp_logan(24)
+    nib.save(nib.Nifti1Image(np.ascontiguousarray(base.data.T), np.eye(4)), folder / "base.nii.gz")
+    scene = Scene(volume=str(folder / "base.nii.gz"), mode="dvr", size=(32, 32), background=None,
+                  transfer_function={"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.05]]},
+                  layers=[{"volume": str(folder / "seg.nii.gz"), "labels": "default", "opacity": 0.7}])
+    scene.save(folder / "fused.json")
+    shutil.move(str(folder), str(tmp_path / "moved"))
+    again = load_scene(tmp_path / "moved" / "fused.json")
+    assert again.layers[0]["volume"] == str(tmp_path / "moved" / "seg.nii.gz")
+    img = again.render()
+    want = render_layers([Layer(voxray.load(tmp_path / "moved" / "base.nii.gz"),
+                                transfer_function=TransferFunction([(0, 0, 0, 0, 0), (1, 1, 1, 1, 0.05)])),
+                          Layer(voxray.load(tmp_path / "moved" / "seg.nii.gz"), labels="default", opacity=0.7)],
+                         size=32, background=None)
+    np.testing.assert_array_equal(img.values, want.values)
+    with pytest.raises(voxray.ParameterError, match="layers\\[0\\].colour"):
+        Scene.from_dict({"volume": "sample:ball", "mode": "dvr", "layers": [{"volume": "sample:ball", "colour": 1}]})
+    with pytest.raises(voxray.ParameterError, match="drawn in dvr"):
+        Scene.from_dict({"volume": "sample:ball", "layers": [{"volume": "sample:ball"}]})
+
+
+def test_label_surfaces_are_lit_by_the_smoothed_boundary_of_a_ball():
+    """A labelled ball of radius 14 voxels as a surface under a headlight, diffuse light only:
+    each pixel's shade gives the angle of its normal to the view, which follows the analytic
+    sphere's (voxel-face normals would be off by tens of degrees over most of the disc, the
+    terraces of the voxelised ball remain within a few). The silhouette is the ball's."""
+    n, radius = 48, 14.0
+    z, y, x = np.mgrid[:n, :n, :n].astype(np.float64)
+    c = (n - 1) / 2
+    lab = ((x - c) ** 2 + (y - c) ** 2 + (z - c) ** 2 <= radius ** 2).astype(np.uint8)
+    table = default_label_table([0, 1])
+    colour = np.asarray(table[1].color)
+    img = render_layers([Layer(Volume(lab), labels=table, surface=True)], Camera(view_width=n), size=n,
+                        background=None, lighting=(0.0, 1.0, 0.0, 40.0)).values
+    rows, cols = np.mgrid[:n, :n]
+    r = np.hypot(rows - c, cols - c)
+    inner = r < 0.8 * radius
+    got = np.degrees(np.arccos(np.clip(img[..., 2] / colour[2], 0, 1)))[inner]
+    want = np.degrees(np.arcsin(np.clip(r / radius, 0, 1)))[inner]
+    err = np.abs(got - want)
+    assert np.median(err) < 5 and np.percentile(err, 95) < 12, (np.median(err), np.percentile(err, 95))
+    hit = img[..., 3] > 0.5
+    assert hit[r < radius - 1].all() and not hit[r > radius + 1].any()

@@ -18,7 +18,7 @@ from voxray.scene import Scene
 
 # What each side has beside the render options.
 RENDER_ONLY = {"volume", "mode", "camera", "size", "mesh", "execution", "cancel", "level"}  # level: deprecated
-SCENE_ONLY = {"volume", "mode", "size", "camera", "window", "level", "colormap"}
+SCENE_ONLY = {"volume", "mode", "size", "camera", "window", "level", "colormap", "layers", "blend"}
 
 
 def _render_flags() -> dict[str, argparse.Action]:

@@ -83,6 +83,12 @@ class Layer:
         Show the volume as a label map: nearest sampling (label numbers are never
         interpolated), each label in its table's colour (a table, a label file read by
         :func:`voxray.labels.read_label_table`, or ``"default"`` for distinct colours).
+    hidden_labels : sequence of int
+        Label values left out (a label list's toggles).
+    surface : bool
+        A label layer drawn as shaded surfaces: each ray shows the first visible label it
+        meets, where the label's smoothed indicator reaches one half, lit by that smoothed
+        boundary's normal (not the blocky voxel faces); ``over`` blend only.
     visible : bool
         A hidden layer is left out of the render.
     name : str, optional
@@ -110,6 +116,8 @@ class Layer:
     negative_colormap: str = "cyan"
     ramp: bool = True
     labels: object = None
+    hidden_labels: tuple = ()
+    surface: bool = False
     visible: bool = True
     name: str | None = None
 
@@ -131,6 +139,8 @@ class Layer:
         if self.labels is not None and (self.transfer_function is not None or self.colormap is not None):
             raise ParameterError("invalid parameter `labels`: a label layer takes its colours from its table, "
                                  "not from a transfer function or colormap")
+        if self.surface and self.labels is None:
+            raise ParameterError("invalid parameter `surface`: surfaces are drawn of label layers (give labels)")
         if self.window is not None:
             lo, hi = _pair(self.window, "window")
             if not lo < hi:
@@ -155,7 +165,7 @@ class Layer:
             from voxray.labels import _labels_of, label_transfer_function
 
             values = np.unique(_labels_of(self.volume))
-            tf = label_transfer_function(_table(self.labels, values), values)
+            tf = label_transfer_function(_hide(_table(self.labels, values), values, self.hidden_labels), values)
             return _scaled(tf, self.opacity), True
         tf = self.transfer_function
         if tf is not None:
@@ -268,6 +278,47 @@ def _table(labels, values, warn: bool = True):
     return table
 
 
+def _hide(table, values, hidden):
+    """``table`` with the labels ``hidden`` invisible (the default colours for those it lacks)."""
+    if not hidden:
+        return table
+    from dataclasses import replace
+
+    from voxray.labels import LabelTable, default_label_table
+
+    fallback = default_label_table(sorted(set(int(v) for v in values) | set(int(h) for h in hidden)))
+    entries = dict(table.labels)
+    for h in hidden:
+        h = int(h)
+        entries[h] = replace(entries.get(h, fallback[h]), visible=False)
+    return LabelTable(entries)
+
+
+def label_list(layer: Layer, limit: int = 1000) -> list[dict]:
+    """The labels of a label layer's volume with their names and colours (for a label list).
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray.layers import Layer, label_list
+    >>> lab = voxray.Volume(np.array([[[0, 1], [2, 2]]] * 2, np.uint8))
+    >>> [d["value"] for d in label_list(Layer(lab, labels="default"))]
+    [1, 2]
+    """
+    from voxray.labels import _labels_of, default_label_table
+
+    values = np.unique(_labels_of(layer.volume))
+    table = _table(layer.labels, values, warn=False)
+    fallback = default_label_table(values)
+    out = []
+    for v in values[:limit]:
+        if v == 0:
+            continue
+        entry = table[int(v)] if int(v) in table else fallback[int(v)]
+        out.append({"value": int(v), "name": entry.name, "color": [float(c) for c in entry.color]})
+    return out
+
+
 def render_layers(
     layers: Sequence[Layer | Volume],
     camera=None,
@@ -278,6 +329,8 @@ def render_layers(
     reference_step: float | None = None,
     early_stop: float = 0.99,
     background: float | Sequence[float] | None = 0.0,
+    lighting: Sequence[float] = (0.2, 0.7, 0.3, 40.0),
+    light: Sequence[float] | None = None,
     jitter: int | None = None,
     threads: int | None = None,
     clip_planes: Sequence = (),
@@ -308,6 +361,9 @@ def render_layers(
         Rays stop at this opacity.
     background : float or (r, g, b) or None
         Colour behind the volume (None keeps the transparent premultiplied image).
+    lighting, light
+        Blinn-Phong weights ``(ambient, diffuse, specular, shininess)`` and the light's world
+        direction (default a headlight) of label surfaces.
 
     Returns
     -------
@@ -328,6 +384,8 @@ def render_layers(
     from voxray.image import Image
     from voxray.render import _cancel_arg, prepare
 
+    from voxray.render import _look
+
     if blend not in BLENDS:
         raise ParameterError(f"invalid parameter `blend`: must be one of {', '.join(BLENDS)}, got {blend!r}")
     given = [ly if isinstance(ly, Layer) else Layer(ly) for ly in layers]
@@ -345,14 +403,19 @@ def render_layers(
     reference_step = float(reference_step)
     if not (np.isfinite(reference_step) and reference_step > 0):
         raise ParameterError(f"invalid parameter `reference_step`: must be positive, got {reference_step}")
+    if blend != "over" and any(ly.surface for ly in shown):
+        raise ParameterError("invalid parameter `surface`: label surfaces are drawn with blend='over'")
+    look = _look(base, "dvr", ((0, 0, 0, 0, 0),), False, light, lighting, False, None, (1, 1, 1), early_stop)
     args = []
     for ly in shown:
         tf, nearest = ly.transfer()
         if nearest and ly.volume.dtype == np.float32 and ly.volume.data.max(initial=0) >= 2**24:
             raise ParameterError("invalid parameter `labels`: label values from 2^24 on are not exact as float32")
-        args.append({"volume": ly.volume._core(), "points": tf._core_look()["points"], "nearest": nearest})
+        args.append({"volume": ly.volume._core(), "points": tf._core_look()["points"], "nearest": nearest,
+                     "surface": bool(ly.surface)})
     rgba, depth, cam = _core.render_layers(args, p.camera._core_args(p.width, p.height), dict(p.settings, depth=False),
-                                           blend, reference_step, float(early_stop), _cancel_arg(cancel))
+                                           blend, reference_step, float(early_stop), (look["lighting"], look["light"]),
+                                           _cancel_arg(cancel))
     return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
                  background=p.background)
 
@@ -430,7 +493,7 @@ def _label_colours(ly: Layer, v: np.ndarray, inside: np.ndarray, fill: float, ou
     """Per pixel of a label slice: the label's colour and its opacity (fill, outline)."""
     lab = np.where(inside, v, 0).astype(np.int64)
     values = np.unique(lab)
-    table = _table(ly.labels, values, warn=False)  # a slice shows only some labels
+    table = _hide(_table(ly.labels, values, warn=False), values, ly.hidden_labels)  # a slice shows some labels
     from voxray.labels import default_label_table
 
     fallback = default_label_table(values)

@@ -13,6 +13,16 @@ clipping, light and the sampling settings::
      "camera": {"eye": [...], "target": [...], "up": [0, -1, 0], "zoom": 1.0,
                 "projection": "orthographic"},
      "transfer_function": {"preset": "auto"}, "shade": true, ...}
+
+A dvr scene may hold more volumes in ``layers``, drawn with ``volume`` in one ray pass (see
+:mod:`voxray.layers`), combined by ``blend``::
+
+    "layers": [{"volume": "seg.nii.gz", "labels": "seg.txt"},
+               {"volume": "tmap.nii.gz", "colormap": "hot", "threshold": 3, "opacity": 0.8}],
+    "blend": "over"
+
+Each layer's ``volume`` (and ``labels`` file) is found like the scene's own: relative to the
+scene file first, then as stored.
 """
 
 from __future__ import annotations
@@ -79,6 +89,8 @@ class Scene:
     box: bool = False
     jitter: int | None = None
     skipping: bool = True
+    layers: list = field(default_factory=list)
+    blend: str = "over"
 
     def to_dict(self) -> dict:
         """The JSON form."""
@@ -136,7 +148,44 @@ class Scene:
         tf = d.get("transfer_function", {"preset": "auto"})
         if not isinstance(tf, dict) or not ({"preset", "points", "regions"} & set(tf)):
             raise _problem("transfer_function", "give {\"preset\": NAME}, {\"points\": ...} or {\"regions\": ...}")
+        d["layers"] = [_layer_entry(i, e, base) for i, e in enumerate(d.get("layers") or [])]
+        if d["layers"] and d.get("mode", "mip") != "dvr":
+            raise _problem("layers", "are drawn in dvr: set \"mode\": \"dvr\"")
         return cls(**d)
+
+    def layer_objects(self, volume=None, volumes: dict | None = None, base_tf=None) -> list:
+        """The scene's :class:`voxray.layers.Layer` list: its own volume first, then ``layers``.
+        ``volumes`` (the viewer's: only what a client added) maps each layer's ``volume`` and
+        ``labels`` to what was loaded; without it they are read from their files."""
+        import voxray
+        from voxray.layers import Layer
+        from voxray.transfer import TransferFunction
+
+        base = voxray.load(self.volume) if volume is None else volume
+        out = [Layer(base, transfer_function=self.transfer_function_object() if base_tf is None else base_tf)]
+        for i, e in enumerate(self.layers):
+            e = dict(e)
+            key, channel, frame = e.pop("volume"), e.pop("channel", None), e.pop("frame", None)
+            if volumes is None:
+                vol = voxray.load(key, channel=channel, frame=frame)
+            elif key in volumes:
+                vol = volumes[key]
+            else:
+                raise _problem(f"layers[{i}].volume", f"{key!r} was not added as a layer")
+            if volumes is not None and isinstance(e.get("labels"), str) and e["labels"] != "default":
+                if e["labels"] not in volumes:
+                    raise _problem(f"layers[{i}].labels", f"{e['labels']!r} was not added as a label table")
+                e["labels"] = volumes[e["labels"]]
+            if isinstance(e.get("hidden_labels"), list):
+                e["hidden_labels"] = tuple(int(v) for v in e["hidden_labels"])
+            tf = e.pop("transfer_function", None)
+            if isinstance(tf, dict):
+                tf = str(tf["preset"]) if "preset" in tf else TransferFunction.from_dict(tf)
+            for key in ("window", "threshold"):
+                if isinstance(e.get(key), list):
+                    e[key] = tuple(e[key])
+            out.append(Layer(vol, transfer_function=tf, **e))
+        return out
 
     def camera_object(self):
         """The :class:`voxray.Camera` of this scene."""
@@ -162,7 +211,8 @@ class Scene:
             return TransferFunction2D.from_dict(tf)
         return TransferFunction.from_dict(tf)
 
-    def render(self, volume=None, size: tuple[int, int] | int | None = None, **overrides):
+    def render(self, volume=None, size: tuple[int, int] | int | None = None, volumes: dict | None = None,
+               **overrides):
         """Render the scene (``volume`` given saves loading it again; ``size`` overrides).
 
         Examples
@@ -185,6 +235,14 @@ class Scene:
             kw["background"] = 0.0
         kw.update(camera=self.camera_object(), size=self.size if size is None else size)
         kw.update(overrides)
+        if self.layers:
+            from voxray.layers import render_layers
+
+            keep = {k: kw[k] for k in ("camera", "size", "step", "jitter", "clip_planes", "crop", "early_stop",
+                                       "background", "threads", "cancel", "max_samples", "lighting", "light")
+                    if k in kw}
+            layers = self.layer_objects(vol, volumes, base_tf=kw.get("transfer_function"))
+            return render_layers(layers, blend=self.blend, **keep)
         return voxray.render(vol, self.mode, **kw)
 
     def png_args(self) -> dict:
@@ -218,12 +276,44 @@ class Scene:
                      "volume_relative": os.path.relpath(volume, Path(path).resolve().parent), **d}
             except ValueError:  # another drive (Windows): the absolute path alone
                 pass
+        for e in d.get("layers", []):
+            for key in ("volume", "labels"):
+                value = e.get(key)
+                if isinstance(value, str) and value != "default" and not value.startswith("sample:") \
+                        and Path(value).exists():
+                    e[key] = str(Path(value).resolve())
+                    try:
+                        e[f"{key}_relative"] = os.path.relpath(e[key], Path(path).resolve().parent)
+                    except ValueError:
+                        pass
         text = json.dumps(d, indent=1, allow_nan=False)
         return atomic_write(path, lambda f: f.write(text.encode()))
 
     def with_(self, **changes) -> "Scene":
         """A copy with some fields changed."""
         return replace(self, **changes)
+
+
+#: What a scene's layer entry may hold (the fields of :class:`voxray.layers.Layer`, files by path).
+_LAYER_KEYS = {"volume", "volume_relative", "channel", "frame", "transfer_function", "colormap", "window", "opacity",
+               "threshold", "negative_colormap", "ramp", "labels", "labels_relative", "hidden_labels", "surface",
+               "visible", "name"}
+
+
+def _layer_entry(i: int, e, base) -> dict:
+    """Layer entry ``i`` of a scene, checked, its files found as the scene's own volume is."""
+    if not isinstance(e, dict) or not isinstance(e.get("volume"), str):
+        raise _problem(f"layers[{i}]", "each layer is an object with a \"volume\" path")
+    unknown = sorted(set(e) - _LAYER_KEYS)
+    if unknown:
+        raise _problem(f"layers[{i}].{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(_LAYER_KEYS))})")
+    e = dict(e)
+    for key in ("volume", "labels"):
+        rel = e.pop(f"{key}_relative", None)
+        value = e.get(key)
+        if base is not None and isinstance(value, str) and not value.startswith("sample:") and value != "default":
+            e[key] = _volume_path(value, rel, Path(base))
+    return e
 
 
 def _volume_path(volume: str, relative: str | None, base: Path) -> str:

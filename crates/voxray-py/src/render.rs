@@ -144,12 +144,13 @@ pub struct LayerArg<'py> {
     volume: VolumeArg<'py>,
     points: Vec<(f32, [f32; 4])>,
     nearest: bool,
+    surface: bool,
 }
 
 /// A layered render (see `voxray_core::render_layers`): returns ((H, W, 4) premultiplied
 /// RGBA, (H, W) depth, camera).
 #[pyfunction]
-#[pyo3(signature = (layers, camera, settings, blend, reference_step, early_stop, cancel=None))]
+#[pyo3(signature = (layers, camera, settings, blend, reference_step, early_stop, lighting, cancel=None))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn render_layers<'py>(
     py: Python<'py>,
@@ -159,6 +160,7 @@ pub fn render_layers<'py>(
     blend: &str,
     reference_step: f64,
     early_stop: f32,
+    lighting: ([f32; 4], Option<[f64; 3]>),
     cancel: Option<Bound<'py, PyCancel>>,
 ) -> Result<(
     Bound<'py, numpy::PyArray3<f32>>,
@@ -166,6 +168,7 @@ pub fn render_layers<'py>(
     Bound<'py, PyDict>,
 )> {
     use crate::args::{slice_of, Voxels};
+    let ([ambient, diffuse, specular, shininess], direction) = lighting;
     let cancel = cancel.as_ref().map(|c| &c.get().0);
     let camera = camera.to_core()?;
     let settings = settings.to_core()?;
@@ -173,6 +176,13 @@ pub fn render_layers<'py>(
         blend: voxray_core::Blend::parse(blend)?,
         reference_step,
         early_stop,
+        lighting: voxray_core::Lighting {
+            ambient,
+            diffuse,
+            specular,
+            shininess,
+            direction,
+        },
     };
     let voxels = layers
         .iter()
@@ -202,6 +212,7 @@ pub fn render_layers<'py>(
             } else {
                 voxray_core::Interpolation::Trilinear
             },
+            surface: l.surface,
         });
     }
     let img = crate::errors::detach_catching(py, || {

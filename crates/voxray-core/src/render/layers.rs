@@ -12,6 +12,7 @@ use crate::render::composite::GlobalGrid;
 use crate::render::driver::{drive, ColorFilm, Pass, Skip};
 use crate::render::integrate::layers::{AnySampler, LayerField, Layers};
 pub use crate::render::integrate::layers::{Blend, MAX_LAYERS};
+use crate::render::lighting::{Lighting, Lights};
 use crate::render::look::RgbaImage;
 use crate::render::span::Setup;
 use crate::render::transfer::TransferFunction;
@@ -46,6 +47,8 @@ pub struct Layer<'a> {
     pub transfer_function: TransferFunction,
     /// Nearest for label maps (label numbers are never blended), trilinear otherwise.
     pub interpolation: Interpolation,
+    /// Draw the labels as shaded surfaces (their smoothed boundaries; `over` only).
+    pub surface: bool,
 }
 
 /// How a layered render composites.
@@ -57,6 +60,8 @@ pub struct LayerSettings {
     pub reference_step: f64,
     /// Rays stop at this opacity.
     pub early_stop: f32,
+    /// The shading of label surfaces.
+    pub lighting: Lighting,
 }
 
 /// Render `layers` (the first is the base) seen by `camera`: premultiplied RGBA and depth.
@@ -79,6 +84,14 @@ pub fn render_layers(
         how.reference_step.is_finite() && how.reference_step > 0.0,
         "reference_step",
         "must be positive"
+    );
+    how.lighting.validate()?;
+    ensure_param!(
+        layers
+            .iter()
+            .all(|l| !l.surface || how.blend == Blend::Over),
+        "surface",
+        "label surfaces are drawn with the over blend"
     );
     ensure_param!(
         (0.0..=1.0).contains(&how.early_stop),
@@ -121,6 +134,8 @@ pub fn render_layers(
                 hi: l.volume.dims().map(|n| n as f64 - 0.5),
                 table: l.transfer_function.for_step(ratio, false),
                 base: l.transfer_function.for_step(1.0, false),
+                surface: l.surface,
+                grad_to_world: l.volume.geometry().gradient_to_world().as_mat3(),
             }
         })
         .collect();
@@ -128,6 +143,7 @@ pub fn render_layers(
         layers: fields,
         blend: how.blend,
         early_stop: how.early_stop,
+        lights: Lights::new(&how.lighting, rc.forward),
     };
     settings.exec.run(|| -> Result<RgbaImage> {
         let setup = Setup::for_brick(&global, [0; 3], global.dims, step, &settings.clipping, &rc);

@@ -13,10 +13,17 @@
 //! - [`Blend::Additive`]: each layer composited on its own accumulator along the ray, the
 //!   colours summed at the end (microscopy's channel blend): the sum of the single renders.
 //! - [`Blend::Max`]: each layer's maximum along the ray, coloured by its function and summed.
+//!
+//! A label layer may be drawn as shaded surfaces (under `over`): a ray meets a label where the
+//! trilinear interpolation of that label's indicator (1 in its voxels, 0 elsewhere) reaches
+//! one half, and is shaded by the gradient of the indicator smoothed over about three voxels
+//! there: the smoothed boundary of the label, not its voxel faces.
 
-use glam::{DMat3, DVec3};
+use glam::{DMat3, DVec3, Mat3, Vec3};
 
+use crate::render::integrate::field::normal;
 use crate::render::integrate::{ColorPixel, Integrator, Ray};
+use crate::render::lighting::Lights;
 use crate::render::transfer::StepTable;
 use crate::sampling::{Interpolation, Sampler};
 use crate::volume::{AnyVolume, Geometry};
@@ -77,6 +84,10 @@ pub(crate) struct LayerField<'a> {
     pub table: StepTable,
     /// Straight colour and the opacity per reference step (the colour of a maximum).
     pub base: StepTable,
+    /// Draw the layer's labels as shaded surfaces (nearest sampling, `over` only).
+    pub surface: bool,
+    /// Index-space differences to a world gradient.
+    pub grad_to_world: Mat3,
 }
 
 impl<'a> LayerField<'a> {
@@ -88,9 +99,9 @@ impl<'a> LayerField<'a> {
         (from_world * to_world, shift)
     }
 
-    /// The layer's value at base index position `p`, or `None` outside its box (or NaN).
+    /// The layer's index position of base index position `p`, or `None` outside its box.
     #[inline]
-    fn value(&self, p: [f32; 3]) -> Option<f32> {
+    fn at(&self, p: [f32; 3]) -> Option<[f32; 3]> {
         let q = self.linear * DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.shift;
         let q = q.to_array();
         for c in 0..3 {
@@ -98,8 +109,60 @@ impl<'a> LayerField<'a> {
                 return None;
             }
         }
-        let v = self.sampler.sample(q.map(|x| x as f32), self.interpolation);
+        Some(q.map(|x| x as f32))
+    }
+
+    /// The layer's value at base index position `p`, or `None` outside its box (or NaN).
+    #[inline]
+    fn value(&self, p: [f32; 3]) -> Option<f32> {
+        let v = self.sampler.sample(self.at(p)?, self.interpolation);
         (!v.is_nan()).then_some(v)
+    }
+
+    /// The trilinear interpolation at layer index position `q` of the indicator of `label`.
+    fn indicator(&self, q: [f32; 3], label: f32) -> f32 {
+        let top = self.hi.map(|h| (h - 0.5) as f32);
+        let q = [0, 1, 2].map(|c| q[c].clamp(0.0, top[c]));
+        let lo = q.map(f32::floor);
+        let f = [0, 1, 2].map(|c| q[c] - lo[c]);
+        let mut sum = 0.0;
+        for corner in 0..8 {
+            let pick = |c: usize| (corner >> c) & 1 == 1;
+            let at = [0, 1, 2].map(|c| (lo[c] + pick(c) as u8 as f32).min(top[c]));
+            if self.sampler.sample(at, Interpolation::Nearest) == label {
+                let w: f32 = (0..3)
+                    .map(|c| if pick(c) { f[c] } else { 1.0 - f[c] })
+                    .product();
+                sum += w;
+            }
+        }
+        sum
+    }
+
+    /// The world gradient of `label`'s smoothed indicator at layer index position `q`: central
+    /// differences 1.5 voxels either side of `q`, each averaged over a 3 x 3 patch across the
+    /// axis (binomial weights 1, 2, 1): the boundary smoothed over about three voxels, so that
+    /// the terraces of a voxelised surface do not show in its shading.
+    fn indicator_gradient(&self, q: [f32; 3], label: f32) -> Vec3 {
+        const W: [f32; 3] = [1.0, 2.0, 1.0];
+        let d = Vec3::from_array([0, 1, 2].map(|k| {
+            let (u, v) = ((k + 1) % 3, (k + 2) % 3);
+            let mut sum = 0.0;
+            for (a, wa) in W.iter().enumerate() {
+                for (b, wb) in W.iter().enumerate() {
+                    let (mut hi, mut lo) = (q, q);
+                    for p in [&mut hi, &mut lo] {
+                        p[u] += a as f32 - 1.0;
+                        p[v] += b as f32 - 1.0;
+                    }
+                    hi[k] += 1.5;
+                    lo[k] -= 1.5;
+                    sum += wa * wb * (self.indicator(hi, label) - self.indicator(lo, label));
+                }
+            }
+            sum / (16.0 * 3.0)
+        }));
+        self.grad_to_world * d
     }
 }
 
@@ -109,6 +172,8 @@ pub(crate) struct Layers<'a> {
     pub blend: Blend,
     /// Rays stop once this opacity is reached (over, and additive once every layer has).
     pub early_stop: f32,
+    /// The shading of label surfaces.
+    pub lights: Lights,
 }
 
 /// Front-to-back accumulation of one composite.
@@ -132,10 +197,33 @@ impl Acc {
 impl Layers<'_> {
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
         let (mut acc, mut depth) = (Acc::default(), f32::NAN);
+        // Surface layers already met (each shows its first surface only).
+        let mut met = 0u32;
         for j in 0..span.n {
             let p = span.pos(j);
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
-            for l in &self.layers {
+            for (i, l) in self.layers.iter().enumerate() {
+                if l.surface {
+                    if met & (1 << i) != 0 {
+                        continue;
+                    }
+                    let Some(q) = l.at(p) else { continue };
+                    let v = l.sampler.sample(q, Interpolation::Nearest);
+                    let c = l.base.lookup(v);
+                    if c[3] <= 0.0 || c[3].is_nan() || l.indicator(q, v) < 0.5 {
+                        continue;
+                    }
+                    met |= 1 << i;
+                    let lit = self
+                        .lights
+                        .color([c[0], c[1], c[2]], normal(l.indicator_gradient(q, v)));
+                    for k in 0..3 {
+                        rgb[k] += lit[k] * c[3];
+                    }
+                    sum += c[3];
+                    keep *= 1.0 - c[3];
+                    continue;
+                }
                 let Some(v) = l.value(p) else { continue };
                 let c = l.table.lookup(v);
                 if c[3] > 0.0 {
