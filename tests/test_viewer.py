@@ -41,7 +41,22 @@ def root(tmp_path_factory):
 
     save(voxray.phantoms.ellipsoid(32), d / "ellipsoid.nii.gz")
     (d / "sub").mkdir()
+    _layer_files(d)
     return d
+
+
+def _layer_files(d: Path) -> None:
+    """Over the 64^3 ball sample (unit voxels at the origin): a label map of two halves of a
+    ball, a label table naming them, and a three-frame 4D series."""
+    import nibabel as nib
+
+    z, y, x = np.mgrid[:64, :64, :64]
+    inside = (x - 31.5) ** 2 + (y - 31.5) ** 2 + (z - 31.5) ** 2 <= 20 ** 2
+    lab = np.where(inside, np.where(x < 32, 1, 2), 0).astype(np.uint8)
+    nib.save(nib.Nifti1Image(np.ascontiguousarray(lab.T), np.eye(4)), d / "labels.nii.gz")
+    (d / "labels.txt").write_text('1 255 0 0 1 1 1 "left half"\n2 0 0 255 1 1 1 "right half"\n')
+    frames = np.stack([(inside * (k + 1) * 60).astype(np.float32).T for k in range(3)], axis=-1)
+    nib.save(nib.Nifti1Image(frames, np.eye(4)), d / "series.nii.gz")
 
 
 @pytest.fixture(scope="module")
@@ -878,3 +893,92 @@ def test_the_coronal_panel_shows_superior_up_for_any_storage(page, root, stored)
     a = np.asarray(img["d"], dtype=np.uint8).reshape(img["h"], img["w"], 4)[..., 0].astype(int)
     rows = np.nonzero((a > 110) & (a < 150))[0]  # the cylinder (0.5 of the slice's range)
     assert len(rows) and rows.mean() < 0.45 * img["h"]
+
+
+# --- layers and time ---------------------------------------------------------------------------
+
+
+def test_layers_over_the_protocol_only_what_was_added_and_only_under_the_root(server, root):
+    async def run():
+        session, ws = await _client(server)
+        try:
+            await ws.send_json({"type": "layer", "id": 1, "path": "labels.nii.gz", "kind": "labels",
+                                "table": "labels.txt"})
+            reply = await _next(ws)
+            assert reply["type"] == "layer", reply
+            assert [(lab["value"], lab["name"]) for lab in reply["labels"]] == [(1, "left half"), (2, "right half")]
+            key, table = reply["key"], reply["table"]
+            dvr = {"mode": "dvr", "size": [64, 64], "camera": {"azimuth": 0},
+                   "transfer_function": {"points": [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0.0]]}}
+            scene = {**dvr, "layers": [{"volume": key, "labels": table}]}
+            await ws.send_json({"type": "render", "id": 2, "scene": scene})
+            meta = await _next(ws)
+            png = await _next(ws)
+            assert meta["type"] == "frame", meta
+            from PIL import Image as PILImage
+
+            rgb = np.asarray(PILImage.open(io.BytesIO(png)).convert("RGB")).astype(int)
+            assert ((rgb[..., 0] > 200) & (rgb[..., 2] < 50)).any()  # left half in red
+            assert ((rgb[..., 2] > 200) & (rgb[..., 0] < 50)).any()  # right half in blue
+            # A click on the ball names the label under it.
+            await ws.send_json({"type": "pick", "id": 3, "scene": scene, "row": 32, "col": 20})
+            pick = await _next(ws)
+            assert pick["type"] == "pick" and pick["labels"][0]["value"] in (1, 2), pick
+            assert pick["labels"][0]["name"] in ("left half", "right half")
+            # A layer the client never added is not read, nor one outside the root.
+            other = {**dvr, "layers": [{"volume": str(root / "ellipsoid.nii.gz")}]}
+            await ws.send_json({"type": "render", "id": 4, "scene": other})
+            err = await _next(ws)
+            assert err["type"] == "error" and "was not added" in err["message"], err
+            await ws.send_json({"type": "layer", "id": 5, "path": "../outside.nii.gz", "kind": "overlay"})
+            err = await _next(ws)
+            assert err["type"] == "error" and "root" in err["message"], err
+            # The slices draw the labels over the grey base.
+            await ws.send_json({"type": "slice", "id": 6, "axis": "z", "index": 32,
+                                "layers": [{"volume": key, "labels": table}]})
+            meta = await _next(ws)
+            png = await _next(ws)
+            rgb = np.asarray(PILImage.open(io.BytesIO(png)).convert("RGB")).astype(int)
+            assert meta["type"] == "slice" and (rgb[..., 0] - rgb[..., 2] > 100).any()
+        finally:
+            await ws.close()
+            await session.close()
+
+    run_async(run)
+
+
+def test_the_layers_panel_adds_a_label_map_with_its_list_and_toggles(page):
+    page.select_option("#mode", "dvr")
+    page.fill("#layer-path", "labels.nii.gz")
+    page.select_option("#layer-kind", "labels")
+    page.fill("#layer-table", "labels.txt")
+    before = full_frame(page)
+    n = last_id(page)
+    page.click("#layer-add")
+    page.wait_for_selector(".label-list label", timeout=30000)
+    names = page.eval_on_selector_all(".label-list label", "els => els.map(e => e.textContent)")
+    assert names == ["1 left half", "2 right half"]
+    fused = full_frame(page, n)
+    assert np.abs(fused - before).max() > 50
+    red = ((fused[..., 0] > 150) & (fused[..., 2] < 80)).sum()
+    assert red > 50
+    n = last_id(page)
+    page.uncheck(".label-list input[data-value='1']")
+    hidden = full_frame(page, n)
+    assert ((hidden[..., 0] > 150) & (hidden[..., 2] < 80)).sum() < red / 4  # the left half's red is gone
+
+
+def test_a_4d_series_opens_with_a_time_slider(page):
+    n = page.evaluate("() => window.voxrayViewer.stats.frames")
+    page.fill("#open-path", "series.nii.gz")
+    page.click("#open")
+    page.wait_for_function(f"() => window.voxrayViewer.state.info.name.includes('series') && "
+                           f"window.voxrayViewer.stats.frames > {n}", timeout=30000)
+    assert page.is_visible("#time")
+    assert page.text_content("#time-value") == "1 / 3"
+    assert page.evaluate("() => window.voxrayViewer.state.info.range[1]") == pytest.approx(60)
+    page.evaluate("() => { const t = document.getElementById('time'); t.value = '2'; "
+                  "t.dispatchEvent(new Event('change')); }")
+    page.wait_for_function("() => window.voxrayViewer.state.info.frame === 2", timeout=30000)
+    assert page.evaluate("() => window.voxrayViewer.state.info.range[1]") == pytest.approx(180)
+    assert page.text_content("#time-value") == "3 / 3"

@@ -115,14 +115,32 @@ def describe(key: str, vol, kind: str | None = None) -> Loaded:
     return Loaded(key=key, volume=vol, medical=kind in _MEDICAL, info=info)
 
 
-def load(key: str, path_for_load) -> Loaded:
-    """Load ``path_for_load`` (a path or ``sample:NAME``) and describe it for the page."""
+def load(key: str, path_for_load, frame: int | None = None) -> Loaded:
+    """Load ``path_for_load`` (a path or ``sample:NAME``; of a series, ``frame``, by default
+    the first) and describe it for the page (``frames``: how many the series has)."""
+    import re
+
     import voxray
+    from voxray._errors import ReadError
     from voxray.io import format_of
 
-    vol = voxray.load(path_for_load)
+    frames = 1
+    try:
+        vol = voxray.load(path_for_load, frame=frame)
+    except ReadError as e:
+        m = re.search(r"a (?:4D )?series of (\d+) (?:frames|time points)", str(e))
+        if frame is not None or not m:
+            raise
+        frames, frame = int(m.group(1)), 0
+        vol = voxray.load(path_for_load, frame=0)
+    if frame is not None and frames == 1:
+        from voxray.io.nifti import nifti_frames
+
+        frames = nifti_frames(path_for_load) if format_of(path_for_load) == "nifti" else frames
     kind = format_of(path_for_load)
     loaded = describe(key, vol, kind)
+    if frame is not None:
+        loaded.info["frames"], loaded.info["frame"] = frames, int(frame)
     coarse, coarse_level = None, 0
     if kind == "zarr":
         from voxray.io.zarr_io import zarr_levels
@@ -162,7 +180,7 @@ def _size(size, scale=1.0) -> tuple[int, int]:
 
 
 def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None = None,
-          cancel=None, figure: bool = False) -> tuple[dict, bytes]:
+          cancel=None, figure: bool = False, volumes: dict | None = None) -> tuple[dict, bytes]:
     """Render the 3D view: (metadata, PNG). Interactive frames are smaller, with a larger step;
     ``cancel`` (a :class:`voxray.Cancel`) stops the render; ``figure`` draws the colorbar
     (projections), the scale bar (orthographic) and the triad on full frames."""
@@ -185,7 +203,7 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
         from voxray.transfer import TransferFunction
 
         overrides["transfer_function"] = TransferFunction([tuple(p) for p in loaded.info["presets"][name]])
-    img = scene.render(volume=volume, size=size, **overrides)
+    img = scene.render(volume=volume, size=size, volumes=volumes or {}, **overrides)
     pixels = img.to_uint8(**scene.png_args())
     if figure and not interactive:
         from voxray.figure import annotate
@@ -215,7 +233,7 @@ def frame(loaded: Loaded, request: dict, interactive: bool, threads: int | None 
     return meta, data
 
 
-def pick(loaded: Loaded, request: dict, row: float, col: float, cancel=None) -> dict:
+def pick(loaded: Loaded, request: dict, row: float, col: float, cancel=None, volumes: dict | None = None) -> dict:
     """The world point under pixel ``(row, col)`` of the full-size view: the first sample past
     half opacity (DVR), the surface (iso), or the maximum along the ray (the projections)."""
     scene = scene_for(loaded, request)
@@ -224,14 +242,33 @@ def pick(loaded: Loaded, request: dict, row: float, col: float, cancel=None) -> 
         raise ParameterError(f"invalid parameter `pick`: pixel ({row}, {col}) is outside the {w}x{h} view")
     limits = {"cancel": cancel, "max_samples": MAX_SAMPLES}
     if scene.mode in ("dvr", "iso"):
-        img = scene.render(volume=loaded.volume, box=False, **limits)
+        img = scene.render(volume=loaded.volume, box=False, volumes=volumes or {}, **limits)
     else:
         img = scene.with_(mode="mip").render(volume=loaded.volume, depth=True, **limits)
     p = img.world_point(int(row), int(col))
     if p is None:
         return {"type": "pick", "world": None, "voxel": None}
     vox = np.linalg.solve(loaded.volume.affine[:3, :3], np.asarray(p) - loaded.volume.origin)  # (i, j, k)
-    return {"type": "pick", "world": [float(v) for v in p], "voxel": [float(vox[2]), float(vox[1]), float(vox[0])]}
+    return {"type": "pick", "world": [float(v) for v in p], "voxel": [float(vox[2]), float(vox[1]), float(vox[0])],
+            "labels": labels_at(scene, np.asarray(p), volumes or {})}
+
+
+def labels_at(scene: Scene, world: np.ndarray, volumes: dict) -> list[dict]:
+    """The label under world point ``world`` in each label layer of ``scene`` (nearest voxel)."""
+    from voxray.labels import default_label_table
+
+    out = []
+    for i, e in enumerate(scene.layers):
+        vol = volumes.get(e.get("volume"))
+        if e.get("labels") is None or vol is None:
+            continue
+        ijk = np.round(np.linalg.solve(vol.affine[:3, :3], world - np.asarray(vol.origin))).astype(int)
+        inside = all(0 <= ijk[a] < vol.dims[a] for a in range(3))
+        value = int(vol.data[ijk[2], ijk[1], ijk[0]]) if inside else 0
+        table = volumes.get(e["labels"]) if e["labels"] != "default" else None
+        entry = table[value] if table is not None and value in table else default_label_table([value])[value]
+        out.append({"layer": i, "value": value, "name": entry.name if value else ""})
+    return out
 
 
 AXES = {"z": 0, "y": 1, "x": 2}
@@ -246,10 +283,12 @@ def _number(value, name: str) -> float:
         raise ParameterError(f"invalid parameter `{name}`: must be a number, got {str(value)[:40]!r}") from None
 
 
-def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -> tuple[dict, bytes | None]:
+def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None,
+           volumes: dict | None = None) -> tuple[dict, bytes | None]:
     """Answer one request of the render protocol (``render``, ``slice``, ``pick`` or ``roi``, as
     the viewer's page and the notebook widget send them): the reply's metadata and its PNG (None
-    for a pick or region statistics). The server and the widget both answer through this.
+    for a pick or region statistics). The server and the widget both answer through this;
+    ``volumes`` holds the layers the client added (see :func:`add_layer`).
 
     Examples
     --------
@@ -263,13 +302,13 @@ def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -
     kind = msg.get("type")
     if kind == "render":
         meta, data = frame(loaded, msg.get("scene") or {}, bool(msg.get("interactive")), threads, cancel,
-                           figure=bool(msg.get("figure")))
+                           figure=bool(msg.get("figure")), volumes=volumes)
     elif kind == "slice":
         meta, data = slice_view(loaded, msg.get("axis"), msg.get("index", 0), msg.get("window"), msg.get("level"),
-                                msg.get("colormap"), msg.get("contours") or ())
+                                msg.get("colormap"), msg.get("contours") or (), msg.get("layers") or (), volumes)
     elif kind == "pick":
         row, col = _number(msg.get("row", -1), "row"), _number(msg.get("col", -1), "col")
-        meta, data = pick(loaded, msg.get("scene") or {}, row, col, cancel), None
+        meta, data = pick(loaded, msg.get("scene") or {}, row, col, cancel, volumes), None
     elif kind == "roi":
         from voxray.measure import roi_stats
 
@@ -287,7 +326,7 @@ def handle(loaded: Loaded, msg: dict, threads: int | None = None, cancel=None) -
 
 
 def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, colormap=None,
-               contours=()) -> tuple[dict, bytes]:
+               contours=(), layers=(), volumes: dict | None = None) -> tuple[dict, bytes]:
     """An axis-aligned slice as PNG, with contour polylines in pixel coordinates and the
     mappings between its pixels and voxel indices ``(z, y, x)``."""
     import voxray
@@ -306,8 +345,18 @@ def slice_view(loaded: Loaded, axis: str, index: int, window=None, level=None, c
     index = min(max(index, 0), n - 1)
     sl = voxray.slice(vol, axis=axis, index=index)
     both = window is not None and level is not None
-    pixels = apply_colormap(sl.values, colormap or "gray", window if both else None, level if both else None,
-                            mask=np.isfinite(sl.values))
+    if layers:
+        # The overlays and labels over the grey base, each read on this slice's plane.
+        from voxray.layers import Layer, slice_layers
+
+        lo_hi = (level - window / 2, level + window / 2) if both and window > 0 else None
+        scene = Scene.from_dict({"volume": loaded.key, "mode": "dvr", "layers": list(layers)})
+        extra = scene.layer_objects(vol, volumes or {})[1:]
+        rgb = slice_layers([Layer(vol, colormap=colormap or "gray", window=lo_hi), *extra], axis=axis, index=index)
+        pixels = np.round(rgb * 255).astype(np.uint8)
+    else:
+        pixels = apply_colormap(sl.values, colormap or "gray", window if both else None, level if both else None,
+                                mask=np.isfinite(sl.values))
     h, w = sl.values.shape
     # pixel (col, row) -> world -> voxel (i, j, k), then reordered to (z, y, x).
     px, py = sl.pixel_size
@@ -402,6 +451,22 @@ def orient_panel(pixels: np.ndarray, right, up, aspect: float):
         up = -up
         to_old = to_old @ np.array([[1.0, 0, 0], [0, -1, h - 1], [0, 0, 1]])
     return np.ascontiguousarray(pixels), to_old, right + 0.0, up + 0.0, aspect
+
+
+def add_layer(key: str, vol, kind: str, table=None) -> dict:
+    """What the page shows of a layer it added: its key, kind, value range and, for a label
+    map, its labels (value, name, colour) from ``table`` (or distinct default colours)."""
+    from voxray.layers import Layer, label_list
+    from voxray.transfer import robust_range
+
+    if kind not in ("overlay", "labels"):
+        raise ParameterError(f"invalid parameter `kind`: a layer is an overlay or labels, got {str(kind)[:40]!r}")
+    lo, hi = vol.value_range()
+    reply = {"type": "layer", "key": key, "kind": kind, "range": [float(lo), float(hi)],
+             "robust_range": [float(v) for v in robust_range(vol.data)], "shape": list(vol.shape)}
+    if kind == "labels":
+        reply["labels"] = label_list(Layer(vol, labels=table if table is not None else "default"))
+    return reply
 
 
 def mesh_ply(loaded: Loaded, level: float) -> bytes:

@@ -66,18 +66,30 @@ class Viewer:
         self.sessions: set[Session] = set()
         self.first = self._load(source, confine=False)
 
-    def _load(self, source: str, confine: bool = True) -> frames.Loaded:
-        """The volume ``source``, loaded once; files a client asked for are read confined to
-        the root (the first volume is the user's own choice, wherever its data lie)."""
+    def _load(self, source: str, confine: bool = True, frame: int | None = None) -> frames.Loaded:
+        """The volume ``source`` (of a series, ``frame``), loaded once; files a client asked
+        for are read confined to the root (the first volume is the user's own choice, wherever
+        its data lie)."""
         from voxray.io.paths import confined
 
-        if source not in self.volumes:
+        key = source if frame is None else f"{source}#{int(frame)}"
+        if key not in self.volumes:
             with confined(self.root if confine else None):
-                self.volumes[source] = frames.load(source, source)
+                self.volumes[key] = frames.load(source, source, frame)
             if len(self.volumes) > 4:  # keep memory bounded: drop the oldest other volume
-                oldest = next(k for k in self.volumes if k != source)
+                oldest = next(k for k in self.volumes if k != key)
                 del self.volumes[oldest]
-        return self.volumes[source]
+        return self.volumes[key]
+
+    def _layer(self, source: str, kind: str, table_source: str | None):
+        """A layer's volume (and label table) a client asked for, read confined to the root."""
+        from voxray.io.paths import confined
+        from voxray.labels import read_label_table
+
+        with confined(self.root):
+            vol = self._load(source).volume
+            table = read_label_table(table_source) if table_source else None
+        return vol, table
 
     def resolve(self, text: str) -> str:
         """A path the page asked to open, checked to lie under the root; or ``sample:NAME``."""
@@ -228,6 +240,8 @@ class Session:
         self.viewer, self.ws = viewer, ws
         self.lock = asyncio.Lock()  # a frame's metadata and bytes go out together
         self.loaded = viewer.first
+        # The layers this client added: key -> volume or label table (only these are drawn).
+        self.layer_volumes: dict = {}
         self.pending: dict[str, dict | None] = {k: None for k in self.KINDS}
         self.wake = {k: asyncio.Event() for k in self.KINDS}
         # The running render of each kind, cancelled when a newer request of its kind arrives.
@@ -280,6 +294,8 @@ class Session:
             self.wake[kind].set()
         elif kind == "open":
             await self._open(msg)
+        elif kind == "layer":
+            await self._add_layer(msg)
         elif kind == "scene":
             await self._scene(msg)
         else:
@@ -292,12 +308,37 @@ class Session:
             if isinstance(path, str) and len(path) > MAX_NAME:
                 raise ParameterError(f"invalid parameter `path`: a name of {len(path)} characters is over the limit "
                                      f"of {MAX_NAME}")
-            source = self.viewer.resolve(path)
-            self.loaded = await loop.run_in_executor(self.viewer.pool, self.viewer._load, source)
+            frame = msg.get("frame")
+            # Another frame of the volume shown needs no new permission; any other path does.
+            source = path if frame is not None and path == self.loaded.key else self.viewer.resolve(path)
+            if frame is not None and (isinstance(frame, bool) or not isinstance(frame, int)):
+                raise ParameterError(f"invalid parameter `frame`: must be a whole number, got {str(frame)[:40]!r}")
+            self.loaded = await loop.run_in_executor(self.viewer.pool, self.viewer._load, source, True, frame)
         except Exception as e:  # a file that cannot be shown is the client's error line
             await self.send_json({"type": "error", "message": _one_line(e)})
             return
-        await self.send_json(self.loaded.info)
+        if frame is None:
+            self.layer_volumes = {}  # a new volume starts without the old one's layers
+        await self.send_json({**self.loaded.info, "keep_view": frame is not None})
+
+    async def _add_layer(self, msg: dict) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            source = self.viewer.resolve(msg.get("path"))
+            kind = msg.get("kind")
+            table = msg.get("table") or None
+            table_source = self.viewer.resolve(table) if table else None
+            vol, lut = await loop.run_in_executor(self.viewer.pool, self.viewer._layer, source, kind, table_source)
+            reply = await loop.run_in_executor(self.viewer.pool, frames.add_layer, source, vol, kind, lut)
+        except Exception as e:
+            await self.send_json({"type": "error", "id": _id(msg), "message": _one_line(e)})
+            return
+        self.layer_volumes[source] = vol
+        if table_source:
+            self.layer_volumes[table_source] = lut
+            reply["table"] = table_source
+        reply["id"] = _id(msg)
+        await self.send_json(reply)
 
     async def _scene(self, msg: dict) -> None:
         try:
@@ -306,6 +347,10 @@ class Session:
             d = scene.to_dict()
             if not d["volume"].startswith("sample:"):
                 d["volume"] = os.path.abspath(d["volume"])  # the download lands anywhere
+            for e in d.get("layers", []):
+                for key in ("volume", "labels"):
+                    if isinstance(e.get(key), str) and e[key] != "default" and not e[key].startswith("sample:"):
+                        e[key] = os.path.abspath(e[key])
             reply = json.dumps({"type": "scene", "scene": d}, allow_nan=False)
         except Exception as e:
             await self.send_json({"type": "error", "message": _one_line(e)})
@@ -330,7 +375,8 @@ class Session:
             cancel = self.running[kind] = Cancel()
             try:
                 meta, data = await loop.run_in_executor(
-                    self.viewer.pool, frames.handle, self.loaded, msg, self.viewer.threads, cancel)
+                    self.viewer.pool, frames.handle, self.loaded, msg, self.viewer.threads, cancel,
+                    self.layer_volumes)
                 if data is None:
                     await self.send_json(meta)
                 else:

@@ -23,6 +23,7 @@ const state = {
   shade: false, isoLevel: 0, stepFactor: 1, interpolation: "trilinear", projection: "orthographic",
   crop: [0, 1, 0, 1, 0, 1], size: [512, 512], cursor: [0, 0, 0],
   camera: { forward: [0, 0, 1], up: [0, -1, 0], target: [0, 0, 0], zoom: 1 },
+  layers: [], blend: "over",
 };
 const stats = { frames: 0, interactiveFrames: 0, lastId: 0, lastFullId: 0, lastMeta: null, times: [], errors: [], picks: 0, slices: 0, latencies: [] };
 let nextId = 1;
@@ -64,7 +65,24 @@ function scene() {
     window: both ? state.window : null, level: both ? state.level : null, colormap: state.colormap,
     transfer_function: { points: state.tf }, shade: state.shade, iso_level: state.isoLevel,
     crop: cropWorld(),
+    // Layers are drawn with the volume in DVR (and over the slices in every mode).
+    layers: state.mode === "dvr" ? sceneLayers() : [], blend: state.blend,
   };
+}
+
+// The layers as scene entries (see voxray.scene): what the server draws with the volume.
+function sceneLayers() {
+  return state.layers.filter((l) => l.visible).map((l) => {
+    const e = { volume: l.key, opacity: l.opacity };
+    if (l.kind === "labels") {
+      e.labels = l.table || "default";
+      e.hidden_labels = [...l.hidden];
+    } else {
+      e.colormap = l.colormap;
+      if (l.threshold !== null) e.threshold = l.threshold;
+    }
+    return e;
+  });
 }
 
 // The 3D view fills its part of the window and follows its size.
@@ -95,6 +113,7 @@ function requestSlices(axes = ["z", "y", "x"]) {
     send({
       type: "slice", id: nextId++, axis, index, colormap: state.colormap,
       window: both ? state.window : null, level: both ? state.level : null, contours: [state.isoLevel],
+      layers: sceneLayers(),
     });
   }
 }
@@ -112,6 +131,7 @@ ws.onmessage = (ev) => {
   const msg = JSON.parse(ev.data);
   if (msg.type === "frame" || msg.type === "slice") expecting = msg;
   else if (msg.type === "info") init(msg);
+  else if (msg.type === "layer") addLayer(msg);
   else if (msg.type === "pick") onPick(msg);
   else if (msg.type === "scene") download(new Blob([JSON.stringify(msg.scene, null, 1)], { type: "application/json" }), "scene.json");
   else if (msg.type === "roi") {
@@ -128,10 +148,20 @@ ws.onmessage = (ev) => {
 
 function init(info) {
   // A new volume starts afresh in what depends on its data (crop, window/level, the transfer
-  // function, the iso level, slices, camera); the mode and projection carry over.
+  // function, the iso level, slices, camera, layers); the mode and projection carry over.
+  // Another frame of the same series keeps the whole view.
   const first = state.info === null;
+  const sameSeries = info.keep_view && state.info && state.info.name === info.name;
   state.info = info;
+  showTime(info);
+  if (sameSeries) {
+    requestRender(false);
+    requestSlices();
+    return;
+  }
   if (!first) {
+    state.layers = [];
+    showLayers();
     state.crop = [0, 1, 0, 1, 0, 1];
     state.window = state.level = null;
     $("window").value = "";
@@ -345,6 +375,7 @@ function cursorWorld() {
 function onPick(msg) {
   stats.picks++;
   stats.lastPick = msg;
+  $("pick-labels").textContent = (msg.labels || []).filter((l) => l.value).map((l) => `label ${l.value} ${l.name}`).join("; ");
   if (!msg.voxel) return;
   measured.push(msg.world);
   if (measured.length > 3) measured.shift();
@@ -627,5 +658,103 @@ $("roi").addEventListener("click", () => send({ type: "roi", id: nextId++, centr
 $("figure").addEventListener("change", () => requestRender(false));
 $("open").addEventListener("click", () => send({ type: "open", path: $("open-path").value }));
 
+// -- layers: overlays and label maps drawn with the volume ------------------------------------
+function addLayer(msg) {
+  const l = { key: msg.key, kind: msg.kind, opacity: msg.kind === "labels" ? 1 : 0.8, visible: true,
+              colormap: "hot", threshold: null, table: msg.table || null, labels: msg.labels || [], hidden: new Set(),
+              range: msg.range };
+  state.layers.push(l);
+  showLayers();
+  requestRender(false);
+  requestSlices();
+}
+
+function showLayers() {
+  const list = $("layer-list");
+  list.innerHTML = "";
+  state.layers.forEach((l, i) => {
+    const box = document.createElement("div");
+    box.className = "layer";
+    box.dataset.layer = String(i);
+    const title = document.createElement("div");
+    title.className = "title";
+    title.textContent = `${l.kind}: ${l.key}`;
+    box.appendChild(title);
+    const row = document.createElement("div");
+    row.className = "row";
+    const vis = document.createElement("input");
+    vis.type = "checkbox";
+    vis.checked = l.visible;
+    vis.title = "show";
+    vis.className = "layer-visible";
+    vis.addEventListener("change", () => { l.visible = vis.checked; redraw(); });
+    const op = document.createElement("input");
+    op.type = "range"; op.min = "0"; op.max = "1"; op.step = "0.05"; op.value = String(l.opacity);
+    op.title = "opacity";
+    op.className = "layer-opacity";
+    op.addEventListener("change", () => { l.opacity = parseFloat(op.value); redraw(); });
+    const del = document.createElement("button");
+    del.textContent = "Remove";
+    del.addEventListener("click", () => { state.layers.splice(i, 1); showLayers(); redraw(); });
+    row.append(vis, op, del);
+    box.appendChild(row);
+    if (l.kind === "overlay") {
+      const cm = document.createElement("select");
+      cm.className = "layer-colormap";
+      for (const name of ["hot", "inferno", "magma", "viridis", "gray", "green", "magenta", "cyan", "yellow", "red", "blue"]) cm.add(new Option(name, name));
+      cm.value = l.colormap;
+      cm.addEventListener("change", () => { l.colormap = cm.value; redraw(); });
+      const th = document.createElement("input");
+      th.type = "number"; th.step = "any"; th.placeholder = "threshold";
+      th.className = "layer-threshold";
+      th.value = l.threshold === null ? "" : String(l.threshold);
+      th.addEventListener("change", () => { l.threshold = th.value === "" ? null : parseFloat(th.value); redraw(); });
+      const r2 = document.createElement("div");
+      r2.className = "row";
+      r2.append(cm, th);
+      box.appendChild(r2);
+    } else {
+      const labels = document.createElement("div");
+      labels.className = "label-list";
+      for (const lab of l.labels) {
+        const item = document.createElement("label");
+        const on = document.createElement("input");
+        on.type = "checkbox";
+        on.checked = !l.hidden.has(lab.value);
+        on.dataset.value = String(lab.value);
+        on.addEventListener("change", () => { if (on.checked) l.hidden.delete(lab.value); else l.hidden.add(lab.value); redraw(); });
+        const sw = document.createElement("span");
+        sw.className = "swatch";
+        sw.style.background = `rgb(${lab.color.map((c) => Math.round(255 * c)).join(",")})`;
+        const name = document.createElement("span");
+        name.textContent = `${lab.value} ${lab.name}`;
+        item.append(on, sw, name);
+        labels.appendChild(item);
+      }
+      box.appendChild(labels);
+    }
+    list.appendChild(box);
+  });
+}
+
+function redraw() {
+  requestRender(false);
+  requestSlices();
+}
+
+function showTime(info) {
+  const n = info.frames || 1;
+  $("time-row").hidden = n <= 1;
+  const t = $("time");
+  t.max = String(Math.max(0, n - 1));
+  t.value = String(info.frame || 0);
+  $("time-value").textContent = n > 1 ? `${(info.frame || 0) + 1} / ${n}` : "";
+}
+
+$("layer-add").addEventListener("click", () => send({ type: "layer", id: nextId++, path: $("layer-path").value,
+                                                       kind: $("layer-kind").value, table: $("layer-table").value }));
+$("blend").addEventListener("change", () => { state.blend = $("blend").value; redraw(); });
+$("time").addEventListener("change", () => send({ type: "open", path: state.info.name, frame: parseInt($("time").value, 10) }));
+
 // For tests and the curious: the page's state and counters.
-window.voxrayViewer = { state, stats, requestRender, requestSlices, scene, send };
+window.voxrayViewer = { state, stats, requestRender, requestSlices, scene, send, sceneLayers };
