@@ -949,6 +949,9 @@ def test_layers_over_the_protocol_only_what_was_added_and_only_under_the_root(se
 
 def test_the_layers_panel_adds_a_label_map_with_its_list_and_toggles(page):
     page.select_option("#mode", "dvr")
+    # A clear volume, so that the labels inside the ball show.
+    page.evaluate("() => { const v = window.voxrayViewer; v.state.tf = [[0, 0, 0, 0, 0], [1, 1, 1, 1, 0]]; "
+                  "v.requestRender(false); }")
     page.fill("#layer-path", "labels.nii.gz")
     page.select_option("#layer-kind", "labels")
     page.fill("#layer-table", "labels.txt")
