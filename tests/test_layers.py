@@ -129,7 +129,8 @@ def test_overlay_grid_shifted_by_whole_voxels_equals_the_same_map_on_the_base_gr
         one = render_layers([Layer(b, transfer_function=grey), Layer(crop, **look)], view, size=64, background=None)
         two = render_layers([Layer(b, transfer_function=grey), Layer(on_base, **look)], view, size=64,
                             background=None)
-        np.testing.assert_allclose(one.values, two.values, atol=2e-6)
+        # (The overlay's positions are carried along the ray in float32: 1e-4 of rounding.)
+        np.testing.assert_allclose(one.values, two.values, atol=1e-4)
 
 
 def test_additive_channels_are_the_sum_of_the_single_channel_renders():
@@ -330,3 +331,24 @@ def test_label_surfaces_are_lit_by_the_smoothed_boundary_of_a_ball():
     assert np.median(err) < 5 and np.percentile(err, 95) < 12, (np.median(err), np.percentile(err, 95))
     hit = img[..., 3] > 0.5
     assert hit[r < radius - 1].all() and not hit[r > radius + 1].any()
+
+
+@pytest.mark.parametrize("blend", ["over", "additive"])
+def test_skipping_clear_blocks_and_space_outside_a_layer_changes_no_pixel(blend):
+    """Jumping over the samples where no layer adds anything (outside a layer's box, or in
+    blocks its function leaves clear) gives the image of reading every sample."""
+    lab = Volume(_labelled_phantom(40), spacing=(1.0, 1.0, 1.0), origin=(4.0, -3.0, 2.0))
+    shepp = voxray.phantoms.shepp_logan(48)
+    tilt = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    small = Volume(np.ascontiguousarray(shepp.data[10:30, 12:36, 8:40]), spacing=(1.3, 0.9, 1.1),
+                   origin=(12.0, 15.0, 9.0), direction=tilt)
+    layers = [Layer(shepp, transfer_function=TransferFunction([(0, 0, 0, 0, 0), (0.3, 0, 0, 0, 0),
+                                                               (1, 1, 1, 1, 0.3)])),
+              Layer(small, colormap="hot", threshold=(-1.0, 0.5), window=(0.0, 1.0))]
+    if blend == "over":
+        layers.append(Layer(lab, labels="default", surface=True))
+    for cam in (Camera(azimuth=30, elevation=20), Camera(azimuth=90), Camera(elevation=-90)):
+        on = render_layers(layers, cam, blend=blend, size=48, background=None).values
+        off = render_layers(layers, cam, blend=blend, size=48, background=None, skipping=False).values
+        np.testing.assert_array_equal(on, off)
+        assert on[..., 3].max() > 0.3

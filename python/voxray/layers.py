@@ -162,9 +162,9 @@ class Layer:
         from voxray.transfer import TransferFunction, preset, robust_range
 
         if self.labels is not None:
-            from voxray.labels import _labels_of, label_transfer_function
+            from voxray.labels import label_transfer_function
 
-            values = np.unique(_labels_of(self.volume))
+            values = _label_values(self.volume)
             tf = label_transfer_function(_hide(_table(self.labels, values), values, self.hidden_labels), values)
             return _scaled(tf, self.opacity), True
         tf = self.transfer_function
@@ -176,6 +176,18 @@ class Layer:
             return _scaled(tf, self.opacity), False
         window = self.window or _window(self.volume)
         return TransferFunction(_colormap_points(self, window)), False
+
+
+def _label_values(volume: Volume) -> np.ndarray:
+    """The label values of ``volume``, found once per volume (``Volume.modified()`` forgets
+    them with the rest of what renders keep)."""
+    from voxray.labels import _labels_of
+
+    values = volume.__dict__.get("_label_values")
+    if values is None:
+        values = np.unique(_labels_of(volume))
+        volume.__dict__["_label_values"] = values
+    return values
 
 
 def _pair(value, name: str) -> tuple[float, float]:
@@ -338,6 +350,7 @@ def render_layers(
     execution=None,
     max_samples: float = 2.0e11,
     cancel=None,
+    skipping: bool = True,
 ):
     """Render several volumes together in one ray pass.
 
@@ -352,9 +365,10 @@ def render_layers(
         ``over``: samples fused and composited in depth order; ``additive``: per-layer
         composites summed (the sum of the single-layer renders); ``max``: per-layer maxima
         coloured and summed.
-    size, step, jitter, threads, clip_planes, crop, execution, max_samples, cancel
+    size, step, jitter, threads, clip_planes, crop, execution, max_samples, cancel, skipping
         As for :func:`voxray.render`; ``step`` defaults to half the smallest spacing of any
-        layer.
+        layer. Skipping jumps over the runs of samples where no layer adds anything (outside
+        its box, or in min/max blocks its function leaves clear): the picture is the same.
     reference_step : float, optional
         World length the opacities are given for; default the smallest spacing of any layer.
     early_stop : float
@@ -397,7 +411,7 @@ def render_layers(
     base = shown[0].volume
     p = prepare(base, "dvr", camera=camera, size=size, step=step, background=background, jitter=jitter,
                 threads=threads, clip_planes=clip_planes, crop=crop, transfer_function=((0, 0, 0, 0, 0),),
-                early_stop=early_stop, execution=execution, max_samples=max_samples)
+                early_stop=early_stop, execution=execution, max_samples=max_samples, skipping=skipping)
     if reference_step is None:
         reference_step = min(min(ly.volume.spacing) for ly in shown)
     reference_step = float(reference_step)

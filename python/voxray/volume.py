@@ -164,6 +164,7 @@ class Volume:
         200.0
         """
         self._kept = None
+        self.__dict__.pop("_label_values", None)
 
     @property
     def kept_bytes(self) -> int:

@@ -193,16 +193,23 @@ pub fn render_layers<'py>(
         fn volume<'a, T: numpy::Element + voxray_core::Voxel>(
             a: &'a numpy::PyReadonlyArray3<'_, T>,
             geometry: voxray_core::Geometry,
+            prepared: Option<&'a voxray_core::Prepared>,
         ) -> Result<voxray_core::AnyVolume<'a>> {
             let (s, d) = slice_of(a)?;
             let grid = voxray_core::Grid::new(s, d)?;
-            Ok(voxray_core::Volume::new(grid, geometry).into())
+            let v = voxray_core::Volume::new(grid, geometry);
+            Ok(match prepared {
+                Some(p) => v.with_prepared(p),
+                None => v,
+            }
+            .into())
         }
+        let kept = l.volume.prepared();
         let volume = match v {
-            Voxels::U8(a) => volume(a, *geometry)?,
-            Voxels::U16(a) => volume(a, *geometry)?,
-            Voxels::I16(a) => volume(a, *geometry)?,
-            Voxels::F32(a) => volume(a, *geometry)?,
+            Voxels::U8(a) => volume(a, *geometry, kept)?,
+            Voxels::U16(a) => volume(a, *geometry, kept)?,
+            Voxels::I16(a) => volume(a, *geometry, kept)?,
+            Voxels::F32(a) => volume(a, *geometry, kept)?,
         };
         core_layers.push(voxray_core::Layer {
             volume,

@@ -8,17 +8,19 @@
 use crate::camera::Camera;
 use crate::cancel::Cancel;
 use crate::error::{ensure_param, Result};
+use crate::minmax::MinMaxGrid;
 use crate::render::composite::GlobalGrid;
 use crate::render::driver::{drive, ColorFilm, Pass, Skip};
-use crate::render::integrate::layers::{AnySampler, LayerField, Layers};
+use crate::render::integrate::layers::{AnySampler, Clear, LayerField, Layers};
 pub use crate::render::integrate::layers::{Blend, MAX_LAYERS};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::look::RgbaImage;
 use crate::render::span::Setup;
-use crate::render::transfer::TransferFunction;
+use crate::render::transfer::{AlphaRange, TransferFunction};
 use crate::render::RenderSettings;
 use crate::sampling::Interpolation;
 use crate::volume::AnyVolume;
+use crate::with_volume;
 
 impl Blend {
     /// `over`, `additive` or `max`.
@@ -122,23 +124,35 @@ pub fn render_layers(
     let step = settings.resolve_step(&global)?;
     let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
     let ratio = (step / how.reference_step) as f32;
-    let fields = layers
-        .iter()
-        .map(|l| {
-            let (linear, shift) = LayerField::map(&global.geometry, l.volume.geometry());
-            LayerField {
-                sampler: AnySampler::of(&l.volume),
-                interpolation: l.interpolation,
-                linear,
-                shift,
-                hi: l.volume.dims().map(|n| n as f64 - 0.5),
-                table: l.transfer_function.for_step(ratio, false),
-                base: l.transfer_function.for_step(1.0, false),
-                surface: l.surface,
-                grad_to_world: l.volume.geometry().gradient_to_world().as_mat3(),
-            }
-        })
-        .collect();
+    let fields = settings.exec.run(|| {
+        layers
+            .iter()
+            .map(|l| {
+                let (linear, shift) = LayerField::map(&global.geometry, l.volume.geometry());
+                let table = l.transfer_function.for_step(ratio, false);
+                let base = l.transfer_function.for_step(1.0, false);
+                let clear = match how.blend != Blend::Max && settings.skipping {
+                    false => None,
+                    true => {
+                        let alpha = if l.surface { &base } else { &table }.alpha_range();
+                        Some(clear_blocks(&l.volume, &alpha)?)
+                    }
+                };
+                Ok(LayerField {
+                    sampler: AnySampler::of(&l.volume),
+                    interpolation: l.interpolation,
+                    linear,
+                    shift,
+                    hi: l.volume.dims().map(|n| n as f64 - 0.5),
+                    table,
+                    base,
+                    surface: l.surface,
+                    grad_to_world: l.volume.geometry().gradient_to_world().as_mat3(),
+                    clear,
+                })
+            })
+            .collect::<Result<Vec<_>>>()
+    })??;
     let integrator = Layers {
         layers: fields,
         blend: how.blend,
@@ -164,6 +178,29 @@ pub fn render_layers(
             camera: rc,
         })
     })?
+}
+
+/// The blocks of `volume` in which `alpha` leaves every sample transparent (from the
+/// min/max blocks its [`crate::Prepared`] keeps, when it has one).
+fn clear_blocks(volume: &AnyVolume<'_>, alpha: &AlphaRange) -> Result<Clear> {
+    let built;
+    let mm: &MinMaxGrid = match volume.prepared() {
+        Some(p) => with_volume!(volume, v => &p.blocks(&v.grid)?.fine),
+        None => {
+            built = with_volume!(volume, v => MinMaxGrid::build(&v.grid));
+            &built
+        }
+    };
+    Ok(Clear {
+        clear: mm
+            .ranges
+            .iter()
+            .map(|&(lo, hi)| alpha.max_alpha(lo, hi) <= 0.0)
+            .collect(),
+        blocks: mm.blocks,
+        last: mm.last,
+        top: volume.dims().map(|n| n.saturating_sub(2) as f32),
+    })
 }
 
 /// Whether the boxes of `a` and `b` share a world point: the separating-axis test of two

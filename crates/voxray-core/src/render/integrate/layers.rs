@@ -88,6 +88,64 @@ pub(crate) struct LayerField<'a> {
     pub surface: bool,
     /// Index-space differences to a world gradient.
     pub grad_to_world: Mat3,
+    /// Per min/max block of the layer, whether every sample in it is transparent (skipped
+    /// without reading a voxel); `None` where nothing is skipped (the max blend).
+    pub clear: Option<Clear>,
+}
+
+/// The transparent blocks of a layer (see [`crate::minmax`] for what a block answers for).
+pub(crate) struct Clear {
+    pub blocks: [usize; 3],
+    pub last: [usize; 3],
+    pub clear: Vec<bool>,
+    /// The highest cell corner per axis (`n - 2`, at least 0).
+    pub top: [f32; 3],
+}
+
+/// A margin, in samples, that keeps a jump short of where rounding could put a boundary.
+const JUMP_MARGIN: f32 = 0.01;
+
+impl Clear {
+    /// The block of layer index position `q` (inside the box).
+    #[inline(always)]
+    fn block(&self, q: [f32; 3]) -> [usize; 3] {
+        [0, 1, 2].map(|c| {
+            let corner = q[c].clamp(0.0, self.top[c]) as usize;
+            (corner >> crate::minmax::BLOCK_SHIFT).min(self.last[c])
+        })
+    }
+
+    /// Whether the sample at layer index position `q` (inside the box) is transparent.
+    #[inline(always)]
+    fn at(&self, q: [f32; 3]) -> bool {
+        let b = self.block(q);
+        self.clear[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]]
+    }
+
+    /// The last sample from `j` on (at `q`, in block `b`) that surely stays in block `b`.
+    fn last_in_block(&self, w: &Walk, j: i64, b: [usize; 3]) -> i64 {
+        let side = (1usize << crate::minmax::BLOCK_SHIFT) as f32;
+        let mut last = i64::MAX;
+        for c in 0..3 {
+            let d = w.dq[c];
+            let to = if d > 0.0 && b[c] < self.last[c] {
+                ((b[c] + 1) as f32 * side - w.q0[c]) / d
+            } else if d < 0.0 && b[c] > 0 {
+                (w.q0[c] - b[c] as f32 * side) / -d
+            } else {
+                continue;
+            };
+            last = last.min((to - JUMP_MARGIN).floor() as i64);
+        }
+        last.max(j)
+    }
+}
+
+/// A layer's sample positions along one ray: `q0 + j dq` in the layer's index space.
+#[derive(Clone, Copy, Default)]
+struct Walk {
+    q0: [f32; 3],
+    dq: [f32; 3],
 }
 
 impl<'a> LayerField<'a> {
@@ -99,23 +157,77 @@ impl<'a> LayerField<'a> {
         (from_world * to_world, shift)
     }
 
-    /// The layer's index position of base index position `p`, or `None` outside its box.
-    #[inline]
-    fn at(&self, p: [f32; 3]) -> Option<[f32; 3]> {
-        let q = self.linear * DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.shift;
-        let q = q.to_array();
+    /// This layer's sample positions along the ray of `span`.
+    fn walk(&self, span: &crate::render::span::Span) -> Walk {
+        let a = DVec3::from_array(span.a.map(f64::from));
+        let d = DVec3::from_array(span.delta.map(f64::from));
+        Walk {
+            q0: (self.linear * a + self.shift).as_vec3().to_array(),
+            dq: (self.linear * d).as_vec3().to_array(),
+        }
+    }
+
+    /// Sample `j`'s position in this layer, or `None` outside its box or where the layer is
+    /// transparent for certain.
+    #[inline(always)]
+    fn at(&self, w: &Walk, j: i64) -> Option<[f32; 3]> {
+        let jf = j as f32;
+        let q = [0, 1, 2].map(|c| w.q0[c] + jf * w.dq[c]);
         for c in 0..3 {
-            if !(q[c] >= -0.5 && q[c] <= self.hi[c]) {
+            if !(q[c] >= -0.5 && q[c] <= self.hi[c] as f32) {
                 return None;
             }
         }
-        Some(q.map(|x| x as f32))
+        match &self.clear {
+            Some(clear) if clear.at(q) => None,
+            _ => Some(q),
+        }
     }
 
-    /// The layer's value at base index position `p`, or `None` outside its box (or NaN).
-    #[inline]
-    fn value(&self, p: [f32; 3]) -> Option<f32> {
-        let v = self.sampler.sample(self.at(p)?, self.interpolation);
+    /// Where this layer has nothing to add from sample `j` on: `Some(k)`, the last sample of
+    /// a run from `j` that lies outside its box or in one transparent block; `None` when
+    /// sample `j` must be read.
+    fn idle_until(&self, w: &Walk, j: i64) -> Option<i64> {
+        let jf = j as f32;
+        let q = [0, 1, 2].map(|c| w.q0[c] + jf * w.dq[c]);
+        let inside = (0..3).all(|c| q[c] >= -0.5 && q[c] <= self.hi[c] as f32);
+        if !inside {
+            // Before the box: up to just short of the entry; past it: for good.
+            let (mut enter, mut exit) = (f32::NEG_INFINITY, f32::INFINITY);
+            for c in 0..3 {
+                let (lo, hi, d) = (-0.5 - w.q0[c], self.hi[c] as f32 - w.q0[c], w.dq[c]);
+                if d == 0.0 {
+                    if lo > 0.0 || hi < 0.0 {
+                        return Some(i64::MAX);
+                    }
+                    continue;
+                }
+                let (a, b) = if d > 0.0 {
+                    (lo / d, hi / d)
+                } else {
+                    (hi / d, lo / d)
+                };
+                enter = enter.max(a);
+                exit = exit.min(b);
+            }
+            if enter > exit || jf > exit {
+                return Some(i64::MAX);
+            }
+            return Some(((enter - JUMP_MARGIN).floor() as i64 - 1).max(j));
+        }
+        let clear = self.clear.as_ref()?;
+        let b = clear.block(q);
+        if !clear.clear[(b[2] * clear.blocks[1] + b[1]) * clear.blocks[0] + b[0]] {
+            return None;
+        }
+        Some(clear.last_in_block(w, j, b))
+    }
+
+    /// The layer's value at sample `j`, or `None` outside its box, where it is transparent
+    /// for certain, or NaN.
+    #[inline(always)]
+    fn value(&self, w: &Walk, j: i64) -> Option<f32> {
+        let v = self.sampler.sample(self.at(w, j)?, self.interpolation);
         (!v.is_nan()).then_some(v)
     }
 
@@ -145,6 +257,32 @@ impl<'a> LayerField<'a> {
     /// the terraces of a voxelised surface do not show in its shading.
     fn indicator_gradient(&self, q: [f32; 3], label: f32) -> Vec3 {
         const W: [f32; 3] = [1.0, 2.0, 1.0];
+        // The stencil reaches 1.5 voxels and trilinear reads one more: the indicator of the
+        // 6 x 6 x 6 voxels from `floor(q) - 2` on, read once (clamped into the grid, as the
+        // interpolation clamps).
+        let top = self.hi.map(|h| (h - 0.5) as f32);
+        let base = q.map(|x| x.floor() - 2.0);
+        let mut local = [0f32; 216];
+        for (n, slot) in local.iter_mut().enumerate() {
+            let at = [n % 6, (n / 6) % 6, n / 36];
+            let p = [0, 1, 2].map(|c| (base[c] + at[c] as f32).clamp(0.0, top[c]));
+            *slot = (self.sampler.sample(p, Interpolation::Nearest) == label) as u8 as f32;
+        }
+        let ind = |x: [f32; 3]| -> f32 {
+            let l = [0, 1, 2].map(|c| x[c] - base[c]);
+            let i = l.map(|v| (v.floor() as usize).min(4));
+            let f = [0, 1, 2].map(|c| l[c] - i[c] as f32);
+            let mut sum = 0.0;
+            for corner in 0..8 {
+                let pick = |c: usize| (corner >> c) & 1;
+                let (x, y, z) = (i[0] + pick(0), i[1] + pick(1), i[2] + pick(2));
+                let w: f32 = (0..3)
+                    .map(|c| if pick(c) == 1 { f[c] } else { 1.0 - f[c] })
+                    .product();
+                sum += w * local[(z * 6 + y) * 6 + x];
+            }
+            sum
+        };
         let d = Vec3::from_array([0, 1, 2].map(|k| {
             let (u, v) = ((k + 1) % 3, (k + 2) % 3);
             let mut sum = 0.0;
@@ -157,7 +295,7 @@ impl<'a> LayerField<'a> {
                     }
                     hi[k] += 1.5;
                     lo[k] -= 1.5;
-                    sum += wa * wb * (self.indicator(hi, label) - self.indicator(lo, label));
+                    sum += wa * wb * (ind(hi) - ind(lo));
                 }
             }
             sum / (16.0 * 3.0)
@@ -195,19 +333,48 @@ impl Acc {
 }
 
 impl Layers<'_> {
+    /// Every layer's sample positions along the ray of `span`.
+    fn walks(&self, span: &crate::render::span::Span) -> [Walk; MAX_LAYERS] {
+        let mut w = [Walk::default(); MAX_LAYERS];
+        for (w, l) in w.iter_mut().zip(&self.layers) {
+            *w = l.walk(span);
+        }
+        w
+    }
+
+    /// `Some(k)` where every layer (but the surfaces already met, in `met`) has nothing to add
+    /// from sample `j` to sample `k`.
+    #[inline]
+    fn idle(&self, walks: &[Walk; MAX_LAYERS], j: i64, met: u32) -> Option<i64> {
+        let mut until = i64::MAX;
+        for (i, (l, w)) in self.layers.iter().zip(walks).enumerate() {
+            if met & (1 << i) == 0 {
+                until = until.min(l.idle_until(w, j)?);
+            }
+        }
+        Some(until)
+    }
+
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
         let (mut acc, mut depth) = (Acc::default(), f32::NAN);
+        let walks = self.walks(span);
         // Surface layers already met (each shows its first surface only).
         let mut met = 0u32;
-        for j in 0..span.n {
-            let p = span.pos(j);
+        let mut j = span.j0 - 1;
+        while j + 1 < span.j1 {
+            j += 1;
+            // Where no layer has anything to add, on to the first sample where one may.
+            if let Some(k) = self.idle(&walks, j, met) {
+                j = k.min(span.j1 - 1);
+                continue;
+            }
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
-            for (i, l) in self.layers.iter().enumerate() {
+            for (i, (l, w)) in self.layers.iter().zip(&walks).enumerate() {
                 if l.surface {
                     if met & (1 << i) != 0 {
                         continue;
                     }
-                    let Some(q) = l.at(p) else { continue };
+                    let Some(q) = l.at(w, j) else { continue };
                     let v = l.sampler.sample(q, Interpolation::Nearest);
                     let c = l.base.lookup(v);
                     if c[3] <= 0.0 || c[3].is_nan() || l.indicator(q, v) < 0.5 {
@@ -224,7 +391,7 @@ impl Layers<'_> {
                     keep *= 1.0 - c[3];
                     continue;
                 }
-                let Some(v) = l.value(p) else { continue };
+                let Some(v) = l.value(w, j) else { continue };
                 let c = l.table.lookup(v);
                 if c[3] > 0.0 {
                     for k in 0..3 {
@@ -253,25 +420,38 @@ impl Layers<'_> {
     fn additive(&self, span: &crate::render::span::Span) -> ColorPixel {
         let mut accs = [Acc::default(); MAX_LAYERS];
         let mut depth = f32::NAN;
-        for j in 0..span.n {
-            let p = span.pos(j);
-            let mut open = false;
-            for (l, acc) in self.layers.iter().zip(accs.iter_mut()) {
-                if acc.alpha >= self.early_stop {
+        let walks = self.walks(span);
+        // Layers whose own composite reached the early stop.
+        let mut done = 0u32;
+        let all = (1u32 << self.layers.len()) - 1;
+        let mut j = span.j0 - 1;
+        while j + 1 < span.j1 && done != all {
+            j += 1;
+            if let Some(k) = self.idle(&walks, j, done) {
+                j = k.min(span.j1 - 1);
+                continue;
+            }
+            for (i, ((l, acc), w)) in self
+                .layers
+                .iter()
+                .zip(accs.iter_mut())
+                .zip(&walks)
+                .enumerate()
+            {
+                if done & (1 << i) != 0 {
                     continue;
                 }
-                open = true;
-                let Some(v) = l.value(p) else { continue };
+                let Some(v) = l.value(w, j) else { continue };
                 let c = l.table.lookup(v);
                 if c[3] > 0.0 {
                     acc.add([c[0] * c[3], c[1] * c[3], c[2] * c[3]], c[3]);
                     if depth.is_nan() && acc.alpha >= 0.5 {
                         depth = span.t(j) as f32;
                     }
+                    if acc.alpha >= self.early_stop {
+                        done |= 1 << i;
+                    }
                 }
-            }
-            if !open {
-                break;
             }
         }
         sum_of(&accs[..self.layers.len()], depth)
@@ -279,10 +459,10 @@ impl Layers<'_> {
 
     fn max(&self, span: &crate::render::span::Span) -> ColorPixel {
         let mut best = [(f32::NEG_INFINITY, f32::NAN); MAX_LAYERS];
-        for j in 0..span.n {
-            let p = span.pos(j);
-            for (l, b) in self.layers.iter().zip(best.iter_mut()) {
-                if let Some(v) = l.value(p) {
+        let walks = self.walks(span);
+        for j in span.j0..span.j1 {
+            for ((l, b), w) in self.layers.iter().zip(best.iter_mut()).zip(&walks) {
+                if let Some(v) = l.value(w, j) {
                     if v > b.0 {
                         *b = (v, span.t(j) as f32);
                     }
