@@ -79,8 +79,16 @@ pub fn isosurface<'py>(
         exec: exec.to_core()?,
         max_triangles,
     };
-    let mesh = with_grid!(py, &volume.voxels()?, |grid| {
+    let voxels = volume.voxels()?;
+    // A vertex lands on a voxel centre only where a voxel equals the level: never for integer
+    // voxels and a level between whole numbers, which then need no merging.
+    let integer = !matches!(voxels, crate::args::Voxels::F32(_));
+    let merge = !(integer && level.fract() != 0.0);
+    let mesh = with_grid!(py, &voxels, |grid| {
         let mesh = voxray_core::isosurface(&grid, &geometry, &settings)?;
+        if !merge {
+            return Ok(mesh);
+        }
         settings
             .exec
             .run(|| voxray_core::merge_at_voxels(mesh, &geometry))
