@@ -48,6 +48,21 @@ fn main() {
         let t = Instant::now();
         let mesh = isosurface(&grid, &Geometry::default(), &settings).unwrap();
         times.push(t.elapsed().as_secs_f64());
+        // MERGE=1 also times the merge of coincident vertices, as the Python binding runs it.
+        if std::env::var("MERGE").is_ok_and(|m| m == "1") {
+            let copy = mesh.clone();
+            let t = Instant::now();
+            let n = mesh.vertices.len();
+            let merged = settings
+                .exec
+                .run(|| voxray_core::merge_at_voxels(copy, &Geometry::default()))
+                .unwrap();
+            eprintln!(
+                "merge {:.1} ms, {n} -> {} vertices",
+                t.elapsed().as_secs_f64() * 1e3,
+                merged.vertices.len()
+            );
+        }
         tris = mesh.triangles.len();
         // An order-sensitive checksum of the mesh, to see that a change left it the same.
         sum = 0;

@@ -23,33 +23,37 @@ const ON_CENTRE: f64 = 1e-6;
 pub fn merge_at_voxels(mut mesh: Mesh, geometry: &Geometry) -> Mesh {
     let from_world = geometry.index_to_world_linear().inverse();
     let origin = glam::DVec3::from_array(geometry.origin);
-    let mut candidates: Vec<u32> = mesh
+    // +0.0 makes -0.0 and 0.0 one key; each candidate carries its key, so the sort reads no
+    // vertices.
+    let key = |v: &[f64; 3]| v.map(|c| (c + 0.0).to_bits());
+    let mut candidates: Vec<([u64; 3], u32)> = mesh
         .vertices
         .par_iter()
         .enumerate()
         .filter_map(|(i, v)| {
             let ijk = from_world * (glam::DVec3::from_array(*v) - origin);
-            let whole = ijk
-                .to_array()
-                .iter()
-                .all(|c| (c - c.round()).abs() < ON_CENTRE);
-            whole.then_some(i as u32)
+            let whole = ijk.to_array().iter().all(|&c| {
+                // Whole indices are small: the cast is exact for them (and `round` is a
+                // library call on baseline x86_64).
+                let f = (c - (c as i64) as f64).abs();
+                f < ON_CENTRE || 1.0 - f < ON_CENTRE
+            });
+            whole.then(|| (key(v), i as u32))
         })
         .collect();
     if candidates.len() < 2 {
         return mesh;
     }
-    // +0.0 makes -0.0 and 0.0 one key; ties keep the index order, so a group's first is the
-    // first vertex at its position.
-    let key = |i: u32| mesh.vertices[i as usize].map(|c| (c + 0.0).to_bits());
-    candidates.par_sort_by_key(|&i| (key(i), i));
+    // Keys with the index after them are distinct, so the order is fixed, and a group's first
+    // is the first vertex at its position.
+    candidates.par_sort_unstable();
     let n = mesh.vertices.len();
     // Each vertex's representative (the first at its position); none merged: done.
     let mut remap: Vec<u32> = (0..n as u32).collect();
     let mut merged_any = false;
     for pair in candidates.windows(2) {
-        if key(pair[0]) == key(pair[1]) {
-            remap[pair[1] as usize] = remap[pair[0] as usize];
+        if pair[0].0 == pair[1].0 {
+            remap[pair[1].1 as usize] = remap[pair[0].1 as usize];
             merged_any = true;
         }
     }

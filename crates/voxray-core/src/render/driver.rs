@@ -239,7 +239,8 @@ where
     };
     let film_ref = &film;
     // Every pixel of a task's tiles is put by that task only: first the miss value, then its
-    // ray's pixel where it has one. The tasks cover the image once.
+    // ray's pixel where it has one (an object-order tile puts each pixel once). The tasks
+    // cover the image once.
     let put = |i: usize, p: I::Pixel| {
         // SAFETY: `i` is a pixel of the current task's tiles (rows `r0..`, columns `c0..` of
         // the image), which no other task holds; the task runs on one thread.
@@ -252,6 +253,8 @@ where
             let mut scratch = I::Scratch::default();
             let mut rays: Vec<Ray> = Vec::with_capacity(TILE * TILE);
             let mut out: Vec<I::Pixel> = Vec::new();
+            // The image index of each of the tile's pixels, in the tile's row-major order.
+            let mut at: Vec<usize> = Vec::with_capacity(TILE * TILE);
             let r0 = ty * TILE;
             let rows = (r0 + TILE).min(h) - r0;
             for tx in tx0..tx1 {
@@ -262,9 +265,15 @@ where
                 let t = ty * tiles_x + tx;
                 let c0 = tx * TILE;
                 let cols = (c0 + TILE).min(w) - c0;
-                let at = |i: usize| (r0 + i / cols) * w + c0 + i % cols;
-                for i in 0..rows * cols {
-                    put(at(i), miss);
+                at.clear();
+                at.extend(
+                    (r0..r0 + rows).flat_map(|row| (c0..c0 + cols).map(move |c| row * w + c)),
+                );
+                // An object-order tile sets every pixel itself.
+                if !matches!(pass.skip, Skip::Tiles(_)) {
+                    for &i in &at {
+                        put(i, miss);
+                    }
                 }
                 // No listed block's footprint meets the tile: every ray misses what is left.
                 if let Skip::FirstHits(fp) = pass.skip {
@@ -289,9 +298,9 @@ where
                     Skip::Tiles(fp) => {
                         out.clear();
                         out.resize(rays.len(), miss);
-                        integrator.tile(fp, t, (r0, c0), cols, &rays, &mut out);
-                        for (i, &p) in out.iter().enumerate() {
-                            put(at(i), p);
+                        integrator.tile(fp, t, (r0, c0), cols, &rays, &mut scratch, &mut out);
+                        for (&i, &p) in at.iter().zip(&out) {
+                            put(i, p);
                         }
                     }
                     Skip::FirstHits(fp) => {
@@ -310,13 +319,13 @@ where
                                 ..span
                             });
                             ray.entered = true;
-                            put(at(i), integrator.ray(ray, &mut scratch));
+                            put(at[i], integrator.ray(ray, &mut scratch));
                         }
                     }
                     Skip::Nothing => {
                         integrator.begin_tile(&mut scratch);
                         for (i, ray) in rays.iter().enumerate() {
-                            put(at(i), integrator.ray(ray, &mut scratch));
+                            put(at[i], integrator.ray(ray, &mut scratch));
                         }
                     }
                 }

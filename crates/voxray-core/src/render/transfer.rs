@@ -546,10 +546,14 @@ impl PreIntegrated {
     pub fn new(tf: &TransferFunction, reference_step: f64, length: f64) -> Self {
         let n = PREINTEGRATION_BINS;
         let (lo, hi) = tf.span();
-        let axis = Axis::new(lo, hi, n);
+        // The function read from its control points at the nearest of `LUT_SIZE` even steps
+        // over its span, a grid finer than the bins (whose last step ends the bins): the
+        // integrals do not depend on the resolution of the render tables.
+        let fine = Axis::new(lo, hi, LUT_SIZE);
+        let axis = Axis::new(fine.lo, fine.value(LUT_SIZE - 1), n);
         let at: Vec<(f64, [f64; 3])> = (0..n)
             .map(|k| {
-                let c = tf.lookup(axis.value(k));
+                let c = interpolate(&tf.points, fine.value(fine.index(axis.value(k))));
                 (
                     extinction(c[3], reference_step),
                     [c[0] as f64, c[1] as f64, c[2] as f64],

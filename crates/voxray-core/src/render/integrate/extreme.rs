@@ -35,21 +35,38 @@ pub(crate) struct Extreme<'s, 'a, T, const MAX: bool> {
     extreme: (f32, f32),
 }
 
-/// The depths of the pixels to the left and above within the tile: hints where a pixel's
-/// extreme lies. They come from the tile's own order, so they cannot make the image depend
-/// on threads.
+/// What an extreme integration keeps from ray to ray within a task.
+#[derive(Default)]
 pub(crate) struct Hints {
+    /// The depths of the pixels to the left and above within the tile: hints where a
+    /// pixel's extreme lies. They come from the tile's own order, so they cannot make the
+    /// image depend on threads.
+    near: Near,
+    /// Per-pixel state of an object-order tile, kept so that tiles do not allocate.
+    tile: TileState,
+}
+
+struct Near {
     above: [f32; TILE],
     left: f32,
 }
 
-impl Default for Hints {
+impl Default for Near {
     fn default() -> Self {
-        Hints {
+        Near {
             above: [f32::NAN; TILE],
             left: f32::NAN,
         }
     }
+}
+
+/// An object-order tile's pixels: their walks, running extremes, and whether a pixel takes
+/// the ray-order walk instead.
+#[derive(Default)]
+struct TileState {
+    walks: Vec<Option<Walk>>,
+    best: Vec<(f32, i64)>,
+    walked: Vec<bool>,
 }
 
 impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
@@ -244,16 +261,18 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
         finish(best, span, none)
     }
 
-    /// The extreme and its depth for the pixels of tile `t` (rows `rows`, columns `cols`),
-    /// whose spans are `spans` (row-major over the tile, `None` for a miss).
+    /// The pixels of tile `t` (rows from `r0`, columns `c0..c0 + cols`), whose rays are
+    /// `rays` (row-major over the tile).
+    #[allow(clippy::too_many_arguments)]
     fn footprint_tile(
         &self,
         fp: &Footprints,
         t: usize,
         (r0, c0): (usize, usize),
         cols: usize,
-        spans: &[Option<Span>],
-        out: &mut [(f64, f32)],
+        rays: &[Ray],
+        state: &mut TileState,
+        out: &mut [ProjectionPixel],
     ) {
         let better = |v: f32, b: f32| if MAX { v > b } else { v < b };
         let none = if MAX {
@@ -261,41 +280,50 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
         } else {
             f32::INFINITY
         };
-        let walks: Vec<Option<Walk>> = spans
-            .iter()
-            .map(|s| s.as_ref().map(|s| Walk::new(s, self.sampler.offset())))
-            .collect();
+        let TileState {
+            walks,
+            best,
+            walked,
+        } = state;
+        walks.clear();
+        walks.extend(
+            rays.iter()
+                .map(|r| r.span.as_ref().map(|s| Walk::new(s, self.sampler.offset()))),
+        );
         // Each pixel starts from its first sample: a real sample, so a bound to beat, and
         // nothing can tie it earlier. A NaN there (it never wins) bounds nothing: such a
         // pixel takes the ray-order walk instead.
-        let mut walked = vec![false; spans.len()];
-        let mut best: Vec<(f32, i64)> = spans
-            .iter()
-            .zip(walked.iter_mut())
-            .map(|(s, walked)| match s {
-                Some(s) if s.j1 > s.j0 => {
-                    let v = self.probe(s, s.j0);
-                    if v.is_nan() {
-                        *walked = true;
-                        (none, s.j1)
-                    } else {
-                        (v, s.j0)
+        walked.clear();
+        walked.resize(rays.len(), false);
+        best.clear();
+        best.extend(
+            rays.iter()
+                .zip(walked.iter_mut())
+                .map(|(r, walked)| match &r.span {
+                    Some(s) if s.j1 > s.j0 => {
+                        let v = self.probe(s, s.j0);
+                        if v.is_nan() {
+                            *walked = true;
+                            (none, s.j1)
+                        } else {
+                            (v, s.j0)
+                        }
                     }
-                }
-                Some(s) => (none, s.j1),
-                None => (none, 0),
-            })
-            .collect();
+                    Some(s) => (none, s.j1),
+                    None => (none, 0),
+                }),
+        );
         // Settled against `edge`: nothing bounded by it (or worse) can change the pixel.
         let settled = |b: &(f32, i64), s: &Option<Span>, walked: bool, edge: f32| match s {
             Some(s) if s.j1 > s.j0 && !walked => better(b.0, edge) || (b.0 == edge && b.1 == s.j0),
             _ => true,
         };
-        let rows = spans.len() / cols.max(1);
+        let rows = rays.len() / cols.max(1);
         for (k, piece) in fp.listed(t).enumerate() {
             let edge = piece.edge;
             if k % 8 == 0
-                && (best.iter().zip(spans).zip(&walked)).all(|((b, s), &w)| settled(b, s, w, edge))
+                && (best.iter().zip(rays).zip(walked.iter()))
+                    .all(|((b, r), &w)| settled(b, &r.span, w, edge))
             {
                 break;
             }
@@ -306,7 +334,7 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
                 for col in ca..cb {
                     let i = (row - r0) * cols + (col - c0);
                     let b = best[i];
-                    let (Some(span), Some(walk)) = (&spans[i], &walks[i]) else {
+                    let (Some(span), Some(walk)) = (&rays[i].span, &walks[i]) else {
                         continue;
                     };
                     if walked[i] {
@@ -323,14 +351,14 @@ impl<'s, 'a, T: Voxel, const MAX: bool> Extreme<'s, 'a, T, MAX> {
                 }
             }
         }
-        for (o, v) in out.iter_mut().zip(best.iter().zip(spans).zip(&walked).map(
-            |((&(v, j), s), &w)| match s {
+        for (((o, &(v, j)), r), &w) in out.iter_mut().zip(best.iter()).zip(rays).zip(walked.iter())
+        {
+            let (v, d) = match &r.span {
                 Some(s) if w => self.extreme(s, [f32::NAN; 2]),
                 Some(s) if j < s.j1 => (v as f64, s.t(j) as f32),
                 _ => (none as f64, f32::NAN),
-            },
-        )) {
-            *o = v;
+            };
+            *o = (v, d, r.chord as f32);
         }
     }
 }
@@ -345,22 +373,23 @@ impl<T: Voxel, const MAX: bool> Integrator for Extreme<'_, '_, T, MAX> {
     }
 
     fn begin_tile(&self, hints: &mut Hints) {
-        *hints = Hints::default();
+        hints.near = Near::default();
     }
 
     fn ray(&self, ray: &Ray, hints: &mut Hints) -> ProjectionPixel {
+        let near = &mut hints.near;
         if ray.col == 0 {
-            hints.left = f32::NAN;
+            near.left = f32::NAN;
         }
-        let up = hints.above[ray.col];
+        let up = near.above[ray.col];
         let (v, depth, chord) = match &ray.span {
             None => self.miss(),
             Some(span) => {
-                let (v, depth) = self.extreme(span, [hints.left, up]);
+                let (v, depth) = self.extreme(span, [near.left, up]);
                 (v, depth, ray.chord as f32)
             }
         };
-        (hints.left, hints.above[ray.col]) = (depth, depth);
+        (near.left, near.above[ray.col]) = (depth, depth);
         (v, depth, chord)
     }
 
@@ -371,14 +400,10 @@ impl<T: Voxel, const MAX: bool> Integrator for Extreme<'_, '_, T, MAX> {
         corner: (usize, usize),
         cols: usize,
         rays: &[Ray],
+        hints: &mut Hints,
         out: &mut [ProjectionPixel],
     ) {
-        let spans: Vec<Option<Span>> = rays.iter().map(|r| r.span).collect();
-        let mut vd = vec![(0.0, f32::NAN); rays.len()];
-        self.footprint_tile(fp, t, corner, cols, &spans, &mut vd);
-        for ((o, &(v, d)), r) in out.iter_mut().zip(&vd).zip(rays) {
-            *o = (v, d, r.chord as f32);
-        }
+        self.footprint_tile(fp, t, corner, cols, rays, &mut hints.tile, out);
     }
 }
 

@@ -55,7 +55,8 @@ pub(crate) trait Integrator: Sync {
 
     /// The pixels of tile `t` at once, from the footprints (where the plan chose object order);
     /// `rays` row-major over the tile's `cols` columns, its corner pixel at `corner` (row,
-    /// column). By default, ray by ray.
+    /// column); `out` holds one pixel per ray. By default, ray by ray.
+    #[allow(clippy::too_many_arguments)]
     fn tile(
         &self,
         _footprints: &Footprints,
@@ -63,12 +64,12 @@ pub(crate) trait Integrator: Sync {
         _corner: (usize, usize),
         _cols: usize,
         rays: &[Ray],
+        scratch: &mut Self::Scratch,
         out: &mut [Self::Pixel],
     ) {
-        let mut scratch = Self::Scratch::default();
-        self.begin_tile(&mut scratch);
+        self.begin_tile(scratch);
         for (ray, px) in rays.iter().zip(out) {
-            *px = self.ray(ray, &mut scratch);
+            *px = self.ray(ray, scratch);
         }
     }
 }
