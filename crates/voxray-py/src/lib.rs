@@ -16,6 +16,13 @@ use pyo3::prelude::*;
 
 use crate::errors::{detach_catching, Result};
 
+// Renders and meshes allocate their outputs afresh each call; the system allocator hands large
+// blocks back to the kernel on free, so the next call takes a page fault for every page again
+// (BENCHMARKS.md, "Before and after a change"). `--no-default-features` keeps the system one.
+#[cfg(feature = "mimalloc")]
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 /// What renders of one volume keep between them ([`voxray_core::Prepared`]): a Python
 /// `Volume` holds one and passes it with its voxels, and drops it when they change.
 #[pyclass(frozen, name = "Prepared", module = "voxray._core")]
