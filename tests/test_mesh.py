@@ -225,3 +225,29 @@ def test_cap_closes_the_surface_on_the_box_faces():
         assert ijk[:, axis].min() >= -0.5 - 1e-9 and ijk[:, axis].max() <= n - 0.5 + 1e-9
     # Flat caps: the box's volume less its bevelled edges and corners, nothing beyond it.
     assert 0.85 * 120 < s.volume < 120
+
+
+def test_a_missing_voxel_is_cut_out_half_way_to_its_neighbours():
+    """A NaN voxel counts as below the level: inside a solid block, the surface around it is
+    the octahedron through the midpoints of its six edges (where the nearest voxel changes),
+    with normals pointing at it, closed, and the same from the vector and the portable
+    kernels; no vertex or normal is NaN."""
+    from voxray import Execution
+
+    data = np.zeros((9, 9, 9), np.float32)
+    data[1:-1, 1:-1, 1:-1] = 1.0
+    data[4, 4, 4] = np.nan
+    meshes = {k: voxray.isosurface(Volume(data), 0.5, execution=Execution(kernels=k)) for k in ("auto", "portable")}
+    for kernels, m in meshes.items():
+        assert np.isfinite(m.vertices).all() and np.isfinite(m.normals).all(), kernels
+        centre = np.array([4.0, 4.0, 4.0])
+        near = np.linalg.norm(m.vertices - centre, axis=1) < 1.0
+        assert near.sum() == 6, kernels
+        offsets = m.vertices[near] - centre
+        np.testing.assert_allclose(np.sort(np.abs(offsets).max(axis=1)), 0.5)
+        np.testing.assert_allclose(np.abs(offsets).sum(axis=1), 0.5)  # on the axes
+        np.testing.assert_allclose(m.normals[near], -offsets / 0.5, atol=1e-6)
+        s = m.stats()
+        assert s.watertight and s.consistently_oriented and s.components == 2, kernels
+    for key in ("vertices", "normals", "faces"):
+        np.testing.assert_array_equal(getattr(meshes["auto"], key), getattr(meshes["portable"], key))

@@ -10,6 +10,7 @@ use std::mem::MaybeUninit;
 
 use glam::{DMat3, DVec3, Mat3};
 
+use crate::mesh::NAN_END;
 use crate::volume::{Voxel, VoxelKind};
 
 /// Vertices per call.
@@ -371,14 +372,25 @@ impl<T: Voxel> EdgeMaths<'_, T> {
             _mm256_sub_ps(_mm256_set1_ps(self.level), a),
             _mm256_sub_ps(b, a),
         );
+        // An edge to a missing (NaN) voxel: see `NAN_END`.
+        let missing = _mm256_cmp_ps::<_CMP_UNORD_Q>(t, t);
         // `t.clamp(0, 1)`: maxps and minps return their second operand unless the comparison
         // holds, which keeps a -0 as the clamp does.
         let t = _mm256_min_ps(_mm256_max_ps(zero, t), one);
-        // (da (1 - t) + db t) / 2, then to world units.
+        let t = _mm256_blendv_ps(t, _mm256_set1_ps(NAN_END), missing);
+        // (da (1 - t) + db t) / 2, then to world units; on an edge to a missing voxel, the
+        // unit step from it towards the other end, scaled as the differences are.
         let u = _mm256_sub_ps(one, t);
+        let towards_a = _mm256_blendv_ps(
+            _mm256_set1_ps(-0.5),
+            _mm256_set1_ps(0.5),
+            _mm256_cmp_ps::<_CMP_UNORD_Q>(a, a),
+        );
         let g = each3(|c| {
             let s = _mm256_add_ps(_mm256_mul_ps(lanes.da[c], u), _mm256_mul_ps(lanes.db[c], t));
-            _mm256_mul_ps(s, _mm256_set1_ps(0.5))
+            let s = _mm256_mul_ps(s, _mm256_set1_ps(0.5));
+            let step = _mm256_and_ps(_mm256_castsi256_ps(lanes.along[c]), towards_a);
+            _mm256_blendv_ps(s, step, missing)
         });
         let g = mat_vec8(&self.grad_to_world, g);
         let len2 = _mm256_add_ps(

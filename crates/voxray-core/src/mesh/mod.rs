@@ -21,6 +21,12 @@ pub use merge::merge_at_voxels;
 pub use raster::{render_mesh, MeshImage, Shading};
 pub use stats::MeshStats;
 
+/// Where the level crosses an edge whose one end is missing (NaN, which counts as below the
+/// level): half way, where the nearest voxel changes from the valid end to the missing one,
+/// with the normal along the edge towards the missing end. A fraction from the values would
+/// be NaN, and the surface would have holes (or points nowhere) around every missing voxel.
+pub(crate) const NAN_END: f32 = 0.5;
+
 /// An indexed triangle mesh in world coordinates.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Mesh {

@@ -55,7 +55,7 @@ use crate::mesh::cell_surface::{
 use crate::mesh::edge_list::EdgeList;
 #[cfg(all(target_arch = "x86_64", feature = "simd"))]
 use crate::mesh::edge_vertices::{Batch, EdgeMaths, VertexSlots, LANES};
-use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh};
+use crate::mesh::{cell_cases, edge_ids, row_mask, Mesh, NAN_END};
 use crate::volume::{Geometry, Grid, Voxel};
 
 /// Options of [`isosurface`].
@@ -457,6 +457,9 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         let at_q = at + stride[axis];
         let (a, b) = (data[at].to_f32(), data[at_q].to_f32());
         let t = ((self.level - a) / (b - a)).clamp(0.0, 1.0);
+        // An edge to a missing (NaN) voxel: see `NAN_END`.
+        let missing = t.is_nan();
+        let t = if missing { NAN_END } else { t };
         let o = self.offset;
         let mut idx = DVec3::new(
             (p[0] + o[0]) as f64,
@@ -469,7 +472,13 @@ impl<'g, 'a, T: Voxel> Ctx<'g, 'a, T> {
         q[axis] += 1;
         let interior =
             p[0] > 0 && p[1] > 0 && p[2] > 0 && q[0] + 1 < nx && q[1] + 1 < ny && q[2] + 1 < nz;
-        let g = if interior {
+        let g = if missing {
+            // The unit step from the missing end towards the other, as a gradient: the values
+            // rise away from what counts as below the level.
+            let mut g = [0.0; 3];
+            g[axis] = if a.is_nan() { 0.5 } else { -0.5 };
+            Vec3::from_array(g)
+        } else if interior {
             // Both neighbours on every axis, for both ends: halving the blend of the two
             // differences gives the bits that blending the halves (the border path) gives.
             (central_difference(data, at, stride) * (1.0 - t)
