@@ -165,3 +165,40 @@ def test_cli_channels_info_and_additive_render(tmp_path):
     np.testing.assert_allclose(a[..., 1], b[..., 1], atol=1e-6)  # magenta adds no green
     r = run_cli("render", str(tmp_path / "c.ome.tif"), "--channels", "0,5", "--mode", "dvr", "-o", str(two))
     assert r.returncode == 2 and "channels 0 to 1" in r.stderr
+
+
+def test_cli_channel_axis_t_reads_a_series_fourth_axis_as_channels(tmp_path):
+    """``--channel-axis t``: a 4D NIfTI's volumes and an OME-Zarr image's time points are
+    channels: ``info`` counts them, ``--channel C`` reads entry C (the array nibabel or zarr
+    was given), ``render --channels all`` draws each in its own colour; the flag on a file
+    without a fourth axis, or beside ``--frame``, is a one-line usage error."""
+    nib = pytest.importorskip("nibabel")
+    data = _channels(2, (16, 16, 16))
+    data[0, :, :, 8:] = 0  # channel 0 (green) only left of the middle, channel 1 (magenta) right
+    data[1, :, :, :8] = 0
+    nii = tmp_path / "two.nii.gz"
+    nib.save(nib.Nifti1Image(np.transpose(data, (3, 2, 1, 0)), np.eye(4)), nii)
+    space = [{"name": a, "type": "space", "unit": "micrometer"} for a in "zyx"]
+    _ome_zarr(tmp_path / "t.zarr", data, [{"name": "t", "type": "time"}] + space)
+    for path in (nii, tmp_path / "t.zarr"):
+        r = run_cli("info", str(path), "--channel-axis", "t")
+        assert r.returncode == 0 and "channels:    2" in r.stdout, r.stderr
+        for c in range(2):
+            npy = tmp_path / f"c{c}.npy"
+            r = run_cli("convert", str(path), str(npy), "--channel-axis", "t", "--channel", str(c))
+            assert r.returncode == 0, r.stderr
+            np.testing.assert_array_equal(np.load(npy), data[c])
+        out = tmp_path / "both.npy"
+        r = run_cli("render", str(path), "--channel-axis", "t", "--mode", "dvr", "--channels", "all", "--size", "24",
+                    "--background", "none", "-o", str(out))
+        assert r.returncode == 0 and "2 channels, additive" in r.stdout, r.stderr
+        rgba = np.load(out)
+        left, right = rgba[:, :10], rgba[:, 14:]  # x grows to the right in the default view
+        assert left[..., 1].max() > 0 and left[..., 0].max() == 0  # green alone
+        assert right[..., 0].max() > 0 and right[..., 1].max() == 0  # magenta alone
+    r = run_cli("render", str(nii), "--channel-axis", "t", "--frame", "0", "-o", str(out))
+    assert r.returncode == 2 and "give --channel, not --frame" in r.stderr
+    npy = tmp_path / "flat.npy"
+    np.save(npy, data[0])
+    r = run_cli("info", str(npy), "--channel-axis", "t")
+    assert r.returncode == 2 and "only 4D NIfTI and OME-Zarr series" in r.stderr

@@ -64,6 +64,9 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--frame", type=int, help="4D NIfTI or OME-Zarr series: the 3D frame to read (0-based)")
     g.add_argument("--channel", type=int, help="an image with channels (OME-Zarr c, OME-TIFF, multi-component NRRD "
                    "or MetaImage, RGB(A) NIfTI; a 4D NIfTI's fourth axis): the channel to read (0-based)")
+    g.add_argument("--channel-axis", choices=("c", "t"), default="c",
+                   help="the axis that holds channels: c, the image's own (default), or t, the fourth axis of a "
+                        "4D NIfTI or the t axis of an OME-Zarr image, whose volumes are then channels, not frames")
     g.add_argument("--shape", metavar="Z,Y,X", help="raw input: voxels per axis (Y,X per file for a glob)")
     g.add_argument("--dtype", help="raw input: numpy type, e.g. uint8, int16, uint16, float32")
     g.add_argument("--endian", default="little", choices=("little", "big"), help="raw input byte order")
@@ -71,17 +74,35 @@ def _add_input_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--offset", type=int, default=0, help="raw input: bytes to skip at the start of each file")
 
 
+def _channel_and_frame(args) -> tuple:
+    """``(channel, frame)`` for :func:`voxray.load`: with ``--channel-axis t`` a channel is an
+    entry of the series' fourth axis (NIfTI reads it as ``channel``, OME-Zarr as ``frame``)."""
+    channel, frame = getattr(args, "channel", None), args.frame
+    if getattr(args, "channel_axis", "c") != "t":
+        return channel, frame
+    from voxray.io import format_of
+
+    kind = format_of(args.input)
+    if kind not in ("nifti", "zarr"):
+        raise _UsageError(f"--channel-axis t: {args.input} is {kind}; only 4D NIfTI and OME-Zarr series have a "
+                          "fourth axis")
+    if frame is not None:
+        raise _UsageError("--channel-axis t reads the fourth axis as channels: give --channel, not --frame")
+    return (channel, None) if kind == "nifti" else (None, channel)
+
+
 def _load(args):
     import voxray
 
     shape = tuple(int(v) for v in _floats(args.shape, len(args.shape.split(",")), "--shape")) if args.shape else None
+    channel, frame = _channel_and_frame(args)
     return voxray.load(
         args.input,
         max_voxels=args.max_voxels,
         series=args.series,
         level=args.scale_level,
-        frame=args.frame,
-        channel=getattr(args, "channel", None),
+        frame=frame,
+        channel=channel,
         shape=shape,
         dtype=args.dtype,
         endian=args.endian,

@@ -21,8 +21,12 @@ def _cmd_info(args) -> int:
     if args.channel is None and kind in ("nifti", "nrrd", "metaimage", "tiff", "zarr"):
         from voxray.io.load import channel_count
 
-        channels = channel_count(args.input, frame=args.frame) if args.frame is not None else \
-            channel_count(args.input)
+        if args.channel_axis == "t":
+            channels = channel_count(args.input, channel_axis="t")
+        elif args.frame is not None:
+            channels = channel_count(args.input, frame=args.frame)
+        else:
+            channels = channel_count(args.input)
         if channels > 1:
             args.channel = 0
     vol = _load(args)
@@ -30,7 +34,8 @@ def _cmd_info(args) -> int:
     print(f"input:       {args.input}")
     print(f"format:      {_FORMAT_NAMES.get(kind, kind)}")
     if channels > 1:
-        print(f"channels:    {channels} (shown: channel 0; --channel C for another, render --channels all)")
+        axis = " --channel-axis t" if args.channel_axis == "t" else ""
+        print(f"channels:    {channels} (shown: channel 0; --channel C{axis} for another, render --channels all{axis})")
     elif "channel" in vol.notes:
         print(f"channels:    {vol.notes['channel']}")
     if kind == "dicom":

@@ -83,7 +83,7 @@ def _render_channels(args, cam, out: Path) -> int:
     if args.channel is not None or args.labels or args.overlay:
         raise _UsageError("--channels goes alone: drop --channel, --labels and --overlay")
     t0 = time.perf_counter()
-    n = channel_count(args.input)
+    n = channel_count(args.input, channel_axis=args.channel_axis)
     if args.channels == "all":
         picked = list(range(n))
     else:

@@ -257,9 +257,38 @@ def _read(p: Path, kind: str, *, max_voxels: int, series: str | None, level: int
     return vol
 
 
-def channel_count(path: str | os.PathLike, **kw) -> int:
+def frame_count(path: str | os.PathLike, **kw) -> int:
+    """How many 3D frames :func:`load` finds in ``path``: the fourth axis of a 4D NIfTI, the
+    ``t`` axis of an OME-Zarr image, 1 for anything else; ``kw`` as for :func:`load`.
+
+    Examples
+    --------
+    >>> from voxray.io.load import frame_count
+    >>> frame_count("sample:ball")
+    1
+    """
+    import re
+
+    try:
+        load(path, max_voxels=1, **kw)
+    except ReadError as e:
+        m = re.search(r"a (?:4D )?series of (\d+) (?:frames|time points)", str(e))
+        if m:
+            return int(m.group(1))
+        if re.search(r": \d+ channels; read one with channel=C", str(e)):
+            return 1
+        raise
+    except LimitError:
+        pass
+    return 1
+
+
+def channel_count(path: str | os.PathLike, *, channel_axis: str = "c", **kw) -> int:
     """How many channels :func:`load` finds in ``path`` (1 for an image without a channel
     axis), from what the reader says when asked for none; ``kw`` as for :func:`load`.
+
+    ``channel_axis="t"`` counts the entries of a series' fourth axis instead (a 4D NIfTI, an
+    OME-Zarr ``t``), for a file whose volumes there are channels, not time points.
 
     Examples
     --------
@@ -269,6 +298,10 @@ def channel_count(path: str | os.PathLike, **kw) -> int:
     """
     import re
 
+    if channel_axis == "t":
+        return frame_count(path, **kw)
+    if channel_axis != "c":
+        raise ParameterError(f"invalid parameter `channel_axis`: 'c' or 't', got {channel_axis!r}")
     try:
         load(path, max_voxels=1, **kw)
     except ReadError as e:
