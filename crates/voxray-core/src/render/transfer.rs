@@ -159,6 +159,17 @@ impl TransferFunction {
         self.table().lookup(v)
     }
 
+    /// RGBA at `v` from the control points, at the nearest of [`LUT_SIZE`] even steps over
+    /// the function's span: the grid [`PreIntegrated`] reads (NaN is transparent).
+    pub(crate) fn lookup_on_grid(&self, v: f32) -> [f32; 4] {
+        if v.is_nan() {
+            return [0.0; 4];
+        }
+        let (lo, hi) = self.span();
+        let fine = Axis::new(lo, hi, LUT_SIZE);
+        interpolate(&self.points, fine.value(fine.index(v)))
+    }
+
     /// The table for samples that stand for `ratio` reference steps: opacity corrected to
     /// `1 - (1 - a)^ratio`, colour premultiplied by it when `premultiply`.
     pub(crate) fn for_step(&self, ratio: f32, premultiply: bool) -> StepTable {
@@ -553,7 +564,7 @@ impl PreIntegrated {
         let axis = Axis::new(fine.lo, fine.value(LUT_SIZE - 1), n);
         let at: Vec<(f64, [f64; 3])> = (0..n)
             .map(|k| {
-                let c = interpolate(&tf.points, fine.value(fine.index(axis.value(k))));
+                let c = tf.lookup_on_grid(axis.value(k));
                 (
                     extinction(c[3], reference_step),
                     [c[0] as f64, c[1] as f64, c[2] as f64],

@@ -281,6 +281,13 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     /// when one was needed.
     #[inline(always)]
     fn classify(&self, p: [f32; 3], v: f32) -> ([f32; 4], Vec3) {
+        self.classify_by(p, v, false)
+    }
+
+    /// [`Self::classify`], a 1D function read on the pre-integration's grid when `on_grid`
+    /// (the end pieces of a pre-integrated ray see the function its segments see).
+    #[inline(always)]
+    fn classify_by(&self, p: [f32; 3], v: f32, on_grid: bool) -> ([f32; 4], Vec3) {
         let d = self.dvr;
         let gradient = |c: [f32; 4]| {
             let wanted = c[3] > 0.0 || matches!(d.classify, Classify::ValueGradient(_));
@@ -291,7 +298,11 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
         };
         let (mut c, g) = match &d.classify {
             Classify::Value(tf) => {
-                let c = tf.lookup(v);
+                let c = if on_grid {
+                    tf.lookup_on_grid(v)
+                } else {
+                    tf.lookup(v)
+                };
                 (c, gradient(c))
             }
             Classify::ValueGradient(tf) => {
@@ -353,7 +364,7 @@ impl<T: Voxel> DvrRay<'_, '_, '_, T> {
     fn piece(&self, pre: &PreIntegrated, span: &Span, k: i64) -> [f32; 4] {
         let ends = |k: i64, length: f64| -> [f32; 4] {
             let p = span.pos(k);
-            let (c, g) = self.classify(p, self.field.value(p));
+            let (c, g) = self.classify_by(p, self.field.value(p), true);
             if c[3] <= 0.0 || length <= 0.0 {
                 return [0.0; 4];
             }
