@@ -255,6 +255,34 @@ impl<'a, T: Voxel> Sampler<'a, T> {
         self.at(idx)
     }
 
+    /// The indicator of `value` (1 where a voxel equals it, else 0) over the `N x N x N`
+    /// voxels from voxel `lo` on (index space, as positions are given), each axis clamped into
+    /// the grid as [`Self::nearest`] clamps: `out[(z * N + y) * N + x]`. The same values as
+    /// `nearest` at those whole positions, by integer indices alone.
+    pub(crate) fn indicator_block<const N: usize>(
+        &self,
+        lo: [i64; 3],
+        value: f32,
+        out: &mut [f32],
+    ) {
+        debug_assert_eq!(out.len(), N * N * N);
+        let at = |a: usize| -> [usize; N] {
+            let last = self.hi[a] as i64;
+            let first = lo[a] - self.offset[a] as i64;
+            std::array::from_fn(|k| (first + k as i64).clamp(0, last) as usize * self.stride[a])
+        };
+        let (xs, ys, zs) = (at(0), at(1), at(2));
+        let mut n = 0;
+        for z in zs {
+            for y in ys {
+                for x in xs {
+                    out[n] = (self.at(x + y + z) == value) as u8 as f32;
+                    n += 1;
+                }
+            }
+        }
+    }
+
     /// Whether renders with `interpolation` may take samples through the vector kernels:
     /// trilinear, `kernels` allow AVX2 and the CPU has it, over a grid they can index.
     pub(crate) fn vector_kernels(&self, interpolation: Interpolation, kernels: Kernels) -> bool {

@@ -69,6 +69,16 @@ impl<'a> AnySampler<'a> {
             AnySampler::F32(s) => s.sample(p, interpolation),
         }
     }
+
+    /// See [`Sampler::indicator_block`].
+    fn indicator_block<const N: usize>(&self, lo: [i64; 3], value: f32, out: &mut [f32]) {
+        match self {
+            AnySampler::U8(s) => s.indicator_block::<N>(lo, value, out),
+            AnySampler::U16(s) => s.indicator_block::<N>(lo, value, out),
+            AnySampler::I16(s) => s.indicator_block::<N>(lo, value, out),
+            AnySampler::F32(s) => s.indicator_block::<N>(lo, value, out),
+        }
+    }
 }
 
 /// One layer as the integrator reads it.
@@ -109,10 +119,11 @@ impl Clear {
     /// The block of layer index position `q` (inside the box).
     #[inline(always)]
     fn block(&self, q: [f32; 3]) -> [usize; 3] {
-        [0, 1, 2].map(|c| {
+        let axis = |c: usize| {
             let corner = q[c].clamp(0.0, self.top[c]) as usize;
             (corner >> crate::minmax::BLOCK_SHIFT).min(self.last[c])
-        })
+        };
+        [axis(0), axis(1), axis(2)]
     }
 
     /// Whether the sample at layer index position `q` (inside the box) is transparent.
@@ -148,6 +159,19 @@ struct Walk {
     dq: [f32; 3],
 }
 
+impl Walk {
+    /// Sample `j`'s position (written out per axis: `array::map` is not inlined here).
+    #[inline(always)]
+    fn pos(&self, j: i64) -> [f32; 3] {
+        let jf = j as f32;
+        [
+            self.q0[0] + jf * self.dq[0],
+            self.q0[1] + jf * self.dq[1],
+            self.q0[2] + jf * self.dq[2],
+        ]
+    }
+}
+
 impl<'a> LayerField<'a> {
     /// The map from `base`'s index space into that of `layer` (`layer_dims` voxels).
     pub(crate) fn map(base: &Geometry, layer: &Geometry) -> (DMat3, DVec3) {
@@ -171,8 +195,7 @@ impl<'a> LayerField<'a> {
     /// transparent for certain.
     #[inline(always)]
     fn at(&self, w: &Walk, j: i64) -> Option<[f32; 3]> {
-        let jf = j as f32;
-        let q = [0, 1, 2].map(|c| w.q0[c] + jf * w.dq[c]);
+        let q = w.pos(j);
         for c in 0..3 {
             if !(q[c] >= -0.5 && q[c] <= self.hi[c] as f32) {
                 return None;
@@ -184,12 +207,13 @@ impl<'a> LayerField<'a> {
         }
     }
 
-    /// Where this layer has nothing to add from sample `j` on: `Some(k)`, the last sample of
-    /// a run from `j` that lies outside its box or in one transparent block; `None` when
-    /// sample `j` must be read.
-    fn idle_until(&self, w: &Walk, j: i64) -> Option<i64> {
+    /// Sample `j` of this layer: `Ok(q)`, its position, when it must be read; `Err(k)` when
+    /// the layer has nothing to add from it to sample `k`, the last of a run from `j` that
+    /// lies outside its box or in one transparent block.
+    #[inline]
+    fn step(&self, w: &Walk, j: i64) -> Result<[f32; 3], i64> {
         let jf = j as f32;
-        let q = [0, 1, 2].map(|c| w.q0[c] + jf * w.dq[c]);
+        let q = w.pos(j);
         let inside = (0..3).all(|c| q[c] >= -0.5 && q[c] <= self.hi[c] as f32);
         if !inside {
             // Before the box: up to just short of the entry; past it: for good.
@@ -198,7 +222,7 @@ impl<'a> LayerField<'a> {
                 let (lo, hi, d) = (-0.5 - w.q0[c], self.hi[c] as f32 - w.q0[c], w.dq[c]);
                 if d == 0.0 {
                     if lo > 0.0 || hi < 0.0 {
-                        return Some(i64::MAX);
+                        return Err(i64::MAX);
                     }
                     continue;
                 }
@@ -211,16 +235,25 @@ impl<'a> LayerField<'a> {
                 exit = exit.min(b);
             }
             if enter > exit || jf > exit {
-                return Some(i64::MAX);
+                return Err(i64::MAX);
             }
-            return Some(((enter - JUMP_MARGIN).floor() as i64 - 1).max(j));
+            return Err(((enter - JUMP_MARGIN).floor() as i64 - 1).max(j));
         }
-        let clear = self.clear.as_ref()?;
+        let Some(clear) = self.clear.as_ref() else {
+            return Ok(q);
+        };
         let b = clear.block(q);
         if !clear.clear[(b[2] * clear.blocks[1] + b[1]) * clear.blocks[0] + b[0]] {
-            return None;
+            return Ok(q);
         }
-        Some(clear.last_in_block(w, j, b))
+        Err(clear.last_in_block(w, j, b))
+    }
+
+    /// The layer's value at position `q` (from [`Self::step`]), or `None` for a NaN.
+    #[inline(always)]
+    fn value_at(&self, q: [f32; 3]) -> Option<f32> {
+        let v = self.sampler.sample(q, self.interpolation);
+        (!v.is_nan()).then_some(v)
     }
 
     /// The layer's value at sample `j`, or `None` outside its box, where it is transparent
@@ -260,17 +293,16 @@ impl<'a> LayerField<'a> {
         // The stencil reaches 1.5 voxels and trilinear reads one more: the indicator of the
         // 6 x 6 x 6 voxels from `floor(q) - 2` on, read once (clamped into the grid, as the
         // interpolation clamps).
-        let top = self.hi.map(|h| (h - 0.5) as f32);
         let base = q.map(|x| x.floor() - 2.0);
         let mut local = [0f32; 216];
-        for (n, slot) in local.iter_mut().enumerate() {
-            let at = [n % 6, (n / 6) % 6, n / 36];
-            let p = [0, 1, 2].map(|c| (base[c] + at[c] as f32).clamp(0.0, top[c]));
-            *slot = (self.sampler.sample(p, Interpolation::Nearest) == label) as u8 as f32;
-        }
+        self.sampler
+            .indicator_block::<6>(base.map(|b| b as i64), label, &mut local);
         let ind = |x: [f32; 3]| -> f32 {
-            let l = [0, 1, 2].map(|c| x[c] - base[c]);
-            let i = l.map(|v| (v.floor() as usize).min(4));
+            // At least half a voxel above `base` (the stencil reaches 1.5 voxels below `q`,
+            // `base` lies 2 below `floor(q)`): the cast floors, where `floor` is a library
+            // call on baseline x86_64.
+            let l = [x[0] - base[0], x[1] - base[1], x[2] - base[2]];
+            let i = l.map(|v| (v as usize).min(4));
             let f = [0, 1, 2].map(|c| l[c] - i[c] as f32);
             let mut sum = 0.0;
             for corner in 0..8 {
@@ -342,17 +374,35 @@ impl Layers<'_> {
         w
     }
 
-    /// `Some(k)` where every layer (but the surfaces already met, in `met`) has nothing to add
-    /// from sample `j` to sample `k`.
+    /// Sample `j` of every layer but those in `skip` (surfaces already met, composites
+    /// done): `Ok` with the positions of the layers to read there (`None` for the others),
+    /// or `Err(k)` when none has anything to add from `j` to sample `k`.
     #[inline]
-    fn idle(&self, walks: &[Walk; MAX_LAYERS], j: i64, met: u32) -> Option<i64> {
-        let mut until = i64::MAX;
+    fn plan(
+        &self,
+        walks: &[Walk; MAX_LAYERS],
+        j: i64,
+        skip: u32,
+    ) -> Result<[Option<[f32; 3]>; MAX_LAYERS], i64> {
+        let mut read = [None; MAX_LAYERS];
+        let (mut until, mut any) = (i64::MAX, false);
         for (i, (l, w)) in self.layers.iter().zip(walks).enumerate() {
-            if met & (1 << i) == 0 {
-                until = until.min(l.idle_until(w, j)?);
+            if skip & (1 << i) != 0 {
+                continue;
+            }
+            match l.step(w, j) {
+                Ok(q) => {
+                    read[i] = Some(q);
+                    any = true;
+                }
+                Err(k) => until = until.min(k),
             }
         }
-        Some(until)
+        if any {
+            Ok(read)
+        } else {
+            Err(until)
+        }
     }
 
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
@@ -364,17 +414,17 @@ impl Layers<'_> {
         while j + 1 < span.j1 {
             j += 1;
             // Where no layer has anything to add, on to the first sample where one may.
-            if let Some(k) = self.idle(&walks, j, met) {
-                j = k.min(span.j1 - 1);
-                continue;
-            }
+            let read = match self.plan(&walks, j, met) {
+                Ok(read) => read,
+                Err(k) => {
+                    j = k.min(span.j1 - 1);
+                    continue;
+                }
+            };
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
-            for (i, (l, w)) in self.layers.iter().zip(&walks).enumerate() {
+            for (i, (l, q)) in self.layers.iter().zip(read).enumerate() {
+                let Some(q) = q else { continue };
                 if l.surface {
-                    if met & (1 << i) != 0 {
-                        continue;
-                    }
-                    let Some(q) = l.at(w, j) else { continue };
                     let v = l.sampler.sample(q, Interpolation::Nearest);
                     let c = l.base.lookup(v);
                     if c[3] <= 0.0 || c[3].is_nan() || l.indicator(q, v) < 0.5 {
@@ -391,7 +441,7 @@ impl Layers<'_> {
                     keep *= 1.0 - c[3];
                     continue;
                 }
-                let Some(v) = l.value(w, j) else { continue };
+                let Some(v) = l.value_at(q) else { continue };
                 let c = l.table.lookup(v);
                 if c[3] > 0.0 {
                     for k in 0..3 {
@@ -427,21 +477,23 @@ impl Layers<'_> {
         let mut j = span.j0 - 1;
         while j + 1 < span.j1 && done != all {
             j += 1;
-            if let Some(k) = self.idle(&walks, j, done) {
-                j = k.min(span.j1 - 1);
-                continue;
-            }
-            for (i, ((l, acc), w)) in self
+            let read = match self.plan(&walks, j, done) {
+                Ok(read) => read,
+                Err(k) => {
+                    j = k.min(span.j1 - 1);
+                    continue;
+                }
+            };
+            for (i, ((l, acc), q)) in self
                 .layers
                 .iter()
                 .zip(accs.iter_mut())
-                .zip(&walks)
+                .zip(read)
                 .enumerate()
             {
-                if done & (1 << i) != 0 {
+                let Some(v) = q.and_then(|q| l.value_at(q)) else {
                     continue;
-                }
-                let Some(v) = l.value(w, j) else { continue };
+                };
                 let c = l.table.lookup(v);
                 if c[3] > 0.0 {
                     acc.add([c[0] * c[3], c[1] * c[3], c[2] * c[3]], c[3]);
