@@ -327,7 +327,7 @@ fn blend(v: [f32; 8], [fx, fy, fz]: [f32; 3]) -> f32 {
 
 /// `floor(q)` for a `q` already clamped into `[0, n - 1]`.
 #[inline(always)]
-fn to_index(q: f32) -> u32 {
+pub(crate) fn to_index(q: f32) -> u32 {
     debug_assert!((0.0..=crate::volume::MAX_AXIS_VOXELS as f32).contains(&q));
     // SAFETY: callers clamp q with `if q > 0 { q } else { 0 }` (a NaN fails the test and
     // becomes 0) and then to at most `hi <= MAX_AXIS_VOXELS < i32::MAX`, so q is finite and

@@ -120,7 +120,11 @@ impl Clear {
     #[inline(always)]
     fn block(&self, q: [f32; 3]) -> [usize; 3] {
         let axis = |c: usize| {
-            let corner = q[c].clamp(0.0, self.top[c]) as usize;
+            // Clamped as `to_index` asks (a NaN becomes 0): `clamp` and a saturating cast
+            // cost more than the rest of a sample here.
+            let x = if q[c] > 0.0 { q[c] } else { 0.0 };
+            let x = if x < self.top[c] { x } else { self.top[c] };
+            let corner = crate::sampling::to_index(x) as usize;
             (corner >> crate::minmax::BLOCK_SHIFT).min(self.last[c])
         };
         [axis(0), axis(1), axis(2)]
@@ -375,30 +379,30 @@ impl Layers<'_> {
     }
 
     /// Sample `j` of every layer but those in `skip` (surfaces already met, composites
-    /// done): `Ok` with the positions of the layers to read there (`None` for the others),
-    /// or `Err(k)` when none has anything to add from `j` to sample `k`.
+    /// done): `Ok` with the layers to read there (bit `i` for layer `i`, its position in
+    /// `at[i]`), or `Err(k)` when none has anything to add from `j` to sample `k`.
     #[inline]
     fn plan(
         &self,
         walks: &[Walk; MAX_LAYERS],
         j: i64,
         skip: u32,
-    ) -> Result<[Option<[f32; 3]>; MAX_LAYERS], i64> {
-        let mut read = [None; MAX_LAYERS];
-        let (mut until, mut any) = (i64::MAX, false);
+        at: &mut [[f32; 3]; MAX_LAYERS],
+    ) -> Result<u32, i64> {
+        let (mut until, mut read) = (i64::MAX, 0u32);
         for (i, (l, w)) in self.layers.iter().zip(walks).enumerate() {
             if skip & (1 << i) != 0 {
                 continue;
             }
             match l.step(w, j) {
                 Ok(q) => {
-                    read[i] = Some(q);
-                    any = true;
+                    at[i] = q;
+                    read |= 1 << i;
                 }
                 Err(k) => until = until.min(k),
             }
         }
-        if any {
+        if read != 0 {
             Ok(read)
         } else {
             Err(until)
@@ -408,13 +412,14 @@ impl Layers<'_> {
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
         let (mut acc, mut depth) = (Acc::default(), f32::NAN);
         let walks = self.walks(span);
+        let mut at = [[0f32; 3]; MAX_LAYERS];
         // Surface layers already met (each shows its first surface only).
         let mut met = 0u32;
         let mut j = span.j0 - 1;
         while j + 1 < span.j1 {
             j += 1;
             // Where no layer has anything to add, on to the first sample where one may.
-            let read = match self.plan(&walks, j, met) {
+            let read = match self.plan(&walks, j, met, &mut at) {
                 Ok(read) => read,
                 Err(k) => {
                     j = k.min(span.j1 - 1);
@@ -422,8 +427,10 @@ impl Layers<'_> {
                 }
             };
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
-            for (i, (l, q)) in self.layers.iter().zip(read).enumerate() {
-                let Some(q) = q else { continue };
+            for (i, (l, &q)) in self.layers.iter().zip(&at).enumerate() {
+                if read & (1 << i) == 0 {
+                    continue;
+                }
                 if l.surface {
                     let v = l.sampler.sample(q, Interpolation::Nearest);
                     let c = l.base.lookup(v);
@@ -471,27 +478,26 @@ impl Layers<'_> {
         let mut accs = [Acc::default(); MAX_LAYERS];
         let mut depth = f32::NAN;
         let walks = self.walks(span);
+        let mut at = [[0f32; 3]; MAX_LAYERS];
         // Layers whose own composite reached the early stop.
         let mut done = 0u32;
         let all = (1u32 << self.layers.len()) - 1;
         let mut j = span.j0 - 1;
         while j + 1 < span.j1 && done != all {
             j += 1;
-            let read = match self.plan(&walks, j, done) {
+            let read = match self.plan(&walks, j, done, &mut at) {
                 Ok(read) => read,
                 Err(k) => {
                     j = k.min(span.j1 - 1);
                     continue;
                 }
             };
-            for (i, ((l, acc), q)) in self
-                .layers
-                .iter()
-                .zip(accs.iter_mut())
-                .zip(read)
-                .enumerate()
+            for (i, ((l, acc), &q)) in self.layers.iter().zip(accs.iter_mut()).zip(&at).enumerate()
             {
-                let Some(v) = q.and_then(|q| l.value_at(q)) else {
+                if read & (1 << i) == 0 {
+                    continue;
+                }
+                let Some(v) = l.value_at(q) else {
                     continue;
                 };
                 let c = l.table.lookup(v);
