@@ -218,8 +218,7 @@ impl<'a> LayerField<'a> {
     fn step(&self, w: &Walk, j: i64) -> Result<[f32; 3], i64> {
         let jf = j as f32;
         let q = w.pos(j);
-        let inside = (0..3).all(|c| q[c] >= -0.5 && q[c] <= self.hi[c] as f32);
-        if !inside {
+        if !self.inside(q) {
             // Before the box: up to just short of the entry; past it: for good.
             let (mut enter, mut exit) = (f32::NEG_INFINITY, f32::INFINITY);
             for c in 0..3 {
@@ -251,6 +250,12 @@ impl<'a> LayerField<'a> {
             return Ok(q);
         }
         Err(clear.last_in_block(w, j, b))
+    }
+
+    /// Whether layer index position `q` lies in the layer's box.
+    #[inline(always)]
+    fn inside(&self, q: [f32; 3]) -> bool {
+        (0..3).all(|c| q[c] >= -0.5 && q[c] <= self.hi[c] as f32)
     }
 
     /// The layer's value at position `q` (from [`Self::step`]), or `None` for a NaN.
@@ -380,7 +385,9 @@ impl Layers<'_> {
 
     /// Sample `j` of every layer but those in `skip` (surfaces already met, composites
     /// done): `Ok` with the layers to read there (bit `i` for layer `i`, its position in
-    /// `at[i]`), or `Err(k)` when none has anything to add from `j` to sample `k`.
+    /// `at[i]`) and the last sample of the run from `j` over which the others stay idle and
+    /// the read ones stay in their blocks (see [`Self::run`]); `Err(k)` when none has
+    /// anything to add from `j` to sample `k`.
     #[inline]
     fn plan(
         &self,
@@ -388,7 +395,7 @@ impl Layers<'_> {
         j: i64,
         skip: u32,
         at: &mut [[f32; 3]; MAX_LAYERS],
-    ) -> Result<u32, i64> {
+    ) -> Result<(u32, i64), i64> {
         let (mut until, mut read) = (i64::MAX, 0u32);
         for (i, (l, w)) in self.layers.iter().zip(walks).enumerate() {
             if skip & (1 << i) != 0 {
@@ -398,15 +405,50 @@ impl Layers<'_> {
                 Ok(q) => {
                     at[i] = q;
                     read |= 1 << i;
+                    if let Some(clear) = &l.clear {
+                        until = until.min(clear.last_in_block(w, j, clear.block(q)));
+                    }
                 }
                 Err(k) => until = until.min(k),
             }
         }
         if read != 0 {
-            Ok(read)
+            Ok((read, until))
         } else {
             Err(until)
         }
+    }
+
+    /// The positions of sample `j` of the layers in `read`, within a run that [`Self::plan`]
+    /// started at `start` (whose positions `at` holds): those outside their box leave `read`.
+    /// Within the run no other layer has anything to add, and every read layer stays in the
+    /// block it was in at `start` (or, where rounding puts a sample over the block's edge, in
+    /// a transparent one, whose sample adds nothing), so only the box is checked.
+    #[inline(always)]
+    fn run(
+        &self,
+        walks: &[Walk; MAX_LAYERS],
+        j: i64,
+        start: i64,
+        read: u32,
+        at: &mut [[f32; 3]; MAX_LAYERS],
+    ) -> u32 {
+        if j == start {
+            return read;
+        }
+        let mut kept = read;
+        for (i, (l, w)) in self.layers.iter().zip(walks).enumerate() {
+            if read & (1 << i) == 0 {
+                continue;
+            }
+            let q = w.pos(j);
+            if l.inside(q) {
+                at[i] = q;
+            } else {
+                kept &= !(1 << i);
+            }
+        }
+        kept
     }
 
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
@@ -415,17 +457,20 @@ impl Layers<'_> {
         let mut at = [[0f32; 3]; MAX_LAYERS];
         // Surface layers already met (each shows its first surface only).
         let mut met = 0u32;
-        let mut j = span.j0 - 1;
+        let (mut j, mut start, mut end, mut busy) = (span.j0 - 1, 0, -1, 0u32);
         while j + 1 < span.j1 {
             j += 1;
-            // Where no layer has anything to add, on to the first sample where one may.
-            let read = match self.plan(&walks, j, met, &mut at) {
-                Ok(read) => read,
-                Err(k) => {
-                    j = k.min(span.j1 - 1);
-                    continue;
+            if j > end {
+                // Where no layer has anything to add, on to the first sample where one may.
+                match self.plan(&walks, j, met, &mut at) {
+                    Ok((read, until)) => (start, end, busy) = (j, until, read),
+                    Err(k) => {
+                        j = k.min(span.j1 - 1);
+                        continue;
+                    }
                 }
-            };
+            }
+            let read = self.run(&walks, j, start, busy & !met, &mut at);
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
             for (i, (l, &q)) in self.layers.iter().zip(&at).enumerate() {
                 if read & (1 << i) == 0 {
@@ -486,7 +531,7 @@ impl Layers<'_> {
         while j + 1 < span.j1 && done != all {
             j += 1;
             let read = match self.plan(&walks, j, done, &mut at) {
-                Ok(read) => read,
+                Ok((read, _)) => read,
                 Err(k) => {
                     j = k.min(span.j1 - 1);
                     continue;
