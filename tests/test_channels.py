@@ -202,3 +202,17 @@ def test_cli_channel_axis_t_reads_a_series_fourth_axis_as_channels(tmp_path):
     np.save(npy, data[0])
     r = run_cli("info", str(npy), "--channel-axis", "t")
     assert r.returncode == 2 and "only 4D NIfTI and OME-Zarr series" in r.stderr
+
+
+def test_cli_info_describes_a_4d_series_by_its_first_frame(tmp_path):
+    """``info`` on a 4D NIfTI names the frame count and shows frame 0 (nibabel's array), where
+    reading the series without a frame is refused."""
+    nib = pytest.importorskip("nibabel")
+    data = _channels(3, (5, 6, 7)).astype(np.float32)
+    path = tmp_path / "series.nii.gz"
+    nib.save(nib.Nifti1Image(np.transpose(data, (3, 2, 1, 0)), np.eye(4)), path)
+    r = run_cli("info", str(path))
+    assert r.returncode == 0, r.stderr
+    assert "frames:      3 (shown: frame 0" in r.stdout
+    lo, hi = float(data[0].min()), float(data[0].max())
+    assert f"values:      {lo:g} .. {hi:g}" in r.stdout

@@ -17,6 +17,13 @@ def _cmd_info(args) -> int:
     from voxray.io import format_of
 
     kind = format_of(args.input)
+    frames = 1
+    if args.frame is None and args.channel_axis == "c" and kind in ("nifti", "zarr"):
+        from voxray.io.load import frame_count
+
+        frames = frame_count(args.input)
+        if frames > 1:
+            args.frame = 0
     channels = 1
     if args.channel is None and kind in ("nifti", "nrrd", "metaimage", "tiff", "zarr"):
         from voxray.io.load import channel_count
@@ -33,6 +40,8 @@ def _cmd_info(args) -> int:
     lo, hi, counts, edges = _value_summary(vol)
     print(f"input:       {args.input}")
     print(f"format:      {_FORMAT_NAMES.get(kind, kind)}")
+    if frames > 1:
+        print(f"frames:      {frames} (shown: frame 0; --frame T for another)")
     if channels > 1:
         axis = " --channel-axis t" if args.channel_axis == "t" else ""
         print(f"channels:    {channels} (shown: channel 0; --channel C{axis} for another, render --channels all{axis})")
