@@ -527,16 +527,19 @@ impl Layers<'_> {
         // Layers whose own composite reached the early stop.
         let mut done = 0u32;
         let all = (1u32 << self.layers.len()) - 1;
-        let mut j = span.j0 - 1;
+        let (mut j, mut start, mut end, mut busy) = (span.j0 - 1, 0, -1, 0u32);
         while j + 1 < span.j1 && done != all {
             j += 1;
-            let read = match self.plan(&walks, j, done, &mut at) {
-                Ok((read, _)) => read,
-                Err(k) => {
-                    j = k.min(span.j1 - 1);
-                    continue;
+            if j > end {
+                match self.plan(&walks, j, done, &mut at) {
+                    Ok((read, until)) => (start, end, busy) = (j, until, read),
+                    Err(k) => {
+                        j = k.min(span.j1 - 1);
+                        continue;
+                    }
                 }
-            };
+            }
+            let read = self.run(&walks, j, start, busy & !done, &mut at);
             for (i, ((l, acc), &q)) in self.layers.iter().zip(accs.iter_mut()).zip(&at).enumerate()
             {
                 if read & (1 << i) == 0 {
