@@ -352,3 +352,58 @@ def test_skipping_clear_blocks_and_space_outside_a_layer_changes_no_pixel(blend)
         off = render_layers(layers, cam, blend=blend, size=48, background=None, skipping=False).values
         np.testing.assert_array_equal(on, off)
         assert on[..., 3].max() > 0.3
+
+
+def _colour_box(n: int = 16):
+    """Red left of the middle, blue right of it (uint8 components), and a uniform opacity."""
+    r, g, b = (np.zeros((n, n, n), np.uint8) for _ in range(3))
+    r[:, :, : n // 2] = 255
+    b[:, :, n // 2:] = 255
+    return r, g, b, np.full((n, n, n), 51, np.uint8)
+
+
+def test_a_colour_volume_shows_its_voxels_colours_through_a_uniform_medium():
+    """An RGBA colour volume (blend ``color``): each half shows its voxels' colour exactly
+    (premultiplied colour over opacity), and a ray through the whole box has the opacity of a
+    uniform medium, ``1 - (1 - a)^(L / reference_step)``, with ``a = 51 / 255 * 0.25`` per
+    voxel and ``L`` the 16 voxels the ray crosses."""
+    from voxray.layers import color_layers
+
+    comps = [Volume(c) for c in _colour_box()]
+    img = render_layers(color_layers(comps, opacity=0.25), Camera(), blend="color", size=64, step=0.25,
+                        background=None)
+    rgba = img.values.astype(np.float64)
+    want = 1 - (1 - 51 / 255 * 0.25) ** 16
+    for col, colour in ((20, (1, 0, 0)), (44, (0, 0, 1))):  # x grows to the right
+        px = rgba[32, col]
+        assert px[3] == pytest.approx(want, abs=1e-4), col
+        np.testing.assert_allclose(px[:3] / px[3], colour, atol=1e-5)
+    # Without an opacity component, opacity follows brightness: the black component is clear.
+    dark = [Volume(np.zeros((16, 16, 16), np.uint8))] * 3
+    assert render_layers(color_layers(dark), blend="color", size=16, background=None).values.max() == 0
+    with pytest.raises(voxray.ParameterError, match="the color blend takes 3 visible layers"):
+        render_layers(comps[:2], blend="color", size=16)
+    with pytest.raises(voxray.ParameterError, match="differ in shape"):
+        color_layers(comps[:2] + [Volume(np.zeros((4, 4, 4), np.uint8))])
+
+
+def test_cli_renders_an_rgba_nifti_as_a_colour_volume(tmp_path):
+    """``render --channels all --blend color`` on an RGBA NIfTI (nibabel's RGBA32 type): the
+    colours of the two halves, and a one-line error for a file of the wrong channel count."""
+    nib = pytest.importorskip("nibabel")
+    r, g, b, a = _colour_box()
+    rgba = np.zeros(r.shape[::-1], dtype=[("R", "u1"), ("G", "u1"), ("B", "u1"), ("A", "u1")])
+    for name, c in zip("RGBA", (r, g, b, a)):
+        rgba[name] = np.transpose(c, (2, 1, 0))
+    path = tmp_path / "rgba.nii.gz"
+    nib.save(nib.Nifti1Image(rgba, np.eye(4)), path)
+    out = tmp_path / "colour.npy"
+    r_ = run_cli("render", str(path), "--mode", "dvr", "--channels", "all", "--blend", "color", "--size", "32",
+                 "--background", "none", "-o", str(out))
+    assert r_.returncode == 0, r_.stderr
+    img = np.load(out)
+    left, right = img[16, 8], img[16, 24]
+    assert left[0] > 0 and left[1] == left[2] == 0
+    assert right[2] > 0 and right[0] == right[1] == 0
+    r_ = run_cli("render", str(path), "--mode", "dvr", "--channels", "0,1", "--blend", "color", "-o", str(out))
+    assert r_.returncode == 2 and "--blend color: a colour volume has 3 channels" in r_.stderr

@@ -27,10 +27,10 @@ import numpy as np
 from voxray._errors import ParameterError
 from voxray.volume import Volume
 
-__all__ = ["Layer", "render_layers", "slice_layers", "BLENDS", "CHANNEL_COLORS"]
+__all__ = ["Layer", "render_layers", "slice_layers", "color_layers", "BLENDS", "CHANNEL_COLORS"]
 
 #: How layers combine.
-BLENDS = ("over", "additive", "max")
+BLENDS = ("over", "additive", "max", "color")
 
 #: Single-colour ramps (black to the colour), the usual microscopy channel colours; the
 #: defaults of channels 0, 1, 2, ... in this order.
@@ -331,6 +331,81 @@ def label_list(layer: Layer, limit: int = 1000) -> list[dict]:
     return out
 
 
+def color_layers(components: Sequence[Volume], *, opacity: float = 0.5,
+                 window: Sequence[float] | None = None) -> list[Layer]:
+    """The layers of a colour volume, for ``render_layers(..., blend="color")``.
+
+    Parameters
+    ----------
+    components : sequence of 3 or 4 Volume
+        Red, green, blue and, optionally, opacity, on one grid (the channels of an RGB(A)
+        NIfTI, for instance: ``voxray.load(path, channel=c)``).
+    opacity : float
+        The opacity per reference step of a sample at the top of the window: of the opacity
+        component when there are four, else of the brightest colour component (black is
+        clear).
+    window : (lo, hi), optional
+        The values shown from none to full colour (and opacity). Default: ``(0, 255)`` for
+        uint8 components, else the components' common value range.
+
+    Returns
+    -------
+    list of Layer
+        Each colour layer gives its own component of a sample's colour, linear over the
+        window.
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray.layers import color_layers, render_layers
+    >>> shape = (8, 8, 8)
+    >>> red = voxray.Volume(np.full(shape, 255, np.uint8))
+    >>> black = voxray.Volume(np.zeros(shape, np.uint8))
+    >>> img = render_layers(color_layers([red, black, black]), blend="color", size=8, background=None)
+    >>> rgba = img.values[4, 4]
+    >>> bool(rgba[1] == rgba[2] == 0 and np.isclose(rgba[0], rgba[3]))  # pure red
+    True
+    """
+    from voxray.transfer import TransferFunction
+
+    comps = list(components)
+    if len(comps) not in (3, 4) or not all(isinstance(c, Volume) for c in comps):
+        raise ParameterError(f"invalid parameter `components`: 3 or 4 volumes (red, green, blue, opacity), "
+                             f"got {len(comps)}")
+    if any(c.shape != comps[0].shape for c in comps):
+        raise ParameterError("invalid parameter `components`: the components differ in shape: "
+                             + ", ".join("x".join(map(str, c.shape)) for c in comps))
+    if not (np.isfinite(opacity) and opacity > 0):
+        raise ParameterError(f"invalid parameter `opacity`: must be positive, got {opacity!r}")
+    if window is None:
+        if all(c.dtype == np.uint8 for c in comps[:3]):
+            lo, hi = 0.0, 255.0
+        else:
+            ranges = [c.value_range() for c in comps[:3]]
+            lo, hi = min(float(r[0]) for r in ranges), max(float(r[1]) for r in ranges)
+    else:
+        lo, hi = _pair(window, "window")
+    if not hi > lo:
+        hi = lo + 1.0
+    op = float(opacity)
+    from_brightness = len(comps) == 3
+    layers = []
+    for k, c in enumerate(comps[:3]):
+        top = [0.0, 0.0, 0.0]
+        top[k] = 1.0
+        # With an opacity component the colour layers are opaque, so that no colour is lost
+        # where their own opacity would be zero; without one, opacity rises with brightness.
+        a0, a1 = (0.0, op) if from_brightness else (1.0, 1.0)
+        layers.append(Layer(c, transfer_function=TransferFunction([(lo, 0.0, 0.0, 0.0, a0), (hi, *top, a1)])))
+    if len(comps) == 4:
+        a = comps[3]
+        alo, ahi = (0.0, 255.0) if a.dtype == np.uint8 else tuple(float(x) for x in a.value_range())
+        if not ahi > alo:
+            ahi = alo + 1.0
+        layers.append(Layer(a, transfer_function=TransferFunction([(alo, 1, 1, 1, 0.0), (ahi, 1, 1, 1, op)])))
+    return layers
+
+
 def render_layers(
     layers: Sequence[Layer | Volume],
     camera=None,
@@ -361,10 +436,11 @@ def render_layers(
         render and the camera frames it. A bare Volume is ``Layer(volume)``. At most 8.
     camera : Camera, optional
         As for :func:`voxray.render`.
-    blend : {"over", "additive", "max"}
+    blend : {"over", "additive", "max", "color"}
         ``over``: samples fused and composited in depth order; ``additive``: per-layer
         composites summed (the sum of the single-layer renders); ``max``: per-layer maxima
-        coloured and summed.
+        coloured and summed; ``color``: a colour volume, three layers giving each sample's
+        red, green and blue and a fourth its opacity (see :func:`color_layers`).
     size, step, jitter, threads, clip_planes, crop, execution, max_samples, cancel, skipping
         As for :func:`voxray.render`; ``step`` defaults to half the smallest spacing of any
         layer. Skipping jumps over the runs of samples where no layer adds anything (outside
@@ -417,6 +493,9 @@ def render_layers(
     reference_step = float(reference_step)
     if not (np.isfinite(reference_step) and reference_step > 0):
         raise ParameterError(f"invalid parameter `reference_step`: must be positive, got {reference_step}")
+    if blend == "color" and len(shown) not in (3, 4):
+        raise ParameterError(f"invalid parameter `layers`: the color blend takes 3 visible layers (red, green, "
+                             f"blue) or 4 (and opacity), got {len(shown)}")
     if blend != "over" and any(ly.surface for ly in shown):
         raise ParameterError("invalid parameter `surface`: label surfaces are drawn with blend='over'")
     look = _look(base, "dvr", ((0, 0, 0, 0, 0),), False, light, lighting, False, None, (1, 1, 1), early_stop)

@@ -50,8 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     lay.add_argument("--channels", metavar="C,C,...|all",
                      help="the input's channels as layers, each in a channel colour (green, magenta, cyan, ...); "
                           "with --blend additive (microscopy's default) or max")
-    lay.add_argument("--blend", default="over", choices=("over", "additive", "max"),
-                     help="how the layers combine (default over: in depth order)")
+    lay.add_argument("--blend", default="over", choices=("over", "additive", "max", "color"),
+                     help="how the layers combine (default over: in depth order); color, with --channels: the "
+                          "channels are a colour volume's red, green, blue (and opacity), as in an RGB(A) NIfTI")
     _add_render_options(r)
     r.add_argument("--colormap", choices=COLORMAPS, help="PNG of a projection: colormap (default grey)")
     r.add_argument("--dask", metavar="SPEC",

@@ -100,6 +100,13 @@ def _render_channels(args, cam, out: Path) -> int:
         args.channel = c if n > 1 else None
         layers.append(Layer(_load(args), colormap=colours[i % len(colours)]))
     blend = "additive" if args.blend == "over" else args.blend
+    if blend == "color":
+        from voxray.layers import color_layers
+
+        if len(layers) not in (3, 4):
+            raise _UsageError(f"--blend color: a colour volume has 3 channels (red, green, blue) or 4 (and "
+                              f"opacity); {len(layers)} given")
+        layers = color_layers([ly.volume for ly in layers])
     kw = _mode_options(args, True)
     keep = {k: kw[k] for k in ("step", "jitter", "threads", "clip_planes", "crop", "early_stop", "background")
             if k in kw}

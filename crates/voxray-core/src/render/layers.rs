@@ -23,16 +23,17 @@ use crate::volume::AnyVolume;
 use crate::with_volume;
 
 impl Blend {
-    /// `over`, `additive` or `max`.
+    /// `over`, `additive`, `max` or `color`.
     pub fn parse(name: &str) -> Result<Self> {
         Ok(match name {
             "over" => Blend::Over,
             "additive" => Blend::Additive,
             "max" => Blend::Max,
+            "color" => Blend::Color,
             other => {
                 return Err(crate::Error::Parameter {
                     name: "blend",
-                    message: format!("must be one of over, additive, max, got {other:?}"),
+                    message: format!("must be one of over, additive, max, color, got {other:?}"),
                 })
             }
         })
@@ -96,6 +97,12 @@ pub fn render_layers(
         "label surfaces are drawn with the over blend"
     );
     ensure_param!(
+        how.blend != Blend::Color || (3..=4).contains(&layers.len()),
+        "layers",
+        "a colour volume takes 3 layers (red, green, blue) or 4 (and opacity), got {}",
+        layers.len()
+    );
+    ensure_param!(
         (0.0..=1.0).contains(&how.early_stop),
         "early_stop",
         "must be in [0, 1], got {}",
@@ -131,7 +138,9 @@ pub fn render_layers(
                 let (linear, shift) = LayerField::map(&global.geometry, l.volume.geometry());
                 let table = l.transfer_function.for_step(ratio, false);
                 let base = l.transfer_function.for_step(1.0, false);
-                let clear = match how.blend != Blend::Max && settings.skipping {
+                // A colour volume's samples are transparent by its opacity layer alone.
+                let per_layer = !matches!(how.blend, Blend::Max | Blend::Color);
+                let clear = match per_layer && settings.skipping {
                     false => None,
                     true => {
                         let alpha = if l.surface { &base } else { &table }.alpha_range();
@@ -260,6 +269,7 @@ mod tests {
     #[test]
     fn blends_parse_and_bad_names_say_which() {
         assert_eq!(Blend::parse("additive").unwrap(), Blend::Additive);
+        assert_eq!(Blend::parse("color").unwrap(), Blend::Color);
         let e = Blend::parse("screen").unwrap_err().to_string();
         assert!(e.contains("blend") && e.contains("screen"), "{e}");
     }

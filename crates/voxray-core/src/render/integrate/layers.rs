@@ -13,6 +13,8 @@
 //! - [`Blend::Additive`]: each layer composited on its own accumulator along the ray, the
 //!   colours summed at the end (microscopy's channel blend): the sum of the single renders.
 //! - [`Blend::Max`]: each layer's maximum along the ray, coloured by its function and summed.
+//! - [`Blend::Color`]: a colour volume (RGB or RGBA, one layer per component): each sample's
+//!   colour from the red, green and blue layers, its opacity from the fourth.
 //!
 //! A label layer may be drawn as shaded surfaces (under `over`): a ray meets a label where the
 //! trilinear interpolation of that label's indicator (1 in its voxels, 0 elsewhere) reaches
@@ -40,6 +42,10 @@ pub enum Blend {
     Additive,
     /// Per-layer maxima, coloured and summed.
     Max,
+    /// A colour volume: layers 0, 1 and 2 give a sample's red, green and blue (each the
+    /// matching channel of its function's straight colour), layer 3 its opacity (or, for
+    /// three layers, the largest of theirs); composited front to back.
+    Color,
 }
 
 /// A sampler of any voxel type (a layer's grid).
@@ -563,6 +569,43 @@ impl Layers<'_> {
         sum_of(&accs[..self.layers.len()], depth)
     }
 
+    fn color(&self, span: &crate::render::span::Span) -> ColorPixel {
+        let (mut acc, mut depth) = (Acc::default(), f32::NAN);
+        let walks = self.walks(span);
+        let n = self.layers.len();
+        for j in span.j0..span.j1 {
+            let mut c = [[0f32; 4]; 4];
+            let mut seen = true;
+            for ((l, w), c) in self.layers.iter().zip(&walks).zip(c.iter_mut()) {
+                match l.value(w, j) {
+                    Some(v) => *c = l.table.lookup(v),
+                    None => seen = false,
+                }
+            }
+            // A component outside its box or NaN: no colour there.
+            if !seen {
+                continue;
+            }
+            let a = if n == 4 {
+                c[3][3]
+            } else {
+                c[0][3].max(c[1][3]).max(c[2][3])
+            };
+            if a <= 0.0 {
+                continue;
+            }
+            acc.add([c[0][0] * a, c[1][1] * a, c[2][2] * a], a);
+            if depth.is_nan() && acc.alpha >= 0.5 {
+                depth = span.t(j) as f32;
+            }
+            if acc.alpha >= self.early_stop {
+                break;
+            }
+        }
+        let [r, g, b] = acc.rgb;
+        ([r, g, b, acc.alpha], depth)
+    }
+
     fn max(&self, span: &crate::render::span::Span) -> ColorPixel {
         let mut best = [(f32::NEG_INFINITY, f32::NAN); MAX_LAYERS];
         let walks = self.walks(span);
@@ -622,6 +665,7 @@ impl Integrator for Layers<'_> {
         match self.blend {
             Blend::Over => self.over(span),
             Blend::Additive => self.additive(span),
+            Blend::Color => self.color(span),
             Blend::Max => self.max(span),
         }
     }
