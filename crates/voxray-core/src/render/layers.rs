@@ -162,7 +162,20 @@ pub fn render_layers(
             })
             .collect::<Result<Vec<_>>>()
     })??;
+    let f0 = &fields[0];
+    let same_grid = fields
+        .iter()
+        .enumerate()
+        .filter(|(i, l)| {
+            let same = l.linear == f0.linear && l.shift == f0.shift && l.hi == f0.hi;
+            let trilinear = |l: &LayerField| l.interpolation == Interpolation::Trilinear;
+            same && trilinear(l)
+                && trilinear(f0)
+                && layers[*i].volume.dims() == layers[0].volume.dims()
+        })
+        .fold(0u32, |m, (i, _)| m | 1 << i);
     let integrator = Layers {
+        same_grid,
         layers: fields,
         blend: how.blend,
         early_stop: how.early_stop,

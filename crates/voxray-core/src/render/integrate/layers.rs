@@ -76,6 +76,29 @@ impl<'a> AnySampler<'a> {
         }
     }
 
+    /// The cell of position `p` and the fractions in it (see [`Sampler::locate`]).
+    #[inline(always)]
+    fn locate(&self, p: [f32; 3]) -> (usize, [f32; 3]) {
+        let (_, f, base) = match self {
+            AnySampler::U8(s) => s.locate(p),
+            AnySampler::U16(s) => s.locate(p),
+            AnySampler::I16(s) => s.locate(p),
+            AnySampler::F32(s) => s.locate(p),
+        };
+        (base, f)
+    }
+
+    /// The trilinear value in cell `base` at fractions `f` (see [`Sampler::trilinear_in`]).
+    #[inline(always)]
+    fn trilinear_in(&self, base: usize, f: [f32; 3]) -> f32 {
+        match self {
+            AnySampler::U8(s) => s.trilinear_in(base, f),
+            AnySampler::U16(s) => s.trilinear_in(base, f),
+            AnySampler::I16(s) => s.trilinear_in(base, f),
+            AnySampler::F32(s) => s.trilinear_in(base, f),
+        }
+    }
+
     /// See [`Sampler::indicator_block`].
     fn indicator_block<const N: usize>(&self, lo: [i64; 3], value: f32, out: &mut [f32]) {
         match self {
@@ -359,6 +382,10 @@ pub(crate) struct Layers<'a> {
     pub early_stop: f32,
     /// The shading of label surfaces.
     pub lights: Lights,
+    /// Bit `i`: layer `i` is read trilinearly on the first layer's grid, placed alike (the
+    /// channels of one image), so its samples lie in the first layer's cells at the same
+    /// fractions, found once per sample for them all (the max blend).
+    pub same_grid: u32,
 }
 
 /// Front-to-back accumulation of one composite.
@@ -609,9 +636,27 @@ impl Layers<'_> {
     fn max(&self, span: &crate::render::span::Span) -> ColorPixel {
         let mut best = [(f32::NEG_INFINITY, f32::NAN); MAX_LAYERS];
         let walks = self.walks(span);
+        let first = &self.layers[0];
         for j in span.j0..span.j1 {
-            for ((l, b), w) in self.layers.iter().zip(best.iter_mut()).zip(&walks) {
-                if let Some(v) = l.value(w, j) {
+            // The first layer's cell at sample `j` (None outside its box), once.
+            let mut cell = None;
+            for (i, ((l, b), w)) in self
+                .layers
+                .iter()
+                .zip(best.iter_mut())
+                .zip(&walks)
+                .enumerate()
+            {
+                let v = if self.same_grid & (1 << i) != 0 {
+                    let c = *cell.get_or_insert_with(|| {
+                        first.at(&walks[0], j).map(|q| first.sampler.locate(q))
+                    });
+                    c.map(|(base, f)| l.sampler.trilinear_in(base, f))
+                        .filter(|v| !v.is_nan())
+                } else {
+                    l.value(w, j)
+                };
+                if let Some(v) = v {
                     if v > b.0 {
                         *b = (v, span.t(j) as f32);
                     }
