@@ -56,6 +56,20 @@ def test_bricked_colour_equals_the_single_render(look):
             assert np.abs(got.values - whole.values).max() < 1e-5, (brick, look)
 
 
+def test_a_ray_in_the_plane_of_a_brick_face_counts_once():
+    """Head-on, 32 pixels over 64 voxels: rows of rays run exactly in the planes of the inner
+    faces of 9-voxel bricks (index 8.5, 17.5, ...), parallel to them. Each such ray belongs
+    to one brick, so line integrals and composites equal the single render's."""
+    vol = voxray.load("sample:ball")
+    for mode in ("xray", "average"):
+        whole = voxray.render(vol, mode, size=32)
+        got = distributed.render(vol, mode, size=32, brick=9)
+        assert np.allclose(got.values, whole.values, rtol=1e-6, atol=1e-6), mode
+    whole = voxray.render(vol, "dvr", transfer_function=TF, size=32, early_stop=1.0, step=0.5)
+    got = distributed.render(vol, "dvr", transfer_function=TF, size=32, early_stop=1.0, step=0.5, brick=9)
+    assert whole.values[..., 3].max() > 0.5 and np.abs(got.values - whole.values).max() < 1e-5
+
+
 def test_progress_and_errors():
     seen = []
     distributed.render(blob(), "mip", size=16, brick=16, progress=lambda d, t: seen.append((d, t)))
@@ -205,3 +219,107 @@ def test_a_2_gib_zarr_renders_with_the_client_under_1_gib(tmp_path):
     assert float(mip_max) >= 200 and float(dvr_alpha) > 0.5
     # The ball's surface, whole and closed; a voxelised ball's staircase adds about 8 % of area.
     assert watertight == "True" and 0.98 < float(area_ratio) < 1.15, area_ratio
+
+
+def _layer_scene():
+    """A CT-like base, a tilted map on its own coarser grid that reaches past the base's box,
+    and opaque labelled balls drawn as surfaces: every way layers meet a brick's faces."""
+    from voxray.labels import default_label_table
+    from voxray.layers import Layer
+
+    base = blob()
+    z, y, x = np.mgrid[:20, :18, :22].astype(np.float32)
+    tilt = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    stat = voxray.Volume(np.sin(x / 3) * np.cos(y / 4) * 6 + z / 5, spacing=(1.3, 1.6, 1.4), origin=(6.0, -4.0, 3.0),
+                         direction=tilt)
+    lz, ly, lx = np.mgrid[:30, :26, :34]
+    lab = np.zeros((30, 26, 34), np.uint8)
+    lab[(lx - 10) ** 2 + (ly - 13) ** 2 + (lz - 15) ** 2 <= 36] = 1
+    lab[8:20, 5:14, 20:30] = 2
+    table = default_label_table([0, 1, 2])
+    grey = TransferFunction([(0, 0, 0, 0, 0), (0.3, 0, 0, 0, 0), (1.2, 1, 1, 1, 0.15)])
+    return [Layer(base, transfer_function=grey), Layer(stat, colormap="hot", threshold=2.0, window=(-8.0, 8.0)),
+            Layer(voxray.Volume(lab, spacing=base.spacing), labels=table, surface=True)]
+
+
+LAYER_BRICKS = [9, (30, 7, 34), (11, 26, 5)]
+
+
+@pytest.mark.parametrize("blend", ["over", "additive", "max"])
+def test_bricked_layers_equal_the_single_layered_render(blend):
+    """Brick by brick (every layer cut on the base's world bricks, blocks read on each layer's
+    own grid at the positions the whole render reads), a layered render equals the single
+    render with rays that do not stop early: max exactly, over and additive within the rounding
+    of compositing the bricks' images."""
+    from voxray.layers import render_layers
+
+    layers = _layer_scene() if blend == "over" else _layer_scene()[:2]
+    for cam in CAMERAS:
+        whole = render_layers(layers, cam, blend=blend, size=40, early_stop=1.0, background=None)
+        assert whole.values[..., 3].max() > 0.3
+        for brick in LAYER_BRICKS:
+            got = distributed.render_layers(layers, cam, blend=blend, size=40, early_stop=1.0, background=None,
+                                            brick=brick)
+            if blend == "max":
+                assert np.array_equal(got.values, whole.values), brick
+                assert np.array_equal(got.depth, whole.depth, equal_nan=True), brick
+            else:
+                assert np.abs(got.values - whole.values).max() < 1e-5, (brick, blend)
+            assert np.array_equal(got.hit, whole.hit)
+
+
+def test_bricked_colour_volume_and_lazy_layers(tmp_path):
+    """A colour volume (three component layers) brick by brick equals its single render; a
+    layer opened lazily from zarr is read block by block and stays unloaded."""
+    zarr = pytest.importorskip("zarr")
+    from voxray.layers import Layer, color_layers, render_layers
+
+    z, y, x = np.mgrid[:24, :20, :28]
+    comps = [voxray.Volume(((a * 9) % 256).astype(np.uint8)) for a in (x, y, z)]
+    layers = color_layers(comps, opacity=0.3)
+    whole = render_layers(layers, blend="color", size=32, early_stop=1.0, background=None)
+    got = distributed.render_layers(layers, blend="color", size=32, early_stop=1.0, background=None, brick=7)
+    assert whole.values[..., 3].max() > 0.3
+    assert np.abs(got.values - whole.values).max() < 1e-5
+
+    base = blob()
+    zarr.save_array(str(tmp_path / "base.zarr"), base.data, zarr_format=2)
+    lazy = voxray.load(tmp_path / "base.zarr")
+    assert not lazy.is_loaded
+    tf = TransferFunction([(0, 0, 0, 0, 0), (0.3, 0, 0, 0, 0), (1.2, 1, 1, 1, 0.15)])
+    want = render_layers([Layer(voxray.Volume(base.data), transfer_function=tf), Layer(comps[0], colormap="green",
+                                                                                         window=(0, 255))],
+                         size=32, early_stop=1.0, background=None, blend="additive")
+    seen = []
+    got = distributed.render_layers([Layer(lazy, transfer_function=tf), Layer(comps[0], colormap="green",
+                                                                               window=(0, 255))],
+                                    size=32, early_stop=1.0, background=None, blend="additive", brick=12,
+                                    progress=lambda d, t: seen.append((d, t)))
+    assert not lazy.is_loaded
+    assert np.abs(got.values - want.values).max() < 1e-5
+    assert seen[-1][0] == seen[-1][1] == len(seen) > 2
+
+
+def test_bricked_layers_on_a_local_cluster(cluster):
+    from voxray.layers import render_layers
+
+    layers = _layer_scene()
+    cam = CAMERAS[0]
+    for blend, ls in (("over", layers), ("max", layers[:2])):
+        whole = render_layers(ls, cam, blend=blend, size=40, early_stop=1.0, background=None)
+        got = distributed.render_layers(ls, cam, blend=blend, size=40, early_stop=1.0, background=None,
+                                        brick=(10, 9, 12), client=cluster)
+        assert np.abs(got.values - whole.values).max() < 1e-5, blend
+
+
+def test_bricked_layers_say_what_is_wrong():
+    from voxray.layers import Layer
+
+    ball = voxray.phantoms.ball(16)
+    far = voxray.Volume(ball.data, origin=(500.0, 0.0, 0.0))
+    with pytest.raises(voxray.ParameterError, match="layer 1 does not overlap"):
+        distributed.render_layers([Layer(ball), Layer(far)], brick=8, size=16)
+    with pytest.raises(voxray.ParameterError, match="`cancel`"):
+        distributed.render_layers([Layer(ball)], brick=8, size=16, cancel=object())
+    with pytest.raises(voxray.ParameterError, match="`brick`"):
+        distributed.render_layers([Layer(ball)], brick=0, size=16)

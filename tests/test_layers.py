@@ -218,6 +218,16 @@ def test_cli_overlay_and_labels_render_in_one_pass(tmp_path):
     assert "3 layers" in r.stdout and out.exists()
     r = run_cli("render", "sample:ball", "--labels", str(tmp_path / "seg.nii.gz"), "-o", str(out))
     assert r.returncode == 2 and "--mode dvr" in r.stderr
+    # Brick by brick, the same picture (rays not stopping early, as bricks cannot).
+    flags = ["render", "sample:ball", "--mode", "dvr", "--labels", str(tmp_path / "seg.nii.gz"), "--overlay",
+             str(tmp_path / "stat.nii.gz"), "--overlay-threshold", "2", "--size", "32", "--early-stop", "1",
+             "--background", "none"]
+    r = run_cli(*flags, "-o", str(tmp_path / "one.npy"))
+    assert r.returncode == 0, r.stderr
+    r = run_cli(*flags, "--bricked", "--brick", "9", "-o", str(tmp_path / "bricked.npy"))
+    assert r.returncode == 0, r.stderr
+    one, bricked = np.load(tmp_path / "one.npy"), np.load(tmp_path / "bricked.npy")
+    assert one[..., 3].max() > 0.3 and np.abs(one - bricked).max() < 1e-5
 
 
 def test_overlay_on_a_slice_equals_scipys_samples_blended_over_the_base(shared_data):

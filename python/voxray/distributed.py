@@ -30,7 +30,7 @@ from voxray.image import Image
 from voxray.render import COLOR_MODES, MODES, Prepared, prepare
 from voxray.volume import Volume
 
-__all__ = ["plan", "render", "isosurface", "DASK_MISSING"]
+__all__ = ["plan", "render", "render_layers", "isosurface", "DASK_MISSING"]
 
 #: The one line shown when Dask is asked for but absent.
 DASK_MISSING = "Dask is not installed: pip install 'voxray[dask]' (dask and distributed)"
@@ -328,6 +328,285 @@ def _render_here(volume, mode, bricks, prepared, kind, progress) -> Image:
             front = combine(front, part)
         acc = combine(front, acc)
     return _finish(volume, mode, acc, prepared)
+
+
+#: Ghost voxels of a layer's block around a brick's world box (a label surface's smoothed
+#: gradient reads two below a sample's cell and three above; one more for rounding).
+LAYER_GHOST = 3
+
+
+def layer_block(base: Volume, lo, hi, layer: Volume) -> tuple | None:
+    """The voxels ``[start, end)`` (x, y, z) of ``layer`` that a layered render reads for the
+    samples inside the base voxels ``[lo, hi)``, ghost voxels included, or None when the layer
+    has no voxel there."""
+    box = [(lo[a] - 0.5, hi[a] - 0.5) for a in range(3)]
+    corners = np.array([[box[0][i], box[1][j], box[2][k], 1.0] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    q = (np.linalg.inv(layer.affine) @ base.affine @ corners.T)[:3].T
+    qmin, qmax = q.min(axis=0), q.max(axis=0)
+    nz, ny, nx = layer.shape
+    n = (nx, ny, nz)
+    if any(qmax[a] < -0.5 or qmin[a] > n[a] - 0.5 for a in range(3)):
+        return None
+    start = tuple(int(max(0, math.floor(qmin[a]) - LAYER_GHOST)) for a in range(3))
+    end = tuple(int(min(n[a], math.floor(qmax[a]) + 2 + LAYER_GHOST)) for a in range(3))
+    if any(end[a] <= start[a] for a in range(3)):
+        return None
+    return start, end
+
+
+def render_layer_block(parts: list, brick: dict, how: dict) -> dict:
+    """Render one brick of a layered render from its layers' blocks: ``parts`` holds per layer
+    ``(layer argument, volume argument with the block's voxels, offset, whole dims)``."""
+    from voxray import _core
+
+    t0 = time.perf_counter()
+    args = []
+    for arg, volume, _, _ in parts:
+        volume = dict(volume, data=np.require(volume["data"], requirements=["C", "A"]))
+        args.append(dict(arg, volume=volume))
+    brick = dict(brick, blocks=[(tuple(off), tuple(dims)) for _, _, off, dims in parts])
+    rgba, depth, cam = _core.render_layers(args, how["camera"], how["settings"], how["blend"], how["reference_step"],
+                                           how["early_stop"], how["lighting"], None, brick)
+    cam = dict(cam, width=rgba.shape[1], height=rgba.shape[0])
+    timing = {"read": 0.0, "render": time.perf_counter() - t0, "composite": 0.0}
+    if how["blend"] == "max":
+        return {"kind": "max", "value": rgba[..., 0].copy(), "depth": depth, "camera": cam, "timing": timing}
+    return {"kind": "colour", "rgba": rgba, "depth": depth, "camera": cam, "timing": timing}
+
+
+def read_layer_blocks(volumes: list, job: dict) -> list:
+    """The parts of one job of a layered render, each layer's block read from its volume
+    (only that block of a lazily opened one)."""
+    parts = []
+    for i, start, end in job["blocks"]:
+        v = volumes[i]
+        block = v.read_block(start[::-1], end[::-1])
+        nz, ny, nx = v.shape
+        parts.append((job["args"][i], v._core(block), start, (nx, ny, nz)))
+    return parts
+
+
+def render_layer_job(volumes: list, job: dict, how: dict) -> dict:
+    """Read and render one job of a layered render (a brick, or a brick of one layer)."""
+    t0 = time.perf_counter()
+    parts = read_layer_blocks(volumes, job)
+    t_read = time.perf_counter() - t0
+    out = render_layer_block(parts, job["brick"], how)
+    out["timing"]["read"] = t_read
+    return out
+
+
+def combine_max(front: dict, back: dict) -> dict:
+    """Fold two bricks' maxima of one layer; on a tie the front one (the earlier sample along
+    the ray, as a single render keeps) stays."""
+    t0 = time.perf_counter()
+    take = back["value"] > front["value"]
+    out = dict(front, value=np.where(take, back["value"], front["value"]),
+               depth=np.where(take, back["depth"], front["depth"]))
+    ta, tb = front.get("timing", {}), back.get("timing", {})
+    out["timing"] = {k: ta.get(k, 0.0) + tb.get(k, 0.0) for k in ("read", "render", "composite")}
+    out["timing"]["composite"] += time.perf_counter() - t0
+    return out
+
+
+def _fold(a: dict, b: dict) -> dict:
+    return combine_max(a, b) if a["kind"] == "max" else combine(a, b)
+
+
+def _layer_jobs(lp, bricks: list) -> tuple[list, int]:
+    """The jobs of a bricked layered render and the number of groups: per brick one job of
+    every layer there (over, color; one group), or one job per brick and layer (additive,
+    max; a group per layer, summed or coloured at the end)."""
+    shown = lp.shown
+    base = shown[0].volume
+    nz, ny, nx = base.shape
+    carrier = {"dims": (nx, ny, nz), "spacing": base.spacing_xyz, "origin": base.origin,
+               "direction": [tuple(c) for c in base.direction.T]}
+    per_layer = lp.blend in ("additive", "max")
+    seen = [False] * len(shown)
+    jobs = []
+    for k, (lo, hi) in enumerate(bricks):
+        blocks = []
+        for i, ly in enumerate(shown):
+            b = layer_block(base, lo, hi, ly.volume)
+            if b is not None:
+                blocks.append((i, b[0], b[1]))
+                seen[i] = True
+        brick = dict(carrier, lo=tuple(lo), hi=tuple(hi))
+        if per_layer:
+            jobs += [{"brick_index": k, "group": blk[0], "brick": brick, "blocks": [blk]} for blk in blocks]
+        elif blocks and (lp.blend != "color" or len(blocks) == len(shown)):
+            # A colour volume's sample needs every component: a brick missing one adds nothing.
+            jobs.append({"brick_index": k, "group": 0, "brick": brick, "blocks": blocks})
+    for i, s in enumerate(seen):
+        if not s:
+            raise ParameterError(f"invalid parameter `layers`: layer {i} does not overlap the base layer's box "
+                                 f"(no world point lies in both)")
+    for job in jobs:
+        job["args"] = {i: lp.args[i] for i, _, _ in job["blocks"]}
+    return jobs, (len(shown) if per_layer else 1)
+
+
+def _finish_layers(lp, groups: list) -> Image:
+    """The image from each group's folded partial (None where a group had no job)."""
+    from voxray import _core
+
+    p = lp.prepared
+    h, w = p.height, p.width
+    cam = next(g["camera"] for g in groups if g is not None)
+    cam = {k: v for k, v in cam.items() if k not in ("width", "height")}
+    if lp.blend == "max":
+        value = np.stack([np.full((h, w), -np.inf, np.float32) if g is None else g["value"] for g in groups])
+        depth = np.stack([np.full((h, w), np.nan, np.float32) if g is None else g["depth"] for g in groups])
+        points = [a["points"] for a in lp.args]
+        rgba, depth = _core.colour_layer_maxima(points, np.ascontiguousarray(value, np.float32),
+                                                np.ascontiguousarray(depth, np.float32))
+    elif lp.blend == "additive":
+        # Each layer's own composite, the colours summed and the opacities combined as
+        # independent layers (as the single render's end does).
+        done = [g for g in groups if g is not None]
+        rgba = np.zeros((h, w, 4), np.float32)
+        keep = np.ones((h, w), np.float32)
+        for g in done:
+            rgba[..., :3] += g["rgba"][..., :3]
+            keep *= 1.0 - g["rgba"][..., 3]
+        rgba[..., 3] = 1.0 - keep
+        depths = np.stack([g["depth"] for g in done])
+        depth = np.where(np.isnan(depths).all(axis=0), np.nan,
+                         np.nanmin(np.where(np.isnan(depths), np.inf, depths), axis=0)).astype(np.float32)
+    else:
+        rgba, depth = groups[0]["rgba"], groups[0]["depth"]
+    img = Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
+                background=p.background)
+    img.timing = {k: sum(g["timing"][k] for g in groups if g is not None) for k in ("read", "render", "composite")}
+    return img
+
+
+def render_layers(
+    layers: Sequence,
+    camera=None,
+    *,
+    blend: str = "over",
+    client=None,
+    brick: int | Sequence[int] = 128,
+    progress: Callable[[int, int], None] | None = None,
+    **kwargs,
+) -> Image:
+    """Render layers brick by brick, on a Dask cluster when ``client`` is given.
+
+    The base layer's grid is cut into bricks; for each brick every layer's block of voxels
+    around the brick's world box (on its own grid) is read, and the brick's part of every ray is
+    rendered as :func:`voxray.layers.render_layers` renders the whole. The bricks' images fold
+    in visibility order: ``over`` and ``color`` by the over operator; ``additive`` per layer
+    by the over operator, then summed; ``max`` per layer by the maximum, then coloured.
+
+    Parameters
+    ----------
+    layers : sequence of Layer (or Volume)
+        As for :func:`voxray.layers.render_layers`; volumes opened lazily (zarr, OME-Zarr) are
+        read block by block, never whole.
+    camera : Camera, optional
+        As for :func:`voxray.render`.
+    blend : {"over", "additive", "max", "color"}
+        As for :func:`voxray.layers.render_layers`.
+    client : distributed.Client, optional
+        Where the bricks run; without one they run here, one after another.
+    brick : int or (bz, by, bx)
+        Base voxels per brick side.
+    progress : callable, optional
+        Called as ``progress(done, total)`` as bricks finish.
+    **kwargs
+        The other arguments of :func:`voxray.layers.render_layers` (not ``cancel``). Rays do not
+        stop early inside a brick, so the picture equals the single render with
+        ``early_stop=1.0``; the max blend's equals it exactly. Give each colormap layer its
+        ``window`` for volumes larger than memory (the default reads the whole volume).
+
+    Returns
+    -------
+    Image
+
+    Examples
+    --------
+    >>> import numpy as np, voxray
+    >>> from voxray import distributed
+    >>> from voxray.layers import Layer, render_layers
+    >>> ball = voxray.phantoms.ball(24)
+    >>> layers = [Layer(ball, colormap="green"), Layer(ball, colormap="magenta")]
+    >>> a = distributed.render_layers(layers, blend="max", brick=10, size=16)
+    >>> bool(np.array_equal(a.values, render_layers(layers, blend="max", size=16).values))
+    True
+    """
+    from voxray import _core
+    from voxray.layers import _plan
+
+    if "cancel" in kwargs:
+        raise ParameterError("invalid parameter `cancel`: not available in bricked renders")
+    if progress is not None and not callable(progress):
+        raise ParameterError("invalid parameter `progress`: must be a callable progress(done, total)")
+    client = _client_of(client)
+    lp = _plan(layers, camera, blend=blend, **kwargs)
+    p = lp.prepared
+    settings = dict(p.settings, depth=False, step=lp.step)
+    if client is not None and settings["exec"]["threads"] is None:
+        # Dask runs one task per worker thread: a task renders on one thread, not on all cores.
+        settings["exec"] = dict(settings["exec"], threads=1)
+    how = {"camera": p.camera._core_args(p.width, p.height), "settings": settings, "blend": lp.blend,
+           "reference_step": lp.reference_step, "early_stop": lp.early_stop, "lighting": lp.lighting}
+    base = lp.shown[0].volume
+    bricks = plan(base.shape, brick)
+    jobs, n_groups = _layer_jobs(lp, bricks)
+    volumes = [ly.volume for ly in lp.shown]
+    if not jobs:
+        raise ParameterError("invalid parameter `layers`: no brick holds every layer of the colour volume")
+    total = len(jobs)
+    # Visibility order from the resolved camera, before any brick renders.
+    cam = dict(_core.resolve_camera(base.box_corners(), how["camera"]), width=p.width, height=p.height)
+    rank = {b: r for r, b in enumerate(_order(base, bricks, cam))}
+    jobs.sort(key=lambda job: (rank[job["brick_index"]], job["group"]))
+    if client is None:
+        groups = _layer_jobs_here(volumes, jobs, n_groups, how, progress)
+        return _finish_layers(lp, groups)
+    from distributed import as_completed
+
+    futures = []
+    for job in jobs:
+        if all(volumes[i].is_loaded for i, _, _ in job["blocks"]):
+            parts = read_layer_blocks(volumes, job)
+            futures.append(client.submit(render_layer_block, parts, job["brick"], how, pure=False))
+        else:
+            futures.append(client.submit(render_layer_job, volumes, job, how, pure=False))
+    if progress is not None:
+        for done, _ in enumerate(as_completed(list(futures)), 1):
+            progress(done, total)
+    # Every future stays referenced until the end, so that a lost worker's part is recomputed.
+    keep = list(futures)
+
+    def merge(a, b):
+        f = client.submit(_fold, a, b, pure=False)
+        keep.append(f)
+        return f
+
+    trees = []
+    for g in range(n_groups):
+        mine = [f for f, job in zip(futures, jobs) if job["group"] == g]
+        trees.append(_tree(mine, merge) if mine else None)
+    groups = [None if t is None else t.result() for t in trees]
+    del keep
+    return _finish_layers(lp, groups)
+
+
+def _layer_jobs_here(volumes: list, jobs: list, n_groups: int, how: dict, progress) -> list:
+    """The jobs (in visibility order) run here one after another, each group folded as its
+    parts come and the next job's blocks read meanwhile: memory for one partial per group."""
+    groups: list = [None] * n_groups
+    for n, (job, parts, t_read) in enumerate(_prefetched(None, jobs, lambda j: read_layer_blocks(volumes, j)), 1):
+        part = render_layer_block(parts, job["brick"], how)
+        part["timing"]["read"] = t_read
+        g = job["group"]
+        groups[g] = part if groups[g] is None else _fold(groups[g], part)
+        if progress is not None:
+            progress(n, len(jobs))
+    return groups
 
 
 def mesh_block(volume: Volume, lo, hi, level: float, threads: int | None = 1):

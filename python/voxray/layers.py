@@ -472,9 +472,41 @@ def render_layers(
     """
     from voxray import _core
     from voxray.image import Image
-    from voxray.render import _cancel_arg, prepare
+    from voxray.render import _cancel_arg
 
-    from voxray.render import _look
+    plan = _plan(layers, camera, blend=blend, size=size, step=step, reference_step=reference_step,
+                 early_stop=early_stop, background=background, lighting=lighting, light=light, jitter=jitter,
+                 threads=threads, clip_planes=clip_planes, crop=crop, execution=execution,
+                 max_samples=max_samples, skipping=skipping)
+    p = plan.prepared
+    args = [dict(a, volume=ly.volume._core()) for a, ly in zip(plan.args, plan.shown)]
+    rgba, depth, cam = _core.render_layers(args, p.camera._core_args(p.width, p.height), dict(p.settings, depth=False),
+                                           blend, plan.reference_step, plan.early_stop, plan.lighting,
+                                           _cancel_arg(cancel))
+    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
+                 background=p.background)
+
+
+@dataclass(frozen=True)
+class _LayerPlan:
+    """A layered render's checked arguments, as whole and bricked renders share them."""
+
+    shown: list
+    #: Per shown layer, the core's layer argument less its volume.
+    args: list
+    prepared: object
+    blend: str
+    reference_step: float
+    early_stop: float
+    lighting: tuple
+    #: The step along the rays (half the finest spacing of any layer unless given).
+    step: float
+
+
+def _plan(layers, camera=None, *, blend="over", size=512, step=None, reference_step=None, early_stop=0.99,
+          background=0.0, lighting=(0.2, 0.7, 0.3, 40.0), light=None, jitter=None, threads=None, clip_planes=(),
+          crop=None, execution=None, max_samples=2.0e11, skipping=True) -> _LayerPlan:
+    from voxray.render import _look, prepare
 
     if blend not in BLENDS:
         raise ParameterError(f"invalid parameter `blend`: must be one of {', '.join(BLENDS)}, got {blend!r}")
@@ -504,13 +536,12 @@ def render_layers(
         tf, nearest = ly.transfer()
         if nearest and ly.volume.dtype == np.float32 and ly.volume.data.max(initial=0) >= 2**24:
             raise ParameterError("invalid parameter `labels`: label values from 2^24 on are not exact as float32")
-        args.append({"volume": ly.volume._core(), "points": tf._core_look()["points"], "nearest": nearest,
-                     "surface": bool(ly.surface)})
-    rgba, depth, cam = _core.render_layers(args, p.camera._core_args(p.width, p.height), dict(p.settings, depth=False),
-                                           blend, reference_step, float(early_stop), (look["lighting"], look["light"]),
-                                           _cancel_arg(cancel))
-    return Image(values=rgba, depth=depth, hit=rgba[..., 3] > 0, mode="dvr", step=None, camera=cam,
-                 background=p.background)
+        args.append({"points": tf._core_look()["points"], "nearest": nearest, "surface": bool(ly.surface)})
+    ray_step = p.settings["step"]
+    if ray_step is None:
+        ray_step = 0.5 * min(min(ly.volume.spacing) for ly in shown)
+    return _LayerPlan(shown=shown, args=args, prepared=p, blend=blend, reference_step=reference_step,
+                      early_stop=float(early_stop), lighting=(look["lighting"], look["light"]), step=float(ray_step))
 
 
 def slice_layers(

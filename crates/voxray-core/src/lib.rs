@@ -57,7 +57,10 @@ pub use mesh::{
 };
 pub use prepared::{BlockLevels, Prepared};
 pub use render::composite::{draw_box, front_to_back, over, render_with_mesh, BoxStyle};
-pub use render::layers::{render_layers, Blend, Layer, LayerSettings, MAX_LAYERS};
+pub use render::layers::{
+    colour_layer_maxima, render_layers, render_layers_brick, Blend, Layer, LayerBlock, LayerBrick,
+    LayerSettings, LAYER_GHOST, MAX_LAYERS,
+};
 pub use render::lighting::Lighting;
 pub use render::plan::{choices, Choices};
 pub use render::transfer::{Curve, PreIntegrated, Region2D, TransferFunction, TransferFunction2D};

@@ -134,6 +134,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render::render, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_rgba, m)?)?;
     m.add_function(wrap_pyfunction!(render::render_layers, m)?)?;
+    m.add_function(wrap_pyfunction!(render::colour_layer_maxima, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::render_brick, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::combine_partials, m)?)?;
     m.add_function(wrap_pyfunction!(bricks::finish_partial, m)?)?;

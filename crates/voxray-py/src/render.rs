@@ -147,10 +147,44 @@ pub struct LayerArg<'py> {
     surface: bool,
 }
 
-/// A layered render (see `voxray_core::render_layers`): returns ((H, W, 4) premultiplied
-/// RGBA, (H, W) depth, camera).
+/// A brick of a layered render as the Python package passes it (see
+/// `voxray_core::LayerBrick`): the base's whole grid, the voxels the brick owns and, per layer,
+/// `(offset, dims)` of its block in its whole volume.
+#[derive(FromPyObject)]
+#[pyo3(from_item_all)]
+pub struct LayerBrickArg {
+    dims: [usize; 3],
+    spacing: [f64; 3],
+    origin: [f64; 3],
+    direction: [[f64; 3]; 3],
+    lo: [usize; 3],
+    hi: [usize; 3],
+    blocks: Vec<([usize; 3], [usize; 3])>,
+}
+
+impl LayerBrickArg {
+    fn to_core(&self) -> Result<voxray_core::LayerBrick> {
+        Ok(voxray_core::LayerBrick {
+            global: voxray_core::GlobalGrid {
+                dims: self.dims,
+                geometry: voxray_core::Geometry::new(self.spacing, self.origin, self.direction)?,
+            },
+            lo: self.lo,
+            hi: self.hi,
+            blocks: self
+                .blocks
+                .iter()
+                .map(|&(offset, dims)| voxray_core::LayerBlock { offset, dims })
+                .collect(),
+        })
+    }
+}
+
+/// A layered render (see `voxray_core::render_layers`), or one brick of it when `brick` is
+/// given (`voxray_core::render_layers_brick`): returns ((H, W, 4) premultiplied RGBA, (H, W)
+/// depth, camera).
 #[pyfunction]
-#[pyo3(signature = (layers, camera, settings, blend, reference_step, early_stop, lighting, cancel=None))]
+#[pyo3(signature = (layers, camera, settings, blend, reference_step, early_stop, lighting, cancel=None, brick=None))]
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 pub fn render_layers<'py>(
     py: Python<'py>,
@@ -162,12 +196,14 @@ pub fn render_layers<'py>(
     early_stop: f32,
     lighting: ([f32; 4], Option<[f64; 3]>),
     cancel: Option<Bound<'py, PyCancel>>,
+    brick: Option<LayerBrickArg>,
 ) -> Result<(
     Bound<'py, numpy::PyArray3<f32>>,
     Bound<'py, numpy::PyArray2<f32>>,
     Bound<'py, PyDict>,
 )> {
     use crate::args::{slice_of, Voxels};
+    let brick = brick.map(|b| b.to_core()).transpose()?;
     let ([ambient, diffuse, specular, shininess], direction) = lighting;
     let cancel = cancel.as_ref().map(|c| &c.get().0);
     let camera = camera.to_core()?;
@@ -222,8 +258,11 @@ pub fn render_layers<'py>(
             surface: l.surface,
         });
     }
-    let img = crate::errors::detach_catching(py, || {
-        voxray_core::render_layers(&core_layers, &camera, &settings, &how, cancel)
+    let img = crate::errors::detach_catching(py, || match &brick {
+        None => voxray_core::render_layers(&core_layers, &camera, &settings, &how, cancel),
+        Some(b) => {
+            voxray_core::render_layers_brick(&core_layers, b, &camera, &settings, &how, cancel)
+        }
     })?;
     let rc = img.camera;
     let (h, w) = (rc.height, rc.width);
@@ -232,4 +271,45 @@ pub fn render_layers<'py>(
         array2(py, (h, w), img.depth)?,
         camera_dict(py, &rc)?,
     ))
+}
+
+/// The max blend's image from per-layer maxima folded over bricks (see
+/// `voxray_core::colour_layer_maxima`): `maxima` and `depths` are (L, H, W), `points` each
+/// layer's control points; returns ((H, W, 4) premultiplied RGBA, (H, W) depth).
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+pub fn colour_layer_maxima<'py>(
+    py: Python<'py>,
+    points: Vec<Vec<(f32, [f32; 4])>>,
+    maxima: numpy::PyReadonlyArray3<'py, f32>,
+    depths: numpy::PyReadonlyArray3<'py, f32>,
+) -> Result<(
+    Bound<'py, numpy::PyArray3<f32>>,
+    Bound<'py, numpy::PyArray2<f32>>,
+)> {
+    use numpy::PyUntypedArrayMethods;
+    let shape = maxima.shape().to_vec();
+    if depths.shape() != shape.as_slice() || shape[0] != points.len() {
+        let message = format!(
+            "takes (layers, height, width) maxima and depths for {} layers, got {:?} and {:?}",
+            points.len(),
+            shape,
+            depths.shape()
+        );
+        return Err(parameter("maxima", &message));
+    }
+    let (h, w) = (shape[1], shape[2]);
+    let functions = points
+        .iter()
+        .map(|p| voxray_core::TransferFunction::from_points(p))
+        .collect::<voxray_core::Result<Vec<_>>>()?;
+    let m = maxima.as_slice().map_err(|_| parameter("maxima", "must be C-contiguous"))?;
+    let d = depths.as_slice().map_err(|_| parameter("depths", "must be C-contiguous"))?;
+    let n = h * w;
+    let m: Vec<&[f32]> = m.chunks(n.max(1)).take(points.len()).collect();
+    let d: Vec<&[f32]> = d.chunks(n.max(1)).take(points.len()).collect();
+    let (rgba, depth) = crate::errors::detach_catching(py, || {
+        voxray_core::colour_layer_maxima(&functions, &m, &d)
+    })?;
+    Ok((array3(py, (h, w, 4), rgba)?, array2(py, (h, w), depth)?))
 }

@@ -76,7 +76,7 @@ def _cmd_render(args) -> int:
 def _render_channels(args, cam, out: Path) -> int:
     """``--channels``: every asked channel of the input as a layer in its channel colour."""
     from voxray.io.load import channel_count
-    from voxray.layers import CHANNEL_COLORS, Layer, render_layers
+    from voxray.layers import CHANNEL_COLORS, Layer
 
     if args.mode != "dvr":
         raise _UsageError("--channels draws the channels as layers in dvr: add --mode dvr")
@@ -110,7 +110,7 @@ def _render_channels(args, cam, out: Path) -> int:
     kw = _mode_options(args, True)
     keep = {k: kw[k] for k in ("step", "jitter", "threads", "clip_planes", "crop", "early_stop", "background")
             if k in kw}
-    img = render_layers(layers, cam, blend=blend, size=_size(args.size), **keep)
+    img = _layers_image(args, layers, cam, blend, keep)
     dt = time.perf_counter() - t0
     img.save(out)
     if not args.quiet:
@@ -122,12 +122,10 @@ def _render_channels(args, cam, out: Path) -> int:
 def _render_layered(args, vol, cam, out: Path, t0: float) -> int:
     """The input with ``--labels`` and ``--overlay`` layers, in one ray pass."""
     import voxray
-    from voxray.layers import Layer, render_layers
+    from voxray.layers import Layer
 
     if args.mode != "dvr":
         raise _UsageError("--labels and --overlay draw layers in dvr: add --mode dvr")
-    if args.dask or args.bricked:
-        raise _UsageError("--labels and --overlay render in one process: drop --dask and --bricked")
     kw = _mode_options(args, True)
     tf = kw.get("transfer_function")
     if tf is None or tf == "auto":
@@ -154,13 +152,34 @@ def _render_layered(args, vol, cam, out: Path, t0: float) -> int:
                             window=window, opacity=args.overlay_opacity))
     keep = {k: kw[k] for k in ("step", "jitter", "threads", "clip_planes", "crop", "early_stop", "background")
             if k in kw}
-    img = render_layers(layers, cam, blend=args.blend, size=_size(args.size), **keep)
+    img = _layers_image(args, layers, cam, args.blend, keep)
     dt = time.perf_counter() - t0
     img.save(out)
     if not args.quiet:
         h, w = img.shape
         print(f"wrote {out} ({w}x{h}, {len(layers)} layers, {args.blend}, {dt * 1000:.0f} ms)")
     return 0
+
+
+def _layers_image(args, layers, cam, blend: str, keep: dict):
+    """The layered render, brick by brick with ``--bricked`` or ``--dask``."""
+    from voxray.layers import render_layers
+
+    if not (args.dask or args.bricked):
+        return render_layers(layers, cam, blend=blend, size=_size(args.size), **keep)
+    from voxray import distributed
+
+    if args.box:
+        raise _UsageError("--box is not available with --dask or --bricked")
+    client = distributed.parse_dask(args.dask) if args.dask else None
+    bar = _progress_bar("bricks") if not args.quiet and sys.stderr.isatty() else None
+    try:
+        return distributed.render_layers(layers, cam, blend=blend, size=_size(args.size), client=client,
+                                         brick=args.brick, progress=bar, **keep)
+    finally:
+        if bar is not None:
+            bar.close()
+        _close_dask(client, args.dask)
 
 
 def _save_figure(args, img, out: Path) -> None:

@@ -11,12 +11,12 @@ use crate::error::{ensure_param, Result};
 use crate::minmax::MinMaxGrid;
 use crate::render::composite::GlobalGrid;
 use crate::render::driver::{drive, ColorFilm, Pass, Skip};
-use crate::render::integrate::layers::{AnySampler, Clear, LayerField, Layers};
+use crate::render::integrate::layers::{colour_maxima, AnySampler, Clear, LayerField, Layers};
 pub use crate::render::integrate::layers::{Blend, MAX_LAYERS};
 use crate::render::lighting::{Lighting, Lights};
 use crate::render::look::RgbaImage;
 use crate::render::span::Setup;
-use crate::render::transfer::{AlphaRange, TransferFunction};
+use crate::render::transfer::{AlphaRange, StepTable, TransferFunction};
 use crate::render::RenderSettings;
 use crate::sampling::Interpolation;
 use crate::volume::AnyVolume;
@@ -67,6 +67,34 @@ pub struct LayerSettings {
     pub lighting: Lighting,
 }
 
+/// Where the voxels given for a layer in a brick of a layered render sit in the layer's
+/// whole volume.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LayerBlock {
+    /// Index of the block's first voxel in the whole volume.
+    pub offset: [usize; 3],
+    /// Voxels per axis of the whole volume.
+    pub dims: [usize; 3],
+}
+
+/// One brick of a layered render: the part of every ray inside the base voxels `[lo, hi)`
+/// it owns, read from each layer's block of voxels around that part.
+#[derive(Debug, Clone)]
+pub struct LayerBrick {
+    /// The base layer's whole grid: it carries the rays and the camera frames it.
+    pub global: GlobalGrid,
+    /// The first base voxel the brick owns.
+    pub lo: [usize; 3],
+    /// One past the last base voxel the brick owns.
+    pub hi: [usize; 3],
+    /// Per layer given, where its block sits in its whole volume.
+    pub blocks: Vec<LayerBlock>,
+}
+
+/// Ghost voxels a layer's block needs around the world box of a brick: a label surface's
+/// smoothed gradient reads two voxels below a sample's cell and three above.
+pub const LAYER_GHOST: usize = 3;
+
 /// Render `layers` (the first is the base) seen by `camera`: premultiplied RGBA and depth.
 /// `settings.step` of `None` is half the smallest spacing of any layer.
 pub fn render_layers(
@@ -76,6 +104,146 @@ pub fn render_layers(
     how: &LayerSettings,
     cancel: Option<&Cancel>,
 ) -> Result<RgbaImage> {
+    validate(layers, settings, how)?;
+    let base = &layers[0].volume;
+    let global = GlobalGrid {
+        dims: base.dims(),
+        geometry: *base.geometry(),
+    };
+    for (i, l) in layers.iter().enumerate().skip(1) {
+        ensure_param!(
+            overlaps(base, &l.volume),
+            "layers",
+            "layer {i} does not overlap the base layer's box (no world point lies in both)"
+        );
+    }
+    let finest = layers
+        .iter()
+        .map(|l| l.volume.geometry().min_spacing())
+        .fold(f64::INFINITY, f64::min);
+    let settings = RenderSettings {
+        step: Some(settings.step.unwrap_or(0.5 * finest)),
+        ..*settings
+    };
+    let whole = |l: &Layer<'_>| LayerBlock {
+        offset: [0; 3],
+        dims: l.volume.dims(),
+    };
+    let blocks: Vec<LayerBlock> = layers.iter().map(whole).collect();
+    let brick = LayerBrick {
+        global,
+        lo: [0; 3],
+        hi: global.dims,
+        blocks,
+    };
+    integrate(layers, &brick, camera, &settings, how, false, cancel)
+}
+
+/// Render one brick of a layered render under the whole render's camera (see
+/// [`LayerBrick`]): the premultiplied composite of the samples the brick owns, to be laid
+/// over the bricks behind it in visibility order by the over operator.
+///
+/// Rays do not stop early inside a brick (that depends on what lies in front), and
+/// `settings.step` must be given (the whole render's). The over and color blends take every
+/// layer at once. The additive blend takes one layer per call (its composites over the bricks
+/// are summed afterwards), and so does the max blend, whose brick image holds each ray's raw
+/// maximum in red and its depth, `-inf` where it has none: fold the bricks' maxima and
+/// colour them with [`colour_layer_maxima`].
+pub fn render_layers_brick(
+    layers: &[Layer<'_>],
+    brick: &LayerBrick,
+    camera: &Camera,
+    settings: &RenderSettings,
+    how: &LayerSettings,
+    cancel: Option<&Cancel>,
+) -> Result<RgbaImage> {
+    validate(layers, settings, how)?;
+    ensure_param!(
+        settings.step.is_some(),
+        "step",
+        "a brick of a layered render takes the whole render's step"
+    );
+    ensure_param!(
+        matches!(how.blend, Blend::Over | Blend::Color) || layers.len() == 1,
+        "layers",
+        "a brick of an additive or max render takes one layer at a time, got {}",
+        layers.len()
+    );
+    ensure_param!(
+        brick.blocks.len() == layers.len(),
+        "blocks",
+        "gives {} blocks for {} layers",
+        brick.blocks.len(),
+        layers.len()
+    );
+    for (i, (l, b)) in layers.iter().zip(&brick.blocks).enumerate() {
+        let n = l.volume.dims();
+        ensure_param!(
+            (0..3).all(|c| b.offset[c] + n[c] <= b.dims[c]),
+            "blocks",
+            "layer {i}'s block of {n:?} voxels at {:?} lies outside its volume of {:?}",
+            b.offset,
+            b.dims
+        );
+    }
+    let g = brick.global.dims;
+    ensure_param!(
+        (0..3).all(|c| brick.lo[c] < brick.hi[c] && brick.hi[c] <= g[c]),
+        "brick",
+        "owns [{:?}, {:?}), not a box inside the base grid of {g:?}",
+        brick.lo,
+        brick.hi
+    );
+    let how = LayerSettings {
+        early_stop: 1.0,
+        ..*how
+    };
+    integrate(
+        layers,
+        brick,
+        camera,
+        settings,
+        &how,
+        how.blend == Blend::Max,
+        cancel,
+    )
+}
+
+/// Colour the max blend's per-layer maxima folded over the bricks (`maxima[i]` and
+/// `depths[i]` for layer `i`'s function `functions[i]`, per pixel; `-inf` where a ray met no
+/// sample): the whole render's premultiplied RGBA (4 per pixel) and depth.
+pub fn colour_layer_maxima(
+    functions: &[TransferFunction],
+    maxima: &[&[f32]],
+    depths: &[&[f32]],
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let n = maxima.first().map_or(0, |m| m.len());
+    ensure_param!(
+        !functions.is_empty()
+            && functions.len() <= MAX_LAYERS
+            && maxima.len() == functions.len()
+            && depths.len() == functions.len()
+            && maxima.iter().chain(depths).all(|m| m.len() == n),
+        "maxima",
+        "takes 1 to {MAX_LAYERS} layers' maxima and depths, all of one size"
+    );
+    let tables: Vec<StepTable> = functions.iter().map(|f| f.for_step(1.0, false)).collect();
+    let refs: Vec<&StepTable> = tables.iter().collect();
+    let (mut rgba, mut depth) = (Vec::with_capacity(4 * n), Vec::with_capacity(n));
+    let mut best = vec![(f32::NEG_INFINITY, f32::NAN); functions.len()];
+    for p in 0..n {
+        for (i, b) in best.iter_mut().enumerate() {
+            *b = (maxima[i][p], depths[i][p]);
+        }
+        let (c, d) = colour_maxima(&refs, &best);
+        rgba.extend_from_slice(&c);
+        depth.push(d);
+    }
+    Ok((rgba, depth))
+}
+
+/// The checks every layered render makes.
+fn validate(layers: &[Layer<'_>], settings: &RenderSettings, how: &LayerSettings) -> Result<()> {
     settings.validate()?;
     ensure_param!(
         !layers.is_empty() && layers.len() <= MAX_LAYERS,
@@ -108,34 +276,32 @@ pub fn render_layers(
         "must be in [0, 1], got {}",
         how.early_stop
     );
-    let base = &layers[0].volume;
-    let global = GlobalGrid {
-        dims: base.dims(),
-        geometry: *base.geometry(),
-    };
-    for (i, l) in layers.iter().enumerate().skip(1) {
-        ensure_param!(
-            overlaps(base, &l.volume),
-            "layers",
-            "layer {i} does not overlap the base layer's box (no world point lies in both)"
-        );
-    }
-    let finest = layers
-        .iter()
-        .map(|l| l.volume.geometry().min_spacing())
-        .fold(f64::INFINITY, f64::min);
-    let settings = RenderSettings {
-        step: Some(settings.step.unwrap_or(0.5 * finest)),
-        ..*settings
-    };
-    let step = settings.resolve_step(&global)?;
+    Ok(())
+}
+
+/// The layers' integrator over the rays' parts inside `brick` (the whole base grid for a
+/// whole render), `settings.step` given.
+fn integrate(
+    layers: &[Layer<'_>],
+    brick: &LayerBrick,
+    camera: &Camera,
+    settings: &RenderSettings,
+    how: &LayerSettings,
+    raw_max: bool,
+    cancel: Option<&Cancel>,
+) -> Result<RgbaImage> {
+    let global = &brick.global;
+    let step = settings.resolve_step(global)?;
     let rc = camera.resolve(&global.geometry.box_corners(global.dims))?;
     let ratio = (step / how.reference_step) as f32;
     let fields = settings.exec.run(|| {
         layers
             .iter()
-            .map(|l| {
-                let (linear, shift) = LayerField::map(&global.geometry, l.volume.geometry());
+            .zip(&brick.blocks)
+            .map(|(l, block)| {
+                let g = l.volume.geometry();
+                // Positions are found in the whole volume's frame (see `Walk`).
+                let (linear, shift) = LayerField::map(&global.geometry, g);
                 let table = l.transfer_function.for_step(ratio, false);
                 let base = l.transfer_function.for_step(1.0, false);
                 // A colour volume's samples are transparent by its opacity layer alone.
@@ -147,16 +313,20 @@ pub fn render_layers(
                         Some(clear_blocks(&l.volume, &alpha)?)
                     }
                 };
+                let off = block.offset.map(|o| o as f64);
                 Ok(LayerField {
                     sampler: AnySampler::of(&l.volume),
                     interpolation: l.interpolation,
                     linear,
                     shift,
-                    hi: l.volume.dims().map(|n| n as f64 - 0.5),
+                    lo: off.map(|o| -0.5 - o),
+                    hi: [0, 1, 2].map(|c| block.dims[c] as f64 - 0.5 - off[c]),
+                    last: l.volume.dims().map(|n| n.saturating_sub(1) as f32),
+                    offset: off.map(|o| o as f32),
                     table,
                     base,
                     surface: l.surface,
-                    grad_to_world: l.volume.geometry().gradient_to_world().as_mat3(),
+                    grad_to_world: g.gradient_to_world().as_mat3(),
                     clear,
                 })
             })
@@ -180,9 +350,10 @@ pub fn render_layers(
         blend: how.blend,
         early_stop: how.early_stop,
         lights: Lights::new(&how.lighting, rc.forward),
+        raw_max,
     };
     settings.exec.run(|| -> Result<RgbaImage> {
-        let setup = Setup::for_brick(&global, [0; 3], global.dims, step, &settings.clipping, &rc);
+        let setup = Setup::for_brick(global, brick.lo, brick.hi, step, &settings.clipping, &rc);
         let pass = Pass {
             setup: &setup,
             camera: &rc,
@@ -277,6 +448,83 @@ mod tests {
         let far = boxed(&data, 3, [5.2, -0.5, 0.0], turned);
         assert!(!overlaps(&a, &far));
         assert!(overlaps(&a, &boxed(&data, 3, [2.0, 0.0, 0.0], turned)));
+    }
+
+    #[test]
+    fn a_layer_brick_says_what_it_lacks() {
+        let data: Vec<u8> = (0..64).map(|i| (i * 4) as u8).collect();
+        let eye = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let layer = |v| Layer {
+            volume: v,
+            transfer_function: TransferFunction::from_points(&[
+                (0.0, [0.0; 4]),
+                (255.0, [1.0, 1.0, 1.0, 0.5]),
+            ])
+            .unwrap(),
+            interpolation: Interpolation::Trilinear,
+            surface: false,
+        };
+        let layers = [
+            layer(boxed(&data, 4, [0.0; 3], eye)),
+            layer(boxed(&data, 4, [0.0; 3], eye)),
+        ];
+        let whole = LayerBlock {
+            offset: [0; 3],
+            dims: [4; 3],
+        };
+        let brick = LayerBrick {
+            global: GlobalGrid {
+                dims: [4; 3],
+                geometry: *layers[0].volume.geometry(),
+            },
+            lo: [0; 3],
+            hi: [2, 4, 4],
+            blocks: vec![whole, whole],
+        };
+        let how = |blend| LayerSettings {
+            blend,
+            reference_step: 1.0,
+            early_stop: 0.99,
+            lighting: Lighting::default(),
+        };
+        let camera = Camera::orbit(30.0, 20.0, 8, 8);
+        let stepped = RenderSettings {
+            step: Some(0.5),
+            ..RenderSettings::default()
+        };
+        let err = |r: Result<RgbaImage>| r.unwrap_err().to_string();
+        let no_step = render_layers_brick(
+            &layers,
+            &brick,
+            &camera,
+            &RenderSettings::default(),
+            &how(Blend::Over),
+            None,
+        );
+        assert!(err(no_step).contains("step"));
+        let two = render_layers_brick(&layers, &brick, &camera, &stepped, &how(Blend::Max), None);
+        assert!(err(two).contains("one layer at a time"));
+        let outside = LayerBrick {
+            blocks: vec![
+                whole,
+                LayerBlock {
+                    offset: [1, 0, 0],
+                    dims: [4; 3],
+                },
+            ],
+            ..brick.clone()
+        };
+        let r = render_layers_brick(
+            &layers,
+            &outside,
+            &camera,
+            &stepped,
+            &how(Blend::Over),
+            None,
+        );
+        assert!(err(r).contains("outside its volume"));
+        let ok = render_layers_brick(&layers, &brick, &camera, &stepped, &how(Blend::Over), None);
+        assert!(ok.unwrap().rgba.iter().any(|&a| a > 0.0));
     }
 
     #[test]

@@ -231,8 +231,15 @@ impl Setup {
             (0.5 * (t_in + t_out), 1)
         };
         let whole = self.brick_lo == [-0.5; 3] && self.brick_hi == self.global_hi;
+        // A ray in the plane of an inner face (parallel to an axis) lies in both bricks' closed
+        // boxes: it belongs to the one above the face alone.
+        let on_upper_face = |a: usize| {
+            d[a] == 0.0 && o[a] >= self.brick_hi[a] && self.brick_hi[a] < self.global_hi[a]
+        };
         let owned = if whole {
             Some((t_in, t_out))
+        } else if (0..3).any(on_upper_face) {
+            None
         } else {
             intersect_box_inv(o, d, inv, self.brick_lo, self.brick_hi, t_in, t_out)
         };

@@ -117,8 +117,14 @@ pub(crate) struct LayerField<'a> {
     /// Base index position to this layer's index position: `linear * p + shift`.
     pub linear: DMat3,
     pub shift: DVec3,
-    /// The layer's box in its index space, `[-0.5, n - 0.5]` per axis.
+    /// The layer's box in the index space of its voxels given, `[lo, hi]` per axis:
+    /// `[-0.5, n - 0.5]` for a whole volume, shifted by the block's offset for a brick's block.
+    pub lo: [f64; 3],
     pub hi: [f64; 3],
+    /// The last voxel index per axis of the voxels given (where reads clamp).
+    pub last: [f32; 3],
+    /// Index of the first voxel given in the layer's whole volume (a brick's block).
+    pub offset: [f32; 3],
     /// Straight colour and the opacity of one sample of the render's step.
     pub table: StepTable,
     /// Straight colour and the opacity per reference step (the colour of a maximum).
@@ -173,9 +179,9 @@ impl Clear {
         for c in 0..3 {
             let d = w.dq[c];
             let to = if d > 0.0 && b[c] < self.last[c] {
-                ((b[c] + 1) as f32 * side - w.q0[c]) / d
+                ((b[c] + 1) as f32 * side - w.start(c)) / d
             } else if d < 0.0 && b[c] > 0 {
-                (w.q0[c] - b[c] as f32 * side) / -d
+                (w.start(c) - b[c] as f32 * side) / -d
             } else {
                 continue;
             };
@@ -185,11 +191,15 @@ impl Clear {
     }
 }
 
-/// A layer's sample positions along one ray: `q0 + j dq` in the layer's index space.
+/// A layer's sample positions along one ray: `q0 + j dq` in the layer's index space, less
+/// `off`, the offset of the block of voxels given (zero for a whole volume). The positions are
+/// found in the whole volume's frame and then moved by whole voxels, which is exact in f32: a
+/// brick's block is read at the very positions the whole render reads.
 #[derive(Clone, Copy, Default)]
 struct Walk {
     q0: [f32; 3],
     dq: [f32; 3],
+    off: [f32; 3],
 }
 
 impl Walk {
@@ -198,10 +208,16 @@ impl Walk {
     fn pos(&self, j: i64) -> [f32; 3] {
         let jf = j as f32;
         [
-            self.q0[0] + jf * self.dq[0],
-            self.q0[1] + jf * self.dq[1],
-            self.q0[2] + jf * self.dq[2],
+            (self.q0[0] + jf * self.dq[0]) - self.off[0],
+            (self.q0[1] + jf * self.dq[1]) - self.off[1],
+            (self.q0[2] + jf * self.dq[2]) - self.off[2],
         ]
+    }
+
+    /// Sample 0's position along axis `c` in the block's frame (for the jumps' bounds).
+    #[inline(always)]
+    fn start(&self, c: usize) -> f32 {
+        self.q0[c] - self.off[c]
     }
 }
 
@@ -221,6 +237,7 @@ impl<'a> LayerField<'a> {
         Walk {
             q0: (self.linear * a + self.shift).as_vec3().to_array(),
             dq: (self.linear * d).as_vec3().to_array(),
+            off: self.offset,
         }
     }
 
@@ -230,7 +247,7 @@ impl<'a> LayerField<'a> {
     fn at(&self, w: &Walk, j: i64) -> Option<[f32; 3]> {
         let q = w.pos(j);
         for c in 0..3 {
-            if !(q[c] >= -0.5 && q[c] <= self.hi[c] as f32) {
+            if !(q[c] >= self.lo[c] as f32 && q[c] <= self.hi[c] as f32) {
                 return None;
             }
         }
@@ -251,7 +268,11 @@ impl<'a> LayerField<'a> {
             // Before the box: up to just short of the entry; past it: for good.
             let (mut enter, mut exit) = (f32::NEG_INFINITY, f32::INFINITY);
             for c in 0..3 {
-                let (lo, hi, d) = (-0.5 - w.q0[c], self.hi[c] as f32 - w.q0[c], w.dq[c]);
+                let (lo, hi, d) = (
+                    self.lo[c] as f32 - w.start(c),
+                    self.hi[c] as f32 - w.start(c),
+                    w.dq[c],
+                );
                 if d == 0.0 {
                     if lo > 0.0 || hi < 0.0 {
                         return Err(i64::MAX);
@@ -284,7 +305,7 @@ impl<'a> LayerField<'a> {
     /// Whether layer index position `q` lies in the layer's box.
     #[inline(always)]
     fn inside(&self, q: [f32; 3]) -> bool {
-        (0..3).all(|c| q[c] >= -0.5 && q[c] <= self.hi[c] as f32)
+        (0..3).all(|c| q[c] >= self.lo[c] as f32 && q[c] <= self.hi[c] as f32)
     }
 
     /// The layer's value at position `q` (from [`Self::step`]), or `None` for a NaN.
@@ -304,7 +325,7 @@ impl<'a> LayerField<'a> {
 
     /// The trilinear interpolation at layer index position `q` of the indicator of `label`.
     fn indicator(&self, q: [f32; 3], label: f32) -> f32 {
-        let top = self.hi.map(|h| (h - 0.5) as f32);
+        let top = self.last;
         let q = [0, 1, 2].map(|c| q[c].clamp(0.0, top[c]));
         let lo = q.map(f32::floor);
         let f = [0, 1, 2].map(|c| q[c] - lo[c]);
@@ -386,6 +407,10 @@ pub(crate) struct Layers<'a> {
     /// channels of one image), so its samples lie in the first layer's cells at the same
     /// fractions, found once per sample for them all (the max blend).
     pub same_grid: u32,
+    /// The max blend gives each ray's raw maximum of its one layer and that sample's depth,
+    /// `([max, 0, 0, 0], t)` (`-inf` where it has none), uncoloured: a brick's part of a
+    /// maximum, folded with the other bricks' before [`colour_maxima`] colours it.
+    pub raw_max: bool,
 }
 
 /// Front-to-back accumulation of one composite.
@@ -663,22 +688,35 @@ impl Layers<'_> {
                 }
             }
         }
-        let mut accs = [Acc::default(); MAX_LAYERS];
-        let mut depth = f32::NAN;
-        for ((l, &(v, t)), acc) in self.layers.iter().zip(&best).zip(accs.iter_mut()) {
-            if v > f32::NEG_INFINITY {
-                let c = l.base.lookup(v);
-                *acc = Acc {
-                    rgb: [c[0] * c[3], c[1] * c[3], c[2] * c[3]],
-                    alpha: c[3],
-                };
-                if c[3] > 0.0 && (depth.is_nan() || t < depth) {
-                    depth = t;
-                }
+        if self.raw_max {
+            let (v, t) = best[0];
+            return ([v, 0.0, 0.0, 0.0], t);
+        }
+        let tables: [&StepTable; MAX_LAYERS] =
+            std::array::from_fn(|i| &self.layers[i.min(self.layers.len() - 1)].base);
+        colour_maxima(&tables[..self.layers.len()], &best[..self.layers.len()])
+    }
+}
+
+/// The max blend's pixel from each layer's maximum along the ray and its depth (`-inf` where
+/// the layer has none): each maximum coloured by its layer's function per reference step,
+/// summed; the depth is the nearest of the coloured ones.
+pub(crate) fn colour_maxima(tables: &[&StepTable], best: &[(f32, f32)]) -> ColorPixel {
+    let mut accs = [Acc::default(); MAX_LAYERS];
+    let mut depth = f32::NAN;
+    for ((table, &(v, t)), acc) in tables.iter().zip(best).zip(accs.iter_mut()) {
+        if v > f32::NEG_INFINITY {
+            let c = table.lookup(v);
+            *acc = Acc {
+                rgb: [c[0] * c[3], c[1] * c[3], c[2] * c[3]],
+                alpha: c[3],
+            };
+            if c[3] > 0.0 && (depth.is_nan() || t < depth) {
+                depth = t;
             }
         }
-        sum_of(&accs[..self.layers.len()], depth)
     }
+    sum_of(&accs[..tables.len()], depth)
 }
 
 /// The sum of premultiplied composites: colours added, opacities combined as independent
@@ -700,7 +738,10 @@ impl Integrator for Layers<'_> {
     type Scratch = ();
 
     fn miss(&self) -> ColorPixel {
-        ([0.0; 4], f32::NAN)
+        match self.raw_max {
+            true => ([f32::NEG_INFINITY, 0.0, 0.0, 0.0], f32::NAN),
+            false => ([0.0; 4], f32::NAN),
+        }
     }
 
     fn ray(&self, ray: &Ray, _scratch: &mut ()) -> ColorPixel {
