@@ -397,6 +397,26 @@ def test_a_colour_volume_shows_its_voxels_colours_through_a_uniform_medium():
         color_layers(comps[:2] + [Volume(np.zeros((4, 4, 4), np.uint8))])
 
 
+def test_a_colour_scene_shows_its_components_colours(tmp_path):
+    """A scene of blend ``color`` (its volume and two layers the red, green and blue
+    components): each half of the box shows its voxels' colour, as the CLI's RGBA render does."""
+    import nibabel as nib
+
+    from voxray.scene import Scene
+
+    r, g, b, _ = _colour_box()
+    for name, c in zip("rgb", (r, g, b)):
+        nib.save(nib.Nifti1Image(np.transpose(c, (2, 1, 0)), np.eye(4)), tmp_path / f"{name}.nii.gz")
+    scene = Scene.from_dict({"volume": str(tmp_path / "r.nii.gz"), "mode": "dvr", "blend": "color",
+                             "background": None, "layers": [{"volume": str(tmp_path / "g.nii.gz")},
+                                                            {"volume": str(tmp_path / "b.nii.gz")}]})
+    rgba = scene.render(size=64).values.astype(np.float64)
+    for col, colour in ((20, (1, 0, 0)), (44, (0, 0, 1))):
+        px = rgba[32, col]
+        assert px[3] > 0.5, col
+        np.testing.assert_allclose(px[:3] / px[3], colour, atol=1e-5)
+
+
 def test_cli_renders_an_rgba_nifti_as_a_colour_volume(tmp_path):
     """``render --channels all --blend color`` on an RGBA NIfTI (nibabel's RGBA32 type): the
     colours of the two halves, and a one-line error for a file of the wrong channel count."""

@@ -22,7 +22,9 @@ A dvr scene may hold more volumes in ``layers``, drawn with ``volume`` in one ra
     "blend": "over"
 
 Each layer's ``volume`` (and ``labels`` file) is found like the scene's own: relative to the
-scene file first, then as stored.
+scene file first, then as stored. With ``"blend": "color"`` the volume and its two or three
+layers are the red, green, blue (and opacity) components of a colour volume, shown by their own
+colours (see :func:`voxray.layers.color_layers`); the layers' other keys do not apply.
 """
 
 from __future__ import annotations
@@ -242,6 +244,10 @@ class Scene:
                                        "background", "threads", "cancel", "max_samples", "lighting", "light")
                     if k in kw}
             layers = self.layer_objects(vol, volumes, base_tf=kw.get("transfer_function"))
+            if self.blend == "color":
+                from voxray.layers import color_layers
+
+                layers = color_layers([ly.volume for ly in layers])
             return render_layers(layers, blend=self.blend, **keep)
         return voxray.render(vol, self.mode, **kw)
 
