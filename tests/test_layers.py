@@ -178,6 +178,36 @@ def test_layers_are_deterministic_across_thread_counts():
     np.testing.assert_array_equal(one, two)
 
 
+@pytest.mark.parametrize("blend", ["over", "additive"])
+def test_layers_vector_kernels_give_the_scalar_picture(blend):
+    """Runs of samples taken eight at a time through the AVX2 kernels give, bit for bit, the
+    picture of samples taken one by one (the portable kernels), for every voxel type, a layer
+    on its own tilted grid, NaN voxels and rays grazing the box's faces."""
+    from conftest import needs_cpu
+    from voxray import Execution
+
+    needs_cpu("avx2")
+    shepp = voxray.phantoms.shepp_logan(40).data
+    tilt = np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]])
+    holed = shepp.copy()
+    holed[18:22, 10:30, 15:25] = np.nan
+    small = Volume(np.ascontiguousarray(shepp[8:30, 10:34, 6:36]), spacing=(1.3, 0.9, 1.1), origin=(9.0, 12.0, 7.0),
+                   direction=tilt)
+    points = [(0, 0, 0, 0, 0), (0.15, 0, 0, 0, 0), (0.5, 1, 0.6, 0.3, 0.2), (1, 1, 1, 1, 0.4)]
+    for dtype, scale in (("uint8", 250), ("uint16", 60000), ("int16", 30000), ("float32", 1.0)):
+        base = Volume((shepp * scale).astype(dtype))
+        tf = TransferFunction([(v * scale, *rgba) for v, *rgba in points])
+        layers = [Layer(base, transfer_function=tf),
+                  Layer(small, colormap="hot", threshold=(-1.0, 0.3), window=(0.0, 1.0)),
+                  Layer(Volume(holed), colormap="green", window=(0.2, 1.0), opacity=0.3)]
+        for cam in (Camera(azimuth=30, elevation=20), Camera(), Camera(azimuth=90, elevation=45)):
+            kw = dict(blend=blend, size=40, background=None)
+            vector = render_layers(layers, cam, execution=Execution(kernels="auto"), **kw).values
+            scalar = render_layers(layers, cam, execution=Execution(kernels="portable"), **kw).values
+            assert vector[..., 3].max() > 0.3
+            np.testing.assert_array_equal(vector, scalar, err_msg=f"{dtype} {cam}")
+
+
 def test_bad_layers_give_one_line_each(tmp_path):
     ball = voxray.phantoms.ball(16)
     far = Volume(ball.data, origin=(1000.0, 0.0, 0.0))

@@ -303,8 +303,12 @@ pub fn colour_layer_maxima<'py>(
         .iter()
         .map(|p| voxray_core::TransferFunction::from_points(p))
         .collect::<voxray_core::Result<Vec<_>>>()?;
-    let m = maxima.as_slice().map_err(|_| parameter("maxima", "must be C-contiguous"))?;
-    let d = depths.as_slice().map_err(|_| parameter("depths", "must be C-contiguous"))?;
+    let m = maxima
+        .as_slice()
+        .map_err(|_| parameter("maxima", "must be C-contiguous"))?;
+    let d = depths
+        .as_slice()
+        .map_err(|_| parameter("depths", "must be C-contiguous"))?;
     let n = h * w;
     let m: Vec<&[f32]> = m.chunks(n.max(1)).take(points.len()).collect();
     let d: Vec<&[f32]> = d.chunks(n.max(1)).take(points.len()).collect();

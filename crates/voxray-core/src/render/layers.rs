@@ -323,6 +323,10 @@ fn integrate(
                     hi: [0, 1, 2].map(|c| block.dims[c] as f64 - 0.5 - off[c]),
                     last: l.volume.dims().map(|n| n.saturating_sub(1) as f32),
                     offset: off.map(|o| o as f32),
+                    vector: !l.surface
+                        && block.offset == [0; 3]
+                        && AnySampler::of(&l.volume)
+                            .vector_kernels(l.interpolation, settings.exec.kernels),
                     table,
                     base,
                     surface: l.surface,

@@ -66,13 +66,49 @@ impl<'a> AnySampler<'a> {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn sample(&self, p: [f32; 3], interpolation: Interpolation) -> f32 {
         match self {
             AnySampler::U8(s) => s.sample(p, interpolation),
             AnySampler::U16(s) => s.sample(p, interpolation),
             AnySampler::I16(s) => s.sample(p, interpolation),
             AnySampler::F32(s) => s.sample(p, interpolation),
+        }
+    }
+
+    /// Whether the vector kernels may take this layer's trilinear samples (see
+    /// [`Sampler::vector_kernels`]).
+    pub(crate) fn vector_kernels(
+        &self,
+        interpolation: Interpolation,
+        kernels: crate::exec::Kernels,
+    ) -> bool {
+        match self {
+            AnySampler::U8(s) => s.vector_kernels(interpolation, kernels),
+            AnySampler::U16(s) => s.vector_kernels(interpolation, kernels),
+            AnySampler::I16(s) => s.vector_kernels(interpolation, kernels),
+            AnySampler::F32(s) => s.vector_kernels(interpolation, kernels),
+        }
+    }
+
+    /// Trilinear values of samples `j .. j + 8` of `w` (lanes past `last` repeat it; see
+    /// [`Sampler::trilinear8`]), equal to [`Self::sample`] lane by lane; `false` where the
+    /// chunk reads near the data's end.
+    ///
+    /// # Safety
+    /// AVX2 must be available and [`Self::vector_kernels`] true; `w.off` must be zero.
+    #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+    #[inline(always)]
+    unsafe fn trilinear8(&self, w: &Walk, j: i64, last: i64, out: &mut [f32; 8]) -> bool {
+        debug_assert_eq!(w.off, [0.0; 3]);
+        // SAFETY: the caller's contract is the kernels'.
+        unsafe {
+            match self {
+                AnySampler::U8(s) => values8(s, w, j, last, out),
+                AnySampler::U16(s) => values8(s, w, j, last, out),
+                AnySampler::I16(s) => values8(s, w, j, last, out),
+                AnySampler::F32(s) => values8(s, w, j, last, out),
+            }
         }
     }
 
@@ -110,6 +146,33 @@ impl<'a> AnySampler<'a> {
     }
 }
 
+/// [`AnySampler::trilinear8`] on one voxel type: a chunk a voxel or more inside the grid (most
+/// are) takes the kernel without clamps, the same values to the bit.
+///
+/// # Safety
+/// As for [`Sampler::trilinear8`].
+#[cfg(all(target_arch = "x86_64", feature = "simd"))]
+#[inline(always)]
+unsafe fn values8<T: crate::volume::Voxel>(
+    s: &Sampler<'_, T>,
+    w: &Walk,
+    j: i64,
+    last: i64,
+    out: &mut [f32; 8],
+) -> bool {
+    // Covers the rounding of the positions between the two ends checked.
+    const MARGIN: f32 = 0.01;
+    // SAFETY: the caller's contract; the unclamped kernel where `segment_inside` holds.
+    unsafe {
+        if s.segment_inside([w.pos(j), w.pos(last)], MARGIN) {
+            s.trilinear8_inside(w.q0, w.dq, j, last, out);
+            true
+        } else {
+            s.trilinear8(w.q0, w.dq, j, last, out)
+        }
+    }
+}
+
 /// One layer as the integrator reads it.
 pub(crate) struct LayerField<'a> {
     pub sampler: AnySampler<'a>,
@@ -125,6 +188,9 @@ pub(crate) struct LayerField<'a> {
     pub last: [f32; 3],
     /// Index of the first voxel given in the layer's whole volume (a brick's block).
     pub offset: [f32; 3],
+    /// Runs where this layer alone is read take eight samples at once through the vector
+    /// kernels (trilinear, not a surface, a whole volume).
+    pub vector: bool,
     /// Straight colour and the opacity of one sample of the render's step.
     pub table: StepTable,
     /// Straight colour and the opacity per reference step (the colour of a maximum).
@@ -146,6 +212,21 @@ pub(crate) struct Clear {
     /// The highest cell corner per axis (`n - 2`, at least 0).
     pub top: [f32; 3],
 }
+
+/// `floor(x)` as an integer (saturating), without the library call that `f32::floor` is on
+/// baseline x86_64.
+#[inline(always)]
+fn floor_to_int(x: f32) -> i64 {
+    let i = x as i64;
+    if (i as f32) > x {
+        i - 1
+    } else {
+        i
+    }
+}
+
+/// Most blocks one run of [`Clear::last_alike`] goes through.
+const RUN_BLOCKS: usize = 4;
 
 /// A margin, in samples, that keeps a jump short of where rounding could put a boundary.
 const JUMP_MARGIN: f32 = 0.01;
@@ -172,22 +253,50 @@ impl Clear {
         self.clear[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]]
     }
 
+    /// The last sample from `j` on (in block `b`) before the ray reaches a block that is not
+    /// alike `b` (clear where `b` is not, or the other way), through at most
+    /// [`RUN_BLOCKS`] blocks: runs that end at every block face would be re-planned every few
+    /// samples. A sample that rounding puts over a face into an unlike block is one that a
+    /// clear block leaves transparent or a run reads to no effect, as for one block.
+    fn last_alike(&self, w: &Walk, j: i64, b: [usize; 3]) -> i64 {
+        let at = |b: [usize; 3]| self.clear[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]];
+        let state = at(b);
+        let mut k = self.last_in_block(w, j, b);
+        for _ in 1..RUN_BLOCKS {
+            if k == i64::MAX {
+                // No face ahead: the block lasts for good.
+                break;
+            }
+            let next = self.block(w.pos(k + 1));
+            if at(next) != state {
+                break;
+            }
+            k = self.last_in_block(w, k + 1, next);
+        }
+        k
+    }
+
     /// The last sample from `j` on (at `q`, in block `b`) that surely stays in block `b`.
     fn last_in_block(&self, w: &Walk, j: i64, b: [usize; 3]) -> i64 {
         let side = (1usize << crate::minmax::BLOCK_SHIFT) as f32;
-        let mut last = i64::MAX;
+        // The nearest face ahead, in samples; rounding the product by the inverse step (a
+        // few ulps) stays well inside the margin.
+        let mut to = f32::INFINITY;
         for c in 0..3 {
             let d = w.dq[c];
-            let to = if d > 0.0 && b[c] < self.last[c] {
-                ((b[c] + 1) as f32 * side - w.start(c)) / d
+            let face = if d > 0.0 && b[c] < self.last[c] {
+                (b[c] + 1) as f32 * side
             } else if d < 0.0 && b[c] > 0 {
-                (w.start(c) - b[c] as f32 * side) / -d
+                b[c] as f32 * side
             } else {
                 continue;
             };
-            last = last.min((to - JUMP_MARGIN).floor() as i64);
+            to = to.min((face - w.start(c)) * w.inv[c]);
         }
-        last.max(j)
+        if to == f32::INFINITY {
+            return i64::MAX;
+        }
+        floor_to_int(to - JUMP_MARGIN).max(j)
     }
 }
 
@@ -200,6 +309,8 @@ struct Walk {
     q0: [f32; 3],
     dq: [f32; 3],
     off: [f32; 3],
+    /// `1 / dq` per axis (0 where `dq` is).
+    inv: [f32; 3],
 }
 
 impl Walk {
@@ -234,10 +345,12 @@ impl<'a> LayerField<'a> {
     fn walk(&self, span: &crate::render::span::Span) -> Walk {
         let a = DVec3::from_array(span.a.map(f64::from));
         let d = DVec3::from_array(span.delta.map(f64::from));
+        let dq = (self.linear * d).as_vec3().to_array();
         Walk {
             q0: (self.linear * a + self.shift).as_vec3().to_array(),
-            dq: (self.linear * d).as_vec3().to_array(),
+            dq,
             off: self.offset,
+            inv: dq.map(|d| if d == 0.0 { 0.0 } else { 1.0 / d }),
         }
     }
 
@@ -299,7 +412,7 @@ impl<'a> LayerField<'a> {
         if !clear.clear[(b[2] * clear.blocks[1] + b[1]) * clear.blocks[0] + b[0]] {
             return Ok(q);
         }
-        Err(clear.last_in_block(w, j, b))
+        Err(clear.last_alike(w, j, b))
     }
 
     /// Whether layer index position `q` lies in the layer's box.
@@ -413,6 +526,19 @@ pub(crate) struct Layers<'a> {
     pub raw_max: bool,
 }
 
+/// Most read layers whose samples [`Layers::chunk`] takes eight at a time.
+const CHUNK_LAYERS: usize = 4;
+
+/// The colours of up to eight samples of the read layers (see [`Layers::chunk`]).
+#[derive(Default)]
+struct Chunk {
+    /// Per read layer, in order: straight colour and opacity, `[channel][lane]`.
+    colours: [[[f32; 8]; 4]; CHUNK_LAYERS],
+    /// Which layer each entry is.
+    layers: [usize; CHUNK_LAYERS],
+    n: usize,
+}
+
 /// Front-to-back accumulation of one composite.
 #[derive(Clone, Copy, Default)]
 struct Acc {
@@ -464,7 +590,7 @@ impl Layers<'_> {
                     at[i] = q;
                     read |= 1 << i;
                     if let Some(clear) = &l.clear {
-                        until = until.min(clear.last_in_block(w, j, clear.block(q)));
+                        until = until.min(clear.last_alike(w, j, clear.block(q)));
                     }
                 }
                 Err(k) => until = until.min(k),
@@ -509,12 +635,66 @@ impl Layers<'_> {
         kept
     }
 
+    /// The colours (straight, and opacity per step) of samples `j .. j + m` of every layer in
+    /// `read` into `chunk`, when the vector kernels may take them all: `m` (up to eight) runs
+    /// to the end of the run of [`Self::plan`] that holds `j` (`end`) or of the span, every
+    /// read layer is a vector one and lies inside its box there. Returns `m`, or 0 where the
+    /// samples are to be taken one by one. Equal lane by lane to [`LayerField::value_at`] and
+    /// the table's lookup (a NaN is transparent either way).
+    #[inline(always)]
+    fn chunk(
+        &self,
+        walks: &[Walk; MAX_LAYERS],
+        span: &crate::render::span::Span,
+        read: u32,
+        j: i64,
+        end: i64,
+        chunk: &mut Chunk,
+    ) -> usize {
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        {
+            let m = (end + 1).min(span.j1).saturating_sub(j).min(8);
+            if m < 3 || read.count_ones() as usize > CHUNK_LAYERS {
+                return 0;
+            }
+            let last = j + m - 1;
+            chunk.n = 0;
+            let mut bits = read;
+            while bits != 0 {
+                let i = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let l = &self.layers[i];
+                if !l.vector || !l.inside(walks[i].pos(last)) {
+                    return 0;
+                }
+                let mut v = [0f32; 8];
+                // SAFETY: `vector` is set only where AVX2 is available, the kernels may read
+                // the grid and the layer is a whole volume (zero offset).
+                if !unsafe { l.sampler.trilinear8(&walks[i], j, last, &mut v) } {
+                    return 0;
+                }
+                // SAFETY: as above (AVX2).
+                chunk.colours[chunk.n] =
+                    unsafe { crate::render::integrate::dvr::lanes::lookup8(&l.table, &v) };
+                chunk.layers[chunk.n] = i;
+                chunk.n += 1;
+            }
+            m as usize
+        }
+        #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
+        {
+            let _ = (walks, span, read, j, end, chunk);
+            0
+        }
+    }
+
     fn over(&self, span: &crate::render::span::Span) -> ColorPixel {
         let (mut acc, mut depth) = (Acc::default(), f32::NAN);
         let walks = self.walks(span);
         let mut at = [[0f32; 3]; MAX_LAYERS];
         // Surface layers already met (each shows its first surface only).
         let mut met = 0u32;
+        let mut chunk = Chunk::default();
         let (mut j, mut start, mut end, mut busy) = (span.j0 - 1, 0, -1, 0u32);
         while j + 1 < span.j1 {
             j += 1;
@@ -529,6 +709,41 @@ impl Layers<'_> {
                 }
             }
             let read = self.run(&walks, j, start, busy & !met, &mut at);
+            let m = self.chunk(&walks, span, read, j, end, &mut chunk);
+            if m > 0 {
+                // As below, lane by lane (the read layers in order).
+                let mut stopped = false;
+                for lane in 0..m {
+                    let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
+                    for c in &chunk.colours[..chunk.n] {
+                        let a0 = c[3][lane];
+                        if a0 > 0.0 {
+                            for k in 0..3 {
+                                rgb[k] += c[k][lane] * a0;
+                            }
+                            sum += a0;
+                            keep *= 1.0 - a0;
+                        }
+                    }
+                    if sum <= 0.0 {
+                        continue;
+                    }
+                    let a = 1.0 - keep;
+                    acc.add(rgb.map(|x| x * a / sum), a);
+                    if depth.is_nan() && acc.alpha >= 0.5 {
+                        depth = span.t(j + lane as i64) as f32;
+                    }
+                    if acc.alpha >= self.early_stop {
+                        stopped = true;
+                        break;
+                    }
+                }
+                if stopped {
+                    break;
+                }
+                j += m as i64 - 1;
+                continue;
+            }
             let (mut rgb, mut sum, mut keep) = ([0f32; 3], 0f32, 1f32);
             for (i, (l, &q)) in self.layers.iter().zip(&at).enumerate() {
                 if read & (1 << i) == 0 {
@@ -584,6 +799,7 @@ impl Layers<'_> {
         let mut at = [[0f32; 3]; MAX_LAYERS];
         // Layers whose own composite reached the early stop.
         let mut done = 0u32;
+        let mut chunk = Chunk::default();
         let all = (1u32 << self.layers.len()) - 1;
         let (mut j, mut start, mut end, mut busy) = (span.j0 - 1, 0, -1, 0u32);
         while j + 1 < span.j1 && done != all {
@@ -598,6 +814,30 @@ impl Layers<'_> {
                 }
             }
             let read = self.run(&walks, j, start, busy & !done, &mut at);
+            let m = self.chunk(&walks, span, read, j, end, &mut chunk);
+            if m > 0 {
+                // As below, lane by lane.
+                for lane in 0..m {
+                    for (&i, c) in chunk.layers.iter().zip(&chunk.colours).take(chunk.n) {
+                        if done & (1 << i) != 0 {
+                            continue;
+                        }
+                        let a = c[3][lane];
+                        if a > 0.0 {
+                            let acc = &mut accs[i];
+                            acc.add([c[0][lane] * a, c[1][lane] * a, c[2][lane] * a], a);
+                            if depth.is_nan() && acc.alpha >= 0.5 {
+                                depth = span.t(j + lane as i64) as f32;
+                            }
+                            if acc.alpha >= self.early_stop {
+                                done |= 1 << i;
+                            }
+                        }
+                    }
+                }
+                j += m as i64 - 1;
+                continue;
+            }
             for (i, ((l, acc), &q)) in self.layers.iter().zip(accs.iter_mut()).zip(&at).enumerate()
             {
                 if read & (1 << i) == 0 {
