@@ -178,7 +178,7 @@ def test_layers_are_deterministic_across_thread_counts():
     np.testing.assert_array_equal(one, two)
 
 
-@pytest.mark.parametrize("blend", ["over", "additive"])
+@pytest.mark.parametrize("blend", ["over", "additive", "max"])
 def test_layers_vector_kernels_give_the_scalar_picture(blend):
     """Runs of samples taken eight at a time through the AVX2 kernels give, bit for bit, the
     picture of samples taken one by one (the portable kernels), for every voxel type, a layer

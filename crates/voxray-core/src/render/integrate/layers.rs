@@ -898,11 +898,65 @@ impl Layers<'_> {
         ([r, g, b, acc.alpha], depth)
     }
 
+    /// Samples `j .. j + m` (up to eight, to the span's end) of every layer into the maxima
+    /// `best`, in order, when the vector kernels may take them all (every layer a vector one
+    /// and inside its box at both ends, so between them); returns `m`, or 0 where they are to
+    /// be taken one by one. The same maxima and depths as one by one.
+    #[inline(always)]
+    fn maxima8(
+        &self,
+        walks: &[Walk; MAX_LAYERS],
+        span: &crate::render::span::Span,
+        j: i64,
+        best: &mut [(f32, f32); MAX_LAYERS],
+    ) -> usize {
+        #[cfg(all(target_arch = "x86_64", feature = "simd"))]
+        {
+            let m = (span.j1 - j).min(8);
+            if m < 3 {
+                return 0;
+            }
+            let last = j + m - 1;
+            let mut values = [[0f32; 8]; MAX_LAYERS];
+            for ((l, w), v) in self.layers.iter().zip(walks).zip(values.iter_mut()) {
+                if !l.vector || !l.inside(w.pos(j)) || !l.inside(w.pos(last)) {
+                    return 0;
+                }
+                // SAFETY: `vector` is set only where AVX2 is available, the kernels may read
+                // the grid and the layer is a whole volume (zero offset).
+                if !unsafe { l.sampler.trilinear8(w, j, last, v) } {
+                    return 0;
+                }
+            }
+            let n = self.layers.len();
+            for lane in 0..m as usize {
+                for (b, v) in best.iter_mut().zip(&values).take(n) {
+                    // A NaN is never above the maximum.
+                    if v[lane] > b.0 {
+                        *b = (v[lane], span.t(j + lane as i64) as f32);
+                    }
+                }
+            }
+            m as usize
+        }
+        #[cfg(not(all(target_arch = "x86_64", feature = "simd")))]
+        {
+            let _ = (walks, span, j, best);
+            0
+        }
+    }
+
     fn max(&self, span: &crate::render::span::Span) -> ColorPixel {
         let mut best = [(f32::NEG_INFINITY, f32::NAN); MAX_LAYERS];
         let walks = self.walks(span);
         let first = &self.layers[0];
-        for j in span.j0..span.j1 {
+        let mut j = span.j0;
+        while j < span.j1 {
+            let m = self.maxima8(&walks, span, j, &mut best);
+            if m > 0 {
+                j += m as i64;
+                continue;
+            }
             // The first layer's cell at sample `j` (None outside its box), once.
             let mut cell = None;
             for (i, ((l, b), w)) in self
@@ -927,6 +981,7 @@ impl Layers<'_> {
                     }
                 }
             }
+            j += 1;
         }
         if self.raw_max {
             let (v, t) = best[0];
