@@ -95,9 +95,10 @@ def main(argv=None) -> None:
         "",
         f"- two-layer fused DVR at most 1.7x the base alone: {r_layers:.2f}x the base in the same integrator "
         f"({ok(r_layers <= 1.7)}), {r_render:.2f}x the base by the single-volume engine "
-        f"({ok(r_render <= 1.7)}: both skip transparent blocks, but that engine takes eight samples at "
-        f"once through its vector kernels, where the layers integrator takes one at a time, each layer's "
-        f"position through its own affine map);",
+        f"({ok(r_render <= 1.7)}: both skip transparent blocks and take eight samples at once through the "
+        f"vector kernels, but that engine batches six chunks so that their gathers overlap and composites a "
+        f"chunk's lanes as one scan, where the layers integrator composites them one by one, in order, so "
+        f"that every pixel equals the sample-by-sample render's);",
         f"- four-channel MIP at most 3x one channel: {r_chan:.2f}x ({ok(r_chan <= 3)});",
         f"- AllenAtlas label surfaces under 150 ms: {ms['surfaces']:.0f} ms ({ok(ms['surfaces'] < 150)}).",
     ]

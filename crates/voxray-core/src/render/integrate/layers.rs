@@ -225,8 +225,11 @@ fn floor_to_int(x: f32) -> i64 {
     }
 }
 
-/// Most blocks one run of [`Clear::last_alike`] goes through.
-const RUN_BLOCKS: usize = 4;
+/// Most blocks one run of [`Clear::last_alike`] goes through: clear ones (all skipped), and
+/// ones read (fewer: a ray may stop or meet its surface inside them, the rest looked up for
+/// nothing).
+const CLEAR_RUN_BLOCKS: usize = 16;
+const READ_RUN_BLOCKS: usize = 4;
 
 /// A margin, in samples, that keeps a jump short of where rounding could put a boundary.
 const JUMP_MARGIN: f32 = 0.01;
@@ -254,15 +257,15 @@ impl Clear {
     }
 
     /// The last sample from `j` on (in block `b`) before the ray reaches a block that is not
-    /// alike `b` (clear where `b` is not, or the other way), through at most
-    /// [`RUN_BLOCKS`] blocks: runs that end at every block face would be re-planned every few
-    /// samples. A sample that rounding puts over a face into an unlike block is one that a
-    /// clear block leaves transparent or a run reads to no effect, as for one block.
-    fn last_alike(&self, w: &Walk, j: i64, b: [usize; 3]) -> i64 {
+    /// alike `b` (clear where `b` is not, or the other way), through at most `blocks`
+    /// blocks: runs that end at every block face would be re-planned every few samples. A
+    /// sample that rounding puts over a face into an unlike block is one that a clear block
+    /// leaves transparent or a run reads to no effect, as for one block.
+    fn last_alike(&self, w: &Walk, j: i64, b: [usize; 3], blocks: usize) -> i64 {
         let at = |b: [usize; 3]| self.clear[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]];
         let state = at(b);
         let mut k = self.last_in_block(w, j, b);
-        for _ in 1..RUN_BLOCKS {
+        for _ in 1..blocks {
             if k == i64::MAX {
                 // No face ahead: the block lasts for good.
                 break;
@@ -412,7 +415,7 @@ impl<'a> LayerField<'a> {
         if !clear.clear[(b[2] * clear.blocks[1] + b[1]) * clear.blocks[0] + b[0]] {
             return Ok(q);
         }
-        Err(clear.last_alike(w, j, b))
+        Err(clear.last_alike(w, j, b, CLEAR_RUN_BLOCKS))
     }
 
     /// Whether layer index position `q` lies in the layer's box.
@@ -590,7 +593,7 @@ impl Layers<'_> {
                     at[i] = q;
                     read |= 1 << i;
                     if let Some(clear) = &l.clear {
-                        until = until.min(clear.last_alike(w, j, clear.block(q)));
+                        until = until.min(clear.last_alike(w, j, clear.block(q), READ_RUN_BLOCKS));
                     }
                 }
                 Err(k) => until = until.min(k),
