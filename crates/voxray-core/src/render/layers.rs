@@ -323,6 +323,7 @@ fn integrate(
                     hi: [0, 1, 2].map(|c| block.dims[c] as f64 - 0.5 - off[c]),
                     last: l.volume.dims().map(|n| n.saturating_sub(1) as f32),
                     offset: off.map(|o| o as f32),
+                    visible: visible_labels(l, &base),
                     vector: !l.surface
                         && block.offset == [0; 3]
                         && AnySampler::of(&l.volume)
@@ -375,6 +376,17 @@ fn integrate(
             camera: rc,
         })
     })?
+}
+
+/// For a surface layer of uint8 or uint16 labels, whether each label value is visible in
+/// `table` (a positive opacity).
+fn visible_labels(l: &Layer<'_>, table: &StepTable) -> Option<Vec<bool>> {
+    let n = match (&l.volume, l.surface) {
+        (AnyVolume::U8(_), true) => 1usize << 8,
+        (AnyVolume::U16(_), true) => 1usize << 16,
+        _ => return None,
+    };
+    Some((0..n).map(|v| table.lookup(v as f32)[3] > 0.0).collect())
 }
 
 /// The blocks of `volume` in which `alpha` leaves every sample transparent (from the

@@ -191,6 +191,9 @@ pub(crate) struct LayerField<'a> {
     /// Runs where this layer alone is read take eight samples at once through the vector
     /// kernels (trilinear, not a surface, a whole volume).
     pub vector: bool,
+    /// A surface layer of uint8 or uint16 labels: per label value, whether its colour is
+    /// visible (what its lookup would say, without the lookup).
+    pub visible: Option<Vec<bool>>,
     /// Straight colour and the opacity of one sample of the render's step.
     pub table: StepTable,
     /// Straight colour and the opacity per reference step (the colour of a maximum).
@@ -264,42 +267,51 @@ impl Clear {
     fn last_alike(&self, w: &Walk, j: i64, b: [usize; 3], blocks: usize) -> i64 {
         let at = |b: [usize; 3]| self.clear[(b[2] * self.blocks[1] + b[1]) * self.blocks[0] + b[0]];
         let state = at(b);
-        let mut k = self.last_in_block(w, j, b);
-        for _ in 1..blocks {
-            if k == i64::MAX {
-                // No face ahead: the block lasts for good.
-                break;
-            }
-            let next = self.block(w.pos(k + 1));
-            if at(next) != state {
-                break;
-            }
-            k = self.last_in_block(w, k + 1, next);
-        }
-        k
-    }
-
-    /// The last sample from `j` on (at `q`, in block `b`) that surely stays in block `b`.
-    fn last_in_block(&self, w: &Walk, j: i64, b: [usize; 3]) -> i64 {
+        // Block by block along the ray (a 3D DDA): per axis, the sample at which the ray
+        // crosses the next face, each found afresh from the face (no sums that drift).
         let side = (1usize << crate::minmax::BLOCK_SHIFT) as f32;
-        // The nearest face ahead, in samples; rounding the product by the inverse step (a
-        // few ulps) stays well inside the margin.
-        let mut to = f32::INFINITY;
-        for c in 0..3 {
+        let face = |c: usize, bc: usize| -> f32 {
             let d = w.dq[c];
-            let face = if d > 0.0 && b[c] < self.last[c] {
-                (b[c] + 1) as f32 * side
-            } else if d < 0.0 && b[c] > 0 {
-                b[c] as f32 * side
+            let at = if d > 0.0 && bc < self.last[c] {
+                (bc + 1) as f32 * side
+            } else if d < 0.0 && bc > 0 {
+                bc as f32 * side
             } else {
-                continue;
+                return f32::INFINITY;
             };
-            to = to.min((face - w.start(c)) * w.inv[c]);
+            // Rounding the product by the inverse step (a few ulps) stays inside the margin.
+            (at - w.start(c)) * w.inv[c]
+        };
+        let mut b = b;
+        let mut to = [face(0, b[0]), face(1, b[1]), face(2, b[2])];
+        let mut n = 1;
+        loop {
+            let c = if to[0] <= to[1] && to[0] <= to[2] {
+                0
+            } else if to[1] <= to[2] {
+                1
+            } else {
+                2
+            };
+            let t = to[c];
+            if t == f32::INFINITY {
+                // No face ahead: the block lasts for good.
+                return i64::MAX;
+            }
+            if n < blocks {
+                if w.dq[c] > 0.0 {
+                    b[c] += 1;
+                } else {
+                    b[c] -= 1;
+                }
+                if at(b) == state {
+                    to[c] = face(c, b[c]);
+                    n += 1;
+                    continue;
+                }
+            }
+            return floor_to_int(t - JUMP_MARGIN).max(j);
         }
-        if to == f32::INFINITY {
-            return i64::MAX;
-        }
-        floor_to_int(to - JUMP_MARGIN).max(j)
     }
 }
 
@@ -593,7 +605,9 @@ impl Layers<'_> {
                     at[i] = q;
                     read |= 1 << i;
                     if let Some(clear) = &l.clear {
-                        until = until.min(clear.last_alike(w, j, clear.block(q), READ_RUN_BLOCKS));
+                        // A surface is met within a block or two of where it is read.
+                        let blocks = if l.surface { 1 } else { READ_RUN_BLOCKS };
+                        until = until.min(clear.last_alike(w, j, clear.block(q), blocks));
                     }
                 }
                 Err(k) => until = until.min(k),
@@ -754,6 +768,9 @@ impl Layers<'_> {
                 }
                 if l.surface {
                     let v = l.sampler.sample(q, Interpolation::Nearest);
+                    if l.visible.as_ref().is_some_and(|vis| !vis[v as usize]) {
+                        continue;
+                    }
                     let c = l.base.lookup(v);
                     if c[3] <= 0.0 || c[3].is_nan() || l.indicator(q, v) < 0.5 {
                         continue;
