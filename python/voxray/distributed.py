@@ -374,9 +374,9 @@ def render_layer_block(parts: list, brick: dict, how: dict) -> dict:
     return {"kind": "colour", "rgba": rgba, "depth": depth, "camera": cam, "timing": timing}
 
 
-def read_layer_blocks(volumes: list, job: dict) -> list:
+def read_layer_blocks(volumes, job: dict) -> list:
     """The parts of one job of a layered render, each layer's block read from its volume
-    (only that block of a lazily opened one)."""
+    (``volumes[i]`` for layer ``i``; only that block of a lazily opened one)."""
     parts = []
     for i, start, end in job["blocks"]:
         v = volumes[i]
@@ -386,7 +386,7 @@ def read_layer_blocks(volumes: list, job: dict) -> list:
     return parts
 
 
-def render_layer_job(volumes: list, job: dict, how: dict) -> dict:
+def render_layer_job(volumes, job: dict, how: dict) -> dict:
     """Read and render one job of a layered render (a brick, or a brick of one layer)."""
     t0 = time.perf_counter()
     parts = read_layer_blocks(volumes, job)
@@ -574,7 +574,9 @@ def render_layers(
             parts = read_layer_blocks(volumes, job)
             futures.append(client.submit(render_layer_block, parts, job["brick"], how, pure=False))
         else:
-            futures.append(client.submit(render_layer_job, volumes, job, how, pure=False))
+            # Only the volumes this job reads travel (a lazy one as its store's address).
+            mine = {i: volumes[i] for i, _, _ in job["blocks"]}
+            futures.append(client.submit(render_layer_job, mine, job, how, pure=False))
     if progress is not None:
         for done, _ in enumerate(as_completed(list(futures)), 1):
             progress(done, total)
