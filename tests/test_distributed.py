@@ -300,15 +300,25 @@ def test_bricked_colour_volume_and_lazy_layers(tmp_path):
     assert seen[-1][0] == seen[-1][1] == len(seen) > 2
 
 
-def test_bricked_layers_on_a_local_cluster(cluster):
-    from voxray.layers import render_layers
+def test_bricked_layers_on_a_local_cluster(cluster, tmp_path):
+    """On two worker processes, in-memory layers and a lazy zarr layer (each task reads its
+    own block of it) give the single render."""
+    zarr = pytest.importorskip("zarr")
+    from voxray.layers import Layer, render_layers
 
     layers = _layer_scene()
+    zarr.save_array(str(tmp_path / "base.zarr"), layers[0].volume.data, zarr_format=2)
+    lazy = voxray.load(tmp_path / "base.zarr")
+    assert not lazy.is_loaded
+    mixed = [Layer(lazy, transfer_function=layers[0].transfer_function), layers[1]]
     cam = CAMERAS[0]
-    for blend, ls in (("over", layers), ("max", layers[:2])):
-        whole = render_layers(ls, cam, blend=blend, size=40, early_stop=1.0, background=None)
-        got = distributed.render_layers(ls, cam, blend=blend, size=40, early_stop=1.0, background=None,
-                                        brick=(10, 9, 12), client=cluster)
+    for blend, ls in (("additive", mixed), ("over", layers), ("max", layers[:2])):
+        kw = dict(blend=blend, size=40, early_stop=1.0, background=None)
+        got = distributed.render_layers(ls, cam, brick=(10, 9, 12), client=cluster, **kw)
+        if ls is mixed:
+            assert not lazy.is_loaded  # read block by block on the workers
+        whole = render_layers(ls, cam, **kw)
+        assert whole.values[..., 3].max() > 0.3
         assert np.abs(got.values - whole.values).max() < 1e-5, blend
 
 
